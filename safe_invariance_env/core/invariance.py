@@ -1,0 +1,219 @@
+"""Invariance functions and corrective pseudo inputs (Kimmel & Hirche 2017, Sec. III-B/C).
+
+Each constraint row i is an integrator chain of relative degree r_i ∈ {1, 2} after
+I/O-linearisation (12): y_i^(r_i) = z_i = a_iᵀ τ_c + b_i. This module decides, row by row,
+the largest pseudo input z_c,i that keeps the row safe. It knows nothing of robots.
+
+Two laws are provided:
+
+``mode="paper"``
+    The continuous-time switching law (26)–(33) with the active set (34). Exact in
+    continuous time (Lemma 1); with a sampled implementation it switches only after
+    Φ ≥ 0 has already happened and overshoots by O(Δt).
+
+``mode="sampled"`` (default)
+    A sampled-data condition for a zero-order-held pseudo input over one step Δt: z_c,i
+    is the largest z such that, holding z constant for Δt, the output stays ≤ 0 during
+    the whole step *and* Φ ≤ 0 at the next sample; never below the paper's recovery
+    input γ_i. Every row takes part in the torque problem (a row with Φ < 0 can still be
+    violated by one aggressive step). See :func:`sampled_pseudo_input`.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.core.validation import (
+    InvalidInputError,
+    as_relative_degree,
+    as_vector,
+    require_negative,
+    require_positive_scalar,
+)
+
+Mode = Literal["sampled", "paper"]
+MODES: tuple[Mode, ...] = ("sampled", "paper")
+
+FloatArray = NDArray[np.float64]
+
+
+def invariance_function(
+    y: ArrayLike, ydot: ArrayLike, gamma: ArrayLike, relative_degree: ArrayLike
+) -> FloatArray:
+    """Invariance function Φ_i, eq. (22) for r_i = 1 and eq. (23) for r_i = 2.
+
+    Φ_i is the largest value y_i will ever reach if the pseudo input is held at γ_i < 0
+    from now on: Φ = y for r = 1; Φ = y − ẏ²/(2γ) if ẏ > 0, else y, for r = 2.
+    ``ydot`` is ignored for rows with r = 1. Units: those of y (e.g. m).
+    """
+    y_arr = as_vector(y, "y")
+    m = y_arr.shape[0]
+    ydot_arr = as_vector(ydot, "ydot", m)
+    gamma_arr = as_vector(gamma, "gamma", m)
+    require_negative(gamma_arr, "gamma")
+    degree = as_relative_degree(relative_degree, m)
+    return _phi(y_arr, ydot_arr, gamma_arr, degree)
+
+
+def active_set(phi: ArrayLike) -> NDArray[np.bool_]:
+    """Active set K, eq. (34): the rows with Φ_i ≥ 0, which need corrective action."""
+    return as_vector(phi, "phi") >= 0.0
+
+
+class PseudoInputBound(NamedTuple):
+    """Per-row result of :func:`corrective_pseudo_input`.
+
+    ``z_max[i]`` is the upper bound z_c,i of (35) for row i, ``+inf`` for rows that do not
+    take part in the torque problem; ``phi`` is Φ of (22)–(23).
+    """
+
+    z_max: FloatArray
+    phi: FloatArray
+
+
+def corrective_pseudo_input(
+    y: ArrayLike,
+    ydot: ArrayLike,
+    gamma: ArrayLike,
+    relative_degree: ArrayLike,
+    *,
+    mode: Mode = "sampled",
+    dt: float | None = None,
+    z_nominal: ArrayLike | None = None,
+    drift: ArrayLike = 0.0,
+) -> PseudoInputBound:
+    """Upper bounds z_c on the pseudo inputs, for the torque condition A τ_c + b ≤ z_c (35).
+
+    Args:
+        y, ydot: output values y_i and their time derivatives (ẏ is unused for r_i = 1).
+        gamma: corrective pseudo inputs γ_i < 0, units of y/s^r_i (e.g. m/s² for r = 2).
+        relative_degree: r_i ∈ {1, 2} per row (a scalar applies to all rows).
+        mode: ``"sampled"`` (default) or ``"paper"``; see the module docstring.
+        dt: sample period Δt > 0 in s; required for ``mode="sampled"``.
+        z_nominal: z_no,i = a_iᵀ τ_no + b_i (25); required for ``mode="paper"``, where the
+            law (26)–(27) returns it for rows with Φ_i = 0 and ẏ_i < 0.
+        drift: bound ρ_i ≥ 0 on |dz_i/dt| while τ is held (units of y/s^(r_i+1)). The
+            sampled bound is tightened by ρ_i Δt so that a pseudo input that drifts
+            within the step still satisfies the condition. Ignored in paper mode.
+    """
+    y_arr = as_vector(y, "y")
+    m = y_arr.shape[0]
+    ydot_arr = as_vector(ydot, "ydot", m)
+    gamma_arr = as_vector(gamma, "gamma", m)
+    require_negative(gamma_arr, "gamma")
+    degree = as_relative_degree(relative_degree, m)
+    if mode == "sampled":
+        if dt is None:
+            raise InvalidInputError("dt: mode='sampled' needs the sample period dt > 0, got None")
+        step = require_positive_scalar(dt, "dt")
+        drift_arr = as_vector(drift, "drift", m)
+        if (drift_arr < 0.0).any():
+            raise InvalidInputError(f"drift: expected entries >= 0, got {drift_arr.tolist()}")
+        return pseudo_input_bound_unchecked(
+            y_arr, ydot_arr, gamma_arr, degree, "sampled", step, None, drift_arr
+        )
+    if mode == "paper":
+        if z_nominal is None:
+            raise InvalidInputError("z_nominal: mode='paper' needs z_no = a·τ_no + b, got None")
+        z_no = as_vector(z_nominal, "z_nominal", m)
+        return pseudo_input_bound_unchecked(
+            y_arr, ydot_arr, gamma_arr, degree, "paper", None, z_no, 0.0
+        )
+    raise InvalidInputError(f"mode: expected one of {MODES}, got {mode!r}")
+
+
+def pseudo_input_bound_unchecked(
+    y: FloatArray,
+    ydot: FloatArray,
+    gamma: FloatArray,
+    degree: NDArray[np.int64],
+    mode: Mode,
+    dt: float | None,
+    z_nominal: FloatArray | None,
+    drift: FloatArray | float,
+) -> PseudoInputBound:
+    """:func:`corrective_pseudo_input` without input checks, for callers that validated once."""
+    phi = _phi(y, ydot, gamma, degree)
+    if mode == "sampled":
+        assert dt is not None
+        return PseudoInputBound(_sampled_bound(y, ydot, gamma, degree, dt) - drift * dt, phi)
+    assert z_nominal is not None
+    z_max = _paper_law(phi, ydot, gamma, degree, z_nominal)
+    return PseudoInputBound(np.where(phi >= 0.0, z_max, np.inf), phi)
+
+
+def sampled_pseudo_input(
+    y: ArrayLike, ydot: ArrayLike, gamma: ArrayLike, relative_degree: ArrayLike, dt: float
+) -> FloatArray:
+    """Sampled-data bound z_c for a zero-order hold of length ``dt`` (no drift).
+
+    For r = 1 the held input gives y(s) = y + z s, so z_c = max(γ, −y/Δt).
+
+    For r = 2 the held input gives y(s) = y + ẏ s + z s²/2 and ẏ(s) = ẏ + z s. Both are
+    increasing in z and Φ is non-decreasing in (y, ẏ), so the admissible inputs form an
+    interval z ≤ z_c. Its end is the smaller of
+
+    * z_E, where Φ(y(Δt), ẏ(Δt)) = 0: with c = 2y + ẏΔt and g = |γ|, writing w = ẏ(Δt),
+      w = −2gc / (gΔt + √(g²Δt² − 4gc)) if c ≤ 0, else w = −c/Δt; z_E = (w − ẏ)/Δt;
+    * z_V = ẏ²/(2y), the input whose turning point ẏ(s*) = 0 lies on y = 0, applied only
+      when y < 0 < ẏ and the turning point falls inside the step (z_E < −ẏ/Δt). Checking
+      the next sample alone would miss this intersample peak.
+
+    Outside the invariant set (Φ > 0) the bound is the less demanding of re-entering by
+    the next sample and the recovery input γ, so z_c ≥ γ always: every state inside the
+    invariant set keeps the input γ admissible, and from outside the set is entered
+    within (ẏ + √(ẏ² + 2|γ|y))/|γ| (plus one step) for any z ≤ z_c.
+    """
+    y_arr = as_vector(y, "y")
+    m = y_arr.shape[0]
+    ydot_arr = as_vector(ydot, "ydot", m)
+    gamma_arr = as_vector(gamma, "gamma", m)
+    require_negative(gamma_arr, "gamma")
+    degree = as_relative_degree(relative_degree, m)
+    step = require_positive_scalar(dt, "dt")
+    return _sampled_bound(y_arr, ydot_arr, gamma_arr, degree, step)
+
+
+def _phi(
+    y: FloatArray, ydot: FloatArray, gamma: FloatArray, degree: NDArray[np.int64]
+) -> FloatArray:
+    rising = (degree == 2) & (ydot > 0.0)
+    return np.where(rising, y - ydot * ydot / (2.0 * gamma), y)
+
+
+def _paper_law(
+    phi: FloatArray,
+    ydot: FloatArray,
+    gamma: FloatArray,
+    degree: NDArray[np.int64],
+    z_nominal: FloatArray,
+) -> FloatArray:
+    """Switching law (26) for r = 1 and (27) with the sets (28)–(33) for r = 2."""
+    positive = phi > 0.0
+    zero = phi == 0.0
+    first = degree == 1
+    use_gamma = np.where(first, positive, (positive & (ydot >= 0.0)) | (zero & (ydot > 0.0)))
+    use_zero = np.where(first, zero, (zero & (ydot == 0.0)) | (positive & (ydot < 0.0)))
+    return np.where(use_gamma, gamma, np.where(use_zero, 0.0, z_nominal))
+
+
+def _sampled_bound(
+    y: FloatArray,
+    ydot: FloatArray,
+    gamma: FloatArray,
+    degree: NDArray[np.int64],
+    dt: float,
+) -> FloatArray:
+    g = -gamma
+    c = 2.0 * y + ydot * dt
+    root = np.sqrt(np.maximum(g * g * dt * dt - 4.0 * g * c, 0.0))
+    w_next = np.where(c <= 0.0, -2.0 * g * c / (g * dt + root), -c / dt)
+    z_end = (w_next - ydot) / dt
+    peak_inside_step = (y < 0.0) & (ydot > 0.0) & (z_end < -ydot / dt)
+    z_peak = np.divide(ydot * ydot, 2.0 * y, out=np.full_like(y, np.inf), where=peak_inside_step)
+    z_second = np.minimum(z_end, z_peak)
+    z_first = -y / dt
+    return np.maximum(gamma, np.where(degree == 1, z_first, z_second))

@@ -1,0 +1,400 @@
+"""Solvers for the torque problem (36), selected by name, and the infeasible fallback.
+
+``"active_set"`` (default) is our dual active-set method (Goldfarb–Idnani with the
+identity Hessian of (36)). Starting from τ_no it adds the most violated row and moves
+along the projection (42), τ = A_I⁺(z_I − b_I) + (I − A_I⁺A_I) τ_no, dropping rows whose
+multiplier would turn negative — eq. (39)–(42) generalised to several rows and torque
+bounds. Every installed qpsolvers back end (clarabel, daqp, …) is registered under its
+qpsolvers name.
+
+:func:`solve_torque_problem` never returns NaN and never passes τ_no through unmarked:
+if the problem has no solution (Assumption 6 broken, or torque bounds too tight) it
+returns the minimum-violation solution of a slack QP with ``feasible=False`` and the
+rows that could not be met.
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import qpsolvers
+import scipy.sparse
+from numpy.typing import NDArray
+
+from safe_invariance_env.core.torque_problem import TorqueProblem
+
+FloatArray = NDArray[np.float64]
+
+#: Rows are satisfied when G τ − h ≤ FEASIBILITY_TOL · (1 + |h|).
+FEASIBILITY_TOL = 1e-9
+
+
+class SolverNotFoundError(KeyError):
+    """Unknown solver name; the message lists the available ones."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0])
+
+
+class InfeasibleProblemError(RuntimeError):
+    """Raised by a solver that proves the torque problem has no solution."""
+
+
+@dataclass(frozen=True, slots=True)
+class TorqueSolution:
+    """Result of :func:`solve_torque_problem`.
+
+    Attributes:
+        tau: corrected torque τ_c in N·m (always finite, always within the torque bounds).
+        feasible: False when no torque satisfies every row; ``tau`` is then the
+            minimum-violation solution of the slack QP.
+        solver: name of the solver whose answer ``tau`` is.
+        active_rows: ``row_ids`` of rows holding with equality at ``tau`` (the set S_eq, (39)).
+        unmet_rows: ``row_ids`` of rows that ``tau`` violates (empty when feasible).
+        shortfall: by how much each unmet row is violated, G τ − h, same order.
+        iterations: active-set changes made by the solver (0 for external solvers).
+    """
+
+    tau: FloatArray
+    feasible: bool
+    solver: str
+    active_rows: NDArray[np.int64]
+    unmet_rows: NDArray[np.int64]
+    shortfall: FloatArray
+    iterations: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class StackedRows:
+    """(36) as min ½‖τ − τ_no‖² s.t. C τ ≤ d: problem rows first, then finite torque bounds.
+
+    ``tolerance`` is the per-row feasibility tolerance, ``residual`` = C τ_no − d.
+    """
+
+    C: FloatArray
+    d: FloatArray
+    tolerance: FloatArray
+    residual: FloatArray
+    tau_nominal: FloatArray
+
+
+Solver = Callable[[StackedRows], tuple[FloatArray, FloatArray, int]]
+"""A solver maps stacked rows to (τ, C τ − d, iterations) or raises InfeasibleProblemError."""
+
+
+def stack_rows(problem: TorqueProblem) -> StackedRows:
+    """Problem rows and finite torque bounds as one system C τ ≤ d."""
+    bound_rows, bound_values = _bound_rows(problem.lower.tobytes(), problem.upper.tobytes())
+    if bound_values.shape[0]:
+        C = np.vstack([problem.G, bound_rows])
+        d = np.concatenate([problem.h, bound_values])
+    else:
+        C, d = problem.G, problem.h
+    tolerance = FEASIBILITY_TOL * (1.0 + np.abs(d))
+    return StackedRows(C, d, tolerance, C @ problem.tau_nominal - d, problem.tau_nominal)
+
+
+def solve_active_set(rows: StackedRows) -> tuple[FloatArray, FloatArray, int]:
+    """Active-set solution of min ½‖τ − τ_no‖² s.t. C τ ≤ d (rows and torque bounds).
+
+    First tries the paper's analytic solution (42) with the rows that τ_no violates as the
+    set I: τ = τ_no − A_Iᵀ λ, (A_I A_Iᵀ) λ = A_I τ_no − u_I. If λ ≥ 0 and every other row
+    holds, the KKT conditions hold and τ is the minimiser. Otherwise (rows that τ_no meets
+    become binding, or violated rows are linearly dependent) it runs the dual active-set
+    method of Goldfarb & Idnani from τ_no.
+    """
+    C, d, tolerance, tau_nominal = rows.C, rows.d, rows.tolerance, rows.tau_nominal
+    violated = np.flatnonzero(rows.residual > tolerance)
+    if violated.size == 0:
+        return tau_nominal.copy(), rows.residual, 0
+    if violated.size <= tau_nominal.shape[0]:
+        N = C[violated]
+        excess = N @ tau_nominal - d[violated]
+        if violated.size == 1:
+            lam = excess / float(N[0] @ N[0])
+        else:
+            try:
+                lam = np.linalg.solve(N @ N.T, excess)
+            except np.linalg.LinAlgError:
+                lam = -np.ones(1)
+        if (lam >= 0.0).all():
+            tau = tau_nominal - lam @ N
+            residual = C @ tau - d
+            if (residual <= tolerance).all():
+                return tau, residual, 1
+    return _goldfarb_idnani(C, d, tolerance, tau_nominal)
+
+
+def _goldfarb_idnani(
+    C: FloatArray, d: FloatArray, tolerance: FloatArray, tau_nominal: FloatArray
+) -> tuple[FloatArray, FloatArray, int]:
+    """Dual active-set method (Goldfarb & Idnani 1983) for the identity Hessian.
+
+    Each step moves τ along the projection of the entering row c_p onto the null space of
+    the active rows N, τ ← τ − t (c_p − Nᵀ r), and their multipliers along
+    r = (N Nᵀ)⁻¹ N c_p; (N Nᵀ)⁻¹ is updated by a bordered inverse when a row enters and a
+    Schur downdate when one leaves. Raises InfeasibleProblemError when a violated row
+    cannot be met together with the active ones (exact primal infeasibility test).
+    """
+    tau = tau_nominal.copy()
+    active: list[int] = []
+    multipliers = np.zeros(0)
+    gram_inv = np.zeros((0, 0))
+    iterations = 0
+    limit = 4 * (C.shape[0] + C.shape[1]) + 10
+    while True:
+        residual = C @ tau - d
+        p = int((residual - tolerance).argmax())
+        if residual[p] <= tolerance[p]:
+            return tau, residual, iterations
+        row = C[p]
+        row_norm2 = float(row @ row)
+        lam_p = 0.0
+        while True:
+            iterations += 1
+            if iterations > limit:
+                raise InfeasibleProblemError(
+                    f"active set did not settle in {limit} iterations (degenerate rows)"
+                )
+            if active:
+                N = C[active]
+                r = gram_inv @ (N @ row)
+                direction = row - r @ N
+            else:
+                r = multipliers
+                direction = row
+            curvature = float(direction @ direction)
+            full_step = np.inf
+            if curvature > 1e-12 * row_norm2:
+                full_step = (float(row @ tau) - d[p]) / curvature
+            k, partial_step = -1, np.inf
+            if active:
+                blocking = r > 1e-12
+                if blocking.any():
+                    ratios = np.where(blocking, multipliers, np.inf) / np.where(blocking, r, 1.0)
+                    k = int(ratios.argmin())
+                    partial_step = float(ratios[k])
+            if full_step == np.inf and partial_step == np.inf:
+                raise InfeasibleProblemError(f"row {p} cannot be met together with rows {active}")
+            if full_step <= partial_step:
+                tau -= full_step * direction
+                multipliers = np.append(multipliers - full_step * r, lam_p + full_step)
+                gram_inv = _bordered_inverse(gram_inv, r, curvature)
+                active.append(p)
+                break
+            tau -= partial_step * direction
+            multipliers = np.delete(multipliers - partial_step * r, k)
+            gram_inv = _inverse_without(gram_inv, k)
+            lam_p += partial_step
+            del active[k]
+
+
+def _bordered_inverse(inverse: FloatArray, u: FloatArray, schur: float) -> FloatArray:
+    """Inverse of [[S, v], [vᵀ, s]] from S⁻¹, u = S⁻¹v and the Schur complement s − vᵀu."""
+    k = u.shape[0]
+    if k == 0:
+        return np.array([[1.0 / schur]])
+    out = np.empty((k + 1, k + 1))
+    out[:k, :k] = inverse + np.outer(u, u) / schur
+    out[:k, k] = out[k, :k] = -u / schur
+    out[k, k] = 1.0 / schur
+    return out
+
+
+def _inverse_without(inverse: FloatArray, k: int) -> FloatArray:
+    """Inverse of a symmetric matrix with row and column k removed, from its full inverse."""
+    keep = np.delete(np.arange(inverse.shape[0]), k)
+    column = inverse[keep, k]
+    return inverse[np.ix_(keep, keep)] - np.outer(column, column) / inverse[k, k]
+
+
+@functools.lru_cache(maxsize=16)
+def _bound_rows(lower_bytes: bytes, upper_bytes: bytes) -> tuple[FloatArray, FloatArray]:
+    """Rows e_jᵀ τ ≤ upper_j and −e_jᵀ τ ≤ −lower_j for the finite bounds (cached)."""
+    lower = np.frombuffer(lower_bytes)
+    upper = np.frombuffer(upper_bytes)
+    eye = np.eye(lower.shape[0])
+    up = np.isfinite(upper)
+    low = np.isfinite(lower)
+    rows = np.vstack([eye[up], -eye[low]])
+    values = np.concatenate([upper[up], -lower[low]])
+    rows.flags.writeable = values.flags.writeable = False
+    return rows, values
+
+
+def _qpsolvers_solver(name: str) -> Solver:
+    """Adapter for one qpsolvers back end; finite torque bounds are passed as rows."""
+    options: dict[str, float] = {}
+    sparse = name in qpsolvers.sparse_solvers
+    if name == "clarabel":
+        options = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
+
+    def solve(rows: StackedRows) -> tuple[FloatArray, FloatArray, int]:
+        C, d = rows.C, rows.d
+        P = np.eye(rows.tau_nominal.shape[0])
+        if sparse:
+            P, C = scipy.sparse.csc_matrix(P), scipy.sparse.csc_matrix(C)
+        qp = qpsolvers.Problem(
+            P=P,
+            q=-rows.tau_nominal,
+            G=C if d.shape[0] else None,
+            h=d if d.shape[0] else None,
+        )
+        solution = qpsolvers.solve_problem(qp, solver=name, **options)
+        if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
+            raise InfeasibleProblemError(f"{name} found no solution")
+        tau = np.asarray(solution.x, dtype=np.float64)
+        return tau, rows.C @ tau - rows.d, 0
+
+    solve.__name__ = f"solve_{name}"
+    return solve
+
+
+def _registry() -> dict[str, Solver]:
+    solvers: dict[str, Solver] = {"active_set": solve_active_set}
+    for name in qpsolvers.available_solvers:
+        solvers[name] = _qpsolvers_solver(name)
+    return solvers
+
+
+SOLVERS: dict[str, Solver] = _registry()
+DEFAULT_SOLVER = "active_set"
+#: The solver used for the slack QP of the infeasible fallback.
+FALLBACK_SOLVER = "clarabel"
+
+
+def available_solvers() -> tuple[str, ...]:
+    """Names accepted by :func:`get_solver` on this installation."""
+    return tuple(SOLVERS)
+
+
+def get_solver(name: str) -> Solver:
+    """Return the solver registered as ``name``.
+
+    Raises SolverNotFoundError listing the available names (and how to install a
+    qpsolvers back end that is known but missing).
+    """
+    try:
+        return SOLVERS[name]
+    except (KeyError, TypeError):
+        pass
+    hint = ""
+    close = difflib.get_close_matches(str(name), SOLVERS, n=1)
+    if close:
+        hint = f" Did you mean {close[0]!r}?"
+    elif str(name) in qpsolvers.solvers.__all__ or f"{name}_solve_qp" in dir(qpsolvers):
+        hint = f" {name!r} is a qpsolvers back end that is not installed: pip install {name}"
+    raise SolverNotFoundError(f"unknown solver {name!r}; available: {', '.join(SOLVERS)}.{hint}")
+
+
+def solve_torque_problem(problem: TorqueProblem, solver: str = DEFAULT_SOLVER) -> TorqueSolution:
+    """Solve (36) with ``solver``; fall back to the minimum-violation slack QP if infeasible.
+
+    If τ_no already meets every row and bound it is the minimiser and is returned without
+    calling a solver. A solver's answer is accepted only after checking it: within the
+    torque bounds and every row met to :data:`FEASIBILITY_TOL`. A failed or wrong answer
+    is never returned; the slack QP then decides whether the problem is feasible at all.
+    """
+    solve = get_solver(solver)
+    rows = stack_rows(problem)
+    m = problem.h.shape[0]
+    if (rows.residual <= rows.tolerance).all():  # τ_no is the minimiser
+        binding = rows.residual[:m] >= -rows.tolerance[:m]
+        return TorqueSolution(
+            problem.tau_nominal.copy(),
+            True,
+            solver,
+            problem.row_ids[binding],
+            _NO_ROWS,
+            _NO_SHORTFALL,
+            0,
+        )
+    try:
+        tau, residual, iterations = solve(rows)
+    except InfeasibleProblemError:
+        return minimum_violation_solution(problem)
+    if not (residual <= rows.tolerance).all():
+        return minimum_violation_solution(problem)
+    binding = residual[:m] >= -rows.tolerance[:m]
+    return TorqueSolution(
+        tau, True, solver, problem.row_ids[binding], _NO_ROWS, _NO_SHORTFALL, iterations
+    )
+
+
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_ROWS.flags.writeable = False
+_NO_SHORTFALL = np.zeros(0)
+_NO_SHORTFALL.flags.writeable = False
+
+
+def minimum_violation_solution(problem: TorqueProblem) -> TorqueSolution:
+    """Fallback for infeasible (36): least-squares slack, then closest to τ_no.
+
+    Stage 1 finds the smallest slack ‖s‖₂ with G τ ≤ h + s, s ≥ 0, torque bounds hard
+    (they are physical). Stage 2 returns the torque closest to τ_no that needs no more
+    slack than stage 1. If stage 1 needs no slack, the problem was feasible after all and
+    the result is marked so.
+    """
+    n, m = problem.n, problem.G.shape[0]
+    lower_rows = np.isfinite(problem.lower)
+    upper_rows = np.isfinite(problem.upper)
+    # Variables x = (τ, s); objective ½‖s‖² + ε/2 ‖τ − τ_no‖² keeps the QP strictly convex.
+    eps = 1e-8
+    P = np.diag(np.concatenate([np.full(n, eps), np.ones(m)]))
+    q = np.concatenate([-eps * problem.tau_nominal, np.zeros(m)])
+    eye_n, eye_m = np.eye(n), np.eye(m)
+    G = np.vstack(
+        [
+            np.hstack([problem.G, -eye_m]),
+            np.hstack([np.zeros((m, n)), -eye_m]),
+            np.hstack([eye_n[upper_rows], np.zeros((int(upper_rows.sum()), m))]),
+            np.hstack([-eye_n[lower_rows], np.zeros((int(lower_rows.sum()), m))]),
+        ]
+    )
+    h = np.concatenate(
+        [problem.h, np.zeros(m), problem.upper[upper_rows], -problem.lower[lower_rows]]
+    )
+    stage1 = qpsolvers.solve_problem(
+        qpsolvers.Problem(P=scipy.sparse.csc_matrix(P), q=q, G=scipy.sparse.csc_matrix(G), h=h),
+        solver=FALLBACK_SOLVER,
+        tol_gap_abs=1e-10,
+        tol_gap_rel=1e-10,
+        tol_feas=1e-10,
+    )
+    if stage1.found and stage1.x is not None and np.all(np.isfinite(stage1.x)):
+        tau = np.clip(stage1.x[:n], problem.lower, problem.upper)
+        slack = np.maximum(problem.row_residual(tau), 0.0)
+    else:  # the slack QP is always feasible; reaching here means a numerical failure
+        tau = np.clip(problem.tau_nominal, problem.lower, problem.upper)
+        slack = np.maximum(problem.row_residual(tau), 0.0)
+    relaxed = TorqueProblem(
+        problem.tau_nominal,
+        problem.G,
+        problem.h + slack + FEASIBILITY_TOL * (1.0 + np.abs(problem.h)),
+        problem.lower,
+        problem.upper,
+        problem.row_ids,
+    )
+    try:
+        closest, _, _ = solve_active_set(stack_rows(relaxed))
+        closest = np.clip(closest, problem.lower, problem.upper)
+        if np.all(relaxed.row_residual(closest) <= FEASIBILITY_TOL * (1.0 + np.abs(relaxed.h))):
+            tau = closest
+    except InfeasibleProblemError:
+        pass
+    residual = problem.row_residual(tau)
+    tolerance = FEASIBILITY_TOL * (1.0 + np.abs(problem.h))
+    unmet = residual > tolerance
+    return TorqueSolution(
+        tau=tau,
+        feasible=not bool(np.any(unmet)),
+        solver=f"{FALLBACK_SOLVER}-slack",
+        active_rows=problem.row_ids[np.abs(residual) <= tolerance],
+        unmet_rows=problem.row_ids[unmet],
+        shortfall=residual[unmet],
+        iterations=0,
+    )

@@ -1,0 +1,141 @@
+"""The torque problem (36) with torque bounds, built separately from its solution.
+
+    minimise ‖τ_c − τ_no‖²  s.t.  A_K τ_c + b_K ≤ z_c,  τ_min ≤ τ_c ≤ τ_max,
+
+stored in the linear form G τ ≤ h with G = A_K and h = z_c − b_K, plus any extra rows
+(e.g. the boundedness row of Theorem 3, :func:`~safe_invariance_env.core.boundedness.lyapunov_row`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.core.validation import InvalidInputError, as_matrix, as_vector
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class LinearRows:
+    """Rows G τ ≤ h added to the torque problem beside the invariance rows."""
+
+    G: FloatArray
+    h: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class TorqueProblem:
+    """min ‖τ − τ_no‖² s.t. G τ ≤ h, lower ≤ τ ≤ upper.
+
+    ``row_ids[k]`` names the caller's row behind ``G[k]``: the index of the invariance
+    row in the arrays given to :func:`build_torque_problem`, or ``-1 - j`` for the j-th
+    extra row. Bounds may be ±inf (unbounded joint).
+    """
+
+    tau_nominal: FloatArray
+    G: FloatArray
+    h: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    row_ids: NDArray[np.int64]
+
+    @property
+    def n(self) -> int:
+        """Number of torques."""
+        return self.tau_nominal.shape[0]
+
+    def row_residual(self, tau: FloatArray) -> FloatArray:
+        """G τ − h: positive entries are rows that τ violates."""
+        return self.G @ tau - self.h
+
+
+def build_torque_problem(
+    a: ArrayLike,
+    b: ArrayLike,
+    z_max: ArrayLike,
+    tau_nominal: ArrayLike,
+    tau_min: ArrayLike | None = None,
+    tau_max: ArrayLike | None = None,
+    extra_rows: LinearRows | None = None,
+) -> TorqueProblem:
+    """Assemble (36) from the I/O-linearisation rows z_i = a_iᵀ τ + b_i (12).
+
+    Args:
+        a: (m, n) matrix whose rows are a_iᵀ (e.g. ∂h/∂q M⁻¹ for r = 2, eq. (16)).
+        b: (m,) drift terms b_i, eq. (15)/(17).
+        z_max: (m,) bounds z_c,i; rows with z_max = +inf are not active and are left out.
+        tau_nominal: (n,) nominal torque τ_no in N·m.
+        tau_min, tau_max: (n,) torque bounds in N·m (scalars broadcast; None = unbounded).
+        extra_rows: further rows G τ ≤ h, e.g. the Lyapunov row of Theorem 3.
+    """
+    tau_no = as_vector(tau_nominal, "tau_nominal")
+    n = tau_no.shape[0]
+    z = np.asarray(z_max, dtype=np.float64)
+    if z.ndim != 1:
+        raise InvalidInputError(f"z_max: expected shape (m,), got {z.shape}")
+    m = z.shape[0]
+    a_arr = as_matrix(a, "a", m, n) if m else np.zeros((0, n))
+    b_arr = as_vector(b, "b", m)
+    if np.any(np.isnan(z)) or np.any(z == -np.inf):
+        raise InvalidInputError(f"z_max: expected finite values or +inf, got {z.tolist()}")
+    extra = None
+    if extra_rows is not None:
+        extra_G = as_matrix(extra_rows.G, "extra_rows.G", cols=n)
+        extra = LinearRows(extra_G, as_vector(extra_rows.h, "extra_rows.h", extra_G.shape[0]))
+    lower, upper = torque_bounds(tau_min, tau_max, n)
+    return assemble_unchecked(a_arr, b_arr, z, tau_no, lower, upper, extra)
+
+
+def assemble_unchecked(
+    a: FloatArray,
+    b: FloatArray,
+    z_max: FloatArray,
+    tau_nominal: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    extra_rows: LinearRows | None = None,
+) -> TorqueProblem:
+    """:func:`build_torque_problem` without input checks, for callers that validated once."""
+    finite = np.isfinite(z_max)
+    if finite.all():
+        G, h = a, z_max - b
+        row_ids = np.arange(z_max.shape[0])
+    else:
+        row_ids = np.flatnonzero(finite)
+        G, h = a[row_ids], z_max[row_ids] - b[row_ids]
+    if extra_rows is not None:
+        k = extra_rows.G.shape[0]
+        G = np.vstack([G, extra_rows.G])
+        h = np.concatenate([h, extra_rows.h])
+        row_ids = np.concatenate([row_ids, -1 - np.arange(k)])
+    return TorqueProblem(tau_nominal, G, h, lower, upper, row_ids)
+
+
+def torque_bounds(
+    tau_min: ArrayLike | None, tau_max: ArrayLike | None, n: int
+) -> tuple[FloatArray, FloatArray]:
+    """Validated (lower, upper) torque bounds of length n; None means unbounded."""
+    lower = np.full(n, -np.inf) if tau_min is None else _bound(tau_min, "tau_min", n)
+    upper = np.full(n, np.inf) if tau_max is None else _bound(tau_max, "tau_max", n)
+    if np.any(lower > upper):
+        bad = np.flatnonzero(lower > upper)
+        raise InvalidInputError(
+            f"tau_min > tau_max at joints {bad.tolist()}: "
+            f"got tau_min={lower[bad].tolist()}, tau_max={upper[bad].tolist()}"
+        )
+    return lower, upper
+
+
+def _bound(value: ArrayLike, name: str, n: int) -> FloatArray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.ndim == 0:
+        array = np.full(n, float(array))
+    if array.shape != (n,):
+        raise InvalidInputError(f"{name}: expected shape ({n},), got {array.shape}")
+    if np.any(np.isnan(array)):
+        where = np.flatnonzero(np.isnan(array)).tolist()
+        raise InvalidInputError(f"{name}: expected numbers or ±inf, got NaN at {where}")
+    return array
