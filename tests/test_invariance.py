@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-
 from integrator_chain import held_step, simulate_chain
+
 from safe_invariance_env.core import (
     active_set,
     corrective_pseudo_input,

@@ -1,0 +1,206 @@
+"""The torque problem (36) with bounds: analytic/active-set solver vs clarabel, fallback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from safe_invariance_env.core import (
+    SolverNotFoundError,
+    TorqueProblem,
+    available_solvers,
+    build_torque_problem,
+    get_solver,
+    solve_torque_problem,
+)
+
+N_TORQUES = 7
+
+
+def problem_with_known_solution(
+    seed: int, n: int, active_rows: int, inactive_rows: int, active_bounds: int
+) -> tuple[TorqueProblem, np.ndarray]:
+    """Build (36) from its KKT conditions so that the minimiser τ* is known exactly.
+
+    τ* lies on ``active_rows`` rows and ``active_bounds`` bounds with positive multipliers;
+    τ_no = τ* + Gₐᵀλ + (bound multipliers), every other row and bound holds with slack.
+    """
+    rng = np.random.default_rng(seed)
+    tau_star = rng.uniform(-5.0, 5.0, n)
+    bound_joints = rng.choice(n, size=active_bounds, replace=False)
+    upper_side = rng.random(active_bounds) < 0.5
+    lower = tau_star - rng.uniform(0.5, 5.0, n)
+    upper = tau_star + rng.uniform(0.5, 5.0, n)
+    lower[bound_joints[~upper_side]] = tau_star[bound_joints[~upper_side]]
+    upper[bound_joints[upper_side]] = tau_star[bound_joints[upper_side]]
+    G_active = rng.normal(size=(active_rows, n))
+    # Keep active rows and bound normals linearly independent (a unique KKT point).
+    basis = np.vstack([G_active, np.eye(n)[bound_joints]])
+    if basis.shape[0] and np.linalg.matrix_rank(basis) < basis.shape[0]:
+        G_active = G_active + rng.normal(size=G_active.shape)
+    G_inactive = rng.normal(size=(inactive_rows, n))
+    G = np.vstack([G_active, G_inactive])
+    h = np.concatenate(
+        [
+            G_active @ tau_star,
+            G_inactive @ tau_star + rng.uniform(0.1, 3.0, inactive_rows),
+        ]
+    )
+    row_multipliers = rng.uniform(0.1, 2.0, active_rows)
+    bound_push = np.zeros(n)
+    bound_push[bound_joints] = np.where(upper_side, 1.0, -1.0) * rng.uniform(
+        0.1, 2.0, active_bounds
+    )
+    tau_nominal = tau_star + G_active.T @ row_multipliers + bound_push
+    order = rng.permutation(G.shape[0])
+    problem = build_torque_problem(
+        G[order], np.zeros(G.shape[0]), h[order], tau_nominal, lower, upper
+    )
+    return problem, tau_star
+
+
+cases = st.tuples(
+    st.integers(0, 2**31),  # seed
+    st.integers(0, 5),  # active rows
+    st.integers(0, 15),  # inactive rows
+    st.integers(0, 2),  # active bounds
+)
+
+
+@settings(max_examples=1500)
+@given(case=cases)
+def test_active_set_equals_clarabel_and_the_known_minimiser(
+    case: tuple[int, int, int, int],
+) -> None:
+    seed, active, inactive, bounds = case
+    problem, tau_star = problem_with_known_solution(seed, N_TORQUES, active, inactive, bounds)
+    ours = solve_torque_problem(problem, "active_set")
+    reference = solve_torque_problem(problem, "clarabel")
+    assert ours.feasible and reference.feasible
+    assert ours.solver == "active_set"
+    np.testing.assert_allclose(ours.tau, tau_star, atol=1e-6)
+    np.testing.assert_allclose(ours.tau, reference.tau, atol=1e-6)
+    assert len(ours.active_rows) >= active
+
+
+@settings(max_examples=1000)
+@given(seed=st.integers(0, 2**31), rows=st.integers(1, 40), box=st.floats(0.5, 50.0))
+def test_active_set_equals_clarabel_on_random_feasible_problems(
+    seed: int, rows: int, box: float
+) -> None:
+    """Generic rows through a known feasible point, symmetric torque box, aggressive τ_no."""
+    rng = np.random.default_rng(seed)
+    feasible_point = rng.uniform(-0.5 * box, 0.5 * box, N_TORQUES)
+    G = rng.normal(size=(rows, N_TORQUES))
+    h = G @ feasible_point + rng.exponential(1.0, rows)
+    tau_nominal = rng.normal(scale=2.0 * box, size=N_TORQUES)
+    problem = build_torque_problem(G, np.zeros(rows), h, tau_nominal, -box, box)
+    ours = solve_torque_problem(problem, "active_set")
+    reference = solve_torque_problem(problem, "clarabel")
+    assert ours.feasible and reference.feasible
+    np.testing.assert_allclose(ours.tau, reference.tau, atol=1e-6 * (1 + box))
+
+
+@pytest.mark.parametrize("solver", available_solvers())
+def test_every_solver_finds_the_known_minimiser(solver: str) -> None:
+    for seed in range(50):
+        problem, tau_star = problem_with_known_solution(seed, N_TORQUES, 3, 10, 2)
+        result = solve_torque_problem(problem, solver)
+        assert result.feasible
+        np.testing.assert_allclose(result.tau, tau_star, atol=1e-6)
+
+
+def test_nominal_torque_is_returned_when_it_is_admissible() -> None:
+    problem = build_torque_problem(np.eye(2), [0.0, 0.0], [1.0, 1.0], [0.5, -3.0], -5, 5)
+    result = solve_torque_problem(problem)
+    assert result.feasible and result.iterations == 0
+    np.testing.assert_array_equal(result.tau, [0.5, -3.0])
+    assert result.active_rows.size == 0
+
+
+def test_single_row_is_the_papers_projection_42() -> None:
+    """One active row: τ_c = A⁺(z_c − b) + (I − A⁺A) τ_no."""
+    a = np.array([[1.0, 2.0, -1.0]])
+    b, z_c = np.array([0.3]), np.array([-0.2])
+    tau_no = np.array([2.0, 1.0, 0.0])
+    pinv = np.linalg.pinv(a)
+    expected = pinv @ (z_c - b) + (np.eye(3) - pinv @ a) @ tau_no
+    result = solve_torque_problem(build_torque_problem(a, b, z_c, tau_no))
+    np.testing.assert_allclose(result.tau, expected, atol=1e-12)
+    assert result.active_rows.tolist() == [0]
+
+
+def test_rows_with_infinite_bound_are_left_out_and_ids_kept() -> None:
+    problem = build_torque_problem(np.eye(3), np.zeros(3), [np.inf, 1.0, np.inf], np.full(3, 4.0))
+    assert problem.row_ids.tolist() == [1]
+    result = solve_torque_problem(problem)
+    np.testing.assert_allclose(result.tau, [4.0, 1.0, 4.0])
+    assert result.active_rows.tolist() == [1]
+
+
+# --- infeasible problems: defined fallback, never NaN, never unmarked τ_no -----------------
+
+
+@pytest.mark.parametrize("solver", available_solvers())
+def test_contradicting_rows_give_minimum_violation_and_say_so(solver: str) -> None:
+    """τ₁ ≤ −1 and −τ₁ ≤ −1 (τ₁ ≥ 1) cannot both hold: least-squares split is τ₁ = 0."""
+    problem = build_torque_problem(
+        [[1.0, 0.0], [-1.0, 0.0]], [0.0, 0.0], [-1.0, -1.0], [3.0, 2.0], -10, 10
+    )
+    result = solve_torque_problem(problem, solver)
+    assert not result.feasible
+    assert np.all(np.isfinite(result.tau))
+    np.testing.assert_allclose(result.tau, [0.0, 2.0], atol=1e-6)
+    assert sorted(result.unmet_rows.tolist()) == [0, 1]
+    np.testing.assert_allclose(result.shortfall, [1.0, 1.0], atol=1e-6)
+
+
+def test_torque_bounds_too_tight_for_the_row() -> None:
+    """A row asking for τ ≥ 20 with |τ| ≤ 12: bounds hold, the row is short by 8."""
+    problem = build_torque_problem([[-1.0]], [0.0], [-20.0], [0.0], -12.0, 12.0)
+    result = solve_torque_problem(problem)
+    assert not result.feasible
+    np.testing.assert_allclose(result.tau, [12.0], atol=1e-7)
+    assert result.unmet_rows.tolist() == [0]
+    np.testing.assert_allclose(result.shortfall, [8.0], atol=1e-6)
+    assert result.solver.endswith("slack")
+
+
+@settings(max_examples=100)
+@given(seed=st.integers(0, 2**31))
+def test_fallback_is_never_nan_and_within_bounds(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    G = rng.normal(size=(12, N_TORQUES))
+    h = rng.normal(scale=5.0, size=12) - 20.0  # mostly infeasible inside the box
+    problem = build_torque_problem(G, np.zeros(12), h, rng.normal(size=N_TORQUES) * 50, -5.0, 5.0)
+    result = solve_torque_problem(problem)
+    assert np.all(np.isfinite(result.tau))
+    assert np.all(result.tau <= 5.0 + 1e-9) and np.all(result.tau >= -5.0 - 1e-9)
+    residual = problem.row_residual(result.tau)
+    if result.feasible:
+        assert residual.max() <= 1e-8 * (1 + np.abs(h).max())
+    else:
+        assert result.unmet_rows.size and np.all(result.shortfall > 0)
+        np.testing.assert_allclose(
+            result.shortfall, residual[np.isin(problem.row_ids, result.unmet_rows)]
+        )
+
+
+# --- registry ------------------------------------------------------------------------------
+
+
+def test_registry_has_the_analytic_solver_and_installed_qpsolvers_backends() -> None:
+    names = available_solvers()
+    assert names[0] == "active_set"
+    assert {"clarabel", "daqp"} <= set(names)
+
+
+def test_unknown_solver_lists_the_available_ones() -> None:
+    with pytest.raises(
+        SolverNotFoundError, match=r"unknown solver 'gurobi'; available: active_set, "
+    ):
+        get_solver("gurobi")
+    with pytest.raises(SolverNotFoundError, match="Did you mean 'clarabel'"):
+        get_solver("clarabell")
