@@ -149,14 +149,16 @@ def test_paper_law_overshoots_in_sampled_time_and_converges_as_dt_shrinks() -> N
 
 
 def _brute_force_bound(y: float, ydot: float, gamma: float, dt: float) -> float:
-    """Largest z (bisection) keeping y(s) ≤ 0 on a fine grid of [0, Δt] and Φ(Δt) ≤ 0."""
-    s = np.linspace(0.0, dt, 2001)
+    """Largest z (bisection) keeping y(s) ≤ 0 on a dense grid of [0, Δt] and Φ(Δt) ≤ 0."""
+    # Linear and geometric points: the turning point can sit at any scale in (0, Δt).
+    s = np.union1d(np.linspace(0.0, dt, 2001), np.geomspace(1e-14 * dt, dt, 4000))
+    tol = 1e-9 * (abs(y) + abs(ydot) * dt)  # rounding of y(s) at this state's scale
 
     def ok(z: float) -> bool:
-        inside = np.all(y + ydot * s + 0.5 * z * s * s <= 1e-15)
+        inside = np.all(y + ydot * s + 0.5 * z * s * s <= tol)
         y1, v1 = y + ydot * dt + 0.5 * z * dt * dt, ydot + z * dt
         phi = y1 - v1 * v1 / (2 * gamma) if v1 > 0 else y1
-        return bool(inside and phi <= 1e-15)
+        return bool(inside and phi <= tol)
 
     lo, hi = gamma, 1e9
     if not ok(lo):
@@ -267,8 +269,9 @@ def test_theorem2_paper_law_entry(y0: float, ydot0: float, gamma: float) -> None
     if y1 <= 0.0:
         assert first["phi"][turned] <= 0.0
         return
-    fall_steps = math.ceil(y1 / (speed * DT)) + 2
-    assume(fall_steps <= 3000)
+    fall_time = y1 / speed  # finite, but unbounded as the speed left goes to 0
+    assume(fall_time <= 3000 * DT)
+    fall_steps = math.ceil(fall_time / DT) + 2
     second = simulate_chain(y1, -speed, gamma, 2, "paper", DT, fall_steps, worst)
     assert np.all(np.diff(second["y"]) <= 0.0)  # z_c = 0 in N2d: y only falls
     assert second["phi"][-1] <= 0.0  # entered by T₁ + y/|ẏ|

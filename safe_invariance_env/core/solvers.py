@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import difflib
 import functools
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -244,7 +245,9 @@ def _qpsolvers_solver(name: str) -> Solver:
             G=C if d.shape[0] else None,
             h=d if d.shape[0] else None,
         )
-        solution = qpsolvers.solve_problem(qp, solver=name, **options)
+        with warnings.catch_warnings():  # infeasibility is reported by our result instead
+            warnings.simplefilter("ignore", UserWarning)
+            solution = qpsolvers.solve_problem(qp, solver=name, **options)
         if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
             raise InfeasibleProblemError(f"{name} found no solution")
         tau = np.asarray(solution.x, dtype=np.float64)

@@ -1,4 +1,7 @@
-"""Reproduce the paper's Examples 1–3 and draw Fig. 3 and Fig. 5: ``python -m safe_invariance_env.paper``."""
+"""Reproduce the paper's Examples 1–3 and draw Fig. 3 and Fig. 5.
+
+python -m safe_invariance_env.paper [--out figures] [--duration 60] [--dt 1e-3]
+"""
 
 from __future__ import annotations
 
@@ -97,15 +100,15 @@ def plot_example1(path: Path, dt: float, gamma: float = -2.0) -> Path:
         for _ in range(round(3.0 / dt)):
             z_c = corrective_pseudo_input([state[0]], [state[1]], gamma, 2, dt=dt).z_max[0]
             z = min(rng.uniform(0.0, 4.0), z_c)  # a nominal input that pushes toward y = 0
-            state = state + [state[1] * dt + 0.5 * z * dt * dt, z * dt]
+            state = state + np.array([state[1] * dt + 0.5 * z * dt * dt, z * dt])
             path_y.append(state.copy())
         trace = np.array(path_y)
         ax.plot(trace[:, 0], trace[:, 1], "k-", lw=1)
         ax.plot(*trace[0], "ko", ms=4)
-    ax.set(
-        xlabel="y",
-        ylabel="ẏ",
-        title=f"Example 1 (γ = {gamma}): invariant (blue), admissible only (orange), violated (red)",
+    ax.set(xlabel="y", ylabel="ẏ")
+    ax.set_title(
+        f"Example 1, γ = {gamma}: invariant (blue), admissible only (orange), violated (red)",
+        fontsize=9,
     )
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
