@@ -213,7 +213,10 @@ def _sampled_bound(
     w_next = np.where(c <= 0.0, -2.0 * g * c / (g * dt + root), -c / dt)
     z_end = (w_next - ydot) / dt
     peak_inside_step = (y < 0.0) & (ydot > 0.0) & (z_end < -ydot / dt)
-    z_peak = np.divide(ydot * ydot, 2.0 * y, out=np.full_like(y, np.inf), where=peak_inside_step)
+    with np.errstate(over="ignore"):  # y → 0⁻ with ẏ > 0 gives z_peak → −∞, and γ applies
+        z_peak = np.divide(
+            ydot * ydot, 2.0 * y, out=np.full_like(y, np.inf), where=peak_inside_step
+        )
     z_second = np.minimum(z_end, z_peak)
     z_first = -y / dt
     return np.maximum(gamma, np.where(degree == 1, z_first, z_second))
