@@ -1,0 +1,29 @@
+"""Constraint library: each object maps (robot state, t) to rows y, ẏ and y^(r) = c q̈ + d."""
+
+from safe_invariance_env.constraints.base import (
+    Constraint,
+    ConstraintRows,
+    KinematicRows,
+    constraint_rows,
+    required_points,
+)
+from safe_invariance_env.constraints.cartesian import Box, CartesianSpeedLimit, HalfSpaces
+from safe_invariance_env.constraints.custom import FunctionConstraint
+from safe_invariance_env.constraints.joint_limits import JointPositionLimits, JointVelocityLimits
+from safe_invariance_env.constraints.sphere import MovingSpheres, static_centers
+
+__all__ = [
+    "Box",
+    "CartesianSpeedLimit",
+    "Constraint",
+    "ConstraintRows",
+    "FunctionConstraint",
+    "HalfSpaces",
+    "JointPositionLimits",
+    "JointVelocityLimits",
+    "KinematicRows",
+    "MovingSpheres",
+    "constraint_rows",
+    "required_points",
+    "static_centers",
+]

@@ -1,0 +1,126 @@
+"""Cartesian constraints on robot points: half-spaces and boxes (r = 2), speed limits (r = 1).
+
+Half-space: y = nᵀp − o ≤ 0 for a unit normal n pointing into the forbidden side (a table
+top at height z₀ is n = −e_z, o = −z₀). ÿ = nᵀ(J q̈ + J̇q̇): c = nᵀJ, d = nᵀJ̇q̇.
+
+Speed limit (ISO/TS 15066 style): y = ‖ṗ‖ − v_max ≤ 0. With û = ṗ/‖ṗ‖,
+ẏ = ûᵀp̈: c = ûᵀJ, d = ûᵀJ̇q̇. At rest (‖ṗ‖ < 1e-9 m/s) û is undefined; the row is
+then y = −v_max with c = 0, d = 0 (far from active).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.constraints.base import Constraint, KinematicRows
+from safe_invariance_env.core.validation import InvalidInputError, as_matrix, as_vector
+from safe_invariance_env.robots.model import RobotState
+
+FloatArray = NDArray[np.float64]
+
+
+def _point_names(points: Sequence[str] | str) -> tuple[str, ...]:
+    names = (points,) if isinstance(points, str) else tuple(points)
+    if not names:
+        raise InvalidInputError("points: expected at least one point name, got none")
+    return names
+
+
+class HalfSpaces(Constraint):
+    """Keep every point in ``points`` on the allowed side of planes nᵢᵀp ≤ oᵢ (m)."""
+
+    def __init__(self, points: Sequence[str] | str, normals: ArrayLike, offsets: ArrayLike) -> None:
+        self.points = _point_names(points)
+        normal = as_matrix(np.atleast_2d(normals), "normals", cols=3)
+        norms = np.linalg.norm(normal, axis=1)
+        if (norms < 1e-12).any():
+            raise InvalidInputError(f"normals: expected non-zero vectors, got {normal.tolist()}")
+        self.normals = normal / norms[:, None]
+        self.offsets = as_vector(np.atleast_1d(offsets), "offsets", normal.shape[0]) / norms
+        self._labels = tuple(
+            f"plane[{k}]@{p}" for p in self.points for k in range(self.normals.shape[0])
+        )
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self._labels
+
+    def rows(self, state: RobotState, t: float) -> KinematicRows:
+        kin = [state.point(name) for name in self.points]
+        p = np.stack([k.position for k in kin])  # (P, 3)
+        J = np.stack([k.jacobian for k in kin])  # (P, 3, n)
+        jdot_qdot = np.stack([k.jdot_qdot for k in kin])
+        n_hat = self.normals  # (K, 3)
+        c = np.einsum("kj,pjn->pkn", n_hat, J).reshape(-1, state.n)
+        return KinematicRows(
+            y=(p @ n_hat.T - self.offsets).ravel(),
+            ydot=c @ state.qdot,
+            c=c,
+            d=(jdot_qdot @ n_hat.T).ravel(),
+            relative_degree=np.full(c.shape[0], 2, dtype=np.int64),
+        )
+
+
+class Box(HalfSpaces):
+    """Keep every point inside the axis-aligned box lower ≤ p ≤ upper (m); ±inf = open side."""
+
+    def __init__(self, points: Sequence[str] | str, lower: ArrayLike, upper: ArrayLike) -> None:
+        low = np.asarray(lower, dtype=np.float64)
+        high = np.asarray(upper, dtype=np.float64)
+        if low.shape != (3,) or high.shape != (3,) or np.isnan(low).any() or np.isnan(high).any():
+            raise InvalidInputError(
+                f"lower/upper: expected two 3-vectors, got {lower!r}, {upper!r}"
+            )
+        if (low >= high).any():
+            raise InvalidInputError(
+                f"box: expected lower < upper on every axis, got {low} and {high}"
+            )
+        eye = np.eye(3)
+        normals, offsets = [], []
+        for axis in range(3):
+            if np.isfinite(high[axis]):
+                normals.append(eye[axis])
+                offsets.append(high[axis])
+            if np.isfinite(low[axis]):
+                normals.append(-eye[axis])
+                offsets.append(-low[axis])
+        if not normals:
+            raise InvalidInputError("box: every side is open, so there is nothing to constrain")
+        super().__init__(points, normals, offsets)
+
+
+class CartesianSpeedLimit(Constraint):
+    """‖ṗ‖ ≤ v_max (m/s) for each point, relative degree 1."""
+
+    def __init__(self, points: Sequence[str] | str, max_speed: float) -> None:
+        self.points = _point_names(points)
+        speed = float(max_speed)
+        if not np.isfinite(speed) or speed <= 0.0:
+            raise InvalidInputError(
+                f"max_speed: expected a finite speed > 0 m/s, got {max_speed!r}"
+            )
+        self.max_speed = speed
+        self._labels = tuple(f"speed@{p}" for p in self.points)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self._labels
+
+    def rows(self, state: RobotState, t: float) -> KinematicRows:
+        kin = [state.point(name) for name in self.points]
+        J = np.stack([k.jacobian for k in kin])  # (P, 3, n)
+        jdot_qdot = np.stack([k.jdot_qdot for k in kin])
+        p_dot = J @ state.qdot
+        speed = np.linalg.norm(p_dot, axis=1)
+        moving = speed >= 1e-9
+        u = np.where(moving[:, None], p_dot / np.where(moving, speed, 1.0)[:, None], 0.0)
+        return KinematicRows(
+            y=speed - self.max_speed,
+            ydot=np.zeros(len(self.points)),
+            c=np.einsum("pj,pjn->pn", u, J),
+            d=np.einsum("pj,pj->p", u, jdot_qdot),
+            relative_degree=np.ones(len(self.points), dtype=np.int64),
+        )

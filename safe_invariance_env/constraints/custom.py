@@ -1,0 +1,73 @@
+"""Constraints written by the user from h(q, q̇, t) and its derivatives.
+
+Supply a function of (state, t) that returns y, ẏ and the two terms of y^(r) = c q̈ + d.
+Example — keep the end effector below z = 1.2 m (r = 2), h = p_z − 1.2::
+
+    def below_ceiling(state, t):
+        ee = state.point("ee")
+        y = ee.position[2] - 1.2
+        ydot = ee.jacobian[2] @ state.qdot
+        return [y], [ydot], ee.jacobian[2:3], [ee.jdot_qdot[2]]
+
+    ceiling = FunctionConstraint(below_ceiling, relative_degree=2, points=["ee"])
+
+For r = 1, h depends on q̇ and c = ∂h/∂q̇, d = ∂h/∂q q̇ + ∂h/∂t; for r = 2, h depends on q
+and c = ∂h/∂q, d = q̇ᵀ(∂²h/∂q²)q̇ + 2 ∂²h/∂q∂t q̇ + ∂²h/∂t² (eqs. (14)–(17) without M).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from safe_invariance_env.constraints.base import Constraint, KinematicRows
+from safe_invariance_env.core.validation import InvalidInputError, as_matrix, as_vector
+from safe_invariance_env.robots.model import RobotState
+
+RowFunction = Callable[[RobotState, float], tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike]]
+
+
+class FunctionConstraint(Constraint):
+    """Rows (y, ẏ, c, d) from a user function; all rows share one relative degree."""
+
+    def __init__(
+        self,
+        function: RowFunction,
+        relative_degree: int,
+        points: Sequence[str] = (),
+        labels: Sequence[str] | None = None,
+        name: str = "custom",
+    ) -> None:
+        if relative_degree not in (1, 2):
+            raise InvalidInputError(f"relative_degree: expected 1 or 2, got {relative_degree!r}")
+        if not callable(function):
+            raise InvalidInputError(f"function: expected a callable, got {function!r}")
+        self.function = function
+        self.relative_degree = relative_degree
+        self.points = tuple(points)
+        self._labels = tuple(labels) if labels is not None else None
+        self.name = name
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        if self._labels is None:
+            raise InvalidInputError(f"{self.name}: labels are known after the first rows() call")
+        return self._labels
+
+    def rows(self, state: RobotState, t: float) -> KinematicRows:
+        y, ydot, c, d = self.function(state, t)
+        y_arr = as_vector(np.atleast_1d(y), f"{self.name}: y")
+        k = y_arr.shape[0]
+        if self._labels is None:
+            self._labels = tuple(f"{self.name}[{i}]" for i in range(k))
+        elif len(self._labels) != k:
+            raise InvalidInputError(f"{self.name}: expected {len(self._labels)} rows, got {k}")
+        return KinematicRows(
+            y=y_arr,
+            ydot=as_vector(np.atleast_1d(ydot), f"{self.name}: ydot", k),
+            c=as_matrix(np.atleast_2d(c), f"{self.name}: c", k, state.n),
+            d=as_vector(np.atleast_1d(d), f"{self.name}: d", k),
+            relative_degree=np.full(k, self.relative_degree, dtype=np.int64),
+        )

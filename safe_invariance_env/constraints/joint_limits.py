@@ -1,0 +1,116 @@
+"""Joint position limits (relative degree 2) and joint velocity limits (relative degree 1).
+
+Position: y = q_i − q_max,i ≤ 0 and y = q_min,i − q_i ≤ 0, with ÿ = ±q̈_i (c = ±e_i, d = 0).
+Velocity: y = q̇_i − v_max,i ≤ 0 and y = −v_max,i − q̇_i ≤ 0, with ẏ = ±q̈_i.
+Rows are made only for finite limits.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.constraints.base import Constraint, KinematicRows
+from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.robots.model import RobotState
+
+FloatArray = NDArray[np.float64]
+
+
+def _limits(value: ArrayLike, name: str) -> FloatArray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.ndim != 1 or np.isnan(array).any():
+        raise InvalidInputError(f"{name}: expected a 1-D array of numbers or ±inf, got {value!r}")
+    return array
+
+
+class _SignedJointRows(Constraint):
+    """Rows s_k (x_j − bound_k) ≤ 0 on joint quantities x (q or q̇)."""
+
+    def __init__(
+        self, joints: FloatArray, signs: FloatArray, bounds: FloatArray, labels: Sequence[str]
+    ):
+        self._joints = joints.astype(np.int64)
+        self._signs = signs
+        self._bounds = bounds
+        self._labels = tuple(labels)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self._labels
+
+    def _c(self, n: int) -> FloatArray:
+        c = np.zeros((self._joints.shape[0], n))
+        c[np.arange(self._joints.shape[0]), self._joints] = self._signs
+        return c
+
+
+class JointPositionLimits(_SignedJointRows):
+    """q_min ≤ q ≤ q_max (rad or m), one row per finite bound, relative degree 2."""
+
+    def __init__(
+        self, lower: ArrayLike, upper: ArrayLike, joint_names: Sequence[str] | None = None
+    ):
+        low, high = _limits(lower, "lower"), _limits(upper, "upper")
+        if low.shape != high.shape:
+            raise InvalidInputError(
+                f"lower/upper: expected equal shapes, got {low.shape} and {high.shape}"
+            )
+        if (low > high).any():
+            bad = np.flatnonzero(low > high)
+            raise InvalidInputError(
+                f"joint position limits: lower > upper at joints {bad.tolist()} "
+                f"(lower={low[bad].tolist()}, upper={high[bad].tolist()})"
+            )
+        names = list(joint_names) if joint_names is not None else [str(i) for i in range(low.size)]
+        up, down = np.flatnonzero(np.isfinite(high)), np.flatnonzero(np.isfinite(low))
+        super().__init__(
+            joints=np.concatenate([up, down]),
+            signs=np.concatenate([np.ones(up.size), -np.ones(down.size)]),
+            bounds=np.concatenate([high[up], -low[down]]),
+            labels=[f"q_max[{names[j]}]" for j in up] + [f"q_min[{names[j]}]" for j in down],
+        )
+        self.n = low.size
+
+    def rows(self, state: RobotState, t: float) -> KinematicRows:
+        s, j = self._signs, self._joints
+        return KinematicRows(
+            y=s * state.q[j] - self._bounds,
+            ydot=s * state.qdot[j],
+            c=self._c(state.n),
+            d=np.zeros(j.size),
+            relative_degree=np.full(j.size, 2, dtype=np.int64),
+        )
+
+
+class JointVelocityLimits(_SignedJointRows):
+    """|q̇_i| ≤ v_max,i (rad/s or m/s), two rows per finite limit, relative degree 1."""
+
+    def __init__(self, limit: ArrayLike, joint_names: Sequence[str] | None = None):
+        v_max = _limits(limit, "limit")
+        if (v_max <= 0.0).any():
+            raise InvalidInputError(
+                f"limit: expected every velocity limit > 0, got {v_max.tolist()}"
+            )
+        names = (
+            list(joint_names) if joint_names is not None else [str(i) for i in range(v_max.size)]
+        )
+        finite = np.flatnonzero(np.isfinite(v_max))
+        super().__init__(
+            joints=np.concatenate([finite, finite]),
+            signs=np.concatenate([np.ones(finite.size), -np.ones(finite.size)]),
+            bounds=np.concatenate([v_max[finite], v_max[finite]]),
+            labels=[f"v_max[{names[j]}]" for j in finite] + [f"v_min[{names[j]}]" for j in finite],
+        )
+
+    def rows(self, state: RobotState, t: float) -> KinematicRows:
+        s, j = self._signs, self._joints
+        return KinematicRows(
+            y=s * state.qdot[j] - self._bounds,
+            ydot=np.zeros(j.size),
+            c=self._c(state.n),
+            d=np.zeros(j.size),
+            relative_degree=np.ones(j.size, dtype=np.int64),
+        )

@@ -1,0 +1,100 @@
+"""Moving spheres around robot points, eq. (44)–(46): y = c_r − ‖p − c_m(t)‖ ≤ 0.
+
+Every listed robot point is kept outside every sphere (P points × S spheres rows), as the
+paper suggests for covering a whole human body with several spheres. With
+Δ = p − c_m, ρ = ‖Δ‖, u = Δ/ρ and w = ṗ − ċ_m:
+
+    ẏ = −uᵀw,    ÿ = −uᵀ(p̈ − c̈_m) − (‖w‖² − (uᵀw)²)/ρ,   p̈ = J q̈ + J̇q̇,
+
+so c = −uᵀJ and d = −uᵀ(J̇q̇ − c̈_m) − (‖w‖² − (uᵀw)²)/ρ (relative degree 2).
+
+At p = c_m (ρ < 1e-9 m) the direction is undefined; the row then uses u = +z and drops
+the curvature term, and y = c_r reports the deepest possible violation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.constraints.base import Constraint, KinematicRows
+from safe_invariance_env.core.validation import InvalidInputError, as_vector
+from safe_invariance_env.robots.model import RobotState
+
+FloatArray = NDArray[np.float64]
+SphereCenters = Callable[[float], tuple[ArrayLike, ArrayLike, ArrayLike]]
+"""t ↦ (c, ċ, c̈), each of shape (S, 3) (or (3,) for one sphere), in m, m/s, m/s²."""
+
+_COINCIDENT = 1e-9
+
+
+def static_centers(centers: ArrayLike) -> SphereCenters:
+    """Sphere centres that do not move."""
+    c = np.atleast_2d(np.asarray(centers, dtype=np.float64))
+    zeros = np.zeros_like(c)
+    return lambda t: (c, zeros, zeros)
+
+
+class MovingSpheres(Constraint):
+    """Keep robot ``points`` outside spheres of ``radii`` whose centres follow ``centers``."""
+
+    def __init__(self, points: Sequence[str], centers: SphereCenters, radii: ArrayLike) -> None:
+        if isinstance(points, str) or not points:
+            raise InvalidInputError(f"points: expected a non-empty list of names, got {points!r}")
+        self.points = tuple(points)
+        self.radii = as_vector(np.atleast_1d(radii), "radii")
+        if (self.radii <= 0.0).any():
+            raise InvalidInputError(
+                f"radii: expected every radius > 0 m, got {self.radii.tolist()}"
+            )
+        if not callable(centers):
+            raise InvalidInputError(f"centers: expected a callable t -> (c, ċ, c̈), got {centers!r}")
+        self.centers = centers
+        count = self.radii.shape[0]
+        self._labels = tuple(f"sphere[{s}]@{p}" for p in self.points for s in range(count))
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self._labels
+
+    def sphere_states(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(c, ċ, c̈) of shape (S, 3) at time t, checked."""
+        count = self.radii.shape[0]
+        out = []
+        for name, value in zip(("c", "c_dot", "c_ddot"), self.centers(t), strict=True):
+            array = np.asarray(value, dtype=np.float64).reshape(-1, 3) if np.size(value) else None
+            if array is None or array.shape != (count, 3) or not np.isfinite(array).all():
+                raise InvalidInputError(
+                    f"centers({t}): {name} expected {count} finite 3-vectors, got {value!r}"
+                )
+            out.append(array)
+        return out[0], out[1], out[2]
+
+    def rows(self, state: RobotState, t: float) -> KinematicRows:
+        center, center_dot, center_ddot = self.sphere_states(t)
+        kin = [state.point(name) for name in self.points]
+        p = np.stack([k.position for k in kin])  # (P, 3)
+        J = np.stack([k.jacobian for k in kin])  # (P, 3, n)
+        jdot_qdot = np.stack([k.jdot_qdot for k in kin])  # (P, 3)
+        p_dot = J @ state.qdot  # (P, 3)
+        delta = p[:, None, :] - center[None]  # (P, S, 3)
+        distance = np.linalg.norm(delta, axis=2)  # (P, S)
+        coincident = distance < _COINCIDENT
+        safe = np.where(coincident, 1.0, distance)
+        u = np.where(coincident[..., None], np.array([0.0, 0.0, 1.0]), delta / safe[..., None])
+        w = p_dot[:, None, :] - center_dot[None]
+        u_w = np.einsum("psk,psk->ps", u, w)
+        curvature = np.where(coincident, 0.0, (np.einsum("psk,psk->ps", w, w) - u_w**2) / safe)
+        c = -np.einsum("psk,pkn->psn", u, J)
+        d = -np.einsum("psk,psk->ps", u, jdot_qdot[:, None, :] - center_ddot[None]) - curvature
+        y = self.radii[None, :] - distance
+        rows = y.size
+        return KinematicRows(
+            y=y.ravel(),
+            ydot=-u_w.ravel(),
+            c=c.reshape(rows, state.n),
+            d=d.ravel(),
+            relative_degree=np.full(rows, 2, dtype=np.int64),
+        )

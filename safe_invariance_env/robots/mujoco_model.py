@@ -1,0 +1,127 @@
+"""Robot model read from a live MuJoCo ``MjModel``, restricted to a chosen set of joints.
+
+Works for any MuJoCo env, also when its model holds more than the robot (objects,
+targets): only the listed hinge/slide joints form (q, q̇), and M, bias and J are the rows
+and columns of those degrees of freedom. Points are bodies (origin) or sites, by name.
+
+Evaluation runs, on a private ``MjData``, only what is needed: ``mj_kinematics``,
+``mj_comPos``, ``mj_crb`` (M), ``mj_comVel``, ``mj_rne`` (bias = C q̇ + g), ``mj_jac``
+and ``mj_jacDot``. Degrees of freedom outside the chosen joints are taken from
+``data`` (default: at rest in the model's reference pose).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.robots.model import (
+    PointKinematics,
+    RobotState,
+    check_points,
+    check_state,
+    unknown_name,
+)
+
+FloatArray = NDArray[np.float64]
+_ONE_DOF = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+
+
+class MujocoRobotModel:
+    """M(q), C q̇ + g and point kinematics from MuJoCo for the joints ``joints``.
+
+    Args:
+        model: the MjModel.
+        joints: names of the controlled 1-DOF joints (default: every hinge and slide joint).
+        data: MjData whose other degrees of freedom are used when evaluating (optional).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        joints: Sequence[str] | None = None,
+        data: mujoco.MjData | None = None,
+    ) -> None:
+        self.model = model
+        self.live_data = data
+        self._data = mujoco.MjData(model)
+        all_joints = [model.joint(i).name for i in range(model.njnt)]
+        one_dof = [model.joint(i).name for i in range(model.njnt) if model.jnt_type[i] in _ONE_DOF]
+        names = list(one_dof if joints is None else joints)
+        ids = []
+        for name in names:
+            if name not in all_joints:
+                raise unknown_name("joint", name, one_dof)
+            jid = model.joint(name).id
+            if model.jnt_type[jid] not in _ONE_DOF:
+                raise ValueError(
+                    f"joint {name!r} is not a hinge or slide joint; use one of {one_dof}"
+                )
+            ids.append(jid)
+        self._joint_names = tuple(names)
+        self.qpos_index = np.array([model.jnt_qposadr[j] for j in ids], dtype=np.int64)
+        self.dof_index = np.array([model.jnt_dofadr[j] for j in ids], dtype=np.int64)
+        self._bodies = {model.body(i).name: i for i in range(model.nbody) if model.body(i).name}
+        self._sites = {model.site(i).name: i for i in range(model.nsite) if model.site(i).name}
+        self._full_mass = np.zeros((model.nv, model.nv))
+        self._bias = np.zeros(model.nv)
+        self._jac = np.zeros((3, model.nv))
+        self._jac_dot = np.zeros((3, model.nv))
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self._joint_names
+
+    @property
+    def point_names(self) -> tuple[str, ...]:
+        return (*self._sites, *(b for b in self._bodies if b not in self._sites))
+
+    def joint_limits(self) -> tuple[FloatArray, FloatArray]:
+        """Position limits (lower, upper) of the joints; ±inf where a joint is unlimited."""
+        ids = [self.model.joint(n).id for n in self._joint_names]
+        limited = self.model.jnt_limited[ids].astype(bool)
+        lower = np.where(limited, self.model.jnt_range[ids, 0], -np.inf)
+        upper = np.where(limited, self.model.jnt_range[ids, 1], np.inf)
+        return lower, upper
+
+    def evaluate(self, q: ArrayLike, qdot: ArrayLike, points: Sequence[str] = ()) -> RobotState:
+        q_arr, qdot_arr = check_state(q, qdot, len(self._joint_names))
+        check_points(points, self.point_names)
+        m, d = self.model, self._data
+        if self.live_data is not None:
+            d.qpos[:] = self.live_data.qpos
+            d.qvel[:] = self.live_data.qvel
+        d.qpos[self.qpos_index] = q_arr
+        d.qvel[self.dof_index] = qdot_arr
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_crb(m, d)
+        mujoco.mj_comVel(m, d)
+        mujoco.mj_rne(m, d, 0, self._bias)
+        mujoco.mj_fullM(m, d, self._full_mass)
+        dof = self.dof_index
+        kinematics = {}
+        for name in points:
+            if name in self._sites:
+                sid = self._sites[name]
+                position, body = d.site_xpos[sid].copy(), int(m.site_bodyid[sid])
+            else:
+                body = self._bodies[name]
+                position = d.xpos[body].copy()
+            mujoco.mj_jac(m, d, self._jac, None, position, body)
+            mujoco.mj_jacDot(m, d, self._jac_dot, None, position, body)
+            kinematics[name] = PointKinematics(
+                position=position,
+                jacobian=self._jac[:, dof].copy(),
+                jdot_qdot=self._jac_dot @ d.qvel,
+            )
+        return RobotState(
+            q=q_arr,
+            qdot=qdot_arr,
+            mass_matrix=self._full_mass[np.ix_(dof, dof)],
+            bias=self._bias[dof].copy(),
+            points=kinematics,
+        )

@@ -1,0 +1,87 @@
+"""Robot model built by Pinocchio from a URDF or MJCF file (what a real robot would use).
+
+Points are Pinocchio frames (bodies, MJCF sites, URDF links), by name. One call of
+``computeAllTerms`` gives M (CRBA), the bias C q̇ + g (non-linear effects) and the joint
+Jacobians; J̇q̇ of a point is its classical acceleration at q̈ = 0.
+
+Only fixed-base models whose joints each have one degree of freedom are accepted (the
+shield's state is (q, q̇) with q ∈ Rⁿ). For Gymnasium's MuJoCo envs prefer
+:class:`~safe_invariance_env.robots.mujoco_model.MujocoRobotModel`: Pinocchio's MJCF
+import does not reproduce MuJoCo's armature or geom-inferred inertia.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.robots.model import (
+    PointKinematics,
+    RobotState,
+    check_points,
+    check_state,
+)
+
+FloatArray = NDArray[np.float64]
+_WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class PinocchioRobotModel:
+    """M(q), C q̇ + g and point kinematics from a Pinocchio model."""
+
+    def __init__(self, model: pin.Model) -> None:
+        if model.nq != model.nv:
+            raise InvalidInputError(
+                f"model: expected one degree of freedom per joint (nq == nv), got "
+                f"nq={model.nq}, nv={model.nv} (free-flyer or ball joints are not supported)"
+            )
+        self.model = model
+        self._data = model.createData()
+        self._joint_names = tuple(model.names[1:])
+        self._frames = {frame.name: i for i, frame in enumerate(model.frames)}
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> PinocchioRobotModel:
+        """Load a ``.urdf`` or MuJoCo ``.xml`` (MJCF) file."""
+        file = Path(path)
+        if not file.is_file():
+            raise FileNotFoundError(f"robot description not found: {file}")
+        if file.suffix.lower() == ".urdf":
+            return cls(pin.buildModelFromUrdf(str(file)))
+        if file.suffix.lower() in (".xml", ".mjcf"):
+            return cls(pin.buildModelFromMJCF(str(file)))
+        raise InvalidInputError(f"path: expected a .urdf or .xml (MJCF) file, got {file.name!r}")
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self._joint_names
+
+    @property
+    def point_names(self) -> tuple[str, ...]:
+        return tuple(self._frames)
+
+    def evaluate(self, q: ArrayLike, qdot: ArrayLike, points: Sequence[str] = ()) -> RobotState:
+        q_arr, qdot_arr = check_state(q, qdot, self.model.nv)
+        check_points(points, self.point_names)
+        model, data = self.model, self._data
+        pin.computeAllTerms(model, data, q_arr, qdot_arr)  # also forward kinematics, a = 0
+        mass = np.triu(data.M) + np.triu(data.M, 1).T
+        kinematics = {}
+        for name in points:
+            fid = self._frames[name]
+            placement = pin.updateFramePlacement(model, data, fid)
+            jacobian = pin.getFrameJacobian(model, data, fid, _WORLD)[:3]
+            acceleration = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD)
+            kinematics[name] = PointKinematics(
+                position=placement.translation.copy(),
+                jacobian=jacobian.copy(),
+                jdot_qdot=acceleration.linear.copy(),
+            )
+        return RobotState(
+            q=q_arr, qdot=qdot_arr, mass_matrix=mass, bias=data.nle.copy(), points=kinematics
+        )
