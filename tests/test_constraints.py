@@ -231,5 +231,5 @@ def test_bad_constraint_arguments() -> None:
     with pytest.raises(UnknownNameError, match=r"unknown point 'tcp'; valid points: ee"):
         MovingSpheres(["tcp"], static_centers([0, 0, 0]), 0.4).rows(state, 0.0)
     broken = MovingSpheres(["ee"], lambda t: ([0, 0, np.nan], [0, 0, 0], [0, 0, 0]), 0.4)
-    with pytest.raises(InvalidInputError, match=r"c expected 1 finite 3-vectors"):
+    with pytest.raises(InvalidInputError, match=r"expected \(c, ċ, c̈\), each 1 finite 3-vectors"):
         broken.rows(state, 0.0)

@@ -3,6 +3,7 @@
 from safe_invariance_env.constraints.base import (
     Constraint,
     ConstraintRows,
+    ConstraintSet,
     KinematicRows,
     constraint_rows,
     required_points,
@@ -17,6 +18,7 @@ __all__ = [
     "CartesianSpeedLimit",
     "Constraint",
     "ConstraintRows",
+    "ConstraintSet",
     "FunctionConstraint",
     "HalfSpaces",
     "JointPositionLimits",

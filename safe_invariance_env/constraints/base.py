@@ -9,7 +9,7 @@ robot dynamics q̈ = M⁻¹(τ + τ_ext − (C q̇ + g)) this is the I/O-lineari
 
 i.e. eqs. (14)–(17) with the torque error e_τ = −τ_ext. A bound δ on unmeasured external
 joint torque, ‖τ_unmeasured‖₂ ≤ δ, adds the robust margin ‖a‖ δ to b (DESIGN §3).
-:func:`constraint_rows` does that for all blocks with one factorisation of M.
+:class:`ConstraintSet` does that for all blocks with one solve against M.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.core.validation import (
+    InvalidInputError,
     as_vector,
     require_nonnegative_scalar,
 )
@@ -77,6 +78,70 @@ def required_points(constraints: Sequence[Constraint]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(p for constraint in constraints for p in constraint.points))
 
 
+class ConstraintSet:
+    """A fixed list of constraints, stacked into y^(r) = a τ + b once per state.
+
+    Knows the robot points all constraints need (:attr:`points`, each once) and the row
+    labels, so a shield evaluates the robot model once and stacks without re-deriving them.
+    """
+
+    def __init__(self, constraints: Sequence[Constraint]) -> None:
+        self.constraints = tuple(constraints)
+        for constraint in self.constraints:
+            if not isinstance(constraint, Constraint):
+                raise InvalidInputError(
+                    f"constraints: expected Constraint objects, got {type(constraint).__name__}"
+                )
+        self.points = required_points(self.constraints)
+        self._labels: tuple[str, ...] | None = None
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """One name per stacked row."""
+        if self._labels is None:
+            self._labels = tuple(label for c in self.constraints for label in c.labels)
+        return self._labels
+
+    def rows(
+        self,
+        state: RobotState,
+        t: float,
+        tau_external: ArrayLike | None = None,
+        disturbance_bound: float = 0.0,
+    ) -> ConstraintRows:
+        """Stack all blocks into y^(r) = a τ + b.
+
+        Args:
+            state: robot state evaluated with at least :attr:`points`.
+            t: time in s.
+            tau_external: measured external joint torque τ_ext (n,), N·m, e.g. Jᵀ f from an
+                F/T sensor (None = 0).
+            disturbance_bound: δ ≥ 0 bounding ‖unmeasured external joint torque‖₂ (N·m).
+        """
+        blocks = [constraint.rows(state, t) for constraint in self.constraints]
+        if blocks:
+            y = np.concatenate([block.y for block in blocks])
+            ydot = np.concatenate([block.ydot for block in blocks])
+            c = np.concatenate([block.c for block in blocks])
+            d = np.concatenate([block.d for block in blocks])
+            degree = np.concatenate([block.relative_degree for block in blocks])
+        else:
+            y = ydot = d = np.zeros(0)
+            c = np.zeros((0, state.n))
+            degree = np.zeros(0, dtype=np.int64)
+        a = state.solve_mass(c.T).T if c.shape[0] else c
+        drive = -state.bias
+        if tau_external is not None:
+            drive = drive + as_vector(tau_external, "tau_external", state.n)
+        b = a @ drive + d
+        if disturbance_bound:
+            delta = require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
+            b = b + delta * np.sqrt((a * a).sum(axis=1))
+        elif disturbance_bound < 0:
+            require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
+        return ConstraintRows(y, ydot, a, b, degree, self.labels)
+
+
 def constraint_rows(
     constraints: Sequence[Constraint],
     state: RobotState,
@@ -84,35 +149,5 @@ def constraint_rows(
     tau_external: ArrayLike | None = None,
     disturbance_bound: float = 0.0,
 ) -> ConstraintRows:
-    """Stack all constraint blocks into y^(r) = a τ + b.
-
-    Args:
-        constraints: the constraint objects.
-        state: robot state evaluated with at least :func:`required_points`.
-        t: time in s.
-        tau_external: measured external joint torque τ_ext (n,), N·m, e.g. from an F/T
-            sensor as Jᵀ f (None = 0).
-        disturbance_bound: δ ≥ 0 bounding ‖unmeasured external joint torque‖₂ (N·m).
-    """
-    blocks = [constraint.rows(state, t) for constraint in constraints]
-    n = state.n
-    if blocks:
-        y = np.concatenate([block.y for block in blocks])
-        ydot = np.concatenate([block.ydot for block in blocks])
-        c = np.vstack([block.c for block in blocks])
-        d = np.concatenate([block.d for block in blocks])
-        degree = np.concatenate([block.relative_degree for block in blocks])
-    else:
-        y = ydot = d = np.zeros(0)
-        c = np.zeros((0, n))
-        degree = np.zeros(0, dtype=np.int64)
-    a = state.solve_mass(c.T).T if c.shape[0] else c
-    drive = -state.bias
-    if tau_external is not None:
-        drive = drive + as_vector(tau_external, "tau_external", n)
-    b = a @ drive + d
-    delta = require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
-    if delta > 0.0:
-        b = b + delta * np.linalg.norm(a, axis=1)
-    labels = tuple(label for constraint in constraints for label in constraint.labels)
-    return ConstraintRows(y, ydot, a, b, degree, labels)
+    """One-off :meth:`ConstraintSet.rows`; prefer a ConstraintSet in a control loop."""
+    return ConstraintSet(constraints).rows(state, t, tau_external, disturbance_bound)

@@ -49,12 +49,12 @@ class HalfSpaces(Constraint):
         return self._labels
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
-        kin = [state.point(name) for name in self.points]
-        p = np.stack([k.position for k in kin])  # (P, 3)
-        J = np.stack([k.jacobian for k in kin])  # (P, 3, n)
-        jdot_qdot = np.stack([k.jdot_qdot for k in kin])
+        index = state.indices(self.points)
+        p = state.positions[index]  # (P, 3)
+        J = state.jacobians[index]  # (P, 3, n)
+        jdot_qdot = state.jdot_qdot[index]
         n_hat = self.normals  # (K, 3)
-        c = np.einsum("kj,pjn->pkn", n_hat, J).reshape(-1, state.n)
+        c = (n_hat @ J).reshape(-1, state.n)  # (P·K, n)
         return KinematicRows(
             y=(p @ n_hat.T - self.offsets).ravel(),
             ydot=c @ state.qdot,
@@ -110,9 +110,9 @@ class CartesianSpeedLimit(Constraint):
         return self._labels
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
-        kin = [state.point(name) for name in self.points]
-        J = np.stack([k.jacobian for k in kin])  # (P, 3, n)
-        jdot_qdot = np.stack([k.jdot_qdot for k in kin])
+        index = state.indices(self.points)
+        J = state.jacobians[index]  # (P, 3, n)
+        jdot_qdot = state.jdot_qdot[index]
         p_dot = J @ state.qdot
         speed = np.linalg.norm(p_dot, axis=1)
         moving = speed >= 1e-9

@@ -28,6 +28,7 @@ SphereCenters = Callable[[float], tuple[ArrayLike, ArrayLike, ArrayLike]]
 """t ↦ (c, ċ, c̈), each of shape (S, 3) (or (3,) for one sphere), in m, m/s, m/s²."""
 
 _COINCIDENT = 1e-9
+_UP = np.array([0.0, 0.0, 1.0])
 
 
 def static_centers(centers: ArrayLike) -> SphereCenters:
@@ -54,6 +55,8 @@ class MovingSpheres(Constraint):
         self.centers = centers
         count = self.radii.shape[0]
         self._labels = tuple(f"sphere[{s}]@{p}" for p in self.points for s in range(count))
+        self._degree = np.full(len(self._labels), 2, dtype=np.int64)
+        self._degree.flags.writeable = False
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -62,39 +65,46 @@ class MovingSpheres(Constraint):
     def sphere_states(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(c, ċ, c̈) of shape (S, 3) at time t, checked."""
         count = self.radii.shape[0]
-        out = []
-        for name, value in zip(("c", "c_dot", "c_ddot"), self.centers(t), strict=True):
-            array = np.asarray(value, dtype=np.float64).reshape(-1, 3) if np.size(value) else None
-            if array is None or array.shape != (count, 3) or not np.isfinite(array).all():
-                raise InvalidInputError(
-                    f"centers({t}): {name} expected {count} finite 3-vectors, got {value!r}"
-                )
-            out.append(array)
-        return out[0], out[1], out[2]
+        states = tuple(np.asarray(v, dtype=np.float64) for v in self.centers(t))
+        if (
+            len(states) != 3
+            or any(v.size != 3 * count for v in states)
+            or not np.isfinite(states[0].sum() + states[1].sum() + states[2].sum())
+        ):
+            raise InvalidInputError(
+                f"centers({t}): expected (c, ċ, c̈), each {count} finite 3-vectors, got {states!r}"
+            )
+        c, c_dot, c_ddot = (v.reshape(count, 3) for v in states)
+        return c, c_dot, c_ddot
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         center, center_dot, center_ddot = self.sphere_states(t)
-        kin = [state.point(name) for name in self.points]
-        p = np.stack([k.position for k in kin])  # (P, 3)
-        J = np.stack([k.jacobian for k in kin])  # (P, 3, n)
-        jdot_qdot = np.stack([k.jdot_qdot for k in kin])  # (P, 3)
+        index = state.indices(self.points)
+        p = state.positions[index]  # (P, 3)
+        J = state.jacobians[index]  # (P, 3, n)
+        jdot_qdot = state.jdot_qdot[index]  # (P, 3)
         p_dot = J @ state.qdot  # (P, 3)
-        delta = p[:, None, :] - center[None]  # (P, S, 3)
-        distance = np.linalg.norm(delta, axis=2)  # (P, S)
+        delta = p[:, None, :] - center  # (P, S, 3)
+        distance = np.sqrt((delta * delta).sum(axis=2))  # (P, S)
         coincident = distance < _COINCIDENT
-        safe = np.where(coincident, 1.0, distance)
-        u = np.where(coincident[..., None], np.array([0.0, 0.0, 1.0]), delta / safe[..., None])
-        w = p_dot[:, None, :] - center_dot[None]
-        u_w = np.einsum("psk,psk->ps", u, w)
-        curvature = np.where(coincident, 0.0, (np.einsum("psk,psk->ps", w, w) - u_w**2) / safe)
-        c = -np.einsum("psk,pkn->psn", u, J)
-        d = -np.einsum("psk,psk->ps", u, jdot_qdot[:, None, :] - center_ddot[None]) - curvature
-        y = self.radii[None, :] - distance
-        rows = y.size
+        if coincident.any():
+            distance_safe = np.where(coincident, 1.0, distance)
+            u = np.where(coincident[..., None], _UP, delta / distance_safe[..., None])
+        else:
+            distance_safe = distance
+            u = delta / distance[..., None]
+        w = p_dot[:, None, :] - center_dot  # (P, S, 3)
+        u_w = (u * w).sum(axis=2)
+        curvature = ((w * w).sum(axis=2) - u_w * u_w) / distance_safe
+        if coincident.any():
+            curvature[coincident] = 0.0
+        c = -(u @ J)  # (P, S, n)
+        d = -(u * (jdot_qdot[:, None, :] - center_ddot)).sum(axis=2) - curvature
+        rows = distance.size
         return KinematicRows(
-            y=y.ravel(),
+            y=(self.radii - distance).ravel(),
             ydot=-u_w.ravel(),
             c=c.reshape(rows, state.n),
             d=d.ravel(),
-            relative_degree=np.full(rows, 2, dtype=np.int64),
+            relative_degree=self._degree,
         )

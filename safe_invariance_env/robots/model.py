@@ -9,11 +9,10 @@ Constraints read the state; nothing is recomputed per constraint row.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.core.validation import InvalidInputError, as_vector
@@ -50,38 +49,41 @@ class RobotState:
         q, qdot: joint positions (rad) and velocities (rad/s), shape (n,).
         mass_matrix: M(q), (n, n), kg·m².
         bias: C(q, q̇)q̇ + g(q), (n,), N·m.
-        points: kinematics of the requested points, by name.
+        point_index: row of each requested point in the stacked arrays below.
+        positions: p of each point, (k, 3), m.
+        jacobians: translational Jacobians J, (k, 3, n).
+        jdot_qdot: J̇q̇ of each point, (k, 3), m/s².
     """
 
     q: FloatArray
     qdot: FloatArray
     mass_matrix: FloatArray
     bias: FloatArray
-    points: dict[str, PointKinematics]
-    _cholesky: tuple[FloatArray, bool] | None = field(default=None, repr=False)
+    point_index: dict[str, int]
+    positions: FloatArray
+    jacobians: FloatArray
+    jdot_qdot: FloatArray
 
     @property
     def n(self) -> int:
         """Number of joints."""
         return self.q.shape[0]
 
+    def indices(self, names: Sequence[str]) -> list[int]:
+        """Rows of ``names`` in the stacked point arrays."""
+        try:
+            return [self.point_index[name] for name in names]
+        except KeyError as missing:
+            raise unknown_name("point", missing.args[0], list(self.point_index)) from None
+
     def point(self, name: str) -> PointKinematics:
         """Kinematics of a point that was requested when the state was evaluated."""
-        try:
-            return self.points[name]
-        except KeyError:
-            raise unknown_name("point", name, list(self.points)) from None
-
-    def point_velocity(self, name: str) -> FloatArray:
-        """ṗ = J q̇ in m/s."""
-        return self.points[name].jacobian @ self.qdot
+        (k,) = self.indices([name])
+        return PointKinematics(self.positions[k], self.jacobians[k], self.jdot_qdot[k])
 
     def solve_mass(self, rhs: FloatArray) -> FloatArray:
-        """M⁻¹ rhs for rhs of shape (n,) or (n, k), by one Cholesky factorisation per state."""
-        if self._cholesky is None:
-            object.__setattr__(self, "_cholesky", scipy.linalg.cho_factor(self.mass_matrix))
-        assert self._cholesky is not None
-        return scipy.linalg.cho_solve(self._cholesky, rhs, check_finite=False)
+        """M⁻¹ rhs for rhs of shape (n,) or (n, k)."""
+        return np.linalg.solve(self.mass_matrix, rhs)
 
 
 class RobotModel(Protocol):
@@ -107,11 +109,10 @@ def check_state(q: ArrayLike, qdot: ArrayLike, n: int) -> tuple[FloatArray, Floa
     return as_vector(q, "q", n), as_vector(qdot, "qdot", n)
 
 
-def check_points(points: Sequence[str], valid: Sequence[str]) -> None:
-    """Raise UnknownNameError for the first name in ``points`` that is not in ``valid``."""
+def check_points(points: Sequence[str], valid: frozenset[str], order: Sequence[str]) -> None:
+    """Raise UnknownNameError for the first of ``points`` not in ``valid``, listing ``order``."""
     if isinstance(points, str):
         raise InvalidInputError(f"points: expected a sequence of names, got the string {points!r}")
-    known = set(valid)
     for name in points:
-        if name not in known:
-            raise unknown_name("point", name, valid)
+        if name not in valid:
+            raise unknown_name("point", name, order)

@@ -19,7 +19,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.robots.model import (
-    PointKinematics,
     RobotState,
     check_points,
     check_state,
@@ -66,6 +65,14 @@ class MujocoRobotModel:
         self.dof_index = np.array([model.jnt_dofadr[j] for j in ids], dtype=np.int64)
         self._bodies = {model.body(i).name: i for i in range(model.nbody) if model.body(i).name}
         self._sites = {model.site(i).name: i for i in range(model.nsite) if model.site(i).name}
+        self._site_body = [int(b) for b in model.site_bodyid]
+        self._point_names = (*self._sites, *(b for b in self._bodies if b not in self._sites))
+        self._point_set = frozenset(self._point_names)
+        contiguous = np.array_equal(self.dof_index, np.arange(model.nv))
+        self._dof_columns = slice(None) if contiguous else self.dof_index
+        self._dof_block = (
+            (slice(None), slice(None)) if contiguous else np.ix_(self.dof_index, self.dof_index)
+        )
         self._full_mass = np.zeros((model.nv, model.nv))
         self._bias = np.zeros(model.nv)
         self._jac = np.zeros((3, model.nv))
@@ -77,7 +84,7 @@ class MujocoRobotModel:
 
     @property
     def point_names(self) -> tuple[str, ...]:
-        return (*self._sites, *(b for b in self._bodies if b not in self._sites))
+        return self._point_names
 
     def joint_limits(self) -> tuple[FloatArray, FloatArray]:
         """Position limits (lower, upper) of the joints; ±inf where a joint is unlimited."""
@@ -89,7 +96,7 @@ class MujocoRobotModel:
 
     def evaluate(self, q: ArrayLike, qdot: ArrayLike, points: Sequence[str] = ()) -> RobotState:
         q_arr, qdot_arr = check_state(q, qdot, len(self._joint_names))
-        check_points(points, self.point_names)
+        check_points(points, self._point_set, self._point_names)
         m, d = self.model, self._data
         if self.live_data is not None:
             d.qpos[:] = self.live_data.qpos
@@ -103,25 +110,29 @@ class MujocoRobotModel:
         mujoco.mj_rne(m, d, 0, self._bias)
         mujoco.mj_fullM(m, d, self._full_mass)
         dof = self.dof_index
-        kinematics = {}
-        for name in points:
-            if name in self._sites:
-                sid = self._sites[name]
-                position, body = d.site_xpos[sid].copy(), int(m.site_bodyid[sid])
+        k = len(points)
+        positions = np.empty((k, 3))
+        jacobians = np.empty((k, 3, len(dof)))
+        jdot_qdot = np.empty((k, 3))
+        for row, name in enumerate(points):
+            site = self._sites.get(name)
+            if site is not None:
+                positions[row] = d.site_xpos[site]
+                body = self._site_body[site]
             else:
                 body = self._bodies[name]
-                position = d.xpos[body].copy()
-            mujoco.mj_jac(m, d, self._jac, None, position, body)
-            mujoco.mj_jacDot(m, d, self._jac_dot, None, position, body)
-            kinematics[name] = PointKinematics(
-                position=position,
-                jacobian=self._jac[:, dof].copy(),
-                jdot_qdot=self._jac_dot @ d.qvel,
-            )
+                positions[row] = d.xpos[body]
+            mujoco.mj_jac(m, d, self._jac, None, positions[row], body)
+            mujoco.mj_jacDot(m, d, self._jac_dot, None, positions[row], body)
+            jacobians[row] = self._jac[:, self._dof_columns]
+            jdot_qdot[row] = self._jac_dot @ d.qvel
         return RobotState(
             q=q_arr,
             qdot=qdot_arr,
-            mass_matrix=self._full_mass[np.ix_(dof, dof)],
-            bias=self._bias[dof].copy(),
-            points=kinematics,
+            mass_matrix=self._full_mass[self._dof_block],
+            bias=self._bias[self._dof_columns],
+            point_index={name: row for row, name in enumerate(points)},
+            positions=positions,
+            jacobians=jacobians,
+            jdot_qdot=jdot_qdot,
         )

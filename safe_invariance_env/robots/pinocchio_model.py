@@ -21,7 +21,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.robots.model import (
-    PointKinematics,
     RobotState,
     check_points,
     check_state,
@@ -44,6 +43,8 @@ class PinocchioRobotModel:
         self._data = model.createData()
         self._joint_names = tuple(model.names[1:])
         self._frames = {frame.name: i for i, frame in enumerate(model.frames)}
+        self._point_names = tuple(self._frames)
+        self._point_set = frozenset(self._point_names)
 
     @classmethod
     def from_file(cls, path: str | Path) -> PinocchioRobotModel:
@@ -63,25 +64,30 @@ class PinocchioRobotModel:
 
     @property
     def point_names(self) -> tuple[str, ...]:
-        return tuple(self._frames)
+        return self._point_names
 
     def evaluate(self, q: ArrayLike, qdot: ArrayLike, points: Sequence[str] = ()) -> RobotState:
         q_arr, qdot_arr = check_state(q, qdot, self.model.nv)
-        check_points(points, self.point_names)
+        check_points(points, self._point_set, self._point_names)
         model, data = self.model, self._data
         pin.computeAllTerms(model, data, q_arr, qdot_arr)  # also forward kinematics, a = 0
         mass = np.triu(data.M) + np.triu(data.M, 1).T
-        kinematics = {}
-        for name in points:
+        k = len(points)
+        positions = np.empty((k, 3))
+        jacobians = np.empty((k, 3, model.nv))
+        jdot_qdot = np.empty((k, 3))
+        for row, name in enumerate(points):
             fid = self._frames[name]
-            placement = pin.updateFramePlacement(model, data, fid)
-            jacobian = pin.getFrameJacobian(model, data, fid, _WORLD)[:3]
-            acceleration = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD)
-            kinematics[name] = PointKinematics(
-                position=placement.translation.copy(),
-                jacobian=jacobian.copy(),
-                jdot_qdot=acceleration.linear.copy(),
-            )
+            positions[row] = pin.updateFramePlacement(model, data, fid).translation
+            jacobians[row] = pin.getFrameJacobian(model, data, fid, _WORLD)[:3]
+            jdot_qdot[row] = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).linear
         return RobotState(
-            q=q_arr, qdot=qdot_arr, mass_matrix=mass, bias=data.nle.copy(), points=kinematics
+            q=q_arr,
+            qdot=qdot_arr,
+            mass_matrix=mass,
+            bias=data.nle.copy(),
+            point_index={name: row for row, name in enumerate(points)},
+            positions=positions,
+            jacobians=jacobians,
+            jdot_qdot=jdot_qdot,
         )
