@@ -3,7 +3,21 @@
 Layers, each importing only the ones before it:
 
 1. :mod:`safe_invariance_env.core` — the math of invariance control (no simulator, no gym).
-2. :mod:`safe_invariance_env.paper` — the paper's Examples 1–3 reproduced on the core.
+2. :mod:`safe_invariance_env.robots` — robot models (MuJoCo, Pinocchio) and the Panda.
+3. :mod:`safe_invariance_env.constraints` — constraint rows y, ẏ, a, b.
+4. :mod:`safe_invariance_env.envs` — the Gymnasium environment ``SafeInvariance/PandaHuman-v0``.
+
+:mod:`safe_invariance_env.paper` reproduces the paper's Examples 1–3 on the core.
+Importing the package registers the environments.
 """
 
+import gymnasium
+
 __version__ = "0.1.0"
+
+if "SafeInvariance/PandaHuman-v0" not in gymnasium.registry:
+    gymnasium.register(
+        id="SafeInvariance/PandaHuman-v0",
+        entry_point="safe_invariance_env.envs.panda_human:PandaHumanEnv",
+        disable_env_checker=False,
+    )

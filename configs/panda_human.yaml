@@ -1,0 +1,35 @@
+# Default configuration of SafeInvariance/PandaHuman-v0 (the same values as
+# safe_invariance_env.envs.PandaHumanConfig()). Every key is a gym.make keyword:
+#   gym.make("SafeInvariance/PandaHuman-v0", **yaml.safe_load(open(path)))
+# Units: s, m, N, N·m.
+frame_skip: 20              # physics steps (1 ms) per policy step -> 50 Hz policy
+episode_seconds: 10.0
+gravity_compensation: true  # nominal torque = action * tau_max + g(q)
+goal_low: [0.3, -0.5, 0.15]
+goal_high: [0.7, 0.5, 0.7]
+goal_tolerance: 0.05
+conflict_probability: 0.3   # episodes whose human first heads between the hand and the goal
+initial_joint_noise: 0.1    # rad, around the ready pose
+initial_clearance: 0.2      # m, human sphere surfaces from every protected point at reset
+protected_points: [link3, link4, link5, link6, link7, hand, ee]
+table_height: 0.0
+weight_distance: 1.0
+weight_control: 0.1
+weight_success: 1.0
+human:
+  radii: [0.4]              # the paper's hand sphere c_r = 0.4 m
+  offsets:
+  - [0.0, 0.0, 0.0]
+  peak_speed: 1.0           # m/s, below the ISO/TS 15066 hand speed of 1.6 m/s
+  min_speed_fraction: 0.5
+  pause: [0.0, 1.0]
+  workspace_low: [-0.9, -0.9, 0.0]
+  workspace_high: [1.3, 0.9, 1.2]
+  keep_out_radius: 0.25     # free cylinder around the base axis the robot can retreat into
+pushes:
+  rate: 0.3                 # pushes per second (Poisson)
+  magnitude: [10.0, 40.0]   # N
+  duration: [0.2, 1.0]      # s
+  bodies: [hand]
+  measured: true            # expose the push as measured external torque (F/T sensor)
+human_csv: null             # a CSV of time, x, y, z replaces the random human

@@ -1,0 +1,224 @@
+"""Human motion: sphere centres on minimum-jerk segments (Flash & Hogan 1985), or a replay.
+
+A segment from A to B over T seconds follows, with s = (t − t₀)/T ∈ [0, 1],
+
+    c(t) = A + (B − A)(10s³ − 15s⁴ + 6s⁵),
+    ċ(t) = (B − A)/T · (30s² − 60s³ + 30s⁴),         peak 1.875 ‖B − A‖/T at s = ½,
+    c̈(t) = (B − A)/T² · (60s − 180s² + 120s³),
+
+so c, ċ, c̈ are exact (the shield needs ċ and c̈, eq. (46)). Segment durations are chosen
+from the configured peak speed; between segments the hand rests for a random pause.
+
+Waypoints keep a vertical cylinder of radius ``keep_out_radius`` around the robot's base
+axis free: every segment (not only its ends) stays at least ``keep_out_radius + radius``
+from the axis, so the robot can always retreat there (Assumption 3(iv)).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.core.validation import InvalidInputError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class HumanConfig:
+    """Parameters of the moving human (units: m, m/s, s).
+
+    Attributes:
+        radii: radius of each sphere; the first is the hand (the paper's c_r = 0.4 m).
+        offsets: fixed offset of each sphere centre from the hand centre, (S, 3).
+        peak_speed: largest hand speed (ISO/TS 15066 uses 1.6 m/s for hand approach).
+        min_speed_fraction: each segment's peak speed is drawn in [fraction, 1]·peak_speed.
+        pause: (min, max) rest between segments.
+        workspace_low, workspace_high: box the hand centre's waypoints are drawn from.
+        keep_out_radius: free cylinder around the base axis (x = y = 0).
+    """
+
+    radii: tuple[float, ...] = (0.4,)
+    offsets: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0),)
+    peak_speed: float = 1.0
+    min_speed_fraction: float = 0.5
+    pause: tuple[float, float] = (0.0, 1.0)
+    workspace_low: tuple[float, float, float] = (-0.9, -0.9, 0.0)
+    workspace_high: tuple[float, float, float] = (1.3, 0.9, 1.2)
+    keep_out_radius: float = 0.25
+
+    def __post_init__(self) -> None:
+        radii = np.asarray(self.radii, dtype=float)
+        if radii.ndim != 1 or radii.size == 0 or (radii <= 0).any() or not np.isfinite(radii).all():
+            raise InvalidInputError(f"human radii: expected radii > 0 m, got {self.radii!r}")
+        if np.shape(self.offsets) != (radii.size, 3):
+            raise InvalidInputError(
+                f"human offsets: expected {radii.size} offsets of 3 numbers, got {self.offsets!r}"
+            )
+        if not (np.isfinite(self.peak_speed) and self.peak_speed > 0):
+            raise InvalidInputError(f"human peak_speed: expected > 0 m/s, got {self.peak_speed!r}")
+        if not 0 < self.min_speed_fraction <= 1:
+            raise InvalidInputError(
+                f"human min_speed_fraction: expected in (0, 1], got {self.min_speed_fraction!r}"
+            )
+        if not 0 <= self.pause[0] <= self.pause[1]:
+            raise InvalidInputError(f"human pause: expected 0 <= min <= max, got {self.pause!r}")
+        if not (np.asarray(self.workspace_low) < np.asarray(self.workspace_high)).all():
+            raise InvalidInputError(
+                f"human workspace: expected low < high, got {self.workspace_low} and "
+                f"{self.workspace_high}"
+            )
+        if self.keep_out_radius < 0:
+            raise InvalidInputError(
+                f"human keep_out_radius: expected >= 0 m, got {self.keep_out_radius!r}"
+            )
+
+
+class MinimumJerkHuman:
+    """Sphere centres c(t), ċ(t), c̈(t) on random minimum-jerk segments (times in s)."""
+
+    def __init__(
+        self, config: HumanConfig, rng: np.random.Generator, start: ArrayLike | None = None
+    ):
+        self.config = config
+        self.radii = np.asarray(config.radii, dtype=float)
+        self.offsets = np.asarray(config.offsets, dtype=float)
+        self._rng = rng
+        self._low = np.asarray(config.workspace_low, dtype=float)
+        self._high = np.asarray(config.workspace_high, dtype=float)
+        # Every sphere, not only the hand, must stay clear of the cylinder.
+        reach = self.radii + np.hypot(self.offsets[:, 0], self.offsets[:, 1])
+        self._clearance = config.keep_out_radius + float(reach.max())
+        first = self._waypoint() if start is None else np.asarray(start, dtype=float)
+        # Segments: (t_start, duration, A, B); a pause is a segment with A == B.
+        self._segments: list[tuple[float, float, FloatArray, FloatArray]] = []
+        self._end_time = 0.0
+        self._end_point = first
+        self._last = 0
+
+    def head_for(self, target: ArrayLike) -> None:
+        """Make the next segment go to ``target`` (clipped to the allowed waypoints)."""
+        point = np.clip(np.asarray(target, dtype=float), self._low, self._high)
+        point = self._push_out(point)
+        if self._segment_clear(self._end_point, point):
+            self._append_move(point)
+
+    def __call__(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(c, ċ, c̈) of every sphere at time t: arrays of shape (S, 3)."""
+        while self._end_time <= t:
+            self._extend()
+        k = self._last if self._segments[self._last][0] <= t else 0
+        while self._segments[k][0] + self._segments[k][1] <= t:
+            k += 1
+        self._last = k
+        t0, duration, a, b = self._segments[k]
+        s = (t - t0) / duration
+        delta = b - a
+        hand = a + delta * (s**3 * (10 - 15 * s + 6 * s * s))
+        speed = delta * (s * s * (30 - 60 * s + 30 * s * s) / duration)
+        accel = delta * (s * (60 - 180 * s + 120 * s * s) / duration**2)
+        count = self.radii.size
+        return (
+            hand + self.offsets,
+            np.repeat(speed[None], count, axis=0),
+            np.repeat(accel[None], count, axis=0),
+        )
+
+    def _extend(self) -> None:
+        pause = self._rng.uniform(*self.config.pause)
+        if pause > 0:
+            self._segments.append((self._end_time, pause, self._end_point, self._end_point))
+            self._end_time += pause
+        for _ in range(100):
+            point = self._waypoint()
+            if self._segment_clear(self._end_point, point):
+                break
+        else:  # no clear straight segment found: stay (still a valid motion)
+            point = self._end_point
+        self._append_move(point)
+
+    def _append_move(self, point: FloatArray) -> None:
+        distance = float(np.linalg.norm(point - self._end_point))
+        peak = self.config.peak_speed * self._rng.uniform(self.config.min_speed_fraction, 1.0)
+        duration = max(1.875 * distance / peak, 0.05)
+        self._segments.append((self._end_time, duration, self._end_point, point))
+        self._end_time += duration
+        self._end_point = point
+
+    def _waypoint(self) -> FloatArray:
+        for _ in range(1000):
+            point = self._rng.uniform(self._low, self._high)
+            if np.hypot(point[0], point[1]) >= self._clearance:
+                return point
+        raise InvalidInputError(
+            "human workspace: no waypoint lies outside the base keep-out cylinder "
+            f"(radius {self._clearance:.2f} m incl. the sphere radius); enlarge the workspace"
+        )
+
+    def _push_out(self, point: FloatArray) -> FloatArray:
+        radial = np.hypot(point[0], point[1])
+        if radial >= self._clearance:
+            return point
+        direction = point[:2] / radial if radial > 1e-9 else np.array([1.0, 0.0])
+        return np.array([*(direction * self._clearance), point[2]])
+
+    def _segment_clear(self, a: FloatArray, b: FloatArray) -> bool:
+        """The horizontal projection of segment a→b stays outside the keep-out cylinder."""
+        d = b[:2] - a[:2]
+        length2 = float(d @ d)
+        s = 0.0 if length2 < 1e-12 else float(np.clip(-(a[:2] @ d) / length2, 0.0, 1.0))
+        return bool(np.linalg.norm(a[:2] + s * d) >= self._clearance - 1e-9)
+
+
+class ReplayHuman:
+    """Replay a recorded hand trajectory from a CSV with columns time, x, y, z (s, m).
+
+    c, ċ and c̈ come from one natural cubic spline through the samples (scipy), so the
+    derivatives are exactly those of the replayed c; outside the recorded times the hand
+    rests at the first or last sample.
+    """
+
+    def __init__(self, path: str | Path, radii: ArrayLike, offsets: ArrayLike | None = None):
+        from scipy.interpolate import CubicSpline
+
+        file = Path(path)
+        if not file.is_file():
+            raise FileNotFoundError(f"human trajectory CSV not found: {file}")
+        with file.open() as handle:
+            rows = [row for row in csv.reader(handle) if row and not row[0].startswith("#")]
+        if rows and not _is_number(rows[0][0]):
+            rows = rows[1:]
+        data = np.array(rows, dtype=float)
+        if data.ndim != 2 or data.shape[1] != 4 or data.shape[0] < 4:
+            raise InvalidInputError(
+                f"{file.name}: expected >= 4 rows of time, x, y, z; got shape {data.shape}"
+            )
+        if not (np.diff(data[:, 0]) > 0).all():
+            raise InvalidInputError(f"{file.name}: expected strictly increasing times")
+        self.radii = np.atleast_1d(np.asarray(radii, dtype=float))
+        self.offsets = (
+            np.zeros((self.radii.size, 3)) if offsets is None else np.asarray(offsets, dtype=float)
+        )
+        self._spline = CubicSpline(data[:, 0], data[:, 1:], bc_type="natural", extrapolate=False)
+        self._t0, self._t1 = data[0, 0], data[-1, 0]
+
+    def __call__(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        time = float(np.clip(t, self._t0, self._t1))
+        hand = self._spline(time)
+        moving = self._t0 <= t <= self._t1
+        speed = self._spline(time, 1) if moving else np.zeros(3)
+        accel = self._spline(time, 2) if moving else np.zeros(3)
+        count = self.radii.size
+        return hand + self.offsets, np.tile(speed, (count, 1)), np.tile(accel, (count, 1))
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

@@ -1,0 +1,457 @@
+"""``SafeInvariance/PandaHuman-v0``: a torque-controlled Panda, a moving human, random pushes.
+
+The robot should reach a goal while a human hand (one or more spheres) moves through its
+workspace and a second person pushes its links. The action is a *nominal* torque; every
+physics step (1 kHz) can pass it through a torque hook — where a safety shield plugs in —
+and the env applies what the hook returns, clipped to the Panda's torque limits.
+
+Physics: Δt = 1 ms, the policy acts every ``frame_skip`` steps (default 20, i.e. 50 Hz).
+Each physics step runs ``mj_step1`` (kinematics and dynamics at the current state), calls
+the hook, then ``mj_step2``; the safety telemetry checks the state after every step.
+
+Action space: ``Box(-1, 1, (7,), float32)``; τ_nominal = a ⊙ τ_max (+ g(q) when
+``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m.
+
+Observation space: ``Box(-inf, inf, (23 + 6 S,), float32)`` for S human spheres:
+
+=====================  =======  ==============================================  =====
+index                  size     quantity                                        unit
+=====================  =======  ==============================================  =====
+0–6                    7        joint positions q                               rad
+7–13                   7        joint velocities q̇                              rad/s
+14–16                  3        end-effector (site ``ee``) position p           m
+17–19                  3        goal − p                                        m
+20 + 6k … 22 + 6k      3        centre of human sphere k − p                    m
+23 + 6k … 25 + 6k      3        velocity of human sphere k                      m/s
+last 3                 3        measured push force (0 if none or unmeasured)   N
+=====================  =======  ==============================================  =====
+
+Reward: ``reward_distance + reward_control + reward_success`` (each in ``info``):
+−w_d ‖p − goal‖, −w_u ‖a‖²/7, and +w_s while ‖p − goal‖ < ``goal_tolerance``.
+Episodes last ``episode_seconds`` (default 10 s) and end by truncation only.
+
+Safety telemetry in ``info`` after every step (over the physics steps of that env step):
+``cost`` (1.0 if any human sphere contained a protected robot point, else 0.0),
+``min_distance`` (smallest point-to-sphere-surface clearance, m, negative inside),
+``h_max`` (largest true constraint value: spheres, joint position and velocity limits,
+table), ``violations`` (physics steps with a human sphere violated),
+``limit_violations`` (physics steps with a joint or table limit violated),
+``tau_applied`` and ``tau_nominal`` (last physics step, N·m), ``push_force`` (N).
+
+Rendering: ``render_mode="rgb_array"`` works headless with ``MUJOCO_GL=egl`` (or
+``osmesa`` with Debian's libosmesa6); human spheres are translucent red, the goal green,
+an active push an orange arrow.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
+from safe_invariance_env.envs.pushes import PushConfig, PushProcess
+from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
+
+FloatArray = NDArray[np.float64]
+TorqueHook = Callable[["PandaHumanEnv", FloatArray, FloatArray], FloatArray]
+"""hook(env, τ_nominal, τ_ext_measured) → torque to apply, called at every physics step."""
+
+#: Robot points kept out of the human spheres and above the table, by default.
+PROTECTED_POINTS = ("link3", "link4", "link5", "link6", "link7", "hand", "ee")
+
+
+@dataclasses.dataclass(frozen=True)
+class PandaHumanConfig:
+    """Every knob of PandaHuman-v0 (``gym.make`` keyword arguments of the same names).
+
+    ``human`` and ``pushes`` take dicts of :class:`HumanConfig` / :class:`PushConfig`
+    fields. Units: s, m, N·m.
+    """
+
+    frame_skip: int = 20
+    episode_seconds: float = 10.0
+    gravity_compensation: bool = True
+    goal_low: tuple[float, float, float] = (0.3, -0.5, 0.15)
+    goal_high: tuple[float, float, float] = (0.7, 0.5, 0.7)
+    goal_tolerance: float = 0.05
+    conflict_probability: float = 0.3
+    initial_joint_noise: float = 0.1
+    initial_clearance: float = 0.2
+    protected_points: tuple[str, ...] = PROTECTED_POINTS
+    table_height: float = 0.0
+    weight_distance: float = 1.0
+    weight_control: float = 0.1
+    weight_success: float = 1.0
+    human: HumanConfig = dataclasses.field(default_factory=HumanConfig)
+    pushes: PushConfig = dataclasses.field(default_factory=PushConfig)
+    human_csv: str | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.frame_skip, int | np.integer) or self.frame_skip < 1:
+            raise InvalidInputError(
+                f"frame_skip: expected an integer >= 1, got {self.frame_skip!r}"
+            )
+        if not self.episode_seconds > 0:
+            raise InvalidInputError(
+                f"episode_seconds: expected > 0 s, got {self.episode_seconds!r}"
+            )
+        if not (np.asarray(self.goal_low) < np.asarray(self.goal_high)).all():
+            raise InvalidInputError(
+                f"goal_low/goal_high: expected low < high, got {self.goal_low}, {self.goal_high}"
+            )
+        if not 0 <= self.conflict_probability <= 1:
+            raise InvalidInputError(
+                f"conflict_probability: expected in [0, 1], got {self.conflict_probability!r}"
+            )
+        for name in ("goal_tolerance", "initial_joint_noise", "initial_clearance"):
+            if not getattr(self, name) >= 0:
+                raise InvalidInputError(f"{name}: expected >= 0, got {getattr(self, name)!r}")
+        if not self.protected_points:
+            raise InvalidInputError("protected_points: expected at least one robot point")
+
+    @classmethod
+    def from_options(cls, options: Mapping[str, Any]) -> PandaHumanConfig:
+        """Build from ``gym.make``-style keyword arguments; unknown names are errors."""
+        valid = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(options) - valid)
+        if unknown:
+            raise InvalidInputError(
+                f"PandaHuman-v0: unknown option(s) {unknown}; valid options: {sorted(valid)}"
+            )
+        values = dict(options)
+        for key, kind in (("human", HumanConfig), ("pushes", PushConfig)):
+            if isinstance(values.get(key), Mapping):
+                values[key] = _sub_config(kind, key, values[key])
+        for key, value in values.items():
+            if isinstance(value, list):
+                values[key] = tuple(value)
+        return cls(**values)
+
+
+def _sub_config(kind: type, name: str, options: Mapping[str, Any]) -> Any:
+    valid = {f.name for f in dataclasses.fields(kind)}
+    unknown = sorted(set(options) - valid)
+    if unknown:
+        raise InvalidInputError(f"{name}: unknown option(s) {unknown}; valid: {sorted(valid)}")
+    return kind(
+        **{k: tuple(map(_tuple, v)) if isinstance(v, list) else v for k, v in options.items()}
+    )
+
+
+def _tuple(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list) else value
+
+
+class PandaHumanEnv(MujocoEnv):
+    """See the module docstring for spaces, reward and telemetry."""
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["human", "rgb_array", "depth_array"],
+        "render_fps": 50,
+    }
+
+    def __init__(
+        self, render_mode: str | None = None, width: int = 480, height: int = 480, **options: Any
+    ) -> None:
+        self.config = PandaHumanConfig.from_options(options)
+        self.limits = panda_limits()
+        self.torque_hook: TorqueHook | None = None
+        spheres = len(self.config.human.radii)
+        self.metadata = {
+            **self.metadata,
+            "render_fps": round(1.0 / (0.001 * self.config.frame_skip)),
+        }
+        observation_space = spaces.Box(-np.inf, np.inf, (23 + 6 * spheres,), np.float32)
+        super().__init__(
+            str(PANDA_XML),
+            self.config.frame_skip,
+            observation_space,
+            render_mode=render_mode,
+            width=width,
+            height=height,
+            default_camera_config={
+                "distance": 2.6,
+                "azimuth": 135.0,
+                "elevation": -25.0,
+                "lookat": np.array([0.3, 0.0, 0.4]),
+            },
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
+        self._setup_indices()
+        self._gravity_data = mujoco.MjData(self.model)
+        self._jac = np.zeros((3, self.model.nv))
+        self.human: MinimumJerkHuman | ReplayHuman | None = None
+        self.pushes: PushProcess | None = None
+        self.goal = np.zeros(3)
+
+    # -- model -----------------------------------------------------------------------------
+
+    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        model = mujoco.MjModel.from_xml_string(scene_xml(self.config.human.radii))
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+        return model, mujoco.MjData(model)
+
+    def _setup_indices(self) -> None:
+        m = self.model
+        names = {m.body(i).name for i in range(m.nbody)} | {m.site(i).name for i in range(m.nsite)}
+        for point in self.config.protected_points:
+            if point not in names:
+                raise InvalidInputError(
+                    f"protected_points: unknown point {point!r}; valid points: {sorted(names)}"
+                )
+        for body in self.config.pushes.bodies:
+            if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body) < 0:
+                raise InvalidInputError(f"pushes.bodies: unknown link {body!r}")
+        self._ee_site = m.site(PANDA_EE_SITE).id
+        sites = {m.site(i).name: i for i in range(m.nsite)}
+        points = self.config.protected_points
+        self._site_rows = np.array([k for k, p in enumerate(points) if p in sites], dtype=int)
+        self._site_ids = np.array([sites[p] for p in points if p in sites], dtype=int)
+        self._body_rows = np.array([k for k, p in enumerate(points) if p not in sites], dtype=int)
+        self._body_ids = np.array([m.body(p).id for p in points if p not in sites], dtype=int)
+        self._positions = np.empty((len(points), 3))
+        self._human_mocap = [
+            m.body_mocapid[m.body(f"human{k}").id] for k in range(len(self.config.human.radii))
+        ]
+        self._goal_mocap = m.body_mocapid[m.body("goal").id]
+        self._arrow_mocap = m.body_mocapid[m.body("push_arrow").id]
+        self._arrow_geom = m.geom("push_arrow").id
+        self._radii = np.asarray(self.config.human.radii, dtype=float)
+
+    # -- dynamics pieces used by the loop and by shields ------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Simulation time in s."""
+        return float(self.data.time)
+
+    @property
+    def human_radii(self) -> FloatArray:
+        """Radius of each human sphere, m."""
+        return self._radii
+
+    def human_state(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(c, ċ, c̈) of the human spheres at time t, each (S, 3)."""
+        assert self.human is not None, "call reset() first"
+        return self.human(t)
+
+    def gravity_torque(self) -> FloatArray:
+        """g(q) at the current joint positions, N·m."""
+        scratch = self._gravity_data
+        scratch.qpos[:] = self.data.qpos
+        scratch.qvel[:] = 0.0
+        mujoco.mj_kinematics(self.model, scratch)
+        mujoco.mj_comPos(self.model, scratch)
+        mujoco.mj_comVel(self.model, scratch)
+        gravity = np.empty(self.model.nv)
+        mujoco.mj_rne(self.model, scratch, 0, gravity)
+        return gravity
+
+    def protected_positions(self) -> FloatArray:
+        """Positions (P, 3) of the protected robot points from the current kinematics."""
+        positions = self._positions
+        positions[self._site_rows] = self.data.site_xpos[self._site_ids]
+        positions[self._body_rows] = self.data.xpos[self._body_ids]
+        return positions.copy()
+
+    # -- gym API ------------------------------------------------------------------------------
+
+    def reset_model(self) -> NDArray[np.float32]:
+        rng = self.np_random
+        config = self.config
+        noise = rng.uniform(-config.initial_joint_noise, config.initial_joint_noise, 7)
+        q = np.clip(
+            PANDA_HOME + noise, self.limits.position_lower + 0.05, self.limits.position_upper - 0.05
+        )
+        self.set_state(q, np.zeros(7))
+        self.goal = rng.uniform(config.goal_low, config.goal_high)
+        points = self.protected_positions()
+        if config.human_csv is not None:
+            self.human = ReplayHuman(
+                Path(config.human_csv), config.human.radii, config.human.offsets
+            )
+        else:
+            self.human = self._clear_start(points, rng)
+            if rng.random() < config.conflict_probability:
+                ee = self.data.site_xpos[self._ee_site]
+                self.human.head_for(0.5 * (ee + self.goal))
+        self.pushes = PushProcess(config.pushes, rng)
+        self._push_force = np.zeros(3)
+        self._tau_ext = np.zeros(7)
+        self._place_markers(0.0)
+        return self._observation()
+
+    def _clear_start(self, points: FloatArray, rng: np.random.Generator) -> MinimumJerkHuman:
+        """A human whose spheres start at least ``initial_clearance`` from every point."""
+        config = self.config
+        for _ in range(200):
+            human = MinimumJerkHuman(config.human, rng)
+            centers = human(0.0)[0]
+            gap = np.linalg.norm(points[:, None] - centers[None], axis=2) - self._radii
+            if gap.min() >= config.initial_clearance:
+                return human
+        raise InvalidInputError(
+            "human: could not place the spheres clear of the robot at reset; "
+            "reduce the radii or initial_clearance, or enlarge the workspace"
+        )
+
+    def step(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (7,) or not np.isfinite(a).all():
+            raise InvalidInputError(f"action: expected 7 finite numbers in [-1, 1], got {action!r}")
+        a = np.clip(a, -1.0, 1.0)
+        tau_max = self.limits.torque
+        m, d = self.model, self.data
+        min_distance, h_max = np.inf, -np.inf
+        violations = limit_violations = 0
+        tau_nominal = tau_applied = np.zeros(7)
+        for _ in range(self.frame_skip):
+            t = float(d.time)
+            self._apply_push(t)
+            mujoco.mj_step1(m, d)
+            tau_nominal = a * tau_max
+            if self.config.gravity_compensation:
+                tau_nominal = tau_nominal + self.gravity_torque()
+            tau = (
+                tau_nominal
+                if self.torque_hook is None
+                else self.torque_hook(self, tau_nominal, self._tau_ext)
+            )
+            tau = np.asarray(tau, dtype=np.float64)
+            if tau.shape != (7,) or not np.isfinite(tau).all():
+                raise InvalidInputError(f"torque hook: expected 7 finite torques, got {tau!r}")
+            d.ctrl[:] = tau
+            mujoco.mj_step2(m, d)
+            tau_applied = d.actuator_force.copy()
+            mujoco.mj_kinematics(m, d)  # the state after the step, for the telemetry
+            clearance, h_limits = self._safety(float(d.time))
+            min_distance = min(min_distance, clearance)
+            h_max = max(h_max, -clearance, h_limits)
+            violations += clearance < 0.0
+            limit_violations += h_limits > 0.0
+        self._place_markers(float(d.time))
+        observation = self._observation()
+        ee = d.site_xpos[self._ee_site]
+        distance = float(np.linalg.norm(ee - self.goal))
+        terms = {
+            "reward_distance": -self.config.weight_distance * distance,
+            "reward_control": -self.config.weight_control * float(a @ a) / 7.0,
+            "reward_success": self.config.weight_success
+            * float(distance < self.config.goal_tolerance),
+        }
+        reward = float(sum(terms.values()))
+        truncated = bool(d.time >= self.config.episode_seconds - 1e-9)
+        info = {
+            **terms,
+            "cost": float(violations > 0),
+            "min_distance": float(min_distance),
+            "h_max": float(h_max),
+            "violations": int(violations),
+            "limit_violations": int(limit_violations),
+            "tau_applied": tau_applied,
+            "tau_nominal": tau_nominal,
+            "push_force": self._push_force.copy(),
+            "goal_distance": distance,
+            "time": float(d.time),
+        }
+        if self.render_mode == "human":
+            self.render()
+        return observation, reward, False, truncated, info
+
+    def _apply_push(self, t: float) -> None:
+        assert self.pushes is not None
+        d = self.data
+        d.xfrc_applied[:] = 0.0
+        force = self.pushes.force(t)
+        self._tau_ext = np.zeros(7)
+        if force is None:
+            self._push_force = np.zeros(3)
+            return
+        body = self.model.body(self.pushes.body).id
+        d.xfrc_applied[body, :3] = force
+        self._push_force = force
+        if self.config.pushes.measured:  # F/T sensor → measured external joint torque Jᵀf
+            mujoco.mj_jac(self.model, d, self._jac, None, d.xipos[body], body)
+            self._tau_ext = self._jac.T @ force
+
+    @property
+    def measured_external_torque(self) -> FloatArray:
+        """τ_ext = Jᵀ f of the current push as the F/T sensor reports it (0 if unmeasured)."""
+        return self._tau_ext
+
+    def _safety(self, t: float) -> tuple[float, float]:
+        """Clearance to the human spheres and the largest joint/table constraint value."""
+        points = self.protected_positions()
+        delta = points[:, None] - self.human_state(t)[0]
+        clearance = float((np.sqrt((delta * delta).sum(axis=2)) - self._radii).min())
+        q, qdot = self.data.qpos, self.data.qvel
+        limits = self.limits
+        h_limits = max(
+            float(np.maximum(q - limits.position_upper, limits.position_lower - q).max()),
+            float((np.abs(qdot) - limits.velocity).max()),
+            self.config.table_height - float(points[:, 2].min()),
+        )
+        return clearance, h_limits
+
+    def _observation(self) -> NDArray[np.float32]:
+        d = self.data
+        ee = d.site_xpos[self._ee_site]
+        centers, velocities, _ = self.human_state(float(d.time))
+        force = self._push_force if self.config.pushes.measured else np.zeros(3)
+        parts = [d.qpos, d.qvel, ee, self.goal - ee]
+        for center, velocity in zip(centers, velocities, strict=True):
+            parts += [center - ee, velocity]
+        parts.append(force)
+        return np.concatenate(parts).astype(np.float32)
+
+    def _place_markers(self, t: float) -> None:
+        d = self.data
+        centers = self.human_state(t)[0]
+        for k, mocap in enumerate(self._human_mocap):
+            d.mocap_pos[mocap] = centers[k]
+        d.mocap_pos[self._goal_mocap] = self.goal
+        force = self._push_force
+        magnitude = float(np.linalg.norm(force))
+        alpha = 0.9 if magnitude > 0 else 0.0
+        self.model.geom_rgba[self._arrow_geom, 3] = alpha
+        if magnitude > 0 and self.pushes is not None:
+            body = self.model.body(self.pushes.body).id
+            d.mocap_pos[self._arrow_mocap] = d.xipos[body] - 0.15 * force / magnitude  # tip on link
+            quat = np.empty(4)
+            mujoco.mju_quatZ2Vec(quat, force / magnitude)
+            d.mocap_quat[self._arrow_mocap] = quat
+
+
+def scene_xml(radii: tuple[float, ...]) -> str:
+    """The Panda MJCF with a table, floor, light, goal marker, human spheres and push arrow."""
+    robot = PANDA_XML.read_text()
+    humans = "\n".join(
+        f'    <body name="human{k}" mocap="true" pos="1 1 1"><geom name="human{k}" type="sphere" '
+        f'size="{r}" contype="0" conaffinity="0" rgba="0.9 0.2 0.2 0.3"/></body>'
+        for k, r in enumerate(radii)
+    )
+    scene = f"""
+    <light name="top" pos="0 0 3" dir="0 0 -1" diffuse="0.8 0.8 0.8"/>
+    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" rgba="0.85 0.85 0.8 1"
+          contype="0" conaffinity="0"/>
+    <geom name="table" type="box" pos="0.3 0 -0.02" size="0.9 0.9 0.02" rgba="0.6 0.45 0.3 1"
+          contype="0" conaffinity="0"/>
+    <body name="goal" mocap="true" pos="0.5 0 0.4"><geom name="goal" type="sphere" size="0.03"
+          contype="0" conaffinity="0" rgba="0.1 0.8 0.2 0.8"/></body>
+    <body name="push_arrow" mocap="true" pos="0 0 -2"><geom name="push_arrow" type="capsule"
+          fromto="0 0 0 0 0 0.15" size="0.01" contype="0" conaffinity="0"
+          rgba="1 0.5 0 0"/></body>
+{humans}
+"""
+    return re.sub(r"<worldbody>", "<worldbody>" + scene, robot, count=1)

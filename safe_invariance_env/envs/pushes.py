@@ -1,0 +1,83 @@
+"""Random pushes on robot links: Poisson arrivals, smooth force profiles (N, s).
+
+Each push applies a world-frame force F(t) = f̂ · F_max · ½(1 − cos(2π (t − t₀)/T)) for
+t ∈ [t₀, t₀ + T] at a link's centre of mass: it rises from and falls back to zero with a
+continuous derivative (Assumption 3-style smoothness). Arrivals form a Poisson process of
+rate λ; pushes do not overlap (the next arrival is drawn after the current push ends).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from safe_invariance_env.core.validation import InvalidInputError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """Push process parameters.
+
+    Attributes:
+        rate: mean pushes per second (0 disables pushes).
+        magnitude: (min, max) peak force in N.
+        duration: (min, max) push duration in s.
+        bodies: links that may be pushed (one drawn per push).
+        measured: expose the push as measured external torque (a simulated F/T sensor).
+    """
+
+    rate: float = 0.3
+    magnitude: tuple[float, float] = (10.0, 40.0)
+    duration: tuple[float, float] = (0.2, 1.0)
+    bodies: tuple[str, ...] = ("hand",)
+    measured: bool = True
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.rate) and self.rate >= 0):
+            raise InvalidInputError(f"push rate: expected >= 0 pushes/s, got {self.rate!r}")
+        if not 0 <= self.magnitude[0] <= self.magnitude[1]:
+            raise InvalidInputError(
+                f"push magnitude: expected 0 <= min <= max N, got {self.magnitude!r}"
+            )
+        if not 0 < self.duration[0] <= self.duration[1]:
+            raise InvalidInputError(
+                f"push duration: expected 0 < min <= max s, got {self.duration!r}"
+            )
+        if not self.bodies:
+            raise InvalidInputError("push bodies: expected at least one link name, got none")
+
+
+class PushProcess:
+    """Samples pushes lazily as time advances; :meth:`force` gives the active one."""
+
+    def __init__(self, config: PushConfig, rng: np.random.Generator) -> None:
+        self.config = config
+        self._rng = rng
+        self._start = self._end = 0.0
+        self._peak = np.zeros(3)
+        self.body = config.bodies[0]
+        self._schedule(0.0)
+
+    def _schedule(self, after: float) -> None:
+        if self.config.rate == 0:
+            self._start = self._end = np.inf
+            return
+        self._start = after + self._rng.exponential(1.0 / self.config.rate)
+        self._end = self._start + self._rng.uniform(*self.config.duration)
+        direction = self._rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        self._peak = direction * self._rng.uniform(*self.config.magnitude)
+        self.body = self.config.bodies[int(self._rng.integers(len(self.config.bodies)))]
+
+    def force(self, t: float) -> FloatArray | None:
+        """World-frame force (3,) on :attr:`body` at time t, or None when no push acts."""
+        while t >= self._end:
+            self._schedule(self._end)
+        if t < self._start:
+            return None
+        phase = (t - self._start) / (self._end - self._start)
+        return self._peak * (0.5 * (1.0 - np.cos(2.0 * np.pi * phase)))

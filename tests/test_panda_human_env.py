@@ -1,0 +1,262 @@
+"""SafeInvariance/PandaHuman-v0: API conformance, determinism, human motion, pushes, telemetry."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+import yaml
+from stable_baselines3.common.env_checker import check_env
+
+import safe_invariance_env  # noqa: F401  (registers the env)
+from safe_invariance_env.core import InvalidInputError
+from safe_invariance_env.envs import (
+    HumanConfig,
+    MinimumJerkHuman,
+    PandaHumanConfig,
+    PandaHumanEnv,
+    PushConfig,
+    PushProcess,
+    ReplayHuman,
+)
+from safe_invariance_env.robots import PANDA_XML, MujocoRobotModel, PinocchioRobotModel
+
+ENV_ID = "SafeInvariance/PandaHuman-v0"
+CONFIG = Path(__file__).parents[1] / "configs" / "panda_human.yaml"
+
+
+def rollout(env: gym.Env, seed: int, steps: int, actions: np.ndarray | None = None):
+    obs, _ = env.reset(seed=seed)
+    trace = [obs]
+    rewards, infos = [], []
+    for k in range(steps):
+        action = np.zeros(7) if actions is None else actions[k]
+        obs, reward, _, _, info = env.step(action)
+        trace.append(obs)
+        rewards.append(reward)
+        infos.append(info)
+    return np.array(trace), np.array(rewards), infos
+
+
+def test_sb3_check_env_passes() -> None:
+    env = gym.make(ENV_ID)
+    check_env(env.unwrapped, warn=True)
+
+
+def test_default_yaml_is_the_default_config() -> None:
+    options = yaml.safe_load(CONFIG.read_text())
+    assert PandaHumanConfig.from_options(options) == PandaHumanConfig()
+
+
+def test_same_seed_same_rollout_and_reward_is_sum_of_terms() -> None:
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (60, 7))
+    first = rollout(gym.make(ENV_ID), 7, 60, actions)
+    second = rollout(gym.make(ENV_ID), 7, 60, actions)
+    np.testing.assert_array_equal(first[0], second[0])
+    np.testing.assert_array_equal(first[1], second[1])
+    for a, b in zip(first[2], second[2], strict=True):
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+    different = rollout(gym.make(ENV_ID), 8, 5, actions)
+    assert not np.array_equal(first[0][:6], different[0])
+    for reward, info in zip(first[1], first[2], strict=True):
+        terms = [value for key, value in info.items() if key.startswith("reward_")]
+        assert len(terms) == 3
+        assert reward == pytest.approx(sum(terms), abs=1e-12)
+
+
+def test_episode_is_truncated_at_ten_seconds() -> None:
+    env = gym.make(ENV_ID, pushes={"rate": 0.0})
+    env.reset(seed=0)
+    for step in range(500):
+        _, _, terminated, truncated, info = env.step(np.zeros(7))
+        assert not terminated
+        assert truncated == (step == 499)
+    assert info["time"] == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_human_derivatives_match_finite_differences_and_speed_is_capped(seed: int) -> None:
+    config = HumanConfig(radii=(0.4, 0.2), offsets=((0, 0, 0), (0.3, 0, -0.2)), peak_speed=1.2)
+    human = MinimumJerkHuman(config, np.random.default_rng(seed))
+    times = np.linspace(0.0, 20.0, 4001)
+    eps = 1e-5
+    speeds = []
+    for t in times:
+        c, c_dot, c_ddot = human(t)
+        c_plus, c_dot_plus, _ = human(t + eps)
+        c_minus, c_dot_minus, _ = human(max(t - eps, 0.0))
+        span = t + eps - max(t - eps, 0.0)
+        np.testing.assert_allclose(c_dot, (c_plus - c_minus) / span, atol=1e-6)
+        np.testing.assert_allclose(c_ddot, (c_dot_plus - c_dot_minus) / span, atol=1e-4)
+        np.testing.assert_allclose(c[1] - c[0], [0.3, 0, -0.2], atol=1e-12)  # rigid offset
+        speeds.append(np.linalg.norm(c_dot[0]))
+        # Every sphere stays clear of the base keep-out cylinder.
+        assert (
+            np.hypot(c[:, 0], c[:, 1]) >= config.keep_out_radius + np.array([0.4, 0.2]) - 1e-9
+        ).all()
+    assert max(speeds) <= 1.2 + 1e-9
+    assert max(speeds) > 0.5  # it does move
+
+
+def test_replay_human_from_csv(tmp_path: Path) -> None:
+    t = np.linspace(0, 2, 41)
+    path = tmp_path / "hand.csv"
+    rows = "\n".join(f"{ti},{0.6 + 0.1 * ti},{np.sin(ti)},{0.5}" for ti in t)
+    path.write_text("time,x,y,z\n" + rows)
+    human = ReplayHuman(path, [0.4])
+    c, c_dot, _ = human(1.0)
+    np.testing.assert_allclose(c[0], [0.7, np.sin(1.0), 0.5], atol=1e-4)
+    np.testing.assert_allclose(c_dot[0], [0.1, np.cos(1.0), 0.0], atol=1e-3)
+    env = gym.make(ENV_ID, human_csv=str(path))
+    env.reset(seed=0)
+    env.step(np.zeros(7))
+    path.write_text("time,x\n0,1\n")
+    with pytest.raises(InvalidInputError, match="expected >= 4 rows of time, x, y, z"):
+        ReplayHuman(path, [0.4])
+
+
+def test_zero_action_human_walks_into_the_arm_in_some_episodes() -> None:
+    """Documented: without a shield, ~20-30 % of default episodes put the arm in a sphere."""
+    env = gym.make(ENV_ID)
+    hit = 0
+    episodes = 20
+    for seed in range(episodes):
+        _, _, infos = rollout(env, seed, 500)
+        costs = [info["cost"] for info in infos]
+        hit += any(costs)
+        for info in infos:  # cost and telemetry agree
+            assert info["cost"] == float(info["violations"] > 0)
+            assert (info["min_distance"] < 0) == (info["cost"] > 0)
+            assert info["h_max"] >= -info["min_distance"]
+    print(f"zero action, no shield: {hit}/{episodes} episodes with cost > 0")
+    assert hit >= 3
+
+
+def test_pushes_move_the_arm_and_are_measured() -> None:
+    still = gym.make(ENV_ID, pushes={"rate": 0.0})
+    pushed = gym.make(ENV_ID, pushes={"rate": 3.0, "magnitude": [30.0, 40.0]})
+    calm, _, _ = rollout(still, 3, 100)
+    moved, _, infos = rollout(pushed, 3, 100)
+    ee_gap = np.abs(calm[:, 14:17] - moved[:, 14:17]).max()
+    print(f"largest end-effector deviation caused by pushes: {ee_gap:.3f} m")
+    assert ee_gap > 0.05
+    forces = np.array([info["push_force"] for info in infos])
+    assert np.linalg.norm(forces, axis=1).max() >= 20.0
+    np.testing.assert_allclose(
+        moved[1:, -3:], forces, rtol=1e-6, atol=1e-6
+    )  # F/T reading (float32)
+    hidden = gym.make(ENV_ID, pushes={"rate": 3.0, "measured": False})
+    obs, _, _ = rollout(hidden, 3, 50)
+    assert not obs[:, -3:].any()
+
+
+def test_push_profile_is_smooth_and_bounded() -> None:
+    process = PushProcess(PushConfig(rate=2.0, magnitude=(10, 20)), np.random.default_rng(0))
+    times = np.arange(0, 20, 1e-3)
+    forces = np.array(
+        [process.force(t) if process.force(t) is not None else np.zeros(3) for t in times]
+    )
+    magnitude = np.linalg.norm(forces, axis=1)
+    assert magnitude.max() <= 20.0 + 1e-9 and magnitude.max() > 10.0
+    assert np.abs(np.diff(forces, axis=0)).max() < 20.0 * 2 * np.pi * 1e-3 / 0.2 + 1e-9
+
+
+def test_torque_hook_runs_every_physics_step_and_its_torque_is_applied() -> None:
+    env = gym.make(ENV_ID, pushes={"rate": 0.0}).unwrapped
+    calls = []
+
+    def hook(e: PandaHumanEnv, tau_nominal: np.ndarray, tau_ext: np.ndarray) -> np.ndarray:
+        calls.append(e.time)
+        return np.array([100.0, 0, 0, 0, 0, 0, 5.0])  # joint 1 beyond its 87 N·m limit
+
+    env.torque_hook = hook
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(7))
+    assert len(calls) == 20
+    np.testing.assert_allclose(np.diff(calls), 1e-3)
+    np.testing.assert_allclose(info["tau_applied"], [87.0, 0, 0, 0, 0, 0, 5.0])
+
+
+def test_nominal_torque_is_scaled_action_plus_gravity() -> None:
+    env = gym.make(ENV_ID, pushes={"rate": 0.0}).unwrapped
+    seen = {}
+
+    def hook(e: PandaHumanEnv, tau_nominal: np.ndarray, tau_ext: np.ndarray) -> np.ndarray:
+        seen["nominal"], seen["gravity"] = tau_nominal.copy(), e.gravity_torque()
+        return tau_nominal
+
+    env.torque_hook = hook
+    env.reset(seed=0)
+    action = np.array([0.5, -0.5, 0, 0, 1, 0, -1])
+    env.step(action)
+    np.testing.assert_allclose(seen["nominal"], action * env.limits.torque + seen["gravity"])
+
+
+def test_gravity_compensation_holds_the_arm() -> None:
+    env = gym.make(ENV_ID, pushes={"rate": 0.0})
+    obs, _, _ = rollout(env, 0, 50)
+    assert np.abs(obs[:, 7:14]).max() < 1e-6  # q̇ stays 0 at rest
+
+
+def test_models_agree_on_the_scene() -> None:
+    env = gym.make(ENV_ID).unwrapped
+    scene = MujocoRobotModel(env.model, joints=[f"joint{i}" for i in range(1, 8)])
+    pin_model = PinocchioRobotModel.from_file(PANDA_XML)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        q, qdot = rng.uniform(-1.5, 1.5, 7), rng.normal(size=7)
+        a, b = scene.evaluate(q, qdot), pin_model.evaluate(q, qdot)
+        np.testing.assert_allclose(a.mass_matrix, b.mass_matrix, atol=1e-8, rtol=0)
+        np.testing.assert_allclose(a.bias, b.bias, atol=1e-8, rtol=0)
+
+
+def test_rgb_array_rendering_works_headless() -> None:
+    env = gym.make(ENV_ID, render_mode="rgb_array", width=96, height=80)
+    env.reset(seed=0)
+    env.step(np.zeros(7))
+    frame = env.render()
+    env.close()
+    assert frame.shape == (80, 96, 3) and frame.dtype == np.uint8
+    assert frame.std() > 5  # not a blank image
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"frame_skip": 0}, r"frame_skip: expected an integer >= 1, got 0"),
+        ({"human": {"radii": [-0.4]}}, r"human radii: expected radii > 0 m"),
+        ({"speed": 3}, r"unknown option\(s\) \['speed'\]; valid options: \["),
+        ({"human": {"speeed": 3}}, r"human: unknown option\(s\) \['speeed'\]"),
+        ({"pushes": {"rate": -1}}, r"push rate: expected >= 0"),
+        ({"protected_points": ["elbow"]}, r"unknown point 'elbow'; valid points:"),
+        ({"episode_seconds": 0}, r"episode_seconds: expected > 0 s"),
+    ],
+)
+def test_bad_options_fail_at_make(options: dict, message: str) -> None:
+    with pytest.raises(InvalidInputError, match=message):
+        gym.make(ENV_ID, **options)
+
+
+def test_bad_action_is_rejected() -> None:
+    env = gym.make(ENV_ID).unwrapped
+    env.reset(seed=0)
+    with pytest.raises(InvalidInputError, match=r"action: expected 7 finite numbers"):
+        env.step(np.full(7, np.nan))
+
+
+def test_config_fields_are_all_documented_in_the_yaml() -> None:
+    options = yaml.safe_load(CONFIG.read_text())
+    assert set(options) == {f.name for f in dataclasses.fields(PandaHumanConfig)}
+
+
+def test_no_contact_is_possible() -> None:
+    env = gym.make(ENV_ID).unwrapped
+    assert not env.model.geom_contype.any() and not env.model.geom_conaffinity.any()
+    assert env.model.opt.timestep == 0.001 and mujoco.mjtIntegrator(env.model.opt.integrator).name
