@@ -5,7 +5,9 @@ Layers, each importing only the ones before it:
 1. :mod:`safe_invariance_env.core` — the math of invariance control (no simulator, no gym).
 2. :mod:`safe_invariance_env.robots` — robot models (MuJoCo, Pinocchio) and the Panda.
 3. :mod:`safe_invariance_env.constraints` — constraint rows y, ẏ, a, b.
-4. :mod:`safe_invariance_env.envs` — the Gymnasium environment ``SafeInvariance/PandaHuman-v0``.
+4. :mod:`safe_invariance_env.shield` — :class:`TorqueShield`: model + constraints + core → τ_c.
+5. :mod:`safe_invariance_env.envs` — ``SafeInvariance/PandaHuman-v0`` and the
+   :class:`InvarianceShield` Gymnasium wrapper.
 
 :mod:`safe_invariance_env.paper` reproduces the paper's Examples 1–3 on the core.
 Importing the package registers the environments.
@@ -14,6 +16,10 @@ Importing the package registers the environments.
 import gymnasium
 
 __version__ = "0.1.0"
+
+from safe_invariance_env.envs.invariance_shield import InvarianceShield
+
+__all__ = ["InvarianceShield"]
 
 if "SafeInvariance/PandaHuman-v0" not in gymnasium.registry:
     gymnasium.register(

@@ -13,6 +13,7 @@ from integrator_chain import held_step, simulate_chain
 from safe_invariance_env.core import (
     active_set,
     corrective_pseudo_input,
+    euler_pseudo_input,
     invariance_function,
     sampled_pseudo_input,
 )
@@ -275,3 +276,63 @@ def test_theorem2_paper_law_entry(y0: float, ydot0: float, gamma: float) -> None
     second = simulate_chain(y1, -speed, gamma, 2, "paper", DT, fall_steps, worst)
     assert np.all(np.diff(second["y"]) <= 0.0)  # z_c = 0 in N2d: y only falls
     assert second["phi"][-1] <= 0.0  # entered by T₁ + y/|ẏ|
+
+
+# --- semi-implicit Euler plant (what MuJoCo integrates) -------------------------------------
+
+
+def _euler_step(y: float, ydot: float, z: float, dt: float) -> tuple[float, float]:
+    ydot_next = ydot + dt * z
+    return y + dt * ydot_next, ydot_next
+
+
+@settings(max_examples=300)
+@given(
+    y=st.floats(-0.05, 0.0),
+    ydot=st.floats(-2.0, 2.0),
+    gamma=gammas,
+    dt=st.sampled_from([1e-3, 1e-2]),
+)
+def test_euler_bound_is_the_largest_safe_input(
+    y: float, ydot: float, gamma: float, dt: float
+) -> None:
+    """At z_c the next state sits on Φ = 0 (or y = 0); a little more input leaves the set."""
+    if invariance_function([y], [ydot], [gamma], [2])[0] > 0.0:
+        return
+    z_c = euler_pseudo_input([y], [ydot], [gamma], [2], dt)[0]
+    assert z_c >= gamma
+    y1, v1 = _euler_step(y, ydot, z_c, dt)
+    phi1 = invariance_function([y1], [v1], [gamma], [2])[0]
+    assert y1 <= 1e-12 and phi1 <= 1e-12
+    if z_c > gamma:  # binding: the next Φ is on the boundary
+        assert phi1 == pytest.approx(0.0, abs=1e-9 * (1 + abs(y) + abs(ydot)))
+        y2, v2 = _euler_step(y, ydot, z_c + 1e-3 * (1 + abs(z_c)), dt)
+        assert invariance_function([y2], [v2], [gamma], [2])[0] > 0.0
+
+
+@settings(max_examples=150)
+@given(y0=positions, ydot0=speeds, gamma=gammas, seed=st.integers(0, 2**31))
+def test_lemma1_for_the_euler_plant(y0: float, ydot0: float, gamma: float, seed: int) -> None:
+    """From Φ ≤ 0, any z ≤ z_c keeps every sample of the semi-implicit Euler chain inside."""
+    if invariance_function([y0], [ydot0], [gamma], [2])[0] > 0.0:
+        return
+    rng = np.random.default_rng(seed)
+    y, ydot = y0, ydot0
+    for _ in range(400):
+        bound = corrective_pseudo_input(
+            [y], [ydot], [gamma], [2], dt=DT, plant="semi_implicit_euler"
+        )
+        z = min(rng.uniform(-3 * abs(gamma), 3 * abs(gamma)), bound.z_max[0])
+        y, ydot = _euler_step(y, ydot, z, DT)
+        assert y <= 1e-12
+        assert invariance_function([y], [ydot], [gamma], [2])[0] <= 1e-12
+
+
+def test_continuous_bound_is_not_safe_for_the_euler_plant() -> None:
+    """Why the plant matters: ½Δt²z is what the ZOH prediction misses per Euler step."""
+    y, ydot, dt = -1e-4, 0.0, 1e-2
+    z_zoh = sampled_pseudo_input([y], [ydot], [GAMMA], [2], dt)[0]
+    y1, _ = _euler_step(y, ydot, z_zoh, dt)
+    assert y1 > 0.0
+    z_euler = euler_pseudo_input([y], [ydot], [GAMMA], [2], dt)[0]
+    assert _euler_step(y, ydot, z_euler, dt)[0] <= 1e-15

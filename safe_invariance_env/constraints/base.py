@@ -46,6 +46,7 @@ class KinematicRows:
 class ConstraintRows:
     """Stacked rows y^(r) = a τ + b of all constraints, ready for the math core.
 
+    ``d`` is the part of y^(r) that does not depend on q̈ (the velocity terms of c q̈ + d);
     ``labels[i]`` names row i (e.g. ``"sphere[0]@ee"``).
     """
 
@@ -55,6 +56,7 @@ class ConstraintRows:
     b: FloatArray
     relative_degree: NDArray[np.int64]
     labels: tuple[str, ...]
+    d: FloatArray
 
 
 class Constraint(ABC):
@@ -62,6 +64,10 @@ class Constraint(ABC):
 
     #: Robot points (bodies, sites or frames) whose kinematics the rows need.
     points: tuple[str, ...] = ()
+    #: Constraint type, used to look up its γ (e.g. ``"sphere"``, ``"joint_position"``).
+    kind: str = "custom"
+    #: Relative degree r of every row of the block (1: depends on q̇, 2: on q only).
+    relative_degree: int = 2
 
     @property
     @abstractmethod
@@ -139,7 +145,7 @@ class ConstraintSet:
             b = b + delta * np.sqrt((a * a).sum(axis=1))
         elif disturbance_bound < 0:
             require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
-        return ConstraintRows(y, ydot, a, b, degree, self.labels)
+        return ConstraintRows(y, ydot, a, b, degree, self.labels, d)
 
 
 def constraint_rows(

@@ -32,6 +32,8 @@ def _point_names(points: Sequence[str] | str) -> tuple[str, ...]:
 class HalfSpaces(Constraint):
     """Keep every point in ``points`` on the allowed side of planes nᵢᵀp ≤ oᵢ (m)."""
 
+    kind = "half_space"
+
     def __init__(self, points: Sequence[str] | str, normals: ArrayLike, offsets: ArrayLike) -> None:
         self.points = _point_names(points)
         normal = as_matrix(np.atleast_2d(normals), "normals", cols=3)
@@ -94,6 +96,9 @@ class Box(HalfSpaces):
 
 class CartesianSpeedLimit(Constraint):
     """‖ṗ‖ ≤ v_max (m/s) for each point, relative degree 1."""
+
+    kind = "speed"
+    relative_degree = 1
 
     def __init__(self, points: Sequence[str] | str, max_speed: float) -> None:
         self.points = _point_names(points)

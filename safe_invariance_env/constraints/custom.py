@@ -30,7 +30,13 @@ RowFunction = Callable[[RobotState, float], tuple[ArrayLike, ArrayLike, ArrayLik
 
 
 class FunctionConstraint(Constraint):
-    """Rows (y, ẏ, c, d) from a user function; all rows share one relative degree."""
+    """Rows (y, ẏ, c, d) from a user function; all rows share one relative degree.
+
+    ``labels`` names the rows (default: one row called ``name``); the function must
+    return that many rows every time.
+    """
+
+    kind = "custom"
 
     def __init__(
         self,
@@ -47,23 +53,23 @@ class FunctionConstraint(Constraint):
         self.function = function
         self.relative_degree = relative_degree
         self.points = tuple(points)
-        self._labels = tuple(labels) if labels is not None else None
+        self._labels = tuple(labels) if labels is not None else (name,)
+        if not self._labels:
+            raise InvalidInputError(f"{name}: labels: expected one name per row, got none")
         self.name = name
 
     @property
     def labels(self) -> tuple[str, ...]:
-        if self._labels is None:
-            raise InvalidInputError(f"{self.name}: labels are known after the first rows() call")
         return self._labels
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         y, ydot, c, d = self.function(state, t)
         y_arr = as_vector(np.atleast_1d(y), f"{self.name}: y")
         k = y_arr.shape[0]
-        if self._labels is None:
-            self._labels = tuple(f"{self.name}[{i}]" for i in range(k))
-        elif len(self._labels) != k:
-            raise InvalidInputError(f"{self.name}: expected {len(self._labels)} rows, got {k}")
+        if len(self._labels) != k:
+            raise InvalidInputError(
+                f"{self.name}: expected {len(self._labels)} row(s) (one per label), got {k}"
+            )
         return KinematicRows(
             y=y_arr,
             ydot=as_vector(np.atleast_1d(ydot), f"{self.name}: ydot", k),

@@ -50,6 +50,8 @@ class _SignedJointRows(Constraint):
 class JointPositionLimits(_SignedJointRows):
     """q_min ≤ q ≤ q_max (rad or m), one row per finite bound, relative degree 2."""
 
+    kind = "joint_position"
+
     def __init__(
         self, lower: ArrayLike, upper: ArrayLike, joint_names: Sequence[str] | None = None
     ):
@@ -87,6 +89,9 @@ class JointPositionLimits(_SignedJointRows):
 
 class JointVelocityLimits(_SignedJointRows):
     """|q̇_i| ≤ v_max,i (rad/s or m/s), two rows per finite limit, relative degree 1."""
+
+    kind = "joint_velocity"
+    relative_degree = 1
 
     def __init__(self, limit: ArrayLike, joint_names: Sequence[str] | None = None):
         v_max = _limits(limit, "limit")

@@ -41,6 +41,8 @@ def static_centers(centers: ArrayLike) -> SphereCenters:
 class MovingSpheres(Constraint):
     """Keep robot ``points`` outside spheres of ``radii`` whose centres follow ``centers``."""
 
+    kind = "sphere"
+
     def __init__(self, points: Sequence[str], centers: SphereCenters, radii: ArrayLike) -> None:
         if isinstance(points, str) or not points:
             raise InvalidInputError(f"points: expected a non-empty list of names, got {points!r}")

@@ -14,6 +14,7 @@ from safe_invariance_env.core.invariance import (
     PseudoInputBound,
     active_set,
     corrective_pseudo_input,
+    euler_pseudo_input,
     invariance_function,
     sampled_pseudo_input,
 )
@@ -46,6 +47,7 @@ __all__ = [
     "available_solvers",
     "build_torque_problem",
     "corrective_pseudo_input",
+    "euler_pseudo_input",
     "get_solver",
     "invariance_function",
     "lyapunov_row",

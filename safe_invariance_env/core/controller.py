@@ -13,7 +13,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from safe_invariance_env.core.invariance import MODES, Mode, pseudo_input_bound_unchecked
+from safe_invariance_env.core.invariance import (
+    MODES,
+    PLANTS,
+    Mode,
+    Plant,
+    pseudo_input_bound_unchecked,
+)
 from safe_invariance_env.core.solvers import (
     DEFAULT_SOLVER,
     TorqueSolution,
@@ -66,6 +72,7 @@ class InvarianceController:
         solver: a name from :func:`~safe_invariance_env.core.solvers.available_solvers`.
         tau_min, tau_max: (n,) torque bounds in N·m (None = unbounded).
         drift: (m,) or scalar bound on |ż_i| while τ is held (sampled mode).
+        plant: ``"continuous"`` or ``"semi_implicit_euler"`` (see corrective_pseudo_input).
     """
 
     def __init__(
@@ -79,6 +86,7 @@ class InvarianceController:
         tau_min: ArrayLike | None = None,
         tau_max: ArrayLike | None = None,
         drift: ArrayLike = 0.0,
+        plant: Plant = "continuous",
     ) -> None:
         self.m = max(int(np.size(gamma)), int(np.size(relative_degree)))
         self.gamma = as_vector(gamma, "gamma", self.m)
@@ -104,6 +112,9 @@ class InvarianceController:
             n = int(np.size(tau_max if tau_max is not None else tau_min))
             self._bounds = torque_bounds(tau_min, tau_max, n)
         self.drift = as_vector(drift, "drift", self.m)
+        if plant not in PLANTS:
+            raise InvalidInputError(f"plant: expected one of {PLANTS}, got {plant!r}")
+        self.plant: Plant = plant
 
     def __call__(
         self,
@@ -155,6 +166,7 @@ class InvarianceController:
             self.dt,
             z_nominal,
             self.drift,
+            self.plant,
         )
         problem = assemble_unchecked(a_arr, b_arr, bound.z_max, tau_no, lower, upper, extra_rows)
         solution = solve_torque_problem(problem, self.solver)

@@ -36,6 +36,8 @@ from safe_invariance_env.core.validation import (
 
 Mode = Literal["sampled", "paper"]
 MODES: tuple[Mode, ...] = ("sampled", "paper")
+Plant = Literal["continuous", "semi_implicit_euler"]
+PLANTS: tuple[Plant, ...] = ("continuous", "semi_implicit_euler")
 
 FloatArray = NDArray[np.float64]
 
@@ -84,6 +86,7 @@ def corrective_pseudo_input(
     dt: float | None = None,
     z_nominal: ArrayLike | None = None,
     drift: ArrayLike = 0.0,
+    plant: Plant = "continuous",
 ) -> PseudoInputBound:
     """Upper bounds z_c on the pseudo inputs, for the torque condition A τ_c + b ≤ z_c (35).
 
@@ -98,6 +101,10 @@ def corrective_pseudo_input(
         drift: bound ρ_i ≥ 0 on |dz_i/dt| while τ is held (units of y/s^(r_i+1)). The
             sampled bound is tightened by ρ_i Δt so that a pseudo input that drifts
             within the step still satisfies the condition. Ignored in paper mode.
+        plant: how the state evolves over one sample in sampled mode: ``"continuous"``
+            (a real robot: zero-order hold, checked between samples too) or
+            ``"semi_implicit_euler"`` (a simulator that updates ẏ⁺ = ẏ + Δt z and then
+            y⁺ = y + Δt ẏ⁺, as MuJoCo's Euler and implicit integrators do).
     """
     y_arr = as_vector(y, "y")
     m = y_arr.shape[0]
@@ -112,8 +119,10 @@ def corrective_pseudo_input(
         drift_arr = as_vector(drift, "drift", m)
         if (drift_arr < 0.0).any():
             raise InvalidInputError(f"drift: expected entries >= 0, got {drift_arr.tolist()}")
+        if plant not in PLANTS:
+            raise InvalidInputError(f"plant: expected one of {PLANTS}, got {plant!r}")
         return pseudo_input_bound_unchecked(
-            y_arr, ydot_arr, gamma_arr, degree, "sampled", step, None, drift_arr
+            y_arr, ydot_arr, gamma_arr, degree, "sampled", step, None, drift_arr, plant
         )
     if mode == "paper":
         if z_nominal is None:
@@ -134,12 +143,18 @@ def pseudo_input_bound_unchecked(
     dt: float | None,
     z_nominal: FloatArray | None,
     drift: FloatArray | float,
+    plant: Plant = "continuous",
 ) -> PseudoInputBound:
     """:func:`corrective_pseudo_input` without input checks, for callers that validated once."""
     phi = _phi(y, ydot, gamma, degree)
     if mode == "sampled":
         assert dt is not None
-        return PseudoInputBound(_sampled_bound(y, ydot, gamma, degree, dt) - drift * dt, phi)
+        bound = (
+            _sampled_bound(y, ydot, gamma, degree, dt)
+            if plant == "continuous"
+            else _euler_bound(y, ydot, gamma, degree, dt)
+        )
+        return PseudoInputBound(bound - drift * dt, phi)
     assert z_nominal is not None
     z_max = _paper_law(phi, ydot, gamma, degree, z_nominal)
     return PseudoInputBound(np.where(phi >= 0.0, z_max, np.inf), phi)
@@ -220,3 +235,38 @@ def _sampled_bound(
     z_second = np.minimum(z_end, z_peak)
     z_first = -y / dt
     return np.maximum(gamma, np.where(degree == 1, z_first, z_second))
+
+
+def euler_pseudo_input(
+    y: ArrayLike, ydot: ArrayLike, gamma: ArrayLike, relative_degree: ArrayLike, dt: float
+) -> FloatArray:
+    """Sampled-data bound z_c for a semi-implicit Euler plant with step ``dt`` (no drift).
+
+    The plant updates ẏ⁺ = ẏ + Δt z, then y⁺ = y + Δt ẏ⁺ (MuJoCo's Euler integrator).
+    The states exist only at the samples, so the condition is y⁺ ≤ 0 and Φ(y⁺, ẏ⁺) ≤ 0.
+    With w = ẏ⁺ and g = |γ|, y⁺ + max(w, 0)²/(2g) ≤ 0 gives
+    w = −2gy / (gΔt + √(g²Δt² − 2gy)) if y ≤ 0, else w = −y/Δt; z_c = max(γ, (w − ẏ)/Δt).
+    z = γ stays admissible inside the invariant set: it gives the same ẏ⁺ as the
+    continuous hold and a smaller y⁺.
+    """
+    y_arr = as_vector(y, "y")
+    m = y_arr.shape[0]
+    ydot_arr = as_vector(ydot, "ydot", m)
+    gamma_arr = as_vector(gamma, "gamma", m)
+    require_negative(gamma_arr, "gamma")
+    degree = as_relative_degree(relative_degree, m)
+    return _euler_bound(y_arr, ydot_arr, gamma_arr, degree, require_positive_scalar(dt, "dt"))
+
+
+def _euler_bound(
+    y: FloatArray,
+    ydot: FloatArray,
+    gamma: FloatArray,
+    degree: NDArray[np.int64],
+    dt: float,
+) -> FloatArray:
+    g = -gamma
+    root = np.sqrt(g * g * dt * dt - 2.0 * g * np.minimum(y, 0.0))
+    w_next = np.where(y <= 0.0, -2.0 * g * y / (g * dt + root), -y / dt)
+    z_second = (w_next - ydot) / dt
+    return np.maximum(gamma, np.where(degree == 1, -y / dt, z_second))

@@ -361,13 +361,15 @@ def minimum_violation_solution(problem: TorqueProblem) -> TorqueSolution:
     h = np.concatenate(
         [problem.h, np.zeros(m), problem.upper[upper_rows], -problem.lower[lower_rows]]
     )
-    stage1 = qpsolvers.solve_problem(
-        qpsolvers.Problem(P=scipy.sparse.csc_matrix(P), q=q, G=scipy.sparse.csc_matrix(G), h=h),
-        solver=FALLBACK_SOLVER,
-        tol_gap_abs=1e-10,
-        tol_gap_rel=1e-10,
-        tol_feas=1e-10,
-    )
+    with warnings.catch_warnings():  # the result below reports what was met and what not
+        warnings.simplefilter("ignore", UserWarning)
+        stage1 = qpsolvers.solve_problem(
+            qpsolvers.Problem(P=scipy.sparse.csc_matrix(P), q=q, G=scipy.sparse.csc_matrix(G), h=h),
+            solver=FALLBACK_SOLVER,
+            tol_gap_abs=1e-10,
+            tol_gap_rel=1e-10,
+            tol_feas=1e-10,
+        )
     if stage1.found and stage1.x is not None and np.all(np.isfinite(stage1.x)):
         tau = np.clip(stage1.x[:n], problem.lower, problem.upper)
         slack = np.maximum(problem.row_residual(tau), 0.0)

@@ -57,9 +57,16 @@ from gymnasium import spaces
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from numpy.typing import ArrayLike, NDArray
 
+from safe_invariance_env.constraints import (
+    HalfSpaces,
+    JointPositionLimits,
+    JointVelocityLimits,
+    MovingSpheres,
+)
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
+from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
 
 FloatArray = NDArray[np.float64]
@@ -258,6 +265,32 @@ class PandaHumanEnv(MujocoEnv):
         mujoco.mj_rne(self.model, scratch, 0, gravity)
         return gravity
 
+    def robot_model(self) -> MujocoRobotModel:
+        """The shield's model of the arm: this env's MjModel, restricted to the 7 joints."""
+        return MujocoRobotModel(self.model, joints=self.limits.names)
+
+    def shield_constraints(
+        self, margin: float = 1e-3, joint_margin: float = 0.02, speed_margin: float = 0.01
+    ) -> list:
+        """Default shield constraints: human spheres, table, joint and speed limits.
+
+        ``margin`` (m) enlarges the spheres and raises the table; ``joint_margin`` (rad)
+        keeps the arm off MuJoCo's joint stops, whose forces the shield would not know;
+        ``speed_margin`` (rad/s) keeps round-off at a speed limit from counting as a breach.
+        """
+        points = self.config.protected_points
+        limits = self.limits
+        return [
+            MovingSpheres(points, self.human_state, self._radii + margin),
+            HalfSpaces(points, [0.0, 0.0, -1.0], -(self.config.table_height + margin)),
+            JointPositionLimits(
+                limits.position_lower + joint_margin,
+                limits.position_upper - joint_margin,
+                limits.names,
+            ),
+            JointVelocityLimits(limits.velocity - speed_margin, limits.names),
+        ]
+
     def protected_positions(self) -> FloatArray:
         """Positions (P, 3) of the protected robot points from the current kinematics."""
         positions = self._positions
@@ -317,9 +350,8 @@ class PandaHumanEnv(MujocoEnv):
         violations = limit_violations = 0
         tau_nominal = tau_applied = np.zeros(7)
         for _ in range(self.frame_skip):
-            t = float(d.time)
-            self._apply_push(t)
-            mujoco.mj_step1(m, d)
+            mujoco.mj_step1(m, d)  # kinematics, M and bias at the current state
+            self._apply_push(float(d.time))  # used by mj_step2; measured with fresh Jacobians
             tau_nominal = a * tau_max
             if self.config.gravity_compensation:
                 tau_nominal = tau_nominal + self.gravity_torque()

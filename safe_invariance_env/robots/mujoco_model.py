@@ -4,10 +4,15 @@ Works for any MuJoCo env, also when its model holds more than the robot (objects
 targets): only the listed hinge/slide joints form (q, q̇), and M, bias and J are the rows
 and columns of those degrees of freedom. Points are bodies (origin) or sites, by name.
 
-Evaluation runs, on a private ``MjData``, only what is needed: ``mj_kinematics``,
-``mj_comPos``, ``mj_crb`` (M), ``mj_comVel``, ``mj_rne`` (bias = C q̇ + g), ``mj_jac``
-and ``mj_jacDot``. Degrees of freedom outside the chosen joints are taken from
-``data`` (default: at rest in the model's reference pose).
+:meth:`MujocoRobotModel.evaluate` runs, on a private ``MjData``, only what is needed:
+``mj_kinematics``, ``mj_comPos``, ``mj_crb`` (M, with armature), ``mj_comVel``,
+``mj_passive`` and ``mj_rne``; the bias is C q̇ + g minus passive forces (springs,
+damping), so that M q̈ = τ + τ_ext − bias. Degrees of freedom outside the chosen joints
+are taken from ``data`` (default: at rest in the model's reference pose).
+:meth:`MujocoRobotModel.evaluate_data` reads a live ``MjData`` after ``mj_step1``
+without recomputing anything. MuJoCo's Euler integrator treats joint damping D
+implicitly, (M + Δt D) q̈ = f; for such models the state's mass matrix is M + Δt D, so that
+the rows predict the simulator's velocity update exactly.
 """
 
 from __future__ import annotations
@@ -74,7 +79,13 @@ class MujocoRobotModel:
             (slice(None), slice(None)) if contiguous else np.ix_(self.dof_index, self.dof_index)
         )
         self._full_mass = np.zeros((model.nv, model.nv))
-        self._bias = np.zeros(model.nv)
+        # MuJoCo's Euler integrator treats joint damping D implicitly: the velocity update
+        # solves (M + Δt D) q̈ = f. Using M + Δt D makes a = c M⁻¹ the simulator's own.
+        euler = model.opt.integrator == int(mujoco.mjtIntegrator.mjINT_EULER)
+        damping_on = not model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_DAMPER)
+        self._implicit_damping = (
+            model.opt.timestep * model.dof_damping if euler and damping_on else np.zeros(model.nv)
+        )
         self._jac = np.zeros((3, model.nv))
         self._jac_dot = np.zeros((3, model.nv))
 
@@ -107,8 +118,29 @@ class MujocoRobotModel:
         mujoco.mj_comPos(m, d)
         mujoco.mj_crb(m, d)
         mujoco.mj_comVel(m, d)
-        mujoco.mj_rne(m, d, 0, self._bias)
+        mujoco.mj_passive(m, d)
+        mujoco.mj_rne(m, d, 0, d.qfrc_bias)
+        return self._read(d, q_arr, qdot_arr, points)
+
+    def evaluate_data(self, data: mujoco.MjData, points: Sequence[str] = ()) -> RobotState:
+        """Read the state of a live ``data`` on which ``mj_step1`` or ``mj_forward`` has run.
+
+        Nothing is recomputed: M, C q̇ + g and the kinematics are those MuJoCo already
+        computed for the current (qpos, qvel). This is the 1 kHz path of a shield.
+        """
+        check_points(points, self._point_set, self._point_names)
+        q = data.qpos[self.qpos_index]
+        qdot = data.qvel[self.dof_index]
+        return self._read(data, q, qdot, points)
+
+    def _read(
+        self, d: mujoco.MjData, q: FloatArray, qdot: FloatArray, points: Sequence[str]
+    ) -> RobotState:
+        """M, bias (C q̇ + g − passive forces) and point kinematics from computed ``d``."""
+        m = self.model
         mujoco.mj_fullM(m, d, self._full_mass)
+        self._full_mass[np.diag_indices(m.nv)] += self._implicit_damping
+        bias = d.qfrc_bias - d.qfrc_passive
         dof = self.dof_index
         k = len(points)
         positions = np.empty((k, 3))
@@ -127,10 +159,10 @@ class MujocoRobotModel:
             jacobians[row] = self._jac[:, self._dof_columns]
             jdot_qdot[row] = self._jac_dot @ d.qvel
         return RobotState(
-            q=q_arr,
-            qdot=qdot_arr,
+            q=q,
+            qdot=qdot,
             mass_matrix=self._full_mass[self._dof_block],
-            bias=self._bias[self._dof_columns],
+            bias=bias[self._dof_columns],
             point_index={name: row for row, name in enumerate(points)},
             positions=positions,
             jacobians=jacobians,

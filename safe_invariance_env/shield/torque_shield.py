@@ -1,0 +1,199 @@
+"""The shield without gym: robot model + constraints + invariance control → τ_c.
+
+    tau_c = shield(t, q, q̇, τ_nominal, τ_ext_measured).tau
+
+Per call: one model evaluation, one stacking of all constraint rows (y, ẏ, a, b), the
+pseudo-input bounds z_c (sampled or paper law), and one torque problem (36) with the
+torque bounds. Nothing here knows about Gymnasium.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.constraints.base import Constraint, ConstraintRows, ConstraintSet
+from safe_invariance_env.core.controller import InvarianceController, InvarianceStep
+from safe_invariance_env.core.invariance import Mode, Plant
+from safe_invariance_env.core.solvers import DEFAULT_SOLVER
+from safe_invariance_env.core.torque_problem import LinearRows
+from safe_invariance_env.core.validation import InvalidInputError, require_nonnegative_scalar
+from safe_invariance_env.robots.model import RobotModel, RobotState
+
+FloatArray = NDArray[np.float64]
+
+#: γ per constraint kind (units of y/s^r). The paper uses −18 m/s² for its sphere; the
+#: Panda's torque limits cannot produce that Cartesian deceleration in most poses while
+#: also following a human that accelerates, so the default is gentler (see README).
+DEFAULT_GAMMA: dict[str, float] = {
+    "sphere": -6.0,  # m/s²
+    "half_space": -6.0,  # m/s²
+    "joint_position": -8.0,  # rad/s²
+    "joint_velocity": -20.0,  # rad/s² (r = 1: the rate at which an excess speed is removed)
+    "speed": -10.0,  # m/s²
+    "custom": -5.0,
+}
+
+LyapunovRow = Callable[[RobotState, float, FloatArray], LinearRows]
+"""(state, t, τ_nominal) ↦ the Theorem 3 row, supplied with a nominal controller's V(e)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ShieldStep:
+    """What the shield did at one physics step.
+
+    ``tau`` is τ_c; ``corrected`` tells whether it differs from τ_nominal; ``feasible`` is
+    False when the torque problem had no solution and the slack fallback was used.
+    """
+
+    tau: FloatArray
+    tau_nominal: FloatArray
+    control: InvarianceStep
+    rows: ConstraintRows
+    solve_time: float
+
+    @property
+    def feasible(self) -> bool:
+        return self.control.solution.feasible
+
+    @property
+    def corrected(self) -> bool:
+        return bool(np.any(self.tau != self.tau_nominal))
+
+    @property
+    def phi(self) -> FloatArray:
+        return self.control.phi
+
+
+class TorqueShield:
+    """Invariance control for a robot model and a set of constraints.
+
+    Args:
+        model: a robot model (``evaluate(q, q̇, points)``).
+        constraints: constraint objects; their ``kind`` selects γ.
+        gamma: one γ < 0 for every row, or a mapping kind → γ overriding DEFAULT_GAMMA.
+        mode: ``"sampled"`` (default) or ``"paper"``.
+        dt: control period Δt in s (the physics step).
+        solver: torque-problem solver name.
+        tau_min, tau_max: torque bounds in N·m (required: a shield must know its limits).
+        disturbance_bound: δ ≥ 0 on unmeasured external joint torque, ‖·‖₂ in N·m.
+        drift: bound ρ ≥ 0 on how fast each row's pseudo input changes during a step.
+        lyapunov: optional Theorem 3 row from the nominal controller.
+        plant: ``"continuous"`` (real robot) or ``"semi_implicit_euler"`` (MuJoCo's Euler).
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        constraints: Sequence[Constraint],
+        *,
+        tau_min: ArrayLike,
+        tau_max: ArrayLike,
+        gamma: float | Mapping[str, float] | None = None,
+        mode: Mode = "sampled",
+        dt: float = 1e-3,
+        solver: str = DEFAULT_SOLVER,
+        disturbance_bound: float = 0.0,
+        drift: float = 0.0,
+        lyapunov: LyapunovRow | None = None,
+        plant: Plant = "continuous",
+    ) -> None:
+        self.model = model
+        self.constraints = ConstraintSet(constraints)
+        if not self.constraints.constraints:
+            raise InvalidInputError("constraints: a shield needs at least one constraint")
+        self.gamma = self._row_gammas(gamma)
+        degrees = self._relative_degrees()
+        self.controller = InvarianceController(
+            self.gamma,
+            degrees,
+            mode=mode,
+            dt=dt,
+            solver=solver,
+            tau_min=tau_min,
+            tau_max=tau_max,
+            drift=require_nonnegative_scalar(drift, "drift"),
+            plant=plant,
+        )
+        self.disturbance_bound = require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
+        second = self.controller.relative_degree == 2
+        self._euler_correction = (
+            np.where(second, 0.5 * dt * dt, 0.0) if plant == "semi_implicit_euler" else None
+        )
+        self.lyapunov = lyapunov
+
+    def _row_gammas(self, gamma: float | Mapping[str, float] | None) -> FloatArray:
+        table = dict(DEFAULT_GAMMA)
+        if isinstance(gamma, Mapping):
+            unknown = sorted(set(gamma) - set(table))
+            if unknown:
+                raise InvalidInputError(
+                    f"gamma: unknown constraint kind(s) {unknown}; kinds: {sorted(table)}"
+                )
+            table.update(gamma)
+        values = []
+        for constraint in self.constraints.constraints:
+            if constraint.kind not in table:
+                raise InvalidInputError(
+                    f"gamma: no γ for constraint kind {constraint.kind!r}; pass gamma={{...}}"
+                )
+            value = table[constraint.kind] if not isinstance(gamma, int | float) else gamma
+            values.extend([float(value)] * len(constraint.labels))
+        return np.array(values)
+
+    def _relative_degrees(self) -> NDArray[np.int64]:
+        return np.concatenate(
+            [
+                np.full(len(c.labels), c.relative_degree, dtype=np.int64)
+                for c in self.constraints.constraints
+            ]
+        )
+
+    @property
+    def points(self) -> tuple[str, ...]:
+        """Robot points the constraints need."""
+        return self.constraints.points
+
+    def __call__(
+        self,
+        t: float,
+        q: ArrayLike,
+        qdot: ArrayLike,
+        tau_nominal: ArrayLike,
+        tau_external: ArrayLike | None = None,
+    ) -> ShieldStep:
+        """Corrected torque at time t (s) for the state (q, q̇) and nominal torque (N·m)."""
+        state = self.model.evaluate(q, qdot, self.points)
+        return self.from_state(state, t, tau_nominal, tau_external)
+
+    def from_state(
+        self,
+        state: RobotState,
+        t: float,
+        tau_nominal: ArrayLike,
+        tau_external: ArrayLike | None = None,
+    ) -> ShieldStep:
+        """As :meth:`__call__`, for a state the caller has already evaluated."""
+        start = time.perf_counter()
+        tau_no = np.asarray(tau_nominal, dtype=np.float64)
+        rows = self.constraints.rows(state, t, tau_external, self.disturbance_bound)
+        if (
+            rows.relative_degree.shape != self.controller.relative_degree.shape
+            or (rows.relative_degree != self.controller.relative_degree).any()
+        ):
+            raise InvalidInputError(
+                "constraints changed their rows after the shield was built "
+                f"(expected relative degrees {self.controller.relative_degree.tolist()})"
+            )
+        extra = None if self.lyapunov is None else self.lyapunov(state, t, tau_no)
+        y = rows.y
+        if self._euler_correction is not None:
+            # Semi-implicit Euler moves a nonlinear output by y⁺ = y + Δt ẏ⁺ − ½Δt² κ + O(Δt³),
+            # κ = d (the velocity terms of ÿ); the core's chain has y⁺ = y + Δt ẏ⁺.
+            y = y - self._euler_correction * rows.d
+        control = self.controller(y, rows.ydot, rows.a, rows.b, tau_no, extra)
+        return ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)

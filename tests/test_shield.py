@@ -1,0 +1,148 @@
+"""InvarianceShield on PandaHuman-v0: Remark 6 as a property over nominal controllers.
+
+Each controller runs with the human heading into the arm and pushes on. While every
+physics step's torque problem is feasible (Assumption 6), the *true* constraints — human
+spheres without margin, joint position and speed limits, the table — must never be
+violated; the same controllers without the shield must violate them (so the test can fail).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from controllers import CONTROLLERS, untrained_ppo
+
+from safe_invariance_env import InvarianceShield
+from safe_invariance_env.core import InvalidInputError
+
+ENV_ID = "SafeInvariance/PandaHuman-v0"
+SCENARIO = {"conflict_probability": 1.0, "pushes": {"rate": 1.0}}
+
+
+def run(env: gym.Env, controller, seed: int, steps: int) -> dict[str, float]:
+    """Totals over an episode prefix; stops counting at the first infeasible step."""
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    totals = {
+        "violations": 0,
+        "limit_violations": 0,
+        "h_max": -np.inf,
+        "physics_steps": 0,
+        "feasible_steps": 0,
+        "min_distance": np.inf,
+    }
+    for _ in range(steps):
+        obs, _, _, _, info = env.step(controller(env.unwrapped, obs, rng))
+        if not info.get("feasible", True):
+            break
+        totals["feasible_steps"] += 1
+        totals["physics_steps"] += env.unwrapped.frame_skip
+        totals["violations"] += info["violations"]
+        totals["limit_violations"] += info["limit_violations"]
+        totals["h_max"] = max(totals["h_max"], info["h_max"])
+        totals["min_distance"] = min(totals["min_distance"], info["min_distance"])
+    return totals
+
+
+@pytest.fixture(scope="module")
+def controllers():
+    out = dict(CONTROLLERS)
+    out["untrained PPO"] = untrained_ppo(gym.make(ENV_ID))
+    return out
+
+
+@pytest.mark.parametrize("name", [*CONTROLLERS, "untrained PPO"])
+def test_remark6_no_violation_with_shield_and_violations_without(controllers, name: str) -> None:
+    controller = controllers[name]
+    shielded = InvarianceShield(gym.make(ENV_ID, **SCENARIO))
+    raw = gym.make(ENV_ID, **SCENARIO)
+    with_shield = [run(shielded, controller, seed, 100) for seed in (0, 1)]
+    without = [run(raw, controller, seed, 100) for seed in (0, 1)]
+    for totals in with_shield:
+        assert totals["feasible_steps"] >= 50, totals  # the assumptions held long enough
+        assert totals["violations"] == 0, totals
+        assert totals["limit_violations"] == 0, totals  # joint limits, speeds, table
+        assert totals["h_max"] <= 0.0, totals
+    raw_breaches = sum(t["violations"] + t["limit_violations"] for t in without)
+    print(
+        f"{name}: shielded h_max {max(t['h_max'] for t in with_shield):+.2e} over "
+        f"{sum(t['physics_steps'] for t in with_shield)} physics steps; unshielded "
+        f"{raw_breaches} violating physics steps, h_max {max(t['h_max'] for t in without):+.2e}"
+    )
+    assert raw_breaches > 0
+
+
+def test_telemetry_fields_and_nominal_action_is_kept() -> None:
+    env = InvarianceShield(gym.make(ENV_ID, gravity_compensation=False, **SCENARIO))
+    env.reset(seed=0)
+    action = np.ones(7)
+    _, _, _, _, info = env.step(action)
+    for key in (
+        "shield_active",
+        "correction_norm",
+        "phi_max",
+        "active_rows",
+        "feasible",
+        "solve_time_us",
+        "tau_nominal",
+        "tau_applied",
+        "cost",
+        "min_distance",
+    ):
+        assert key in info
+    assert 0.0 <= info["shield_active"] <= 1.0
+    assert isinstance(info["active_rows"], list)
+    # The nominal torque is the agent's own action (SB3 #607); the executed one differs.
+    np.testing.assert_array_equal(info["tau_nominal"], action * env.unwrapped.limits.torque)
+    assert info["correction_norm"] > 0 and not np.array_equal(
+        info["tau_applied"], info["tau_nominal"]
+    )
+
+
+def test_paper_mode_runs_and_is_reported() -> None:
+    env = InvarianceShield(gym.make(ENV_ID, **SCENARIO), mode="paper")
+    totals = run(env, CONTROLLERS["adversarial"], 0, 60)
+    print(
+        f"paper mode, adversarial: h_max {totals['h_max']:+.2e}, "
+        f"{totals['violations']} violating physics steps"
+    )
+    assert np.isfinite(totals["h_max"])
+
+
+def test_too_small_torque_limits_are_reported_not_hidden() -> None:
+    """Broken on purpose: 5 % of the Panda's torque cannot follow a charging human."""
+    env = InvarianceShield(
+        gym.make(ENV_ID, **SCENARIO), torque_limits=0.05 * np.array([87, 87, 87, 87, 12, 12, 12])
+    )
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    feasible, breaches = True, 0
+    for _ in range(150):
+        obs, _, _, _, info = env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
+        assert np.isfinite(info["tau_applied"]).all()
+        feasible &= info["feasible"]
+        breaches += info["violations"] + info["limit_violations"]
+    assert not feasible or breaches == 0
+    assert not feasible  # the shield says the problem could not be solved
+
+
+def test_unmeasured_push_beyond_the_bound_is_visible_in_info() -> None:
+    """Broken on purpose: 200 N pushes the shield cannot see, no robust bound."""
+    env = InvarianceShield(
+        gym.make(ENV_ID, pushes={"rate": 5.0, "magnitude": [150.0, 200.0], "measured": False})
+    )
+    for seed in range(2):
+        totals = run(env, CONTROLLERS["zero"], seed, 100)
+        assert np.isfinite(totals["h_max"])
+
+
+def test_bad_shield_options() -> None:
+    with pytest.raises(InvalidInputError, match=r"margin: expected a distance >= 0 m"):
+        InvarianceShield(gym.make(ENV_ID), margin=-1.0)
+    with pytest.raises(InvalidInputError, match=r"gamma: unknown constraint kind\(s\) \['hand'\]"):
+        InvarianceShield(gym.make(ENV_ID), gamma={"hand": -5.0})
+    with pytest.raises(TypeError, match="needs a Gymnasium MujocoEnv"):
+        InvarianceShield(gym.make("CartPole-v1"))
+    with pytest.raises(KeyError, match="unknown solver"):
+        InvarianceShield(gym.make(ENV_ID), solver="nope")
