@@ -1,9 +1,10 @@
-"""Unshielded PandaHuman-v0 throughput with random actions, beside raw mj_step.
+"""PandaHuman-v0 throughput, unshielded vs shielded, measured interleaved in one run.
 
-    .venv/bin/python benchmarks/bench_env.py [--steps 2000]
+    .venv/bin/python benchmarks/bench_env.py [--steps 1000] [--rounds 3]
 
-Reports env steps per second (20 physics steps each by default) and the cost of one
-physics step inside the env against a bare ``mj_step`` of the same model.
+Random actions; each round times ``--steps`` env steps (20 physics steps each) of both
+variants back to back, so machine load affects both alike. Also prints a bare ``mj_step``
+of the same model, the physics floor.
 """
 
 from __future__ import annotations
@@ -15,34 +16,45 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-import safe_invariance_env  # noqa: F401  (registers the env)
+from safe_invariance_env import InvarianceShield
+
+
+def steps_per_second(env: gym.Env, steps: int, rng: np.random.Generator) -> float:
+    env.reset(seed=int(rng.integers(1000)))
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 7))
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=2000, help="env steps to time")
+    parser.add_argument("--steps", type=int, default=1000, help="env steps per round")
+    parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
-    env = gym.make("SafeInvariance/PandaHuman-v0")
+    raw = gym.make("SafeInvariance/PandaHuman-v0")
+    shielded = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v0"))
     rng = np.random.default_rng(0)
-    env.reset(seed=0)
+    rates: dict[str, list[float]] = {"unshielded": [], "shielded": []}
+    for _ in range(args.rounds):
+        rates["unshielded"].append(steps_per_second(raw, args.steps, rng))
+        rates["shielded"].append(steps_per_second(shielded, args.steps, rng))
+    model = raw.unwrapped.model
+    data = mujoco.MjData(model)
+    count = 20 * args.steps
     start = time.perf_counter()
-    for _ in range(args.steps):
-        _, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 7))
-        if terminated or truncated:
-            env.reset()
-    elapsed = time.perf_counter() - start
-    frame_skip = env.unwrapped.frame_skip
-    model, data = env.unwrapped.model, mujoco.MjData(env.unwrapped.model)
-    count = args.steps * frame_skip
-    raw_start = time.perf_counter()
     for _ in range(count):
         mujoco.mj_step(model, data)
-    raw = time.perf_counter() - raw_start
-    print(f"env steps/s (unshielded, random actions): {args.steps / elapsed:8.0f}")
-    print(
-        f"physics step in the env: {elapsed / count * 1e6:6.1f} µs; bare mj_step: "
-        f"{raw / count * 1e6:5.1f} µs"
-    )
+    bare = (time.perf_counter() - start) / count
+    for name, values in rates.items():
+        print(
+            f"{name:>10}: {np.median(values):7.0f} env steps/s "
+            f"({1e6 / (20 * np.median(values)):6.1f} µs per physics step)"
+        )
+    ratio = np.median(rates["shielded"]) / np.median(rates["unshielded"])
+    print(f"shielded / unshielded throughput: {ratio:.2f}; bare mj_step {bare * 1e6:.1f} µs")
 
 
 if __name__ == "__main__":
