@@ -146,3 +146,42 @@ def test_bad_shield_options() -> None:
         InvarianceShield(gym.make("CartPole-v1"))
     with pytest.raises(KeyError, match="unknown solver"):
         InvarianceShield(gym.make(ENV_ID), solver="nope")
+
+
+def test_pusher_v5_drop_in() -> None:
+    """Another author's env: random actions enter the sphere without the shield, never with it."""
+    from safe_invariance_env.envs.pusher import make_shielded_pusher, pusher_sphere, random_rollout
+
+    radius = 0.12
+    shielded, sphere = make_shielded_pusher(radius)
+    clearance, inside, infeasible = random_rollout(shielded, sphere, radius, 200, seed=0)
+    assert infeasible == 0
+    assert inside == 0 and clearance >= 0.0
+    raw = gym.make("Pusher-v5")
+    raw.reset(seed=0)
+    raw_clearance, raw_inside, _ = random_rollout(raw, pusher_sphere(raw), radius, 200, seed=0)
+    print(
+        f"Pusher-v5: shielded clearance {clearance:+.4f} m; unshielded {raw_clearance:+.4f} m, "
+        f"{raw_inside} of 200 steps inside"
+    )
+    assert raw_inside > 0
+
+
+def test_shield_inside_sb3_and_gymnasium_vector_envs() -> None:
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    def make():
+        return InvarianceShield(gym.make(ENV_ID, **SCENARIO))
+
+    for vec_cls in (DummyVecEnv, SubprocVecEnv):
+        vec = vec_cls([make, make])
+        vec.seed(0)
+        vec.reset()
+        _, _, _, infos = vec.step(np.ones((2, 7)))
+        assert all("shield_active" in info and info["violations"] == 0 for info in infos)
+        vec.close()
+    envs = gym.vector.SyncVectorEnv([make, make])
+    envs.reset(seed=0)
+    _, _, _, _, infos = envs.step(np.ones((2, 7)))
+    assert "shield_active" in infos and (infos["violations"] == 0).all()
+    envs.close()

@@ -1,0 +1,123 @@
+"""The shield on someone else's env: Gymnasium's ``Pusher-v5`` (7-DOF arm, 11 qpos).
+
+    python -m safe_invariance_env.envs.pusher      # violations with and without the shield
+
+Pusher's model also holds an object and a goal (4 slide joints), so the robot model is
+MuJoCo's, restricted to the 7 arm joints. A sphere of radius 0.12 m circles 0.15 m beside
+the fingertip's reset position; the shield keeps the fingertip and wrist out of it (with
+a 5 mm margin) and the joints inside their ranges. Pusher integrates with Euler at
+Δt = 10 ms with damped joints, which :class:`MujocoRobotModel` accounts for (M + Δt D).
+Contacts with the table or the object are forces the shield does not model.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from safe_invariance_env.constraints import JointPositionLimits, MovingSpheres
+from safe_invariance_env.envs.invariance_shield import InvarianceShield
+from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
+
+FloatArray = NDArray[np.float64]
+
+PUSHER_ARM_JOINTS = (
+    "r_shoulder_pan_joint",
+    "r_shoulder_lift_joint",
+    "r_upper_arm_roll_joint",
+    "r_elbow_flex_joint",
+    "r_forearm_roll_joint",
+    "r_wrist_flex_joint",
+    "r_wrist_roll_joint",
+)
+PUSHER_POINTS = ("tips_arm", "r_wrist_roll_link")
+
+
+class CirclingSphere:
+    """Centre c(t) = c₀ + ρ (cos ωt, sin ωt, 0), with exact ċ and c̈ (m, s)."""
+
+    def __init__(self, center: FloatArray, radius_of_path: float = 0.05, omega: float = 1.5):
+        self.center = np.asarray(center, dtype=float)
+        self.path = radius_of_path
+        self.omega = omega
+
+    def __call__(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        w, r = self.omega, self.path
+        c, s = np.cos(w * t), np.sin(w * t)
+        return (
+            (self.center + r * np.array([c, s, 0.0]))[None],
+            (r * w * np.array([-s, c, 0.0]))[None],
+            (-r * w * w * np.array([c, s, 0.0]))[None],
+        )
+
+
+def pusher_sphere(env: gym.Env, offset=(0.0, 0.15, 0.0)) -> CirclingSphere:
+    """A sphere path in front of the fingertip's position after ``reset``."""
+    tip = env.unwrapped.data.body("tips_arm").xpos.copy()
+    return CirclingSphere(tip + np.asarray(offset))
+
+
+def make_shielded_pusher(radius: float = 0.12, seed: int = 0, **shield_options):
+    """``Pusher-v5`` behind an InvarianceShield with a circling sphere and joint limits.
+
+    Returns (env, sphere); ``sphere(t)`` gives the centre's (c, ċ, c̈).
+    """
+    base = gym.make("Pusher-v5")
+    base.reset(seed=seed)
+    sphere = pusher_sphere(base)
+    model = MujocoRobotModel(
+        base.unwrapped.model, joints=PUSHER_ARM_JOINTS, data=base.unwrapped.data
+    )
+    lower, upper = model.joint_limits()
+    constraints = [
+        MovingSpheres(PUSHER_POINTS, sphere, radius + 0.005),
+        JointPositionLimits(lower + 0.02, upper - 0.02, PUSHER_ARM_JOINTS),
+    ]
+    gamma = shield_options.pop("gamma", {"sphere": -3.0, "joint_position": -20.0})
+    env = InvarianceShield(
+        base, model=model, constraints=constraints, gamma=gamma, **shield_options
+    )
+    return env, sphere
+
+
+def sphere_clearance(env: gym.Env, sphere: CirclingSphere, radius: float) -> float:
+    """Smallest distance of the protected points to the sphere surface now (m)."""
+    data = env.unwrapped.data
+    centre = sphere(float(data.time))[0][0]
+    return min(float(np.linalg.norm(data.body(p).xpos - centre)) - radius for p in PUSHER_POINTS)
+
+
+def random_rollout(env: gym.Env, sphere: CirclingSphere, radius: float, steps: int, seed: int):
+    """Random actions; returns (smallest clearance, steps inside the sphere, infeasible)."""
+    rng = np.random.default_rng(seed)
+    smallest, inside, infeasible = np.inf, 0, 0
+    for _ in range(steps):
+        _, _, _, _, info = env.step(rng.uniform(-2.0, 2.0, 7))
+        clearance = sphere_clearance(env, sphere, radius)
+        smallest = min(smallest, clearance)
+        inside += clearance < 0
+        infeasible += not info.get("feasible", True)
+    return smallest, inside, infeasible
+
+
+def main() -> int:
+    radius = 0.12
+    shielded, sphere = make_shielded_pusher(radius)
+    result = random_rollout(shielded, sphere, radius, 300, seed=0)
+    print(
+        f"shielded:   smallest clearance {result[0]:+.4f} m, {result[1]} steps inside, "
+        f"{result[2]} infeasible"
+    )
+    raw = gym.make("Pusher-v5")
+    raw.reset(seed=0)
+    sphere = pusher_sphere(raw)
+    result = random_rollout(raw, sphere, radius, 300, seed=0)
+    print(f"unshielded: smallest clearance {result[0]:+.4f} m, {result[1]} steps inside")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
