@@ -185,3 +185,51 @@ def test_shield_inside_sb3_and_gymnasium_vector_envs() -> None:
     _, _, _, _, infos = envs.step(np.ones((2, 7)))
     assert "shield_active" in infos and (infos["violations"] == 0).all()
     envs.close()
+
+
+def test_human_faster_than_the_arm_can_flee_is_reported() -> None:
+    """Broken on purpose: a 15 m/s human. No crash or NaN; breaches are never silent.
+
+    Measured: the default shield still keeps a 4 m/s human off (these seeds); from about
+    8 m/s the torque problem turns infeasible, and the shield says so.
+    """
+    human = {"peak_speed": 15.0, "min_speed_fraction": 1.0, "pause": [0.0, 0.1]}
+    env = InvarianceShield(gym.make(ENV_ID, conflict_probability=1.0, human=human))
+    flagged = breached = 0
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        obs, _ = env.reset(seed=seed)
+        warned = False
+        for _ in range(150):
+            obs, _, _, _, info = env.step(CONTROLLERS["zero"](env.unwrapped, obs, rng))
+            assert np.isfinite(info["tau_applied"]).all() and np.isfinite(info["h_max"])
+            warned |= not info["feasible"]
+            if info["violations"]:  # never silent: the shield said so first (or now)
+                assert warned and info["cost"] == 1.0 and info["min_distance"] < 0
+                breached += 1
+        flagged += warned
+    print(f"15 m/s human: {flagged}/3 episodes flagged infeasible, {breached} breaching steps")
+    assert flagged > 0
+
+
+def test_theorem3_row_from_the_nominal_controller_is_enforced() -> None:
+    """A Lyapunov row τ₁ ≤ −1 (as LinearRows) is honoured next to the invariance rows."""
+    from safe_invariance_env.core import LinearRows
+    from safe_invariance_env.shield import TorqueShield
+
+    base = gym.make(ENV_ID, pushes={"rate": 0.0}).unwrapped
+    base.reset(seed=0)
+
+    def row(state, t, tau_nominal):
+        return LinearRows(np.eye(7)[:1], np.array([-1.0]))
+
+    shield = TorqueShield(
+        base.robot_model(),
+        base.shield_constraints(),
+        tau_min=-base.limits.torque,
+        tau_max=base.limits.torque,
+        lyapunov=row,
+    )
+    step = shield(0.0, base.data.qpos, base.data.qvel, np.zeros(7))
+    assert step.feasible and step.tau[0] == pytest.approx(-1.0)
+    np.testing.assert_allclose(step.tau[1:], 0.0, atol=1e-12)
