@@ -51,12 +51,7 @@ def invariance_function(
     from now on: Φ = y for r = 1; Φ = y − ẏ²/(2γ) if ẏ > 0, else y, for r = 2.
     ``ydot`` is ignored for rows with r = 1. Units: those of y (e.g. m).
     """
-    y_arr = as_vector(y, "y")
-    m = y_arr.shape[0]
-    ydot_arr = as_vector(ydot, "ydot", m)
-    gamma_arr = as_vector(gamma, "gamma", m)
-    require_negative(gamma_arr, "gamma")
-    degree = as_relative_degree(relative_degree, m)
+    y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
     return _phi(y_arr, ydot_arr, gamma_arr, degree)
 
 
@@ -106,17 +101,12 @@ def corrective_pseudo_input(
             ``"semi_implicit_euler"`` (a simulator that updates ẏ⁺ = ẏ + Δt z and then
             y⁺ = y + Δt ẏ⁺, as MuJoCo's Euler and implicit integrators do).
     """
-    y_arr = as_vector(y, "y")
-    m = y_arr.shape[0]
-    ydot_arr = as_vector(ydot, "ydot", m)
-    gamma_arr = as_vector(gamma, "gamma", m)
-    require_negative(gamma_arr, "gamma")
-    degree = as_relative_degree(relative_degree, m)
+    y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
     if mode == "sampled":
         if dt is None:
             raise InvalidInputError("dt: mode='sampled' needs the sample period dt > 0, got None")
         step = require_positive_scalar(dt, "dt")
-        drift_arr = as_vector(drift, "drift", m)
+        drift_arr = as_vector(drift, "drift", y_arr.shape[0])
         if (drift_arr < 0.0).any():
             raise InvalidInputError(f"drift: expected entries >= 0, got {drift_arr.tolist()}")
         if plant not in PLANTS:
@@ -127,7 +117,7 @@ def corrective_pseudo_input(
     if mode == "paper":
         if z_nominal is None:
             raise InvalidInputError("z_nominal: mode='paper' needs z_no = a·τ_no + b, got None")
-        z_no = as_vector(z_nominal, "z_nominal", m)
+        z_no = as_vector(z_nominal, "z_nominal", y_arr.shape[0])
         return pseudo_input_bound_unchecked(
             y_arr, ydot_arr, gamma_arr, degree, "paper", None, z_no, 0.0
         )
@@ -182,14 +172,21 @@ def sampled_pseudo_input(
     invariant set keeps the input γ admissible, and from outside the set is entered
     within (ẏ + √(ẏ² + 2|γ|y))/|γ| (plus one step) for any z ≤ z_c.
     """
+    y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
+    step = require_positive_scalar(dt, "dt")
+    return _sampled_bound(y_arr, ydot_arr, gamma_arr, degree, step)
+
+
+def _checked_rows(
+    y: ArrayLike, ydot: ArrayLike, gamma: ArrayLike, relative_degree: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+    """Validated y, ẏ, γ < 0 (m,) and relative degrees in {1, 2}."""
     y_arr = as_vector(y, "y")
     m = y_arr.shape[0]
     ydot_arr = as_vector(ydot, "ydot", m)
     gamma_arr = as_vector(gamma, "gamma", m)
     require_negative(gamma_arr, "gamma")
-    degree = as_relative_degree(relative_degree, m)
-    step = require_positive_scalar(dt, "dt")
-    return _sampled_bound(y_arr, ydot_arr, gamma_arr, degree, step)
+    return y_arr, ydot_arr, gamma_arr, as_relative_degree(relative_degree, m)
 
 
 def _phi(
@@ -249,12 +246,7 @@ def euler_pseudo_input(
     z = γ stays admissible inside the invariant set: it gives the same ẏ⁺ as the
     continuous hold and a smaller y⁺.
     """
-    y_arr = as_vector(y, "y")
-    m = y_arr.shape[0]
-    ydot_arr = as_vector(ydot, "ydot", m)
-    gamma_arr = as_vector(gamma, "gamma", m)
-    require_negative(gamma_arr, "gamma")
-    degree = as_relative_degree(relative_degree, m)
+    y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
     return _euler_bound(y_arr, ydot_arr, gamma_arr, degree, require_positive_scalar(dt, "dt"))
 
 
