@@ -23,6 +23,7 @@ from safe_invariance_env.core.invariance import (
 from safe_invariance_env.core.solvers import (
     DEFAULT_SOLVER,
     TorqueSolution,
+    WarmStart,
     get_solver,
     solve_torque_problem,
 )
@@ -115,6 +116,7 @@ class InvarianceController:
         if plant not in PLANTS:
             raise InvalidInputError(f"plant: expected one of {PLANTS}, got {plant!r}")
         self.plant: Plant = plant
+        self._warm_start = WarmStart()
 
     def __call__(
         self,
@@ -169,7 +171,7 @@ class InvarianceController:
             self.plant,
         )
         problem = assemble_unchecked(a_arr, b_arr, bound.z_max, tau_no, lower, upper, extra_rows)
-        solution = solve_torque_problem(problem, self.solver)
+        solution = solve_torque_problem(problem, self.solver, self._warm_start)
         return InvarianceStep(solution, bound.phi, bound.z_max, z_nominal)
 
     def _explain_shapes(

@@ -15,6 +15,7 @@ rows that could not be met.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import functools
 import warnings
@@ -81,13 +82,23 @@ class StackedRows:
     tolerance: FloatArray
     residual: FloatArray
     tau_nominal: FloatArray
+    guess: NDArray[np.int64] = dataclasses.field(default_factory=lambda: _NO_ROWS)
+
+
+@dataclass
+class WarmStart:
+    """The previous solve's binding rows (indices into :class:`StackedRows`), reused as the
+    first guess of the active set. At 1 kHz the active set rarely changes between steps."""
+
+    active: NDArray[np.int64] = dataclasses.field(default_factory=lambda: _NO_ROWS)
+    size: int = -1
 
 
 Solver = Callable[[StackedRows], tuple[FloatArray, FloatArray, int]]
 """A solver maps stacked rows to (τ, C τ − d, iterations) or raises InfeasibleProblemError."""
 
 
-def stack_rows(problem: TorqueProblem) -> StackedRows:
+def stack_rows(problem: TorqueProblem, warm_start: WarmStart | None = None) -> StackedRows:
     """Problem rows and finite torque bounds as one system C τ ≤ d."""
     bound_rows, bound_values = _bound_rows(problem.lower.tobytes(), problem.upper.tobytes())
     if bound_values.shape[0]:
@@ -96,38 +107,61 @@ def stack_rows(problem: TorqueProblem) -> StackedRows:
     else:
         C, d = problem.G, problem.h
     tolerance = FEASIBILITY_TOL * (1.0 + np.abs(d))
-    return StackedRows(C, d, tolerance, C @ problem.tau_nominal - d, problem.tau_nominal)
+    guess = _NO_ROWS
+    if warm_start is not None and warm_start.size == d.shape[0]:
+        guess = warm_start.active
+    return StackedRows(C, d, tolerance, C @ problem.tau_nominal - d, problem.tau_nominal, guess)
 
 
 def solve_active_set(rows: StackedRows) -> tuple[FloatArray, FloatArray, int]:
     """Active-set solution of min ½‖τ − τ_no‖² s.t. C τ ≤ d (rows and torque bounds).
 
-    First tries the paper's analytic solution (42) with the rows that τ_no violates as the
-    set I: τ = τ_no − A_Iᵀ λ, (A_I A_Iᵀ) λ = A_I τ_no − u_I. If λ ≥ 0 and every other row
-    holds, the KKT conditions hold and τ is the minimiser. Otherwise (rows that τ_no meets
-    become binding, or violated rows are linearly dependent) it runs the dual active-set
-    method of Goldfarb & Idnani from τ_no.
+    First guesses the active set I — the rows τ_no violates plus the previous step's
+    binding rows — and applies the paper's analytic solution (42) on it,
+    τ = τ_no − A_Iᵀ λ with (A_I A_Iᵀ) λ = A_I τ_no − u_I, dropping rows with λ < 0 and adding
+    violated ones for a few rounds. An answer is returned only when the KKT conditions hold
+    (λ ≥ 0, every row met), so it is the minimiser. Otherwise it runs the dual active-set
+    method of Goldfarb & Idnani from τ_no, which always terminates.
     """
     C, d, tolerance, tau_nominal = rows.C, rows.d, rows.tolerance, rows.tau_nominal
     violated = np.flatnonzero(rows.residual > tolerance)
     if violated.size == 0:
         return tau_nominal.copy(), rows.residual, 0
-    if violated.size <= tau_nominal.shape[0]:
-        N = C[violated]
-        excess = N @ tau_nominal - d[violated]
-        if violated.size == 1:
+    guess = np.union1d(violated, rows.guess) if rows.guess.size else violated
+    found = _guessed_active_set(C, d, tolerance, tau_nominal, list(guess))
+    if found is not None:
+        return found
+    return _goldfarb_idnani(C, d, tolerance, tau_nominal)
+
+
+def _guessed_active_set(
+    C: FloatArray, d: FloatArray, tolerance: FloatArray, tau_nominal: FloatArray, active: list[int]
+) -> tuple[FloatArray, FloatArray, int] | None:
+    """(42) on a guessed active set, corrected for a few rounds; None if it does not settle."""
+    n = tau_nominal.shape[0]
+    for rounds in range(1, 2 * n + 2):
+        if not active or len(active) > n:
+            return None
+        N = C[active]
+        excess = N @ tau_nominal - d[active]
+        if len(active) == 1:
             lam = excess / float(N[0] @ N[0])
         else:
             try:
                 lam = np.linalg.solve(N @ N.T, excess)
             except np.linalg.LinAlgError:
-                lam = -np.ones(1)
-        if (lam >= 0.0).all():
-            tau = tau_nominal - lam @ N
-            residual = C @ tau - d
-            if (residual <= tolerance).all():
-                return tau, residual, 1
-    return _goldfarb_idnani(C, d, tolerance, tau_nominal)
+                return None
+        k = int(lam.argmin())
+        if lam[k] < 0.0:
+            del active[k]
+            continue
+        tau = tau_nominal - lam @ N
+        residual = C @ tau - d
+        p = int((residual - tolerance).argmax())
+        if residual[p] <= tolerance[p]:
+            return tau, residual, rounds
+        active.append(p)
+    return None
 
 
 def _goldfarb_idnani(
@@ -294,19 +328,24 @@ def get_solver(name: str) -> Solver:
     raise SolverNotFoundError(f"unknown solver {name!r}; available: {', '.join(SOLVERS)}.{hint}")
 
 
-def solve_torque_problem(problem: TorqueProblem, solver: str = DEFAULT_SOLVER) -> TorqueSolution:
+def solve_torque_problem(
+    problem: TorqueProblem, solver: str = DEFAULT_SOLVER, warm_start: WarmStart | None = None
+) -> TorqueSolution:
     """Solve (36) with ``solver``; fall back to the minimum-violation slack QP if infeasible.
 
     If τ_no already meets every row and bound it is the minimiser and is returned without
     calling a solver. A solver's answer is accepted only after checking it: within the
     torque bounds and every row met to :data:`FEASIBILITY_TOL`. A failed or wrong answer
     is never returned; the slack QP then decides whether the problem is feasible at all.
+    ``warm_start`` carries the binding rows from one call to the next (a control loop).
     """
     solve = get_solver(solver)
-    rows = stack_rows(problem)
+    rows = stack_rows(problem, warm_start)
     m = problem.h.shape[0]
     if (rows.residual <= rows.tolerance).all():  # τ_no is the minimiser
         binding = rows.residual[:m] >= -rows.tolerance[:m]
+        if warm_start is not None:
+            warm_start.active, warm_start.size = _NO_ROWS, rows.d.shape[0]
         return TorqueSolution(
             problem.tau_nominal.copy(),
             True,
@@ -322,6 +361,9 @@ def solve_torque_problem(problem: TorqueProblem, solver: str = DEFAULT_SOLVER) -
         return minimum_violation_solution(problem)
     if not (residual <= rows.tolerance).all():
         return minimum_violation_solution(problem)
+    if warm_start is not None:
+        warm_start.active = np.flatnonzero(residual >= -rows.tolerance)
+        warm_start.size = rows.d.shape[0]
     binding = residual[:m] >= -rows.tolerance[:m]
     return TorqueSolution(
         tau, True, solver, problem.row_ids[binding], _NO_ROWS, _NO_SHORTFALL, iterations

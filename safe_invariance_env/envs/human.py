@@ -99,6 +99,8 @@ class MinimumJerkHuman:
         self._end_time = 0.0
         self._end_point = first
         self._last = 0
+        self._cached_time = np.nan
+        self._cached: tuple[FloatArray, FloatArray, FloatArray] = (first, first, first)
 
     def head_for(self, target: ArrayLike) -> None:
         """Make the next segment go to ``target`` (clipped to the allowed waypoints)."""
@@ -108,7 +110,14 @@ class MinimumJerkHuman:
             self._append_move(point)
 
     def __call__(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(c, ċ, c̈) of every sphere at time t: arrays of shape (S, 3)."""
+        """(c, ċ, c̈) of every sphere at time t: arrays of shape (S, 3) (read-only)."""
+        if t == self._cached_time:  # the shield and the telemetry ask for the same instant
+            return self._cached
+        self._cached_time = t
+        self._cached = self._evaluate(t)
+        return self._cached
+
+    def _evaluate(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         while self._end_time <= t:
             self._extend()
         k = self._last if self._segments[self._last][0] <= t else 0
@@ -122,11 +131,14 @@ class MinimumJerkHuman:
         speed = delta * (s * s * (30 - 60 * s + 30 * s * s) / duration)
         accel = delta * (s * (60 - 180 * s + 120 * s * s) / duration**2)
         count = self.radii.size
-        return (
+        out = (
             hand + self.offsets,
             np.repeat(speed[None], count, axis=0),
             np.repeat(accel[None], count, axis=0),
         )
+        for array in out:
+            array.flags.writeable = False
+        return out
 
     def _extend(self) -> None:
         pause = self._rng.uniform(*self.config.pause)
