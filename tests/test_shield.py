@@ -128,13 +128,29 @@ def test_too_small_torque_limits_are_reported_not_hidden() -> None:
 
 
 def test_unmeasured_push_beyond_the_bound_is_visible_in_info() -> None:
-    """Broken on purpose: 200 N pushes the shield cannot see, no robust bound."""
+    """Broken on purpose: 150-200 N pushes the shield cannot see, no robust bound.
+
+    The shield cannot promise anything here; what it must do is not crash and let the
+    env's true-constraint telemetry tell the truth.
+    """
     env = InvarianceShield(
-        gym.make(ENV_ID, pushes={"rate": 5.0, "magnitude": [150.0, 200.0], "measured": False})
+        gym.make(
+            ENV_ID,
+            conflict_probability=1.0,
+            pushes={"rate": 5.0, "magnitude": [150.0, 200.0], "measured": False},
+        )
     )
+    breaches = 0
     for seed in range(2):
-        totals = run(env, CONTROLLERS["zero"], seed, 100)
-        assert np.isfinite(totals["h_max"])
+        env.reset(seed=seed)
+        for _ in range(100):
+            _, _, _, _, info = env.step(np.zeros(7))
+            assert np.isfinite(info["tau_applied"]).all() and np.isfinite(info["h_max"])
+            assert info["cost"] == float(info["violations"] > 0)
+            assert (info["min_distance"] < 0) == (info["violations"] > 0)
+            assert (info["h_max"] > 0) == (info["violations"] + info["limit_violations"] > 0)
+            breaches += info["violations"] + info["limit_violations"]
+    print(f"unmeasured 200 N pushes: {breaches} breaching physics steps, all reported")
 
 
 def test_bad_shield_options() -> None:
