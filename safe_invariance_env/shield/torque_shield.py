@@ -122,7 +122,9 @@ class TorqueShield:
         self.disturbance_bound = require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
         second = self.controller.relative_degree == 2
         self._euler_correction = (
-            np.where(second, 0.5 * dt * dt, 0.0) if plant == "semi_implicit_euler" else None
+            np.where(second, 0.5 * dt * dt, 0.0)
+            if plant == "semi_implicit_euler" and mode == "sampled"
+            else None
         )
         self.lyapunov = lyapunov
 
