@@ -33,13 +33,18 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True, slots=True)
 class KinematicRows:
-    """k rows of one constraint: y, ẏ (k,), c (k, n), d (k,), relative degree r (k,)."""
+    """k rows of one constraint: y, ẏ (k,), c (k, n), d (k,), relative degree r (k,).
+
+    ``c_dot`` (k, n) is dc/dt at the current state (None: c is constant), used to carry
+    c over one sample of a discrete plant.
+    """
 
     y: FloatArray
     ydot: FloatArray
     c: FloatArray
     d: FloatArray
     relative_degree: NDArray[np.int64]
+    c_dot: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,6 +62,8 @@ class ConstraintRows:
     relative_degree: NDArray[np.int64]
     labels: tuple[str, ...]
     d: FloatArray
+    a_dot: FloatArray | None = None
+    b_dot: FloatArray | None = None
 
 
 class Constraint(ABC):
@@ -114,6 +121,7 @@ class ConstraintSet:
         t: float,
         tau_external: ArrayLike | None = None,
         disturbance_bound: float = 0.0,
+        lead: float = 0.0,
     ) -> ConstraintRows:
         """Stack all blocks into y^(r) = a τ + b.
 
@@ -123,29 +131,45 @@ class ConstraintSet:
             tau_external: measured external joint torque τ_ext (n,), N·m, e.g. Jᵀ f from an
                 F/T sensor (None = 0).
             disturbance_bound: δ ≥ 0 bounding ‖unmeasured external joint torque‖₂ (N·m).
+            lead: s; use c + lead · ċ instead of c, and also return a_dot = ċ M⁻¹ and
+                b_dot = a_dot (τ_ext − C q̇ − g). A semi-implicit Euler step of Δt moves ẏ by
+                Δt (c q̈ + d) + 2Δt² ċ q̈ + O(Δt³) (c(q⁺) = c + Δt H v⁺, H = ∇²h symmetric):
+                lead = 2Δt makes ẏ⁺ the simulator's own to second order.
         """
         blocks = [constraint.rows(state, t) for constraint in self.constraints]
         if blocks:
             y = np.concatenate([block.y for block in blocks])
             ydot = np.concatenate([block.ydot for block in blocks])
             c = np.concatenate([block.c for block in blocks])
+            c_dot = np.concatenate(
+                [np.zeros_like(block.c) if block.c_dot is None else block.c_dot for block in blocks]
+            )
             d = np.concatenate([block.d for block in blocks])
             degree = np.concatenate([block.relative_degree for block in blocks])
         else:
             y = ydot = d = np.zeros(0)
             c = np.zeros((0, state.n))
             degree = np.zeros(0, dtype=np.int64)
-        a = state.solve_mass(c.T).T if c.shape[0] else c
         drive = -state.bias
         if tau_external is not None:
             drive = drive + as_vector(tau_external, "tau_external", state.n)
+        a_dot = b_dot = None
+        if not c.shape[0]:
+            a = c
+        elif lead:
+            both = state.solve_mass(np.hstack([c.T, c_dot.T])).T  # one solve for c and ċ
+            a_dot = both[c.shape[0] :]
+            a = both[: c.shape[0]] + lead * a_dot
+            b_dot = a_dot @ drive
+        else:
+            a = state.solve_mass(c.T).T
         b = a @ drive + d
         if disturbance_bound:
             delta = require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
             b = b + delta * np.sqrt((a * a).sum(axis=1))
         elif disturbance_bound < 0:
             require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
-        return ConstraintRows(y, ydot, a, b, degree, self.labels, d)
+        return ConstraintRows(y, ydot, a, b, degree, self.labels, d, a_dot, b_dot)
 
 
 def constraint_rows(

@@ -57,12 +57,14 @@ class HalfSpaces(Constraint):
         jdot_qdot = state.jdot_qdot[index]
         n_hat = self.normals  # (K, 3)
         c = (n_hat @ J).reshape(-1, state.n)  # (P·K, n)
+        c_dot = (n_hat @ state.jacobian_dots[index]).reshape(-1, state.n)
         return KinematicRows(
             y=(p @ n_hat.T - self.offsets).ravel(),
             ydot=c @ state.qdot,
             c=c,
             d=(jdot_qdot @ n_hat.T).ravel(),
             relative_degree=np.full(c.shape[0], 2, dtype=np.int64),
+            c_dot=c_dot,
         )
 
 

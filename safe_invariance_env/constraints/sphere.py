@@ -85,6 +85,7 @@ class MovingSpheres(Constraint):
         p = state.positions[index]  # (P, 3)
         J = state.jacobians[index]  # (P, 3, n)
         jdot_qdot = state.jdot_qdot[index]  # (P, 3)
+        J_dot = state.jacobian_dots[index]  # (P, 3, n)
         p_dot = J @ state.qdot  # (P, 3)
         delta = p[:, None, :] - center  # (P, S, 3)
         distance = np.sqrt((delta * delta).sum(axis=2))  # (P, S)
@@ -101,6 +102,8 @@ class MovingSpheres(Constraint):
         if coincident.any():
             curvature[coincident] = 0.0
         c = -(u @ J)  # (P, S, n)
+        u_dot = (w - u_w[..., None] * u) / distance_safe[..., None]  # (P, S, 3)
+        c_dot = -(u_dot @ J + u @ J_dot)
         d = -(u * (jdot_qdot[:, None, :] - center_ddot)).sum(axis=2) - curvature
         rows = distance.size
         return KinematicRows(
@@ -109,4 +112,5 @@ class MovingSpheres(Constraint):
             c=c.reshape(rows, state.n),
             d=d.ravel(),
             relative_degree=self._degree,
+            c_dot=c_dot.reshape(rows, state.n),
         )

@@ -53,6 +53,7 @@ class RobotState:
         positions: p of each point, (k, 3), m.
         jacobians: translational Jacobians J, (k, 3, n).
         jdot_qdot: J̇q̇ of each point, (k, 3), m/s².
+        jacobian_dots: J̇ of each point, (k, 3, n), for the change of J over one step.
     """
 
     q: FloatArray
@@ -63,6 +64,7 @@ class RobotState:
     positions: FloatArray
     jacobians: FloatArray
     jdot_qdot: FloatArray
+    jacobian_dots: FloatArray
 
     @property
     def n(self) -> int:

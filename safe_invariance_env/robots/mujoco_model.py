@@ -146,6 +146,7 @@ class MujocoRobotModel:
         positions = np.empty((k, 3))
         jacobians = np.empty((k, 3, len(dof)))
         jdot_qdot = np.empty((k, 3))
+        jacobian_dots = np.empty((k, 3, len(dof)))
         for row, name in enumerate(points):
             site = self._sites.get(name)
             if site is not None:
@@ -158,6 +159,7 @@ class MujocoRobotModel:
             mujoco.mj_jacDot(m, d, self._jac_dot, None, positions[row], body)
             jacobians[row] = self._jac[:, self._dof_columns]
             jdot_qdot[row] = self._jac_dot @ d.qvel
+            jacobian_dots[row] = self._jac_dot[:, self._dof_columns]
         return RobotState(
             q=q,
             qdot=qdot,
@@ -167,4 +169,5 @@ class MujocoRobotModel:
             positions=positions,
             jacobians=jacobians,
             jdot_qdot=jdot_qdot,
+            jacobian_dots=jacobian_dots,
         )

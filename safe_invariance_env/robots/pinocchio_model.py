@@ -71,16 +71,20 @@ class PinocchioRobotModel:
         check_points(points, self._point_set, self._point_names)
         model, data = self.model, self._data
         pin.computeAllTerms(model, data, q_arr, qdot_arr)  # also forward kinematics, a = 0
+        if points:
+            pin.computeJointJacobiansTimeVariation(model, data, q_arr, qdot_arr)
         mass = np.triu(data.M) + np.triu(data.M, 1).T
         k = len(points)
         positions = np.empty((k, 3))
         jacobians = np.empty((k, 3, model.nv))
         jdot_qdot = np.empty((k, 3))
+        jacobian_dots = np.empty((k, 3, model.nv))
         for row, name in enumerate(points):
             fid = self._frames[name]
             positions[row] = pin.updateFramePlacement(model, data, fid).translation
             jacobians[row] = pin.getFrameJacobian(model, data, fid, _WORLD)[:3]
             jdot_qdot[row] = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).linear
+            jacobian_dots[row] = pin.getFrameJacobianTimeVariation(model, data, fid, _WORLD)[:3]
         return RobotState(
             q=q_arr,
             qdot=qdot_arr,
@@ -90,4 +94,5 @@ class PinocchioRobotModel:
             positions=positions,
             jacobians=jacobians,
             jdot_qdot=jdot_qdot,
+            jacobian_dots=jacobian_dots,
         )

@@ -121,6 +121,11 @@ class TorqueShield:
         )
         self.disturbance_bound = require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
         second = self.controller.relative_degree == 2
+        euler = plant == "semi_implicit_euler" and mode == "sampled"
+        self._lead = 2.0 * dt if euler else 0.0
+        self._tau_reach = np.maximum(
+            np.abs(np.asarray(tau_min, dtype=float)), np.abs(np.asarray(tau_max, dtype=float))
+        )
         self._euler_correction = (
             np.where(second, 0.5 * dt * dt, 0.0)
             if plant == "semi_implicit_euler" and mode == "sampled"
@@ -155,6 +160,22 @@ class TorqueShield:
             ]
         )
 
+    def _euler_output_shift(self, rows: ConstraintRows) -> FloatArray:
+        """What the core's chain y⁺ = y + Δt ẏ⁺ misses for a nonlinear output under Euler.
+
+        With H = ∇²h, one step gives y⁺ = y + Δt ẏ⁺ − ½Δt² κ − Δt³ ċ q̈ + O(Δt⁴), where κ = d
+        (the velocity terms of ÿ) and ẏ⁺ is taken with c + 2Δt ċ (ConstraintSet lead). The
+        last term depends on τ; it is bounded over the torque box, |ċ q̈| ≤ |ċ M⁻¹| τ_max +
+        |ċ M⁻¹ (τ_ext − C q̇ − g)|, so the shifted y is never optimistic.
+        """
+        assert self._euler_correction is not None
+        shift = -self._euler_correction * rows.d
+        if rows.a_dot is not None and rows.b_dot is not None:
+            dt = self._lead / 2.0
+            reach = np.abs(rows.a_dot) @ self._tau_reach + np.abs(rows.b_dot)
+            shift = shift + np.where(rows.relative_degree == 2, dt**3 * reach, 0.0)
+        return shift
+
     @property
     def points(self) -> tuple[str, ...]:
         """Robot points the constraints need."""
@@ -182,7 +203,7 @@ class TorqueShield:
         """As :meth:`__call__`, for a state the caller has already evaluated."""
         start = time.perf_counter()
         tau_no = np.asarray(tau_nominal, dtype=np.float64)
-        rows = self.constraints.rows(state, t, tau_external, self.disturbance_bound)
+        rows = self.constraints.rows(state, t, tau_external, self.disturbance_bound, self._lead)
         if (
             rows.relative_degree.shape != self.controller.relative_degree.shape
             or (rows.relative_degree != self.controller.relative_degree).any()
@@ -194,8 +215,6 @@ class TorqueShield:
         extra = None if self.lyapunov is None else self.lyapunov(state, t, tau_no)
         y = rows.y
         if self._euler_correction is not None:
-            # Semi-implicit Euler moves a nonlinear output by y⁺ = y + Δt ẏ⁺ − ½Δt² κ + O(Δt³),
-            # κ = d (the velocity terms of ÿ); the core's chain has y⁺ = y + Δt ẏ⁺.
-            y = y - self._euler_correction * rows.d
+            y = y + self._euler_output_shift(rows)
         control = self.controller(y, rows.ydot, rows.a, rows.b, tau_no, extra)
         return ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)
