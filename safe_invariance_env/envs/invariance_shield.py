@@ -226,6 +226,10 @@ class InvarianceShield(gym.Wrapper):
         self._tau_nominal = self._tau = np.zeros(n)
         self.last_step: ShieldStep | None = None
 
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        self._reset_telemetry()
+        return self.env.reset(**kwargs)
+
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         self._reset_telemetry()
         observation, reward, terminated, truncated, info = self.env.step(action)
