@@ -132,6 +132,7 @@ class TorqueShield:
             else None
         )
         self.lyapunov = lyapunov
+        self.dt = float(dt)
 
     def _row_gammas(self, gamma: float | Mapping[str, float] | None) -> FloatArray:
         table = dict(DEFAULT_GAMMA)
@@ -160,21 +161,24 @@ class TorqueShield:
             ]
         )
 
-    def _euler_output_shift(self, rows: ConstraintRows) -> FloatArray:
-        """What the core's chain y⁺ = y + Δt ẏ⁺ misses for a nonlinear output under Euler.
+    def _euler_chain(self, rows: ConstraintRows) -> tuple[FloatArray, FloatArray]:
+        """(y, ẏ) of the discrete chain that a nonlinear output follows under Euler.
 
-        With H = ∇²h, one step gives y⁺ = y + Δt ẏ⁺ − ½Δt² κ − Δt³ ċ q̈ + O(Δt⁴), where κ = d
-        (the velocity terms of ÿ) and ẏ⁺ is taken with c + 2Δt ċ (ConstraintSet lead). The
-        last term depends on τ; it is bounded over the torque box, |ċ q̈| ≤ |ċ M⁻¹| τ_max +
-        |ċ M⁻¹ (τ_ext − C q̇ − g)|, so the shifted y is never optimistic.
+        With H = ∇²h, one step gives ẏ⁺ = ẏ + Δt(c q̈ + d) + 2Δt² ċ q̈ (the rows carry
+        c + 2Δt ċ, ConstraintSet lead) and y⁺ = y + Δt ẏ⁺ − ½Δt² κ − Δt³ ċ q̈, κ = d (the
+        velocity terms of ÿ). So y moves by Δt u per step with u = ẏ⁺ − ½Δt κ: the chain's
+        velocity is u, not ẏ. Feeding u (and not only a one-step shift of y) keeps the
+        invariance function consistent over the whole braking manoeuvre; a y-shift alone let
+        the arm drift 1 mm into a sphere while braking at γ. The τ-dependent Δt³ ċ q̈ is
+        bounded over the torque box, |ċ M⁻¹| τ_max + |ċ M⁻¹ (τ_ext − C q̇ − g)|.
         """
         assert self._euler_correction is not None
-        shift = -self._euler_correction * rows.d
+        ydot = rows.ydot - (self._euler_correction / self.dt) * rows.d
+        y = rows.y
         if rows.a_dot is not None and rows.b_dot is not None:
-            dt = self._lead / 2.0
             reach = np.abs(rows.a_dot) @ self._tau_reach + np.abs(rows.b_dot)
-            shift = shift + np.where(rows.relative_degree == 2, dt**3 * reach, 0.0)
-        return shift
+            y = y + np.where(rows.relative_degree == 2, self.dt**3 * reach, 0.0)
+        return y, ydot
 
     @property
     def points(self) -> tuple[str, ...]:
@@ -213,8 +217,8 @@ class TorqueShield:
                 f"(expected relative degrees {self.controller.relative_degree.tolist()})"
             )
         extra = None if self.lyapunov is None else self.lyapunov(state, t, tau_no)
-        y = rows.y
+        y, ydot = rows.y, rows.ydot
         if self._euler_correction is not None:
-            y = y + self._euler_output_shift(rows)
-        control = self.controller(y, rows.ydot, rows.a, rows.b, tau_no, extra)
+            y, ydot = self._euler_chain(rows)
+        control = self.controller(y, ydot, rows.a, rows.b, tau_no, extra)
         return ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)
