@@ -100,14 +100,21 @@ def test_telemetry_fields_and_nominal_action_is_kept() -> None:
     )
 
 
-def test_paper_mode_runs_and_is_reported() -> None:
-    env = InvarianceShield(gym.make(ENV_ID, **SCENARIO), mode="paper")
-    totals = run(env, CONTROLLERS["adversarial"], 0, 60)
-    print(
-        f"paper mode, adversarial: h_max {totals['h_max']:+.2e}, "
-        f"{totals['violations']} violating physics steps"
+def test_paper_law_sampled_at_1khz_breaches_where_the_sampled_law_does_not() -> None:
+    """The continuous switching law (26)-(33) reacts only once Φ ≥ 0: at 1 kHz it overshoots."""
+    paper = run(
+        InvarianceShield(gym.make(ENV_ID, **SCENARIO), mode="paper"),
+        CONTROLLERS["adversarial"],
+        0,
+        60,
     )
-    assert np.isfinite(totals["h_max"])
+    sampled = run(InvarianceShield(gym.make(ENV_ID, **SCENARIO)), CONTROLLERS["adversarial"], 0, 60)
+    print(
+        f"adversarial, 1.2 s: paper-mode h_max {paper['h_max']:+.2e}, "
+        f"sampled h_max {sampled['h_max']:+.2e}"
+    )
+    assert paper["h_max"] > 0.0 and paper["violations"] + paper["limit_violations"] > 0
+    assert sampled["h_max"] <= 0.0
 
 
 def test_too_small_torque_limits_are_reported_not_hidden() -> None:
