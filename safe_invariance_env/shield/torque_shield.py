@@ -208,14 +208,6 @@ class TorqueShield:
         start = time.perf_counter()
         tau_no = np.asarray(tau_nominal, dtype=np.float64)
         rows = self.constraints.rows(state, t, tau_external, self.disturbance_bound, self._lead)
-        if (
-            rows.relative_degree.shape != self.controller.relative_degree.shape
-            or (rows.relative_degree != self.controller.relative_degree).any()
-        ):
-            raise InvalidInputError(
-                "constraints changed their rows after the shield was built "
-                f"(expected relative degrees {self.controller.relative_degree.tolist()})"
-            )
         extra = None if self.lyapunov is None else self.lyapunov(state, t, tau_no)
         y, ydot = rows.y, rows.ydot
         if self._euler_correction is not None:
