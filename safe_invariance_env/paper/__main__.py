@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def plot_example1(path: Path, dt: float, gamma: float = -2.0) -> Path:
     """Fig. 3: admissible and invariant sets of ÿ = u, y ≤ 0, with sampled trajectories."""
-    ydot = np.linspace(-2.0, 2.0, 400)
+    ydot = np.linspace(-2.0, 2.5, 450)
     y = np.linspace(-2.0, 1.0, 300)
     Y, YD = np.meshgrid(y, ydot, indexing="ij")
     phi = invariance_function(Y.ravel(), YD.ravel(), gamma, 2).reshape(Y.shape)
