@@ -120,3 +120,14 @@ def test_example3_trajectories_identical_from_inside_v_max() -> None:
     plain = simulate(EXAMPLE3, "invariance", duration=20.0, x0=x0)
     bounded = simulate(EXAMPLE3, "theorem3", duration=20.0, x0=x0)
     np.testing.assert_array_equal(plain.x, bounded.x)
+
+
+def test_paper_command_writes_the_figures(tmp_path, capsys) -> None:
+    """README's main command on a short horizon: three PNGs and the results table."""
+    from safe_invariance_env.paper.__main__ import main
+
+    assert main(["--duration", "1", "--out", str(tmp_path)]) == 0
+    for name in ("example1.png", "example2.png", "example3.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+    table = capsys.readouterr().out
+    assert "Example 2  Theorem 3" in table and "max h (t>=t_inv)" in table
