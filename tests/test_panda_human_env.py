@@ -259,4 +259,5 @@ def test_config_fields_are_all_documented_in_the_yaml() -> None:
 def test_no_contact_is_possible() -> None:
     env = gym.make(ENV_ID).unwrapped
     assert not env.model.geom_contype.any() and not env.model.geom_conaffinity.any()
-    assert env.model.opt.timestep == 0.001 and mujoco.mjtIntegrator(env.model.opt.integrator).name
+    assert env.model.opt.timestep == 0.001
+    assert env.model.opt.integrator == int(mujoco.mjtIntegrator.mjINT_EULER)  # shield plant
