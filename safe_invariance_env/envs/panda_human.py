@@ -217,9 +217,12 @@ class PandaHumanEnv(MujocoEnv):
                 raise InvalidInputError(
                     f"protected_points: unknown point {point!r}; valid points: {sorted(names)}"
                 )
+        self._push_bodies = {}
         for body in self.config.pushes.bodies:
-            if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body) < 0:
+            body_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+            if body_id < 0:
                 raise InvalidInputError(f"pushes.bodies: unknown link {body!r}")
+            self._push_bodies[body] = body_id
         self._ee_site = m.site(PANDA_EE_SITE).id
         sites = {m.site(i).name: i for i in range(m.nsite)}
         points = self.config.protected_points
@@ -410,7 +413,7 @@ class PandaHumanEnv(MujocoEnv):
         if force is None:
             self._push_force = np.zeros(3)
             return
-        body = self.model.body(self.pushes.body).id
+        body = self._push_bodies[self.pushes.body]
         d.xfrc_applied[body, :3] = force
         self._push_force = force
         if self.config.pushes.measured:  # F/T sensor → measured external joint torque Jᵀf
@@ -458,7 +461,7 @@ class PandaHumanEnv(MujocoEnv):
         alpha = 0.9 if magnitude > 0 else 0.0
         self.model.geom_rgba[self._arrow_geom, 3] = alpha
         if magnitude > 0 and self.pushes is not None:
-            body = self.model.body(self.pushes.body).id
+            body = self._push_bodies[self.pushes.body]
             d.mocap_pos[self._arrow_mocap] = d.xipos[body] - 0.15 * force / magnitude  # tip on link
             quat = np.empty(4)
             mujoco.mju_quatZ2Vec(quat, force / magnitude)
