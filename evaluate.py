@@ -1,13 +1,8 @@
-"""Evaluate policies shielded vs unshielded (arrives with the train/evaluate issue).
-
-Until then this script only says so; the current main job is the paper reproduction:
-``python -m safe_invariance_env.paper``.
-"""
+"""Evaluate policies shielded vs unshielded on PandaHuman-v0: ``python evaluate.py --help``."""
 
 import sys
 
+from safe_invariance_env.scripts.evaluate import main
+
 if __name__ == "__main__":
-    sys.exit(
-        "evaluate.py: evaluation is not implemented yet (needs the PandaHuman env and the "
-        "shield). Run `python -m safe_invariance_env.paper` for the current demo."
-    )
+    sys.exit(main())

@@ -1,13 +1,8 @@
-"""Train PPO behind the invariance shield (arrives with the train/evaluate issue).
-
-Until then this script only says so; the current main job is the paper reproduction:
-``python -m safe_invariance_env.paper``.
-"""
+"""Train PPO on PandaHuman-v0 behind the invariance shield: ``python train.py --help``."""
 
 import sys
 
+from safe_invariance_env.scripts.train import main
+
 if __name__ == "__main__":
-    sys.exit(
-        "train.py: PPO training is not implemented yet (needs the PandaHuman env and the "
-        "shield). Run `python -m safe_invariance_env.paper` for the current demo."
-    )
+    sys.exit(main())

@@ -21,7 +21,8 @@ issue #607 is settled this way: the executed torque is reported in ``info`` (``t
 Telemetry added to ``info`` for the env step (over its physics steps): ``shield_active``
 (fraction of physics steps with a correction), ``correction_norm`` (largest ‖τ_c − τ_no‖),
 ``phi_max`` (largest Φ), ``active_rows`` (labels of rows binding at any physics step),
-``feasible`` (False if any physics step needed the slack fallback), ``solve_time_us``
+``feasible`` (False if any physics step needed the slack fallback), ``infeasible_steps``
+(how many physics steps did), ``solve_time_us``
 (mean shield time per physics step), ``tau_nominal`` and ``tau_applied``.
 """
 
@@ -153,6 +154,7 @@ class InvarianceShield(gym.Wrapper):
         if step.phi.size:
             self._phi_max = max(self._phi_max, float(step.phi.max()))
         self._feasible &= step.feasible
+        self._infeasible += not step.feasible
         self._time += step.solve_time
         if step.control.solution.active_rows.size:
             self._binding.update(step.control.solution.active_rows.tolist())
@@ -218,7 +220,7 @@ class InvarianceShield(gym.Wrapper):
     # -- gym API --------------------------------------------------------------------------
 
     def _reset_telemetry(self) -> None:
-        self._steps = self._active = 0
+        self._steps = self._active = self._infeasible = 0
         self._correction, self._phi_max, self._time = 0.0, -np.inf, 0.0
         self._feasible = True
         self._binding: set[int] = set()
@@ -241,6 +243,7 @@ class InvarianceShield(gym.Wrapper):
             "phi_max": self._phi_max,
             "active_rows": sorted(labels[i] for i in self._binding if i >= 0),
             "feasible": self._feasible,
+            "infeasible_steps": self._infeasible,
             "solve_time_us": 1e6 * self._time / max(self._steps, 1),
             "tau_nominal": self._tau_nominal,
         }

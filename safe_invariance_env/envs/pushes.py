@@ -4,6 +4,7 @@ Each push applies a world-frame force F(t) = f̂ · F_max · ½(1 − cos(2π (t
 t ∈ [t₀, t₀ + T] at a link's centre of mass: it rises from and falls back to zero with a
 continuous derivative (Assumption 3-style smoothness). Arrivals form a Poisson process of
 rate λ; pushes do not overlap (the next arrival is drawn after the current push ends).
+A ``schedule`` replaces the random arrivals by given pushes (the paper's experiment).
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ class PushConfig:
         duration: (min, max) push duration in s.
         bodies: links that may be pushed (one drawn per push).
         measured: expose the push as measured external torque (a simulated F/T sensor).
+        schedule: fixed pushes (t₀ s, T s, F_x, F_y, F_z N peak) on ``bodies[0]``, in time
+            order and not overlapping; when given, ``rate`` is ignored.
     """
 
     rate: float = 0.3
@@ -35,6 +38,7 @@ class PushConfig:
     duration: tuple[float, float] = (0.2, 1.0)
     bodies: tuple[str, ...] = ("hand",)
     measured: bool = True
+    schedule: tuple[tuple[float, float, float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.rate) and self.rate >= 0):
@@ -49,6 +53,17 @@ class PushConfig:
             )
         if not self.bodies:
             raise InvalidInputError("push bodies: expected at least one link name, got none")
+        schedule = np.asarray(self.schedule, dtype=float).reshape(-1, 5) if self.schedule else None
+        if self.schedule and (
+            np.shape(self.schedule) != (len(self.schedule), 5)
+            or not np.isfinite(schedule).all()
+            or (schedule[:, 1] <= 0).any()
+            or (schedule[1:, 0] < schedule[:-1, 0] + schedule[:-1, 1]).any()
+        ):
+            raise InvalidInputError(
+                "push schedule: expected rows of (t0, duration > 0, fx, fy, fz) in time order, "
+                f"not overlapping; got {self.schedule!r}"
+            )
 
 
 class PushProcess:
@@ -60,9 +75,17 @@ class PushProcess:
         self._start = self._end = 0.0
         self._peak = np.zeros(3)
         self.body = config.bodies[0]
+        self._fixed = [np.asarray(row, dtype=float) for row in config.schedule]
         self._schedule(0.0)
 
     def _schedule(self, after: float) -> None:
+        if self.config.schedule:
+            if not self._fixed:
+                self._start = self._end = np.inf
+                return
+            t0, duration, *peak = self._fixed.pop(0)
+            self._start, self._end, self._peak = t0, t0 + duration, np.asarray(peak)
+            return
         if self.config.rate == 0:
             self._start = self._end = np.inf
             return

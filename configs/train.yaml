@@ -1,0 +1,29 @@
+# Default config of `python train.py` (the same values as
+# safe_invariance_env.scripts.train.DEFAULTS; tested). Override any key on the command
+# line: `python train.py --set total_timesteps=200000 ppo.learning_rate=1e-4 env.frame_skip=10`.
+name: ppo_shielded          # run folder: runs/<name>/ (-2, -3, ... if it exists)
+seed: 0
+total_timesteps: 80000      # env steps over all envs (1 env step = 20 physics steps of 1 ms)
+n_envs: 2                   # parallel env processes (one per core)
+shield:                     # InvarianceShield options; `--no-shield` sets enabled: false
+  enabled: true
+  solver: active_set
+  mode: sampled
+  margin: 0.001             # m added to the human spheres and the table
+intervention_penalty: 0.1   # reward -= 0.1 * shield_active (fraction of corrected physics steps)
+checkpoint_every: 20000     # env steps
+eval_episodes: 4            # after training: trained vs random policy on the same seeds
+runs_dir: runs
+env: {}                     # PandaHuman-v0 options (see configs/panda_human.yaml); {} = defaults
+ppo:                        # stable_baselines3.PPO keywords
+  learning_rate: 0.0003
+  n_steps: 1024             # per env: 2048 samples per update with 2 envs
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.98
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  policy_kwargs:
+    net_arch: [128, 128]
+    log_std_init: -1.0      # initial action std 0.37 (actions are torques / tau_max)

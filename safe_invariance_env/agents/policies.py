@@ -1,0 +1,95 @@
+"""Controllers by name, and trained Stable-Baselines3 models as controllers."""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from safe_invariance_env.agents.controllers import (
+    AdversarialController,
+    ImpedanceController,
+    NominalController,
+    RandomController,
+    ZeroController,
+)
+from safe_invariance_env.core.validation import InvalidInputError
+
+CONTROLLERS: dict[str, type[NominalController]] = {
+    "impedance": ImpedanceController,
+    "zero": ZeroController,
+    "random": RandomController,
+    "adversarial": AdversarialController,
+}
+
+
+class SB3Policy(NominalController):
+    """A trained SB3 model (``model.zip``) behind the controller interface.
+
+    ``policy(obs)`` is the deterministic action; ``predict`` is the model's own.
+    """
+
+    def __init__(self, path: str | Path, env: gym.Env | None = None) -> None:
+        from stable_baselines3 import PPO
+
+        file = Path(path)
+        if file.is_dir():
+            file = file / "model.zip"
+        if not file.is_file():
+            raise FileNotFoundError(f"trained model not found: {file}")
+        if not zipfile.is_zipfile(file):
+            raise InvalidInputError(f"{file}: not an SB3 model file (expected a .zip archive)")
+        try:
+            self.model = PPO.load(file, device="cpu")
+        except (KeyError, ValueError, RuntimeError) as error:
+            raise InvalidInputError(f"{file}: cannot load as an SB3 PPO model ({error})") from None
+        self.path = file
+        if env is not None:
+            check_spaces(self.model, env, file)
+
+    def act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        action, _ = self.model.predict(obs.astype(np.float32), deterministic=True)
+        return np.asarray(action, dtype=np.float64)
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        return self.model.predict(
+            np.asarray(observation, dtype=np.float32), state, episode_start, deterministic
+        )
+
+    def __repr__(self) -> str:
+        return f"SB3Policy({str(self.path)!r})"
+
+
+def check_spaces(model: Any, env: gym.Env, file: Path) -> None:
+    """Raise if ``model`` was trained on other observation or action spaces than ``env``'s."""
+    for kind in ("observation_space", "action_space"):
+        trained, current = getattr(model, kind), getattr(env, kind)
+        if trained.shape != current.shape or not isinstance(trained, type(current)):
+            raise InvalidInputError(
+                f"{file}: model was trained for {kind} {trained} but the env has {current} "
+                "(a model of another env or env configuration)"
+            )
+
+
+def make_controller(spec: str, env: gym.Env | None = None, **options: Any) -> NominalController:
+    """A controller from a name (``impedance``, ``zero``, ``random``, ``adversarial``) or a
+    trained model (``ppo:PATH``, a ``.zip`` path or a ``runs/<name>`` folder)."""
+    if spec in CONTROLLERS:
+        return CONTROLLERS[spec](**options)
+    path = spec.removeprefix("ppo:")
+    if spec.startswith("ppo:") or path.endswith(".zip") or Path(path).is_dir():
+        return SB3Policy(path, env)
+    raise InvalidInputError(
+        f"unknown policy {spec!r}; expected one of {sorted(CONTROLLERS)}, 'ppo:PATH', a .zip "
+        "model or a runs/<name> folder"
+    )

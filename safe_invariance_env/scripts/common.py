@@ -1,0 +1,55 @@
+"""Building the (shielded) PandaHuman env the same way for training and evaluation."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+
+import safe_invariance_env  # noqa: F401  (registers the env)
+from safe_invariance_env.envs.invariance_shield import InvarianceShield
+
+ENV_ID = "SafeInvariance/PandaHuman-v0"
+#: Shield options a config may give (InvarianceShield keywords), besides ``enabled``.
+SHIELD_OPTIONS = ("solver", "mode", "margin", "gamma", "disturbance_bound")
+
+
+class InterventionPenalty(gym.Wrapper):
+    """reward −= weight · ``shield_active`` (the fraction of physics steps the shield corrected).
+
+    Teaches a policy to need the shield less; ``info["reward_intervention"]`` holds the term.
+    """
+
+    def __init__(self, env: gym.Env, weight: float) -> None:
+        super().__init__(env)
+        if not weight >= 0:
+            raise ValueError(f"intervention_penalty: expected a weight >= 0, got {weight!r}")
+        self.weight = float(weight)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        penalty = -self.weight * float(info.get("shield_active", 0.0))
+        info["reward_intervention"] = penalty
+        return observation, float(reward) + penalty, terminated, truncated, info
+
+
+def make_env(
+    env_options: Mapping[str, Any],
+    shield: Mapping[str, Any] | None,
+    intervention_penalty: float = 0.0,
+    render_mode: str | None = None,
+) -> gym.Env:
+    """PandaHuman-v0 with ``env_options``, shielded when ``shield["enabled"]``."""
+    env = gym.make(ENV_ID, render_mode=render_mode, **dict(env_options))
+    if shield and shield.get("enabled", True):
+        unknown = sorted(set(shield) - {"enabled", *SHIELD_OPTIONS})
+        if unknown:
+            raise ValueError(
+                f"shield: unknown option(s) {unknown}; valid: {['enabled', *SHIELD_OPTIONS]}"
+            )
+        options = {k: v for k, v in shield.items() if k in SHIELD_OPTIONS and v is not None}
+        env = InvarianceShield(env, **options)
+        if intervention_penalty:
+            env = InterventionPenalty(env, intervention_penalty)
+    return env
