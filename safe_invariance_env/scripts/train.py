@@ -268,7 +268,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("--config", type=Path, help="YAML config (default: built-in defaults)")
     parser.add_argument(
-        "--set", nargs="+", default=[], metavar="KEY=VALUE", help="override config keys"
+        "--set",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override config keys, e.g. ppo.learning_rate=1e-4 env.frame_skip=10",
     )
     parser.add_argument("--no-shield", action="store_true", help="train without the shield")
     parser.add_argument("--name", help="run name (folder under runs/)")
