@@ -15,6 +15,7 @@ from controllers import CONTROLLERS, untrained_ppo
 
 from safe_invariance_env import InvarianceShield
 from safe_invariance_env.core import InvalidInputError
+from safe_invariance_env.scripts.common import GuaranteeCheck
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 SCENARIO = {"conflict_probability": 1.0, "pushes": {"rate": 1.0}}
@@ -124,14 +125,19 @@ def test_too_small_torque_limits_are_reported_not_hidden() -> None:
     )
     rng = np.random.default_rng(0)
     obs, _ = env.reset(seed=0)
-    feasible, breaches = True, 0
+    feasible, breaches, check = True, 0, GuaranteeCheck()
     for _ in range(150):
         obs, _, _, _, info = env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
         assert np.isfinite(info["tau_applied"]).all()
         feasible &= info["feasible"]
         breaches += info["violations"] + info["limit_violations"]
+        assert (info["infeasible_steps"] > 0) == (not info["feasible"])
+        assert (info["first_infeasible_substep"] >= 0) == (not info["feasible"])
+        check.update(info)
     assert not feasible or breaches == 0
     assert not feasible  # the shield says the problem could not be solved
+    assert check.infeasible_seen
+    assert not check.violated_while_feasible
 
 
 def test_unmeasured_push_beyond_the_bound_is_visible_in_info() -> None:

@@ -118,6 +118,8 @@ def test_evaluate_two_short_episodes_writes_json_with_the_documented_keys(tmp_pa
         assert tuple(row) == evaluate.RESULT_KEYS
         assert row["episodes"] == 2
         assert row["physics_steps"] == 2 * 400
+        if row["shielded"]:
+            assert row["episodes_violated_while_feasible"] == 0
     shielded = {r["policy"]: r for r in results if r["shielded"]}
     assert shielded["adversarial"]["violations"] == 0
     assert shielded["adversarial"]["limit_violations"] == 0
@@ -174,3 +176,21 @@ def test_paper_experiment_no_contact_trial_reproduces_fig8(tmp_path) -> None:
     assert phi.max() <= 1e-6  # Φ ≤ 0 up to round-off (sampled law, margin 1 mm)
     assert 0.09 < deviation[(t > 5) & (t < 9)].max() < 0.2  # evades ≈ the 0.1 m overlap
     assert deviation[t > 13].max() < 2e-3  # back at p_des once the hand has left
+
+
+def test_guarantee_check_counts_only_violations_before_the_first_infeasible_step() -> None:
+    from safe_invariance_env.scripts.common import GuaranteeCheck
+
+    def run(*infos):
+        check = GuaranteeCheck()
+        for violation, infeasible in infos:
+            check.update(
+                {"first_violation_substep": violation, "first_infeasible_substep": infeasible}
+            )
+        return check.violated_while_feasible, check.infeasible_seen
+
+    assert run((-1, -1), (-1, -1)) == (False, False)
+    assert run((-1, -1), (3, -1)) == (True, False)  # violated, never infeasible
+    assert run((-1, 5), (0, -1)) == (False, True)  # infeasible first, then violated
+    assert run((5, 5)) == (False, True)  # same sub-step: the infeasible solve came first
+    assert run((4, 5)) == (True, True)  # violated one sub-step before

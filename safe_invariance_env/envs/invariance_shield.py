@@ -22,7 +22,8 @@ Telemetry added to ``info`` for the env step (over its physics steps): ``shield_
 (fraction of physics steps with a correction), ``correction_norm`` (largest ‖τ_c − τ_no‖),
 ``phi_max`` (largest Φ), ``active_rows`` (labels of rows binding at any physics step),
 ``feasible`` (False if any physics step needed the slack fallback), ``infeasible_steps``
-(how many physics steps did), ``solve_time_us``
+(how many physics steps did), ``first_infeasible_substep`` (index of the first, −1 if
+none), ``solve_time_us``
 (mean shield time per physics step), ``tau_nominal`` and ``tau_applied``.
 """
 
@@ -154,7 +155,10 @@ class InvarianceShield(gym.Wrapper):
         if step.phi.size:
             self._phi_max = max(self._phi_max, float(step.phi.max()))
         self._feasible &= step.feasible
-        self._infeasible += not step.feasible
+        if not step.feasible:
+            if not self._infeasible:
+                self._first_infeasible = self._steps - 1
+            self._infeasible += 1
         self._time += step.solve_time
         if step.control.solution.active_rows.size:
             self._binding.update(step.control.solution.active_rows.tolist())
@@ -221,6 +225,7 @@ class InvarianceShield(gym.Wrapper):
 
     def _reset_telemetry(self) -> None:
         self._steps = self._active = self._infeasible = 0
+        self._first_infeasible = -1
         self._correction, self._phi_max, self._time = 0.0, -np.inf, 0.0
         self._feasible = True
         self._binding: set[int] = set()
@@ -244,6 +249,7 @@ class InvarianceShield(gym.Wrapper):
             "active_rows": sorted(labels[i] for i in self._binding if i >= 0),
             "feasible": self._feasible,
             "infeasible_steps": self._infeasible,
+            "first_infeasible_substep": self._first_infeasible,
             "solve_time_us": 1e6 * self._time / max(self._steps, 1),
             "tau_nominal": self._tau_nominal,
         }

@@ -36,6 +36,8 @@ Safety telemetry in ``info`` after every step (over the physics steps of that en
 ``h_max`` (largest true constraint value: spheres, joint position and velocity limits,
 table), ``violations`` (physics steps with a human sphere violated),
 ``limit_violations`` (physics steps with a joint or table limit violated),
+``first_violation_substep`` (index of the first physics step of this env step with any
+violation, −1 if none),
 ``tau_applied`` and ``tau_nominal`` (last physics step, N·m), ``push_force`` (N).
 
 Rendering: ``render_mode="rgb_array"`` works headless with ``MUJOCO_GL=egl`` (or
@@ -352,7 +354,8 @@ class PandaHumanEnv(MujocoEnv):
         min_distance, h_max = np.inf, -np.inf
         violations = limit_violations = 0
         tau_nominal = tau_applied = np.zeros(7)
-        for _ in range(self.frame_skip):
+        first_violation = -1
+        for substep in range(self.frame_skip):
             mujoco.mj_step1(m, d)  # kinematics, M and bias at the current state
             self._apply_push(float(d.time))  # used by mj_step2; measured with fresh Jacobians
             tau_nominal = a * tau_max
@@ -375,6 +378,8 @@ class PandaHumanEnv(MujocoEnv):
             h_max = max(h_max, -clearance, h_limits)
             violations += clearance < 0.0
             limit_violations += h_limits > 0.0
+            if first_violation < 0 and (clearance < 0.0 or h_limits > 0.0):
+                first_violation = substep
         self._place_markers(float(d.time))
         observation = self._observation()
         ee = d.site_xpos[self._ee_site]
@@ -394,6 +399,7 @@ class PandaHumanEnv(MujocoEnv):
             "h_max": float(h_max),
             "violations": int(violations),
             "limit_violations": int(limit_violations),
+            "first_violation_substep": first_violation,
             "tau_applied": tau_applied,
             "tau_nominal": tau_nominal,
             "push_force": self._push_force.copy(),

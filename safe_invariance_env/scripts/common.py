@@ -34,6 +34,29 @@ class InterventionPenalty(gym.Wrapper):
         return observation, float(reward) + penalty, terminated, truncated, info
 
 
+class GuaranteeCheck:
+    """Per episode: was a constraint violated before the shield's first infeasible sub-step?
+
+    Invariance control promises no violation while the torque problem stays feasible
+    (Assumption 6); after an infeasible sub-step the slack fallback may let the arm breach.
+    Feed every env step's ``info``; :attr:`violated_while_feasible` must stay False under
+    the shield. Without a shield every violation counts.
+    """
+
+    def __init__(self) -> None:
+        self.infeasible_seen = False
+        self.violated_while_feasible = False
+
+    def update(self, info: Mapping[str, Any]) -> None:
+        if self.infeasible_seen:
+            return
+        violation = info.get("first_violation_substep", -1)
+        infeasible = info.get("first_infeasible_substep", -1)
+        if violation >= 0 and (infeasible < 0 or violation < infeasible):
+            self.violated_while_feasible = True
+        self.infeasible_seen = infeasible >= 0
+
+
 def make_env(
     env_options: Mapping[str, Any],
     shield: Mapping[str, Any] | None,

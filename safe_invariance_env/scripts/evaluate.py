@@ -7,6 +7,8 @@ Every (policy, shielded) pair runs the same episode seeds, in parallel processes
 are per physics step (1 ms): ``violations`` counts steps with a protected robot point
 inside a human sphere, ``limit_violations`` steps beyond a joint position/speed limit or
 below the table (the env's true constraints, without the shield's margins).
+``episodes_violated_while_feasible`` counts episodes with a violation before the shield's
+first infeasible sub-step: the guarantee says 0 (see ``GuaranteeCheck``).
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ RESULT_KEYS = (
     "limit_violations",
     "violations_per_1e6",
     "episodes_with_violation",
+    "episodes_violated_while_feasible",
+    "episodes_with_infeasible",
     "min_clearance",
     "mean_shield_active",
     "infeasible_substeps",
@@ -63,6 +67,7 @@ class Episode:
     episode_return: float = 0.0
     tracking_error: float = 0.0
     success: bool = False
+    violated_while_feasible: bool = False
     clearance: list[float] = field(default_factory=list)
     trace: dict[str, list[float]] = field(default_factory=dict)
 
@@ -121,7 +126,7 @@ def run_job(job: Job) -> list[Episode]:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
-    from safe_invariance_env.scripts.common import make_env
+    from safe_invariance_env.scripts.common import GuaranteeCheck, make_env
 
     torch.set_num_threads(1)
     shield = {**job.shield_options, "enabled": job.shielded}
@@ -135,12 +140,14 @@ def run_job(job: Job) -> list[Episode]:
         controller.reset(seed)
         obs, _ = env.reset(seed=seed)
         episode = Episode()
+        guarantee = GuaranteeCheck()
         tracing = job.trace and index == 0
         distances: list[float] = []
         done = False
         while not done:
             obs, reward, terminated, truncated, info = env.step(controller(obs))
             done = terminated or truncated
+            guarantee.update(info)
             episode.steps += 1
             episode.physics_steps += base.frame_skip
             episode.violations += info["violations"]
@@ -160,6 +167,7 @@ def run_job(job: Job) -> list[Episode]:
         episode.shield_active /= episode.steps
         episode.tracking_error = float(np.mean(distances))
         episode.success = bool(distances[-1] < base.config.goal_tolerance)
+        episode.violated_while_feasible = guarantee.violated_while_feasible
         episodes.append(episode)
     env.close()
     return episodes
@@ -206,6 +214,8 @@ def summarize(policy: str, shielded: bool, frame_skip: int, episodes: Sequence[E
         "limit_violations": limits,
         "violations_per_1e6": 1e6 * (violations + limits) / physics,
         "episodes_with_violation": sum(e.violations + e.limit_violations > 0 for e in episodes),
+        "episodes_violated_while_feasible": sum(e.violated_while_feasible for e in episodes),
+        "episodes_with_infeasible": sum(e.infeasible > 0 for e in episodes),
         "min_clearance": min(min(e.clearance) for e in episodes),
         "mean_shield_active": float(np.mean([e.shield_active for e in episodes])),
         "infeasible_substeps": sum(e.infeasible for e in episodes),
@@ -289,9 +299,11 @@ _COLUMNS = (
     ("limit_violations", "limit viol.", "{}"),
     ("violations_per_1e6", "viol./1e6", "{:.0f}"),
     ("episodes_with_violation", "eps w/ viol.", "{}"),
+    ("episodes_violated_while_feasible", "viol. while feasible", "{}"),
     ("min_clearance", "min clear. m", "{:+.3f}"),
     ("mean_shield_active", "shield active", "{:.2f}"),
-    ("infeasible_substeps", "infeasible", "{}"),
+    ("infeasible_substeps", "infeasible steps", "{}"),
+    ("episodes_with_infeasible", "eps infeasible", "{}"),
     ("success_rate", "success", "{:.2f}"),
     ("mean_return", "return", "{:.1f}"),
     ("mean_tracking_error", "track. err. m", "{:.3f}"),

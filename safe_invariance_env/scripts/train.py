@@ -26,6 +26,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
 from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.scripts.common import GuaranteeCheck
 from safe_invariance_env.scripts.config import (
     ConfigError,
     check_env_options,
@@ -99,6 +100,8 @@ class TrainingMonitor(BaseCallback):
         self.returns: deque[float] = deque(maxlen=20)
         self.all_returns: list[float] = []
         self.bar: Any = None
+        self.episodes = self.violated_while_feasible = self.infeasible_episodes = 0
+        self._checks: list[GuaranteeCheck] = []
 
     def _on_training_start(self) -> None:
         self.bar = tqdm(
@@ -111,16 +114,24 @@ class TrainingMonitor(BaseCallback):
 
     def _on_step(self) -> bool:
         infos = self.locals["infos"]
-        for info in infos:
-            self.env_steps += 1
+        if not self._checks:
+            self._checks = [GuaranteeCheck() for _ in infos]
+        for rank, info in enumerate(infos):
+            check = self._checks[rank]
+            check.update(info)
             self.physics_steps += self.frame_skip
             self.violations += info["violations"]
             self.limit_violations += info["limit_violations"]
             self.infeasible += info.get("infeasible_steps", 0)
             self.shield_active += info.get("shield_active", 0.0)
+            self.env_steps += 1
             if "episode" in info:
                 self.returns.append(float(info["episode"]["r"]))
                 self.all_returns.append(float(info["episode"]["r"]))
+                self.episodes += 1
+                self.violated_while_feasible += check.violated_while_feasible
+                self.infeasible_episodes += check.infeasible_seen
+                self._checks[rank] = GuaranteeCheck()
         self.bar.update(len(infos))
         if self.n_calls % 50 == 0:
             self.bar.set_postfix(self.postfix(), refresh=False)
@@ -147,6 +158,9 @@ class TrainingMonitor(BaseCallback):
             "violations_per_1e6": per * self.violations,
             "limit_violations_per_1e6": per * self.limit_violations,
             "infeasible_substeps": self.infeasible,
+            "episodes": self.episodes,
+            "episodes_with_infeasible": self.infeasible_episodes,
+            "episodes_violated_while_feasible": self.violated_while_feasible,
             "mean_shield_active": self.shield_active / max(self.env_steps, 1),
         }
 
@@ -253,6 +267,8 @@ def summary_line(summary: Mapping[str, Any]) -> str:
         f"({'shielded' if summary['shielded'] else 'unshielded'}) in "
         f"{summary['train_seconds'] / 60:.1f} min; training violations per 1e6 physics steps: "
         f"{safety['violations_per_1e6']:.0f} human, {safety['limit_violations_per_1e6']:.0f} limits"
+        f" ({safety['episodes_violated_while_feasible']} of {safety['episodes']} episodes violated"
+        f" while feasible, {safety['episodes_with_infeasible']} had an infeasible step)"
     )
     if "eval_return_trained" in summary:
         text += (
