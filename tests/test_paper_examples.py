@@ -123,7 +123,7 @@ def test_example3_trajectories_identical_from_inside_v_max() -> None:
 
 
 def test_paper_command_writes_the_figures(tmp_path, capsys) -> None:
-    """README's main command on a short horizon: three PNGs and the results table."""
+    """`python -m safe_invariance_env.paper` on a short horizon: three PNGs and the table."""
     from safe_invariance_env.paper.__main__ import main
 
     assert main(["--duration", "1", "--out", str(tmp_path)]) == 0

@@ -372,13 +372,16 @@ def plot_clearance_histograms(grouped: Mapping[tuple[str, bool], list[Episode]],
     policies = list(dict.fromkeys(policy for policy, _ in grouped))
     figure, axes = plt.subplots(1, len(policies), figsize=(4 * len(policies), 3.2), squeeze=False)
     for axis, policy in zip(axes[0], policies, strict=True):
-        for shielded in (True, False):
-            runs = grouped.get((policy, shielded))
-            if runs:
-                values = np.concatenate([e.clearance for e in runs])
-                axis.hist(
-                    values, bins=60, alpha=0.6, label="shielded" if shielded else "unshielded"
-                )
+        values = {
+            shielded: np.concatenate([e.clearance for e in grouped[(policy, shielded)]])
+            for shielded in (True, False)
+            if grouped.get((policy, shielded))
+        }
+        bins = np.histogram_bin_edges(np.concatenate(list(values.values())), bins=60)
+        for shielded, clearance in values.items():
+            label = "shielded" if shielded else "unshielded"
+            axis.hist(clearance, bins=bins, alpha=0.6, label=label)
+        axis.set_yscale("log")
         axis.axvline(0.0, color="k", lw=0.8)
         axis.set_title(policy)
         axis.set_xlabel("clearance per env step (m)")

@@ -218,7 +218,9 @@ def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[
         **config["ppo"],
     )
     frame_skip = PandaHumanConfig.from_options(config["env"]).frame_skip
-    monitor = TrainingMonitor(config["total_timesteps"], frame_skip, progress)
+    per_rollout = model.n_steps * model.n_envs  # PPO collects whole rollouts
+    steps = -(-config["total_timesteps"] // per_rollout) * per_rollout
+    monitor = TrainingMonitor(steps, frame_skip, progress)
     checkpoints = CheckpointCallback(
         max(config["checkpoint_every"] // config["n_envs"], 1), str(run / "checkpoints"), "ppo"
     )
@@ -232,7 +234,7 @@ def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[
     summary: dict[str, Any] = {
         "run": str(run),
         "shielded": bool(config["shield"].get("enabled", True)),
-        "total_timesteps": config["total_timesteps"],
+        "total_timesteps": int(model.num_timesteps),
         "train_seconds": train_seconds,
         "training_safety": monitor.safety(),
         "training_return_last_20": float(np.mean(monitor.returns)) if monitor.returns else None,
