@@ -148,3 +148,14 @@ def test_bad_states_and_files(mj_model, tmp_path) -> None:
         InvalidInputError, match=r"expected a .urdf or .xml \(MJCF\) file, got 'robot.sdf'"
     ):
         PinocchioRobotModel.from_file(tmp_path / "robot.sdf")
+
+
+def test_mujoco_states_do_not_share_buffers(mj_model) -> None:
+    # A state must keep its values after the model evaluates the next one (a shield step
+    # keeps its state's rows; a test compares two states).
+    (q1, v1), (q2, v2) = random_states(2, seed=3)
+    first = mj_model.evaluate(q1, v1, POINTS)
+    kept = {name: np.copy(getattr(first, name)) for name in ("mass_matrix", "jacobians")}
+    mj_model.evaluate(q2, v2, POINTS)
+    for name, value in kept.items():
+        np.testing.assert_array_equal(getattr(first, name), value, err_msg=name)

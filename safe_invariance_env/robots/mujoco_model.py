@@ -18,6 +18,7 @@ the rows predict the simulator's velocity update exactly.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -42,6 +43,8 @@ class MujocoRobotModel:
         joints: names of the controlled 1-DOF joints (default: every hinge and slide joint).
         data: MjData whose other degrees of freedom are used when evaluating (optional).
     """
+
+    _ALL = slice(None)
 
     def __init__(
         self,
@@ -74,11 +77,12 @@ class MujocoRobotModel:
         self._point_names = (*self._sites, *(b for b in self._bodies if b not in self._sites))
         self._point_set = frozenset(self._point_names)
         contiguous = np.array_equal(self.dof_index, np.arange(model.nv))
-        self._dof_columns = slice(None) if contiguous else self.dof_index
+        self._dof_columns = self._ALL if contiguous else self.dof_index
         self._dof_block = (
             (slice(None), slice(None)) if contiguous else np.ix_(self.dof_index, self.dof_index)
         )
-        self._full_mass = np.zeros((model.nv, model.nv))
+        self._diagonal = np.diag_indices(model.nv)
+        self._layouts: dict[tuple[str, ...], _PointLayout] = {}
         # MuJoCo's Euler integrator treats joint damping D implicitly: the velocity update
         # solves (M + Δt D) q̈ = f. Using M + Δt D makes a = c M⁻¹ the simulator's own.
         euler = model.opt.integrator == int(mujoco.mjtIntegrator.mjINT_EULER)
@@ -86,8 +90,6 @@ class MujocoRobotModel:
         self._implicit_damping = (
             model.opt.timestep * model.dof_damping if euler and damping_on else np.zeros(model.nv)
         )
-        self._jac = np.zeros((3, model.nv))
-        self._jac_dot = np.zeros((3, model.nv))
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -128,46 +130,84 @@ class MujocoRobotModel:
         Nothing is recomputed: M, C q̇ + g and the kinematics are those MuJoCo already
         computed for the current (qpos, qvel). This is the 1 kHz path of a shield.
         """
-        check_points(points, self._point_set, self._point_names)
         q = data.qpos[self.qpos_index]
         qdot = data.qvel[self.dof_index]
         return self._read(data, q, qdot, points)
 
+    def _layout(self, points: Sequence[str]) -> _PointLayout:
+        """Checked site/body ids of ``points``, cached per tuple of names (a shield's is fixed)."""
+        key = points if isinstance(points, tuple) else None
+        layout = self._layouts.get(key) if key is not None else None
+        if layout is not None:
+            return layout
+        check_points(points, self._point_set, self._point_names)
+        sites = [self._sites.get(name) for name in points]
+        bodies = [
+            self._site_body[site] if site is not None else self._bodies[name]
+            for name, site in zip(points, sites, strict=True)
+        ]
+        site_rows = [row for row, site in enumerate(sites) if site is not None]
+        body_rows = [row for row, site in enumerate(sites) if site is None]
+        layout = _PointLayout(
+            bodies=bodies,
+            site_rows=np.array(site_rows, dtype=np.int64),
+            site_ids=np.array([sites[row] for row in site_rows], dtype=np.int64),
+            body_rows=np.array(body_rows, dtype=np.int64),
+            body_ids=np.array([bodies[row] for row in body_rows], dtype=np.int64),
+            index={name: row for row, name in enumerate(points)},
+        )
+        if key is not None:
+            self._layouts[key] = layout
+        return layout
+
     def _read(
         self, d: mujoco.MjData, q: FloatArray, qdot: FloatArray, points: Sequence[str]
     ) -> RobotState:
-        """M, bias (C q̇ + g − passive forces) and point kinematics from computed ``d``."""
+        """M, bias (C q̇ + g − passive forces) and point kinematics from computed ``d``.
+
+        Every array of the returned state is its own (a later read does not change it).
+        """
         m = self.model
-        mujoco.mj_fullM(m, d, self._full_mass)
-        self._full_mass[np.diag_indices(m.nv)] += self._implicit_damping
+        layout = self._layout(points)
+        nv = m.nv
+        mass = np.empty((nv, nv))
+        mujoco.mj_fullM(m, d, mass)
+        mass[self._diagonal] += self._implicit_damping
         bias = d.qfrc_bias - d.qfrc_passive
-        dof = self.dof_index
-        k = len(points)
+        k = len(layout.bodies)
         positions = np.empty((k, 3))
-        jacobians = np.empty((k, 3, len(dof)))
-        jdot_qdot = np.empty((k, 3))
-        jacobian_dots = np.empty((k, 3, len(dof)))
-        for row, name in enumerate(points):
-            site = self._sites.get(name)
-            if site is not None:
-                positions[row] = d.site_xpos[site]
-                body = self._site_body[site]
-            else:
-                body = self._bodies[name]
-                positions[row] = d.xpos[body]
-            mujoco.mj_jac(m, d, self._jac, None, positions[row], body)
-            mujoco.mj_jacDot(m, d, self._jac_dot, None, positions[row], body)
-            jacobians[row] = self._jac[:, self._dof_columns]
-            jdot_qdot[row] = self._jac_dot @ d.qvel
-            jacobian_dots[row] = self._jac_dot[:, self._dof_columns]
+        positions[layout.site_rows] = d.site_xpos[layout.site_ids]
+        positions[layout.body_rows] = d.xpos[layout.body_ids]
+        jacobians = np.empty((k, 3, nv))
+        jacobian_dots = np.empty((k, 3, nv))
+        for row, body in enumerate(layout.bodies):  # MuJoCo has no batched point Jacobian
+            mujoco.mj_jac(m, d, jacobians[row], None, positions[row], body)
+            mujoco.mj_jacDot(m, d, jacobian_dots[row], None, positions[row], body)
+        jdot_qdot = jacobian_dots @ d.qvel
+        if self._dof_columns is not self._ALL:
+            mass = mass[self._dof_block]
+            jacobians = jacobians[:, :, self._dof_columns]
+            jacobian_dots = jacobian_dots[:, :, self._dof_columns]
         return RobotState(
             q=q,
             qdot=qdot,
-            mass_matrix=self._full_mass[self._dof_block],
+            mass_matrix=mass,
             bias=bias[self._dof_columns],
-            point_index={name: row for row, name in enumerate(points)},
+            point_index=layout.index,
             positions=positions,
             jacobians=jacobians,
             jdot_qdot=jdot_qdot,
             jacobian_dots=jacobian_dots,
         )
+
+
+@dataclass(frozen=True, slots=True)
+class _PointLayout:
+    """Where each requested point's position lives in MjData, and its body."""
+
+    bodies: list[int]
+    site_rows: NDArray[np.int64]
+    site_ids: NDArray[np.int64]
+    body_rows: NDArray[np.int64]
+    body_ids: NDArray[np.int64]
+    index: dict[str, int]
