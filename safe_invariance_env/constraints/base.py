@@ -137,32 +137,38 @@ class ConstraintSet:
                 lead = 2Δt makes ẏ⁺ the simulator's own to second order.
         """
         blocks = [constraint.rows(state, t) for constraint in self.constraints]
+        n = state.n
         if blocks:
             y = np.concatenate([block.y for block in blocks])
             ydot = np.concatenate([block.ydot for block in blocks])
-            c = np.concatenate([block.c for block in blocks])
-            c_dot = np.concatenate(
-                [np.zeros_like(block.c) if block.c_dot is None else block.c_dot for block in blocks]
-            )
             d = np.concatenate([block.d for block in blocks])
             degree = np.concatenate([block.relative_degree for block in blocks])
+            # c of every block, then (with a lead) ċ of every block: one solve against M.
+            matrices = [block.c for block in blocks]
+            if lead:
+                matrices += [
+                    np.zeros((block.y.shape[0], n)) if block.c_dot is None else block.c_dot
+                    for block in blocks
+                ]
+            c_all = np.concatenate(matrices)
         else:
             y = ydot = d = np.zeros(0)
-            c = np.zeros((0, state.n))
+            c_all = np.zeros((0, n))
             degree = np.zeros(0, dtype=np.int64)
+        rows = y.shape[0]
         drive = -state.bias
         if tau_external is not None:
-            drive = drive + as_vector(tau_external, "tau_external", state.n)
+            drive = drive + as_vector(tau_external, "tau_external", n)
         a_dot = b_dot = None
-        if not c.shape[0]:
-            a = c
-        elif lead:
-            both = state.solve_mass(np.hstack([c.T, c_dot.T])).T  # one solve for c and ċ
-            a_dot = both[c.shape[0] :]
-            a = both[: c.shape[0]] + lead * a_dot
-            b_dot = a_dot @ drive
+        if not rows:
+            a = c_all
         else:
-            a = state.solve_mass(c.T).T
+            solved = state.solve_mass(c_all.T).T  # rows c M⁻¹ (M is symmetric)
+            a = solved[:rows]
+            if lead:
+                a_dot = solved[rows:]
+                a = a + lead * a_dot
+                b_dot = a_dot @ drive
         b = a @ drive + d
         if disturbance_bound:
             delta = require_nonnegative_scalar(disturbance_bound, "disturbance_bound")

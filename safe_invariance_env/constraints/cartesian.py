@@ -51,7 +51,7 @@ class HalfSpaces(Constraint):
         return self._labels
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
-        index = state.indices(self.points)
+        index = state.point_rows(self.points)
         p = state.positions[index]  # (P, 3)
         J = state.jacobians[index]  # (P, 3, n)
         jdot_qdot = state.jdot_qdot[index]
@@ -117,7 +117,7 @@ class CartesianSpeedLimit(Constraint):
         return self._labels
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
-        index = state.indices(self.points)
+        index = state.point_rows(self.points)
         J = state.jacobians[index]  # (P, 3, n)
         jdot_qdot = state.jdot_qdot[index]
         p_dot = J @ state.qdot

@@ -36,15 +36,28 @@ class _SignedJointRows(Constraint):
         self._signs = signs
         self._bounds = bounds
         self._labels = tuple(labels)
+        k = self._joints.shape[0]
+        self._zeros = _frozen(np.zeros(k))
+        self._degree = _frozen(np.full(k, self.relative_degree, dtype=np.int64))
+        self._c_by_n: dict[int, FloatArray] = {}
 
     @property
     def labels(self) -> tuple[str, ...]:
         return self._labels
 
     def _c(self, n: int) -> FloatArray:
-        c = np.zeros((self._joints.shape[0], n))
-        c[np.arange(self._joints.shape[0]), self._joints] = self._signs
+        """±e_j rows for n joints; constant, so built once per n (read-only)."""
+        c = self._c_by_n.get(n)
+        if c is None:
+            c = np.zeros((self._joints.shape[0], n))
+            c[np.arange(self._joints.shape[0]), self._joints] = self._signs
+            c = self._c_by_n[n] = _frozen(c)
         return c
+
+
+def _frozen(array: NDArray) -> NDArray:
+    array.flags.writeable = False
+    return array
 
 
 class JointPositionLimits(_SignedJointRows):
@@ -82,8 +95,8 @@ class JointPositionLimits(_SignedJointRows):
             y=s * state.q[j] - self._bounds,
             ydot=s * state.qdot[j],
             c=self._c(state.n),
-            d=np.zeros(j.size),
-            relative_degree=np.full(j.size, 2, dtype=np.int64),
+            d=self._zeros,
+            relative_degree=self._degree,
         )
 
 
@@ -114,8 +127,8 @@ class JointVelocityLimits(_SignedJointRows):
         s, j = self._signs, self._joints
         return KinematicRows(
             y=s * state.qdot[j] - self._bounds,
-            ydot=np.zeros(j.size),
+            ydot=self._zeros,
             c=self._c(state.n),
-            d=np.zeros(j.size),
-            relative_degree=np.ones(j.size, dtype=np.int64),
+            d=self._zeros,
+            relative_degree=self._degree,
         )

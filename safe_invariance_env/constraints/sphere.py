@@ -81,7 +81,7 @@ class MovingSpheres(Constraint):
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         center, center_dot, center_ddot = self.sphere_states(t)
-        index = state.indices(self.points)
+        index = state.point_rows(self.points)
         p = state.positions[index]  # (P, 3)
         J = state.jacobians[index]  # (P, 3, n)
         jdot_qdot = state.jdot_qdot[index]  # (P, 3)

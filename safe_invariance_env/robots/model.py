@@ -14,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg.lapack import dposv as _cholesky_solve
 
 from safe_invariance_env.core.validation import InvalidInputError, as_vector
 
@@ -78,14 +79,29 @@ class RobotState:
         except KeyError as missing:
             raise unknown_name("point", missing.args[0], list(self.point_index)) from None
 
+    def point_rows(self, names: Sequence[str]) -> slice | list[int]:
+        """:meth:`indices` as a slice when the rows are consecutive (indexing then copies
+        nothing; a shield's first constraint usually asks for the state's first points)."""
+        rows = self.indices(names)
+        if rows and rows[-1] - rows[0] == len(rows) - 1 and rows == sorted(rows):
+            return slice(rows[0], rows[-1] + 1)
+        return rows
+
     def point(self, name: str) -> PointKinematics:
         """Kinematics of a point that was requested when the state was evaluated."""
         (k,) = self.indices([name])
         return PointKinematics(self.positions[k], self.jacobians[k], self.jdot_qdot[k])
 
     def solve_mass(self, rhs: FloatArray) -> FloatArray:
-        """M⁻¹ rhs for rhs of shape (n,) or (n, k)."""
-        return np.linalg.solve(self.mass_matrix, rhs)
+        """M⁻¹ rhs for rhs of shape (n,) or (n, k).
+
+        One Cholesky solve (M is symmetric positive definite for a physical robot, and it
+        costs half an LU); a matrix that is not falls back to the LU solve.
+        """
+        _, solution, info = _cholesky_solve(self.mass_matrix, rhs)
+        if info != 0:
+            return np.linalg.solve(self.mass_matrix, rhs)
+        return solution
 
 
 class RobotModel(Protocol):
