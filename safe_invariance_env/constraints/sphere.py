@@ -67,7 +67,19 @@ class MovingSpheres(Constraint):
     def sphere_states(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(c, ċ, c̈) of shape (S, 3) at time t, checked."""
         count = self.radii.shape[0]
-        states = tuple(np.asarray(v, dtype=np.float64) for v in self.centers(t))
+        states = self.centers(t)
+        if (  # fast path: the checks below, for arrays that already have the right form
+            type(states) is tuple
+            and len(states) == 3
+            and all(
+                type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (count, 3)
+                for v in states
+            )
+        ):
+            c, c_dot, c_ddot = states
+            if np.isfinite(c.sum() + c_dot.sum() + c_ddot.sum()):
+                return c, c_dot, c_ddot
+        states = tuple(np.asarray(v, dtype=np.float64) for v in states)
         if (
             len(states) != 3
             or any(v.size != 3 * count for v in states)

@@ -133,6 +133,11 @@ class TorqueShield:
         )
         self.lyapunov = lyapunov
         self.dt = float(dt)
+        # Constants of _euler_chain, computed once: rows keep their degrees for life.
+        self._second_order = second
+        self._ydot_shift = (
+            None if self._euler_correction is None else self._euler_correction / self.dt
+        )
 
     def _row_gammas(self, gamma: float | Mapping[str, float] | None) -> FloatArray:
         table = dict(DEFAULT_GAMMA)
@@ -172,12 +177,12 @@ class TorqueShield:
         the arm drift 1 mm into a sphere while braking at γ. The τ-dependent Δt³ ċ q̈ is
         bounded over the torque box, |ċ M⁻¹| τ_max + |ċ M⁻¹ (τ_ext − C q̇ − g)|.
         """
-        assert self._euler_correction is not None
-        ydot = rows.ydot - (self._euler_correction / self.dt) * rows.d
+        assert self._ydot_shift is not None
+        ydot = rows.ydot - self._ydot_shift * rows.d
         y = rows.y
         if rows.a_dot is not None and rows.b_dot is not None:
             reach = np.abs(rows.a_dot) @ self._tau_reach + np.abs(rows.b_dot)
-            y = y + np.where(rows.relative_degree == 2, self.dt**3 * reach, 0.0)
+            y = y + np.where(self._second_order, self.dt**3 * reach, 0.0)
         return y, ydot
 
     @property
@@ -210,7 +215,7 @@ class TorqueShield:
         rows = self.constraints.rows(state, t, tau_external, self.disturbance_bound, self._lead)
         extra = None if self.lyapunov is None else self.lyapunov(state, t, tau_no)
         y, ydot = rows.y, rows.ydot
-        if self._euler_correction is not None:
+        if self._ydot_shift is not None:
             y, ydot = self._euler_chain(rows)
         control = self.controller(y, ydot, rows.a, rows.b, tau_no, extra)
         return ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)
