@@ -18,7 +18,7 @@ from safe_invariance_env.core.invariance import (
     PLANTS,
     Mode,
     Plant,
-    pseudo_input_bound_unchecked,
+    PseudoInputLaw,
 )
 from safe_invariance_env.core.solvers import (
     DEFAULT_SOLVER,
@@ -116,6 +116,9 @@ class InvarianceController:
         if plant not in PLANTS:
             raise InvalidInputError(f"plant: expected one of {PLANTS}, got {plant!r}")
         self.plant: Plant = plant
+        self._law = PseudoInputLaw(
+            self.gamma, self.relative_degree, mode, self.dt, self.drift, plant
+        )
         self._warm_start = WarmStart()
 
     def __call__(
@@ -159,17 +162,7 @@ class InvarianceController:
             self._bounds = torque_bounds(self.tau_min, self.tau_max, n)
         lower, upper = self._bounds
         z_nominal = a_arr @ tau_no + b_arr
-        bound = pseudo_input_bound_unchecked(
-            y_arr,
-            ydot_arr,
-            self.gamma,
-            self.relative_degree,
-            self.mode,
-            self.dt,
-            z_nominal,
-            self.drift,
-            self.plant,
-        )
+        bound = self._law(y_arr, ydot_arr, z_nominal)
         problem = assemble_unchecked(a_arr, b_arr, bound.z_max, tau_no, lower, upper, extra_rows)
         solution = solve_torque_problem(problem, self.solver, self._warm_start)
         return InvarianceStep(solution, bound.phi, bound.z_max, z_nominal)

@@ -192,8 +192,14 @@ def _checked_rows(
 def _phi(
     y: FloatArray, ydot: FloatArray, gamma: FloatArray, degree: NDArray[np.int64]
 ) -> FloatArray:
-    rising = (degree == 2) & (ydot > 0.0)
-    return np.where(rising, y - ydot * ydot / (2.0 * gamma), y)
+    return _phi_of(y, ydot, degree == 2, 2.0 * gamma)
+
+
+def _phi_of(
+    y: FloatArray, ydot: FloatArray, second: NDArray[np.bool_], two_gamma: FloatArray
+) -> FloatArray:
+    """(22)–(23) with the row constants r = 2 and 2γ given."""
+    return np.where(second & (ydot > 0.0), y - ydot * ydot / two_gamma, y)
 
 
 def _paper_law(
@@ -257,8 +263,75 @@ def _euler_bound(
     degree: NDArray[np.int64],
     dt: float,
 ) -> FloatArray:
-    g = -gamma
-    root = np.sqrt(g * g * dt * dt - 2.0 * g * np.minimum(y, 0.0))
-    w_next = np.where(y <= 0.0, -2.0 * g * y / (g * dt + root), -y / dt)
-    z_second = (w_next - ydot) / dt
-    return np.maximum(gamma, np.where(degree == 1, -y / dt, z_second))
+    return _euler_bound_of(y, ydot, _EulerConstants.of(gamma, degree, dt))
+
+
+class _EulerConstants(NamedTuple):
+    """The parts of :func:`_euler_bound` that depend only on γ, r and Δt."""
+
+    gamma: FloatArray
+    first: NDArray[np.bool_]
+    dt: float
+    g_dt: FloatArray  # g Δt, g = |γ|
+    g2_dt2: FloatArray  # g g Δt Δt
+    two_g: FloatArray  # 2 g
+    minus_two_g: FloatArray  # −2 g
+
+    @classmethod
+    def of(cls, gamma: FloatArray, degree: NDArray[np.int64], dt: float) -> _EulerConstants:
+        g = -gamma
+        return cls(gamma, degree == 1, dt, g * dt, g * g * dt * dt, 2.0 * g, -2.0 * g)
+
+
+def _euler_bound_of(y: FloatArray, ydot: FloatArray, k: _EulerConstants) -> FloatArray:
+    """:func:`_euler_bound` from precomputed constants (the same operations, in order)."""
+    root = np.sqrt(k.g2_dt2 - k.two_g * np.minimum(y, 0.0))
+    first_order = -y / k.dt
+    w_next = np.where(y <= 0.0, k.minus_two_g * y / (k.g_dt + root), first_order)
+    z_second = (w_next - ydot) / k.dt
+    return np.maximum(k.gamma, np.where(k.first, first_order, z_second))
+
+
+class PseudoInputLaw:
+    """:func:`pseudo_input_bound_unchecked` for a fixed set of rows, as a controller uses it.
+
+    γ, the relative degrees, the mode, Δt, the drift and the plant do not change from one
+    sample to the next, so their constants (2γ, |γ|Δt, …, ρΔt) are computed here once; a
+    call does only the state-dependent operations, with results identical to the function.
+    """
+
+    def __init__(
+        self,
+        gamma: FloatArray,
+        degree: NDArray[np.int64],
+        mode: Mode,
+        dt: float | None,
+        drift: FloatArray,
+        plant: Plant = "continuous",
+    ) -> None:
+        self.gamma, self.degree, self.mode, self.dt, self.plant = gamma, degree, mode, dt, plant
+        self._second = degree == 2
+        self._two_gamma = 2.0 * gamma
+        self._drift = drift
+        self._drift_dt = drift * dt if mode == "sampled" and dt is not None else None
+        self._euler = (
+            _EulerConstants.of(gamma, degree, dt)
+            if mode == "sampled" and plant == "semi_implicit_euler" and dt is not None
+            else None
+        )
+
+    def __call__(
+        self, y: FloatArray, ydot: FloatArray, z_nominal: FloatArray | None
+    ) -> PseudoInputBound:
+        phi = _phi_of(y, ydot, self._second, self._two_gamma)
+        if self.mode == "sampled":
+            assert self.dt is not None and self._drift_dt is not None
+            bound = (
+                _euler_bound_of(y, ydot, self._euler)
+                if self._euler is not None
+                else _sampled_bound(y, ydot, self.gamma, self.degree, self.dt)
+            )
+            return PseudoInputBound(bound - self._drift_dt, phi)
+        assert z_nominal is not None
+        z_max = _paper_law(phi, ydot, self.gamma, self.degree, z_nominal)
+        return PseudoInputBound(np.where(phi >= 0.0, z_max, np.inf), phi)
