@@ -35,6 +35,17 @@ FloatArray = NDArray[np.float64]
 _ONE_DOF = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 
 
+def compute_dynamics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Only the MuJoCo stages that give M, C q̇ + g, passive forces and the kinematics of
+    ``data``'s (qpos, qvel): what a real robot's loop must compute from a measured state."""
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_crb(model, data)
+    mujoco.mj_comVel(model, data)
+    mujoco.mj_passive(model, data)
+    mujoco.mj_rne(model, data, 0, data.qfrc_bias)
+
+
 class MujocoRobotModel:
     """M(q), C q̇ + g and point kinematics from MuJoCo for the joints ``joints``.
 
@@ -116,12 +127,7 @@ class MujocoRobotModel:
             d.qvel[:] = self.live_data.qvel
         d.qpos[self.qpos_index] = q_arr
         d.qvel[self.dof_index] = qdot_arr
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_crb(m, d)
-        mujoco.mj_comVel(m, d)
-        mujoco.mj_passive(m, d)
-        mujoco.mj_rne(m, d, 0, d.qfrc_bias)
+        compute_dynamics(m, d)
         return self._read(d, q_arr, qdot_arr, points)
 
     def evaluate_data(self, data: mujoco.MjData, points: Sequence[str] = ()) -> RobotState:

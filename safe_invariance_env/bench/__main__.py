@@ -1,0 +1,249 @@
+"""``python -m safe_invariance_env.bench [--json bench.json] [--quick]``: what the shield costs.
+
+Measures in one run, on this machine, and prints a table (see the README, "Benchmarks"):
+
+1. the shield call (state → τ_c) on the Panda for 1, 10, 50 and 400 rows, per solver,
+   split into model read and shield (median and p99 µs);
+2. the physical limit: one ``mj_step`` and the model quantities from MuJoCo, and the
+   shield's ratio to them;
+3. a peer: the same torque problems as a cvxpy CBF-QP (parameters reused, and rebuilt),
+   checked to agree with ours;
+4. PandaHuman-v0 env steps/s unshielded vs shielded per solver (interleaved), and SB3 PPO
+   training frames/s with and without the shield;
+5. scaling: shield time vs rows, and on a 2-DOF arm vs the 7-DOF Panda.
+
+The full run takes 2–4 minutes on 2 cores; ``--quick`` is a seconds-long smoke test with
+tiny sample counts (its numbers mean nothing). Absolute times vary with the machine and
+its load; compare the ratios, which are measured within one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+from safe_invariance_env.bench import sections
+from safe_invariance_env.bench.setups import ROW_COUNTS
+from safe_invariance_env.core.solvers import available_solvers
+
+#: Targets of the benchmarks issue (limit, and whether larger is better).
+TARGETS = {
+    "analytic_call_over_model_10_rows": (2.0, False),
+    "analytic_call_400_rows_us": (1000.0, False),
+    "shielded_throughput_ratio": (0.5, True),
+    "peer_speedup_min": (10.0, True),
+}
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Sample counts of one run."""
+
+    physics_steps: int = 2000  # per (rows, solver) cell
+    keep_problems: int = 200  # per row count, for the peer
+    repeats: int = 3000  # physical-limit calls
+    rebuilt_calls: int = 20  # peer problems rebuilt from scratch
+    rounds: int = 5  # interleaved throughput rounds
+    env_steps: int = 100  # per variant and round
+    ppo_timesteps: int = 2048
+    ppo_n_steps: int = 256
+    dof_steps: int = 2000
+
+
+QUICK = Budget(
+    physics_steps=60,
+    keep_problems=4,
+    repeats=50,
+    rebuilt_calls=1,
+    rounds=1,
+    env_steps=2,
+    ppo_timesteps=32,
+    ppo_n_steps=32,
+    dof_steps=60,
+)
+
+
+def run(budget: Budget, solvers: tuple[str, ...], progress: bool = True) -> dict[str, Any]:
+    """All five sections; returns the bench.json document."""
+    started = time.perf_counter()
+    load_before = os.getloadavg()
+    report: dict[str, Any] = {}
+    steps = [
+        ("shield calls", "shield_call"),
+        ("physical limit", "physical_limit"),
+        ("cvxpy peer", "peer"),
+        ("env throughput", "throughput"),
+        ("PPO fps", "ppo"),
+        ("DOF scaling", "scaling"),
+    ]
+    bar = tqdm(steps, desc="bench", disable=not progress, unit="section")
+    problems: dict[int, list] = {}
+    for label, key in bar:
+        bar.set_description(label)
+        if key == "shield_call":
+            report[key], problems = sections.shield_calls(
+                ROW_COUNTS, solvers, budget.physics_steps, budget.keep_problems
+            )
+        elif key == "physical_limit":
+            points = sections.panda_points(10)
+            report[key] = sections.physical_limit(points, budget.repeats)
+        elif key == "peer":
+            report[key] = sections.peer_comparison(
+                problems, report["shield_call"], budget.rebuilt_calls
+            )
+        elif key == "throughput":
+            report[key] = sections.env_throughput(solvers, budget.rounds, budget.env_steps)
+        elif key == "ppo":
+            report[key] = sections.ppo_fps(budget.ppo_timesteps, budget.ppo_n_steps)
+        else:
+            analytic = [r for r in report["shield_call"] if r["solver"] == "active_set"]
+            report[key] = {
+                "rows": [
+                    {"rows": r["rows"], "shield": r["shield"], "total": r["total"]}
+                    for r in analytic
+                ],
+                "dof": sections.dof_scaling(budget.dof_steps, spheres=10),
+            }
+    report["targets"] = targets(report)
+    report["meta"] = {
+        "date": datetime.date.today().isoformat(),
+        "seconds": time.perf_counter() - started,
+        "cpus": os.cpu_count(),
+        "load_average_before": list(load_before),
+        "load_average_after": list(os.getloadavg()),
+        "machine": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "mujoco": mujoco.__version__,
+        "solvers": list(solvers),
+        "budget": asdict(budget),
+    }
+    return report
+
+
+def _cell(report: dict[str, Any], rows: int, solver: str) -> dict[str, Any]:
+    return next(r for r in report["shield_call"] if r["rows"] == rows and r["solver"] == solver)
+
+
+def targets(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The issue's four targets: value, limit, met."""
+    limit = report["physical_limit"]
+    values = {
+        "analytic_call_over_model_10_rows": _cell(report, 10, "active_set")["total"]["median_us"]
+        / limit["backend_compute"]["median_us"],
+        "analytic_call_400_rows_us": _cell(report, 400, "active_set")["total"]["median_us"],
+        "shielded_throughput_ratio": report["throughput"]["active_set"]["ratio_to_unshielded"],
+    }
+    speedups = [
+        entry[key]["qp_ratio"]
+        for entry in report["peer"]
+        for key in entry
+        if key.startswith("cvxpy_")
+    ]
+    if speedups:
+        values["peer_speedup_min"] = min(speedups)
+    out = {}
+    for name, value in values.items():
+        bound, larger = TARGETS[name]
+        out[name] = {
+            "value": value,
+            "limit": bound,
+            "met": bool(value >= bound if larger else value <= bound),
+        }
+    return out
+
+
+def _us(stats: dict[str, float]) -> str:
+    return f"{stats['median_us']:8.1f} / {stats['p99_us']:8.1f}"
+
+
+def print_report(report: dict[str, Any]) -> None:
+    """The tables, in the order of the sections."""
+    meta = report["meta"]
+    print(
+        f"\nsafe_invariance_env benchmark — {meta['date']}, {meta['cpus']} CPUs, "
+        f"load {meta['load_average_before'][0]:.1f} → {meta['load_average_after'][0]:.1f}, "
+        f"{meta['seconds']:.0f} s. Absolute times vary; compare ratios."
+    )
+    print("\n1. Shield call on the Panda (µs, median / p99)")
+    print(f"{'rows':>5} {'solver':<11} {'model':>19} {'shield':>19} {'total':>19} {'corr.':>6}")
+    for r in report["shield_call"]:
+        print(
+            f"{r['rows']:>5} {r['solver']:<11} {_us(r['model'])} {_us(r['shield'])} "
+            f"{_us(r['total'])} {100 * r['corrected_fraction']:5.0f}%"
+        )
+    limit = report["physical_limit"]
+    analytic10 = _cell(report, 10, "active_set")["total"]["median_us"]
+    print(f"\n2. Physical limit ({len(limit['points'])} points; µs, median / p99)")
+    for key in ("mj_step", "backend_compute", "backend_read", "evaluate_data"):
+        ratio = analytic10 / limit[key]["median_us"]
+        print(f"   {key:<16} {_us(limit[key])}   analytic 10-row call / this = {ratio:5.1f}×")
+    print("\n3. Peer: cvxpy CBF-QP on the same problems (µs median; ratio = peer / ours)")
+    for entry in report["peer"]:
+        if "skipped" in entry:
+            print(f"   skipped: {entry['skipped']}")
+            continue
+        for key, value in entry.items():
+            if key.startswith("cvxpy_"):
+                print(
+                    f"   {entry['rows']:>4} rows  ours QP {entry['ours_qp']['median_us']:7.1f}  "
+                    f"{key:<15} DPP {value['dpp']['median_us']:8.1f} "
+                    f"(×{value['qp_ratio']:5.1f}; end to end ×{value['shield_ratio']:4.1f})  "
+                    f"rebuilt {value['rebuilt']['median_us']:8.0f}  "
+                    f"max |Δτ| {value['max_tau_difference']:.1e}"
+                )
+    throughput = report["throughput"]
+    print("\n4. PandaHuman-v0 throughput (interleaved, median of rounds)")
+    for name, value in throughput.items():
+        if isinstance(value, dict):
+            print(
+                f"   {name:<11} {value['steps_per_s']:7.0f} env steps/s "
+                f"({value['us_per_physics_step']:6.1f} µs per physics step), "
+                f"ratio {value['ratio_to_unshielded']:.2f}"
+            )
+    ppo = report["ppo"]
+    print(
+        f"   PPO ({ppo['timesteps']} steps): {ppo['unshielded']['fps']:.0f} fps unshielded, "
+        f"{ppo['shielded']['fps']:.0f} fps shielded, ratio {ppo['ratio']:.2f}"
+    )
+    print("\n5. Scaling (analytic solver; µs median)")
+    for r in report["scaling"]["rows"]:
+        print(f"   {r['rows']:>4} rows: shield {r['shield']['median_us']:7.1f}")
+    for r in report["scaling"]["dof"]:
+        print(
+            f"   {r['robot']:<9} {r['dof']} DOF, {r['rows']} rows: model "
+            f"{r['model']['median_us']:6.1f}, shield {r['shield']['median_us']:6.1f}"
+        )
+    print("\nTargets")
+    for name, value in report["targets"].items():
+        met = "met" if value["met"] else "NOT met"
+        print(f"   {name:<34} {value['value']:9.2f}  (limit {value['limit']:g}): {met}")
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", type=Path, default=Path("bench.json"), help="output file")
+    parser.add_argument("--quick", action="store_true", help="tiny smoke run (seconds)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    solvers = tuple(s for s in ("active_set", "daqp", "clarabel") if s in available_solvers())
+    report = run(QUICK if args.quick else Budget(), solvers, progress=not args.no_progress)
+    print_report(report)
+    args.json.write_text(json.dumps(report, indent=1))
+    print(f"\nwrote {args.json}")
+    return report
+
+
+if __name__ == "__main__":
+    main()

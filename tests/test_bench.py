@@ -1,0 +1,70 @@
+"""Smoke test of `python -m safe_invariance_env.bench --quick`: the shape of its report."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from safe_invariance_env.bench.__main__ import TARGETS, main
+from safe_invariance_env.bench.setups import ROW_COUNTS
+
+pytest.importorskip("cvxpy")
+
+
+def _times(node):
+    """Every (key path, value) of a median/p99 entry in the report."""
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key in ("median_us", "p99_us", "steps_per_s", "fps"):
+                yield key, value
+            else:
+                yield from _times(value)
+    elif isinstance(node, list):
+        for value in node:
+            yield from _times(value)
+
+
+def test_quick_bench_writes_every_documented_key(tmp_path, capsys) -> None:
+    path = tmp_path / "bench.json"
+    main(["--quick", "--no-progress", "--json", str(path)])
+    report = json.loads(path.read_text())
+    assert set(report) == {
+        "shield_call",
+        "physical_limit",
+        "peer",
+        "throughput",
+        "ppo",
+        "scaling",
+        "targets",
+        "meta",
+    }
+    solvers = report["meta"]["solvers"]
+    assert "active_set" in solvers
+    cells = {(r["rows"], r["solver"]) for r in report["shield_call"]}
+    assert cells == {(rows, s) for rows in ROW_COUNTS for s in solvers}
+    for cell in report["shield_call"]:
+        assert set(cell) >= {"model", "shield", "total", "corrected_fraction"}
+        assert 0.0 <= cell["infeasible_fraction"] <= 1.0
+    assert set(report["physical_limit"]) >= {
+        "mj_step",
+        "backend_compute",
+        "backend_read",
+        "evaluate_data",
+    }
+    for entry in report["peer"]:
+        peers = [key for key in entry if key.startswith("cvxpy_")]
+        assert peers, entry
+        for key in peers:
+            assert entry[key]["max_tau_difference"] < 1e-3  # the peer solves the same QP
+            assert entry[key]["qp_ratio"] > 0.0
+    assert set(report["throughput"]) >= {"unshielded", *solvers}
+    assert report["ppo"]["ratio"] > 0.0
+    assert {r["dof"] for r in report["scaling"]["dof"]} == {2, 7}
+    assert set(report["targets"]) == set(TARGETS)
+    times = list(_times(report))
+    assert len(times) > 50
+    for key, value in times:
+        assert math.isfinite(value) and value > 0.0, (key, value)
+    assert "Targets" in capsys.readouterr().out
