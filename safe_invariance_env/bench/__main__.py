@@ -223,7 +223,9 @@ def print_report(report: dict[str, Any]) -> None:
     for r in report["scaling"]["dof"]:
         print(
             f"   {r['robot']:<9} {r['dof']} DOF, {r['rows']} rows: model "
-            f"{r['model']['median_us']:6.1f}, shield {r['shield']['median_us']:6.1f}"
+            f"{r['model']['median_us']:6.1f}, shield {r['shield']['median_us']:6.1f} "
+            f"(corrected {100 * r['corrected_fraction']:.0f}%, "
+            f"infeasible {100 * r['infeasible_fraction']:.1f}%)"
         )
     print("\nTargets")
     for name, value in report["targets"].items():

@@ -32,13 +32,16 @@ from safe_invariance_env.robots.panda import PANDA_XML
 from safe_invariance_env.shield.torque_shield import TorqueShield
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
+#: Physics steps run before a cell's timing starts (one env step).
+WARMUP_STEPS = 20
 FloatArray = NDArray[np.float64]
 
 
 class _Recorder:
     """Collects the two timed parts of each shielded physics step, and a few problems."""
 
-    def __init__(self, keep: int = 0) -> None:
+    def __init__(self, keep: int = 0, warmup: int = 0) -> None:
+        self.warmup = warmup  # first calls not recorded (caches, first-call costs)
         self.model: list[float] = []
         self.shield: list[float] = []
         self.corrected = self.infeasible = 0
@@ -46,6 +49,9 @@ class _Recorder:
         self.problems: list[TorqueProblem] = []
 
     def add(self, model_s: float, shield_s: float, step: Any, bounds: tuple) -> None:
+        if self.warmup:
+            self.warmup -= 1
+            return
         self.model.append(model_s)
         self.shield.append(shield_s)
         self.corrected += step.corrected
@@ -93,8 +99,8 @@ def shield_calls(
     The env runs with random actions; its torque hook reads the model
     (``MujocoRobotModel.evaluate_data``) and calls the shield (``TorqueShield.from_state``:
     rows, pseudo-input bounds, torque problem), each timed. Every cell starts from the same
-    reset. Also returns up to ``keep_problems`` torque problems per row count (taken from
-    the first solver's run) for the peer comparison.
+    reset; its first WARMUP_STEPS calls are not timed. Also returns up to ``keep_problems``
+    torque problems per row count (from the first solver's run) for the peer comparison.
     """
     env = gym.make(ENV_ID).unwrapped
     assert isinstance(env, PandaHumanEnv)
@@ -103,7 +109,7 @@ def shield_calls(
     for rows in rows_list:
         for solver in solvers:
             shield = panda_shield(env, panda_constraints(env, rows), solver)
-            recorder = _Recorder(keep_problems if solver == solvers[0] else 0)
+            recorder = _Recorder(keep_problems if solver == solvers[0] else 0, WARMUP_STEPS)
             bounds, points = _bounds(shield), shield.points
 
             def hook(e: PandaHumanEnv, tau_nominal, tau_ext, shield=shield, recorder=recorder):
@@ -115,7 +121,7 @@ def shield_calls(
                 return step.tau
 
             env.torque_hook = hook
-            _run_env(env, physics_steps, seed)
+            _run_env(env, physics_steps + WARMUP_STEPS, seed)
             env.torque_hook = None
             results.append(recorder.result(robot="panda", dof=7, rows=rows, solver=solver))
             if recorder.problems:
@@ -330,13 +336,13 @@ def dof_scaling(physics_steps: int, spheres: int, seed: int = 0) -> list[dict[st
     for name, path, tip in (("two_link", TWO_LINK_XML, "tip"), ("panda", PANDA_XML, "ee")):
         arm = BareArm.load(path, tip)
         shield = arm.shield(arm.tip_spheres(spheres), "active_set")
-        recorder = _Recorder()
+        recorder = _Recorder(warmup=WARMUP_STEPS)
         bounds = _bounds(shield)
 
         def record(model_s: float, shield_s: float, step, recorder=recorder, bounds=bounds):
             recorder.add(model_s, shield_s, step, bounds)
 
-        arm.run(shield, physics_steps, np.random.default_rng(seed), record)
+        arm.run(shield, physics_steps + WARMUP_STEPS, np.random.default_rng(seed), record)
         results.append(
             recorder.result(robot=name, dof=arm.model.nv, rows=spheres, solver="active_set")
         )
