@@ -12,7 +12,7 @@ Measures in one run, on this machine, and prints a table (see the README, "Bench
    training frames/s with and without the shield;
 5. scaling: shield time vs rows, and on a 2-DOF arm vs the 7-DOF Panda.
 
-The full run takes 2–4 minutes on 2 cores; ``--quick`` is a seconds-long smoke test with
+The full run took 76–77 s on this 2-core machine under load; ``--quick`` is a smoke test with
 tiny sample counts (its numbers mean nothing). Absolute times vary with the machine and
 its load; compare the ratios, which are measured within one run.
 """
