@@ -71,6 +71,10 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
         (["--set", "env.frame_skp=5"], "unknown option(s) ['frame_skp']"),
         (["--set", "total_timesteps=-5"], "total_timesteps: expected a positive integer"),
         (["--set", "n_envs"], "expected KEY=VALUE"),
+        (["--set", "shield.solver=simplex"], "shield: unknown solver 'simplex'"),
+        (["--set", "shield.gamma={sphre: -5}"], "gamma: unknown constraint kind(s) ['sphre']"),
+        (["--set", "shield.gama=-5"], "shield: unknown option(s) ['gama']"),
+        (["--set", "shield.margin=-0.1"], "margin: expected a distance >= 0 m"),
     ],
 )
 def test_train_bad_inputs_give_one_clear_line(argv, message, capsys, tmp_path) -> None:
@@ -194,3 +198,14 @@ def test_guarantee_check_counts_only_violations_before_the_first_infeasible_step
     assert run((-1, 5), (0, -1)) == (False, True)  # infeasible first, then violated
     assert run((5, 5)) == (False, True)  # same sub-step: the infeasible solve came first
     assert run((4, 5)) == (True, True)  # violated one sub-step before
+
+
+def test_evaluate_bad_shield_options_of_a_run_give_one_line(tmp_path, capsys) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "model.zip").write_bytes(b"not used")
+    (run / "config.yaml").write_text(yaml.safe_dump({"env": {}, "shield": {"solver": "nope"}}))
+    assert evaluate.main(["--run", str(run), "--policy", "zero"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("evaluate.py: error: unknown solver 'nope'; available: active_set")
+    assert "\n" not in err

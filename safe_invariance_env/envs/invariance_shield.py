@@ -101,7 +101,7 @@ class InvarianceShield(gym.Wrapper):
                 f"InvarianceShield needs a Gymnasium MujocoEnv with torque actuators, "
                 f"got {type(base).__name__}"
             )
-        if not (np.isfinite(margin) and margin >= 0):
+        if not (isinstance(margin, int | float) and np.isfinite(margin) and margin >= 0):
             raise InvalidInputError(f"margin: expected a distance >= 0 m, got {margin!r}")
         self._base = base
         self._panda = isinstance(base, PandaHumanEnv)

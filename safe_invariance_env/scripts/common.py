@@ -8,6 +8,7 @@ from typing import Any
 import gymnasium as gym
 
 import safe_invariance_env  # noqa: F401  (registers the env)
+from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.envs.invariance_shield import InvarianceShield
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
@@ -24,7 +25,7 @@ class InterventionPenalty(gym.Wrapper):
     def __init__(self, env: gym.Env, weight: float) -> None:
         super().__init__(env)
         if not weight >= 0:
-            raise ValueError(f"intervention_penalty: expected a weight >= 0, got {weight!r}")
+            raise InvalidInputError(f"intervention_penalty: expected a weight >= 0, got {weight!r}")
         self.weight = float(weight)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -68,7 +69,7 @@ def make_env(
     if shield and shield.get("enabled", True):
         unknown = sorted(set(shield) - {"enabled", *SHIELD_OPTIONS})
         if unknown:
-            raise ValueError(
+            raise InvalidInputError(
                 f"shield: unknown option(s) {unknown}; valid: {['enabled', *SHIELD_OPTIONS]}"
             )
         options = {k: v for k, v in shield.items() if k in SHIELD_OPTIONS and v is not None}

@@ -1,8 +1,9 @@
 """YAML configs with ``key.sub=value`` command-line overrides, checked against a schema.
 
 A config is a nested dict. Overrides may only set keys the default config has, except
-inside ``env`` (any PandaHuman-v0 option, checked when the env is built) and ``ppo``
-(any SB3 PPO keyword, checked against PPO's signature).
+inside ``env`` (any PandaHuman-v0 option), ``shield`` (any InvarianceShield option, both
+checked by building the env) and ``ppo`` (any SB3 PPO keyword, checked against PPO's
+signature).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import yaml
 from safe_invariance_env.envs.panda_human import PandaHumanConfig
 
 #: Sections whose keys are open (validated elsewhere, not against the default config).
-OPEN_SECTIONS = ("env", "ppo")
+OPEN_SECTIONS = ("env", "shield", "ppo")
 
 
 class ConfigError(ValueError):

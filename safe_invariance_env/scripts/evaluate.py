@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from safe_invariance_env.core.solvers import SolverNotFoundError
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.scripts.config import ConfigError, check_env_options, load_yaml
 
@@ -476,8 +477,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             return run_preset(args)
         return _evaluate_cli(args)
-    except (ConfigError, InvalidInputError, FileNotFoundError, ValueError) as error:
-        print(f"evaluate.py: error: {error}", file=sys.stderr)
+    except (ConfigError, InvalidInputError, FileNotFoundError, SolverNotFoundError) as error:
+        message = error.args[0] if isinstance(error, KeyError) and error.args else error
+        print(f"evaluate.py: error: {message}", file=sys.stderr)
         return 2
 
 
@@ -496,7 +498,7 @@ def _evaluate_cli(args: argparse.Namespace) -> int:
     from safe_invariance_env.agents import make_controller
     from safe_invariance_env.scripts.common import make_env
 
-    probe = make_env(env_options, None)
+    probe = make_env(env_options, {**shield_options, "enabled": True})
     for policy in policies:  # fail here, not in a worker
         make_controller(policy, probe)
     probe.close()

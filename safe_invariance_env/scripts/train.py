@@ -25,6 +25,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
+from safe_invariance_env.core.solvers import SolverNotFoundError
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.scripts.common import GuaranteeCheck
 from safe_invariance_env.scripts.config import (
@@ -84,7 +85,19 @@ def resolve_config(
         )
     check_env_options(config["env"])
     check_ppo_options(config["ppo"])
+    check_shield_options(config)
     return config
+
+
+def check_shield_options(config: Mapping[str, Any]) -> None:
+    """Build the training env once here, so a bad shield option fails before any run starts."""
+    from safe_invariance_env.scripts.common import make_env
+
+    try:
+        make_env(config["env"], config["shield"], config["intervention_penalty"]).close()
+    except (ValueError, TypeError, SolverNotFoundError) as error:
+        message = error.args[0] if isinstance(error, KeyError) and error.args else error
+        raise ConfigError(f"shield: {message}") from None
 
 
 class TrainingMonitor(BaseCallback):
