@@ -132,7 +132,7 @@ def test_evaluate_two_short_episodes_writes_json_with_the_documented_keys(tmp_pa
         assert (tmp_path / "plots" / name).stat().st_size > 10_000
 
 
-def test_evaluate_writes_a_gif(tmp_path) -> None:
+def test_evaluate_writes_a_gif_and_an_mp4(tmp_path) -> None:
     env_config = tmp_path / "env.yaml"
     env_config.write_text(yaml.safe_dump({"episode_seconds": 0.2}))
     video = tmp_path / "episode.gif"
@@ -145,6 +145,10 @@ def test_evaluate_writes_a_gif(tmp_path) -> None:
 
     with Image.open(video) as gif:
         assert gif.n_frames >= 5
+    mp4 = tmp_path / "episode.mp4"
+    options[-1] = str(mp4)
+    assert evaluate.main(["--policy", "zero", "--episodes", "1", "--workers", "1", *options]) == 0
+    assert mp4.stat().st_size > 1000
 
 
 def test_evaluate_refuses_a_model_of_another_env(tmp_path, capsys) -> None:

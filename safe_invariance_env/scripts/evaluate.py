@@ -424,8 +424,9 @@ def write_video(job: Job, path: Path, fps: int = 25) -> None:
 
             iio.imwrite(path, np.stack(frames), fps=fps)
         except Exception as error:  # the plugin, not our data, failed
+            reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error)
             raise InvalidInputError(
-                f"--video {path}: cannot write {path.suffix} here ({error}); use a .gif path"
+                f"--video {path}: cannot write {path.suffix} here ({reason}); use a .gif path"
             ) from None
 
 
