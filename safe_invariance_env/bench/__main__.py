@@ -12,9 +12,9 @@ Measures in one run, on this machine, and prints a table (see the README, "Bench
    training frames/s with and without the shield;
 5. scaling: shield time vs rows, and on a 2-DOF arm vs the 7-DOF Panda.
 
-The full run took 76–77 s on this 2-core machine under load; ``--quick`` is a smoke test with
-tiny sample counts (its numbers mean nothing). Absolute times vary with the machine and
-its load; compare the ratios, which are measured within one run.
+The full run took 56 s on this 2-core machine idle (76–77 s under load); ``--quick`` is a
+smoke test with tiny sample counts (its numbers mean nothing). Absolute times vary with the
+machine and its load; compare the ratios, which are measured within one run.
 """
 
 from __future__ import annotations
