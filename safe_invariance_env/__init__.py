@@ -9,7 +9,11 @@ Layers, each importing only the ones before it:
 5. :mod:`safe_invariance_env.envs` — ``SafeInvariance/PandaHuman-v0`` and the
    :class:`InvarianceShield` Gymnasium wrapper.
 
-:mod:`safe_invariance_env.paper` reproduces the paper's Examples 1–3 on the core.
+6. :mod:`safe_invariance_env.agents` — nominal controllers (impedance (7), random, …, SB3).
+7. :mod:`safe_invariance_env.scripts` — ``train.py``, ``evaluate.py``, the paper's experiment.
+
+:mod:`safe_invariance_env.paper` reproduces the paper's Examples 1–3 on the core;
+:mod:`safe_invariance_env.bench` measures what the shield costs.
 Importing the package registers the environments.
 """
 

@@ -8,7 +8,9 @@ are per physics step (1 ms): ``violations`` counts steps with a protected robot 
 inside a human sphere, ``limit_violations`` steps beyond a joint position/speed limit or
 below the table (the env's true constraints, without the shield's margins).
 ``episodes_violated_while_feasible`` counts episodes with a violation before the shield's
-first infeasible sub-step: the guarantee says 0 (see ``GuaranteeCheck``).
+first infeasible sub-step: the guarantee says 0 (see ``GuaranteeCheck``). An episode is a
+success when the end effector ends within ``goal_tolerance`` of its target (the goal, or
+p_des in the preset); the tracking error is the mean distance to it over the episode.
 """
 
 from __future__ import annotations
