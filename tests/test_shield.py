@@ -262,3 +262,22 @@ def test_theorem3_row_from_the_nominal_controller_is_enforced() -> None:
     step = shield(0.0, base.data.qpos, base.data.qvel, np.zeros(7))
     assert step.feasible and step.tau[0] == pytest.approx(-1.0)
     np.testing.assert_allclose(step.tau[1:], 0.0, atol=1e-12)
+
+
+def test_braking_while_the_curvature_term_falls_does_not_enter_the_sphere() -> None:
+    """Found by evaluate.py (adversarial, seed 2014): braking at γ from 1.18 m/s toward the
+    hand sphere while the velocity term κ of ÿ fell 7 → 0 m/s². With u = ẏ − ½Δt κ the
+    shield promised a stopping distance 0.7 mm shorter than the arm's, and the end effector
+    ended 0.46 mm inside the true sphere with every torque problem feasible."""
+    from safe_invariance_env.agents import AdversarialController
+
+    env = InvarianceShield(gym.make(ENV_ID))
+    controller, check, violations = AdversarialController(), GuaranteeCheck(), 0
+    obs, _ = env.reset(seed=2014)
+    for _ in range(400):  # the breach happened at t = 7.9 s
+        obs, _, _, _, info = env.step(controller(obs))
+        check.update(info)
+        violations += info["violations"]
+    assert not check.infeasible_seen  # Assumption 6 held: the shield had no excuse
+    assert violations == 0
+    assert not check.violated_while_feasible

@@ -242,7 +242,9 @@ def evaluate(
 ) -> tuple[list[dict], dict[tuple[str, bool], list[Episode]]]:
     """Result rows and the episodes of every (policy, shielded) pair.
 
-    Episodes are split into chunks over ``workers`` processes (1: run here, no pool).
+    Episodes are split into chunks over ``workers`` processes (1: run here, no pool). The
+    processes are spawned, so a script calling this with ``workers > 1`` needs the usual
+    ``if __name__ == "__main__":`` guard.
     """
     from tqdm import tqdm
 

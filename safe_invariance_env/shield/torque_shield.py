@@ -178,7 +178,12 @@ class TorqueShield:
         bounded over the torque box, |ċ M⁻¹| τ_max + |ċ M⁻¹ (τ_ext − C q̇ − g)|.
         """
         assert self._ydot_shift is not None
-        ydot = rows.ydot - self._ydot_shift * rows.d
+        # κ changes along the manoeuvre that Φ extrapolates (for a sphere it falls with the
+        # relative speed, and changes sign): u = ẏ⁺ − ½Δt κ with today's κ > 0 promises a
+        # shorter stopping distance than the arm will have once κ has fallen. Using
+        # ẏ + ½Δt |κ| never promises that (found by a failing adversarial episode: κ went
+        # 7 → 0 m/s² while braking at γ and the arm ended 1.5 mm inside the shield sphere).
+        ydot = rows.ydot + self._ydot_shift * np.abs(rows.d)
         y = rows.y
         if rows.a_dot is not None and rows.b_dot is not None:
             reach = np.abs(rows.a_dot) @ self._tau_reach + np.abs(rows.b_dot)
