@@ -32,7 +32,7 @@ FloatArray = NDArray[np.float64]
 DEFAULT_GAMMA: dict[str, float] = {
     "sphere": -6.0,  # m/s²
     "half_space": -6.0,  # m/s²
-    "joint_position": -8.0,  # rad/s²
+    "joint_position": -4.0,  # rad/s²; −8 left shoulder joints without the torque to brake
     "joint_velocity": -20.0,  # rad/s² (r = 1: the rate at which an excess speed is removed)
     "speed": -10.0,  # m/s²
     "custom": -5.0,
