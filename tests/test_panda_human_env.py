@@ -261,3 +261,19 @@ def test_no_contact_is_possible() -> None:
     assert not env.model.geom_contype.any() and not env.model.geom_conaffinity.any()
     assert env.model.opt.timestep == 0.001
     assert env.model.opt.integrator == int(mujoco.mjtIntegrator.mjINT_EULER)  # shield plant
+
+
+def test_scheduled_pushes_act_when_given_and_bad_schedules_are_refused() -> None:
+    from safe_invariance_env.envs.pushes import PushConfig, PushProcess
+
+    process = PushProcess(PushConfig(schedule=((0.5, 0.2, 10.0, 0.0, 0.0),)), None)
+    assert process.force(0.4) is None
+    assert process.force(0.6)[0] == pytest.approx(10.0)  # the peak, half-way through
+    assert process.force(0.8) is None
+    for bad in (
+        ((0.5, 0.2, 1.0, 0.0),),
+        ((0.5, -0.2, 1, 0, 0),),
+        ((1, 1, 0, 0, 0), (1.5, 1, 0, 0, 0)),
+    ):
+        with pytest.raises(InvalidInputError, match="push schedule: expected rows"):
+            PushConfig(schedule=bad)

@@ -53,17 +53,25 @@ class PushConfig:
             )
         if not self.bodies:
             raise InvalidInputError("push bodies: expected at least one link name, got none")
-        schedule = np.asarray(self.schedule, dtype=float).reshape(-1, 5) if self.schedule else None
-        if self.schedule and (
-            np.shape(self.schedule) != (len(self.schedule), 5)
-            or not np.isfinite(schedule).all()
-            or (schedule[:, 1] <= 0).any()
-            or (schedule[1:, 0] < schedule[:-1, 0] + schedule[:-1, 1]).any()
-        ):
+        if self.schedule and not _valid_schedule(self.schedule):
             raise InvalidInputError(
                 "push schedule: expected rows of (t0, duration > 0, fx, fy, fz) in time order, "
                 f"not overlapping; got {self.schedule!r}"
             )
+
+
+def _valid_schedule(schedule: object) -> bool:
+    try:
+        rows = np.asarray(schedule, dtype=float)
+    except (TypeError, ValueError):  # ragged or not numbers
+        return False
+    return bool(
+        rows.ndim == 2
+        and rows.shape[1] == 5
+        and np.isfinite(rows).all()
+        and (rows[:, 1] > 0).all()
+        and (rows[1:, 0] >= rows[:-1, 0] + rows[:-1, 1]).all()
+    )
 
 
 class PushProcess:
