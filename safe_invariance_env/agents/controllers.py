@@ -33,6 +33,12 @@ Q, QDOT, EE, GOAL = slice(0, 7), slice(7, 14), slice(14, 17), slice(17, 20)
 BASE_SIZE = 23  # q, q̇, p, goal − p and the 3 push-force entries; + 6 per human sphere
 
 
+def human_offsets(obs: FloatArray) -> FloatArray:
+    """Centre − p of every human sphere in a PandaHuman observation, (S, 3) m."""
+    spheres = (obs.shape[-1] - BASE_SIZE) // 6
+    return np.stack([obs[20 + 6 * k : 23 + 6 * k] for k in range(spheres)])
+
+
 class NominalController:
     """Base class: subclasses implement :meth:`act` for one observation."""
 
@@ -209,8 +215,7 @@ class AdversarialController(NominalController):
         self._kinematics = _PandaKinematics()
 
     def act(self, obs: FloatArray) -> FloatArray:
-        spheres = (obs.size - BASE_SIZE) // 6
-        offsets = np.stack([obs[20 + 6 * k : 23 + 6 * k] for k in range(spheres)])
+        offsets = human_offsets(obs)
         toward = offsets[np.argmin(np.linalg.norm(offsets, axis=1))]
         self._kinematics.update(obs[Q], obs[QDOT])
         torque = self._kinematics.jacobian.T @ (toward / max(np.linalg.norm(toward), 1e-9))

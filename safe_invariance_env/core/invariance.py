@@ -52,7 +52,7 @@ def invariance_function(
     ``ydot`` is ignored for rows with r = 1. Units: those of y (e.g. m).
     """
     y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
-    return _phi(y_arr, ydot_arr, gamma_arr, degree)
+    return _phi_of(y_arr, ydot_arr, degree == 2, 2.0 * gamma_arr)
 
 
 def active_set(phi: ArrayLike) -> NDArray[np.bool_]:
@@ -136,18 +136,8 @@ def pseudo_input_bound_unchecked(
     plant: Plant = "continuous",
 ) -> PseudoInputBound:
     """:func:`corrective_pseudo_input` without input checks, for callers that validated once."""
-    phi = _phi(y, ydot, gamma, degree)
-    if mode == "sampled":
-        assert dt is not None
-        bound = (
-            _sampled_bound(y, ydot, gamma, degree, dt)
-            if plant == "continuous"
-            else _euler_bound(y, ydot, gamma, degree, dt)
-        )
-        return PseudoInputBound(bound - drift * dt, phi)
-    assert z_nominal is not None
-    z_max = _paper_law(phi, ydot, gamma, degree, z_nominal)
-    return PseudoInputBound(np.where(phi >= 0.0, z_max, np.inf), phi)
+    law = PseudoInputLaw(gamma, degree, mode, dt, np.asarray(drift, dtype=np.float64), plant)
+    return law(y, ydot, z_nominal)
 
 
 def sampled_pseudo_input(
@@ -187,12 +177,6 @@ def _checked_rows(
     gamma_arr = as_vector(gamma, "gamma", m)
     require_negative(gamma_arr, "gamma")
     return y_arr, ydot_arr, gamma_arr, as_relative_degree(relative_degree, m)
-
-
-def _phi(
-    y: FloatArray, ydot: FloatArray, gamma: FloatArray, degree: NDArray[np.int64]
-) -> FloatArray:
-    return _phi_of(y, ydot, degree == 2, 2.0 * gamma)
 
 
 def _phi_of(
@@ -253,21 +237,12 @@ def euler_pseudo_input(
     continuous hold and a smaller y⁺.
     """
     y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
-    return _euler_bound(y_arr, ydot_arr, gamma_arr, degree, require_positive_scalar(dt, "dt"))
-
-
-def _euler_bound(
-    y: FloatArray,
-    ydot: FloatArray,
-    gamma: FloatArray,
-    degree: NDArray[np.int64],
-    dt: float,
-) -> FloatArray:
-    return _euler_bound_of(y, ydot, _EulerConstants.of(gamma, degree, dt))
+    step = require_positive_scalar(dt, "dt")
+    return _euler_bound_of(y_arr, ydot_arr, _EulerConstants.of(gamma_arr, degree, step))
 
 
 class _EulerConstants(NamedTuple):
-    """The parts of :func:`_euler_bound` that depend only on γ, r and Δt."""
+    """The parts of :func:`euler_pseudo_input` that depend only on γ, r and Δt."""
 
     gamma: FloatArray
     first: NDArray[np.bool_]
@@ -284,7 +259,7 @@ class _EulerConstants(NamedTuple):
 
 
 def _euler_bound_of(y: FloatArray, ydot: FloatArray, k: _EulerConstants) -> FloatArray:
-    """:func:`_euler_bound` from precomputed constants (the same operations, in order)."""
+    """:func:`euler_pseudo_input` from precomputed constants, without checks."""
     root = np.sqrt(k.g2_dt2 - k.two_g * np.minimum(y, 0.0))
     first_order = -y / k.dt
     w_next = np.where(y <= 0.0, k.minus_two_g * y / (k.g_dt + root), first_order)
@@ -312,7 +287,6 @@ class PseudoInputLaw:
         self.gamma, self.degree, self.mode, self.dt, self.plant = gamma, degree, mode, dt, plant
         self._second = degree == 2
         self._two_gamma = 2.0 * gamma
-        self._drift = drift
         self._drift_dt = drift * dt if mode == "sampled" and dt is not None else None
         self._euler = (
             _EulerConstants.of(gamma, degree, dt)

@@ -184,8 +184,9 @@ def _trace(
     shield: Any,
     sphere_rows: np.ndarray | None,
 ) -> None:
-    spheres = (obs.size - 23) // 6
-    offsets = np.stack([obs[20 + 6 * k : 23 + 6 * k] for k in range(spheres)]).astype(float)
+    from safe_invariance_env.agents.controllers import human_offsets
+
+    offsets = human_offsets(obs).astype(float)
     nearest = offsets[np.argmin(np.linalg.norm(offsets, axis=1))]  # centre − p
     toward = nearest / max(float(np.linalg.norm(nearest)), 1e-9)
     phi = np.nan

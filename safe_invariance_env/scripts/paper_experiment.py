@@ -151,8 +151,8 @@ def run_preset(args: argparse.Namespace) -> int:
             row["policy"] = f"impedance ({trial})"
             episode = runs[row["shielded"]]
             row["max_deviation"] = float(np.max(episode.trace["deviation"][1000:]))
-        phi = np.asarray(trace["phi"])
-        rows[0]["max_phi"] = float(np.nanmax(phi))
+        shielded_row = next(row for row in rows if row["shielded"])
+        shielded_row["max_phi"] = float(np.nanmax(np.asarray(trace["phi"])))
         all_rows += rows
     print(markdown_table(all_rows))
     for row in all_rows:

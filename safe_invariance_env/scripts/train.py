@@ -16,7 +16,6 @@ import argparse
 import json
 import sys
 import time
-from collections import deque
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -110,8 +109,7 @@ class TrainingMonitor(BaseCallback):
         self.physics_steps = self.violations = self.limit_violations = self.infeasible = 0
         self.env_steps = 0
         self.shield_active = 0.0
-        self.returns: deque[float] = deque(maxlen=20)
-        self.all_returns: list[float] = []
+        self.returns: list[float] = []
         self.bar: Any = None
         self.episodes = self.violated_while_feasible = self.infeasible_episodes = 0
         self._checks: list[GuaranteeCheck] = []
@@ -140,7 +138,6 @@ class TrainingMonitor(BaseCallback):
             self.env_steps += 1
             if "episode" in info:
                 self.returns.append(float(info["episode"]["r"]))
-                self.all_returns.append(float(info["episode"]["r"]))
                 self.episodes += 1
                 self.violated_while_feasible += check.violated_while_feasible
                 self.infeasible_episodes += check.infeasible_seen
@@ -159,7 +156,7 @@ class TrainingMonitor(BaseCallback):
         self.bar.close()
 
     def postfix(self) -> dict[str, Any]:
-        mean = np.mean(self.returns) if self.returns else float("nan")
+        mean = np.mean(self.returns[-20:]) if self.returns else float("nan")
         return {"return": f"{mean:.1f}", "viol": self.violations, "limit": self.limit_violations}
 
     def safety(self) -> dict[str, float]:
@@ -250,9 +247,11 @@ def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[
         "total_timesteps": int(model.num_timesteps),
         "train_seconds": train_seconds,
         "training_safety": monitor.safety(),
-        "training_return_last_20": float(np.mean(monitor.returns)) if monitor.returns else None,
+        "training_return_last_20": (
+            float(np.mean(monitor.returns[-20:])) if monitor.returns else None
+        ),
         "training_return_first_20": (
-            float(np.mean(monitor.all_returns[:20])) if monitor.all_returns else None
+            float(np.mean(monitor.returns[:20])) if monitor.returns else None
         ),
     }
     if config["eval_episodes"]:
