@@ -17,6 +17,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
+from numbers import Real
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -66,15 +67,58 @@ class ConstraintRows:
     b_dot: FloatArray | None = None
 
 
+def require_gamma(value: object, name: str) -> float:
+    """γ as a float: any real number type (numpy scalars too), finite and < 0 (units y/s^r)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Real):
+        raise InvalidInputError(
+            f"{name}: expected a real number < 0 (units of y/s^r), got {value!r}"
+        )
+    gamma = float(value)
+    if not (np.isfinite(gamma) and gamma < 0.0):
+        raise InvalidInputError(
+            f"{name}: expected a finite number < 0 (a decelerating corrective input), got {value!r}"
+        )
+    return gamma
+
+
 class Constraint(ABC):
-    """A block of rows h_i(x, η(t)) ≤ 0 (negative inside the admissible set)."""
+    """A block of rows h_i(x, η(t)) ≤ 0 (negative inside the admissible set).
+
+    Each constraint owns its γ < 0 (eq. (22)–(23): the deceleration, in units of y/s^r,
+    that the invariance function assumes for its rows): the class default
+    :attr:`default_gamma`, or the value given to :attr:`gamma` (every built-in
+    constructor takes ``gamma=``). A subclass without a default must be given one.
+    """
 
     #: Robot points (bodies, sites or frames) whose kinematics the rows need.
     points: tuple[str, ...] = ()
-    #: Constraint type, used to look up its γ (e.g. ``"sphere"``, ``"joint_position"``).
+    #: Constraint type, a name for ``gamma={kind: ...}`` overrides and for reports.
     kind: str = "custom"
     #: Relative degree r of every row of the block (1: depends on q̇, 2: on q only).
     relative_degree: int = 2
+    #: γ of this type's rows (units of y/s^r) when the constructor is given none.
+    default_gamma: float | None = None
+
+    @property
+    def gamma(self) -> float:
+        """γ < 0 of every row of the block (units of y/s^r)."""
+        gamma = getattr(self, "_gamma", None)
+        if gamma is None:
+            gamma = type(self).default_gamma
+        if gamma is None:
+            name = type(self).__name__
+            raise InvalidInputError(
+                f"{name} (kind {self.kind!r}): no γ; set the class attribute "
+                f"default_gamma = -5.0 (units of y/s^r), assign constraint.gamma = -5.0, "
+                f"or pass gamma={{{self.kind!r}: -5.0}} to the shield"
+            )
+        return require_gamma(gamma, f"{type(self).__name__}.default_gamma")
+
+    @gamma.setter
+    def gamma(self, value: object) -> None:
+        self._gamma = None if value is None else require_gamma(value, "gamma")
 
     @property
     @abstractmethod
@@ -121,7 +165,7 @@ class ConstraintSet:
         t: float,
         tau_external: ArrayLike | None = None,
         disturbance_bound: float = 0.0,
-        lead: float = 0.0,
+        c_lookahead: float = 0.0,
     ) -> ConstraintRows:
         """Stack all blocks into y^(r) = a τ + b.
 
@@ -131,10 +175,11 @@ class ConstraintSet:
             tau_external: measured external joint torque τ_ext (n,), N·m, e.g. Jᵀ f from an
                 F/T sensor (None = 0).
             disturbance_bound: δ ≥ 0 bounding ‖unmeasured external joint torque‖₂ (N·m).
-            lead: s; use c + lead · ċ instead of c, and also return a_dot = ċ M⁻¹ and
-                b_dot = a_dot (τ_ext − C q̇ − g). A semi-implicit Euler step of Δt moves ẏ by
-                Δt (c q̈ + d) + 2Δt² ċ q̈ + O(Δt³) (c(q⁺) = c + Δt H v⁺, H = ∇²h symmetric):
-                lead = 2Δt makes ẏ⁺ the simulator's own to second order.
+            c_lookahead: s; use c + c_lookahead · ċ instead of c, and also return
+                a_dot = ċ M⁻¹ and b_dot = a_dot (τ_ext − C q̇ − g). A semi-implicit Euler
+                step of Δt moves ẏ by Δt (c q̈ + d) + 2Δt² ċ q̈ + O(Δt³) (c(q⁺) = c + Δt H v⁺,
+                H = ∇²h symmetric): c_lookahead = 2Δt makes ẏ⁺ the simulator's own to second
+                order.
         """
         blocks = [constraint.rows(state, t) for constraint in self.constraints]
         n = state.n
@@ -143,9 +188,9 @@ class ConstraintSet:
             ydot = np.concatenate([block.ydot for block in blocks])
             d = np.concatenate([block.d for block in blocks])
             degree = np.concatenate([block.relative_degree for block in blocks])
-            # c of every block, then (with a lead) ċ of every block: one solve against M.
+            # c of every block, then (with a look-ahead) ċ of every block: one solve against M.
             matrices = [block.c for block in blocks]
-            if lead:
+            if c_lookahead:
                 matrices += [
                     np.zeros((block.y.shape[0], n)) if block.c_dot is None else block.c_dot
                     for block in blocks
@@ -165,9 +210,9 @@ class ConstraintSet:
         else:
             solved = state.solve_mass(c_all.T).T  # rows c M⁻¹ (M is symmetric)
             a = solved[:rows]
-            if lead:
+            if c_lookahead:
                 a_dot = solved[rows:]
-                a = a + lead * a_dot
+                a = a + c_lookahead * a_dot
                 b_dot = a_dot @ drive
         b = a @ drive + d
         if disturbance_bound:

@@ -33,8 +33,17 @@ class HalfSpaces(Constraint):
     """Keep every point in ``points`` on the allowed side of planes nᵢᵀp ≤ oᵢ (m)."""
 
     kind = "half_space"
+    default_gamma = -6.0  # m/s²
 
-    def __init__(self, points: Sequence[str] | str, normals: ArrayLike, offsets: ArrayLike) -> None:
+    def __init__(
+        self,
+        points: Sequence[str] | str,
+        normals: ArrayLike,
+        offsets: ArrayLike,
+        *,
+        gamma: float | None = None,
+    ) -> None:
+        self.gamma = gamma
         self.points = _point_names(points)
         normal = as_matrix(np.atleast_2d(normals), "normals", cols=3)
         norms = np.linalg.norm(normal, axis=1)
@@ -71,7 +80,14 @@ class HalfSpaces(Constraint):
 class Box(HalfSpaces):
     """Keep every point inside the axis-aligned box lower ≤ p ≤ upper (m); ±inf = open side."""
 
-    def __init__(self, points: Sequence[str] | str, lower: ArrayLike, upper: ArrayLike) -> None:
+    def __init__(
+        self,
+        points: Sequence[str] | str,
+        lower: ArrayLike,
+        upper: ArrayLike,
+        *,
+        gamma: float | None = None,
+    ) -> None:
         low = np.asarray(lower, dtype=np.float64)
         high = np.asarray(upper, dtype=np.float64)
         if low.shape != (3,) or high.shape != (3,) or np.isnan(low).any() or np.isnan(high).any():
@@ -93,7 +109,7 @@ class Box(HalfSpaces):
                 offsets.append(-low[axis])
         if not normals:
             raise InvalidInputError("box: every side is open, so there is nothing to constrain")
-        super().__init__(points, normals, offsets)
+        super().__init__(points, normals, offsets, gamma=gamma)
 
 
 class CartesianSpeedLimit(Constraint):
@@ -101,8 +117,12 @@ class CartesianSpeedLimit(Constraint):
 
     kind = "speed"
     relative_degree = 1
+    default_gamma = -10.0  # m/s²
 
-    def __init__(self, points: Sequence[str] | str, max_speed: float) -> None:
+    def __init__(
+        self, points: Sequence[str] | str, max_speed: float, *, gamma: float | None = None
+    ) -> None:
+        self.gamma = gamma
         self.points = _point_names(points)
         speed = float(max_speed)
         if not np.isfinite(speed) or speed <= 0.0:

@@ -37,6 +37,7 @@ class FunctionConstraint(Constraint):
     """
 
     kind = "custom"
+    default_gamma = -5.0  # units of y/s^r
 
     def __init__(
         self,
@@ -45,7 +46,10 @@ class FunctionConstraint(Constraint):
         points: Sequence[str] = (),
         labels: Sequence[str] | None = None,
         name: str = "custom",
+        *,
+        gamma: float | None = None,
     ) -> None:
+        self.gamma = gamma
         if relative_degree not in (1, 2):
             raise InvalidInputError(f"relative_degree: expected 1 or 2, got {relative_degree!r}")
         if not callable(function):

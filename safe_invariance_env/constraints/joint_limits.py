@@ -64,10 +64,18 @@ class JointPositionLimits(_SignedJointRows):
     """q_min ≤ q ≤ q_max (rad or m), one row per finite bound, relative degree 2."""
 
     kind = "joint_position"
+    #: rad/s²; at −8 the Panda's shoulder joints often lack the torque to brake in time.
+    default_gamma = -4.0
 
     def __init__(
-        self, lower: ArrayLike, upper: ArrayLike, joint_names: Sequence[str] | None = None
+        self,
+        lower: ArrayLike,
+        upper: ArrayLike,
+        joint_names: Sequence[str] | None = None,
+        *,
+        gamma: float | None = None,
     ):
+        self.gamma = gamma
         low, high = _limits(lower, "lower"), _limits(upper, "upper")
         if low.shape != high.shape:
             raise InvalidInputError(
@@ -105,8 +113,17 @@ class JointVelocityLimits(_SignedJointRows):
 
     kind = "joint_velocity"
     relative_degree = 1
+    #: rad/s² (r = 1: the rate at which an excess speed is removed).
+    default_gamma = -20.0
 
-    def __init__(self, limit: ArrayLike, joint_names: Sequence[str] | None = None):
+    def __init__(
+        self,
+        limit: ArrayLike,
+        joint_names: Sequence[str] | None = None,
+        *,
+        gamma: float | None = None,
+    ):
+        self.gamma = gamma
         v_max = _limits(limit, "limit")
         if (v_max <= 0.0).any():
             raise InvalidInputError(

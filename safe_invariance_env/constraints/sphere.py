@@ -42,8 +42,19 @@ class MovingSpheres(Constraint):
     """Keep robot ``points`` outside spheres of ``radii`` whose centres follow ``centers``."""
 
     kind = "sphere"
+    #: m/s². The paper uses −18 for its one sphere; the Panda's torque limits cannot produce
+    #: that Cartesian deceleration in most poses while a human also accelerates.
+    default_gamma = -6.0
 
-    def __init__(self, points: Sequence[str], centers: SphereCenters, radii: ArrayLike) -> None:
+    def __init__(
+        self,
+        points: Sequence[str],
+        centers: SphereCenters,
+        radii: ArrayLike,
+        *,
+        gamma: float | None = None,
+    ) -> None:
+        self.gamma = gamma
         if isinstance(points, str) or not points:
             raise InvalidInputError(f"points: expected a non-empty list of names, got {points!r}")
         self.points = tuple(points)

@@ -29,7 +29,7 @@ none), ``solve_time_us``
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -44,7 +44,12 @@ from safe_invariance_env.core.solvers import DEFAULT_SOLVER
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
-from safe_invariance_env.shield.torque_shield import LyapunovRow, ShieldStep, TorqueShield
+from safe_invariance_env.shield.torque_shield import (
+    GammaOverride,
+    LyapunovRow,
+    ShieldStep,
+    TorqueShield,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -64,7 +69,8 @@ class InvarianceShield(gym.Wrapper):
             ``MujocoEnv`` whose actuators are motors on the joints of ``model``.
         constraints: replaces the env's default constraints.
         extra_constraints: added to the defaults (e.g. your own FunctionConstraint).
-        gamma: γ for all rows, or a mapping constraint kind → γ (see DEFAULT_GAMMA).
+        gamma: override of the constraints' own γ: one γ < 0 for all rows, or a mapping
+            constraint kind → γ (numpy scalars accepted).
         mode: ``"sampled"`` (default) or ``"paper"``.
         solver: torque-problem solver name.
         margin: m added to every human sphere radius and to the table height (the true
@@ -83,7 +89,7 @@ class InvarianceShield(gym.Wrapper):
         *,
         constraints: Sequence[Constraint] | None = None,
         extra_constraints: Sequence[Constraint] = (),
-        gamma: float | Mapping[str, float] | None = None,
+        gamma: GammaOverride = None,
         mode: Mode = "sampled",
         solver: str = DEFAULT_SOLVER,
         margin: float = 1e-3,

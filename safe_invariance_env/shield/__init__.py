@@ -1,10 +1,10 @@
 """The shield without gym: robot model + constraints + invariance control → τ_c."""
 
 from safe_invariance_env.shield.torque_shield import (
-    DEFAULT_GAMMA,
+    GammaOverride,
     LyapunovRow,
     ShieldStep,
     TorqueShield,
 )
 
-__all__ = ["DEFAULT_GAMMA", "LyapunovRow", "ShieldStep", "TorqueShield"]
+__all__ = ["GammaOverride", "LyapunovRow", "ShieldStep", "TorqueShield"]

@@ -16,7 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from safe_invariance_env.constraints.base import Constraint, ConstraintRows, ConstraintSet
+from safe_invariance_env.constraints.base import (
+    Constraint,
+    ConstraintRows,
+    ConstraintSet,
+    require_gamma,
+)
 from safe_invariance_env.core.controller import InvarianceController, InvarianceStep
 from safe_invariance_env.core.invariance import Mode, Plant
 from safe_invariance_env.core.solvers import DEFAULT_SOLVER
@@ -26,17 +31,8 @@ from safe_invariance_env.robots.model import RobotModel, RobotState
 
 FloatArray = NDArray[np.float64]
 
-#: γ per constraint kind (units of y/s^r). The paper uses −18 m/s² for its sphere; the
-#: Panda's torque limits cannot produce that Cartesian deceleration in most poses while
-#: also following a human that accelerates, so the default is gentler (see README).
-DEFAULT_GAMMA: dict[str, float] = {
-    "sphere": -6.0,  # m/s²
-    "half_space": -6.0,  # m/s²
-    "joint_position": -4.0,  # rad/s²; −8 left shoulder joints without the torque to brake
-    "joint_velocity": -20.0,  # rad/s² (r = 1: the rate at which an excess speed is removed)
-    "speed": -10.0,  # m/s²
-    "custom": -5.0,
-}
+GammaOverride = float | Mapping[str, float] | None
+"""γ for every row (a real number < 0), or constraint kind → γ, overriding the constraints' own."""
 
 LyapunovRow = Callable[[RobotState, float, FloatArray], LinearRows]
 """(state, t, τ_nominal) ↦ the Theorem 3 row, supplied with a nominal controller's V(e)."""
@@ -74,8 +70,8 @@ class TorqueShield:
 
     Args:
         model: a robot model (``evaluate(q, q̇, points)``).
-        constraints: constraint objects; their ``kind`` selects γ.
-        gamma: one γ < 0 for every row, or a mapping kind → γ overriding DEFAULT_GAMMA.
+        constraints: constraint objects; each carries its γ (``Constraint.gamma``).
+        gamma: override: one γ < 0 for every row, or a mapping constraint kind → γ.
         mode: ``"sampled"`` (default) or ``"paper"``.
         dt: control period Δt in s (the physics step).
         solver: torque-problem solver name.
@@ -93,7 +89,7 @@ class TorqueShield:
         *,
         tau_min: ArrayLike,
         tau_max: ArrayLike,
-        gamma: float | Mapping[str, float] | None = None,
+        gamma: GammaOverride = None,
         mode: Mode = "sampled",
         dt: float = 1e-3,
         solver: str = DEFAULT_SOLVER,
@@ -120,42 +116,40 @@ class TorqueShield:
             plant=plant,
         )
         self.disturbance_bound = require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
-        second = self.controller.relative_degree == 2
-        euler = plant == "semi_implicit_euler" and mode == "sampled"
-        self._lead = 2.0 * dt if euler else 0.0
+        self.lyapunov = lyapunov
+        self.dt = float(dt)
+        # The Euler chain of _euler_chain applies to the sampled law on an Euler plant; its
+        # constants are computed once, since rows keep their degrees for life.
+        self._euler = plant == "semi_implicit_euler" and mode == "sampled"
+        self._c_lookahead = 2.0 * self.dt if self._euler else 0.0
+        self._second_order = self.controller.relative_degree == 2
+        self._ydot_shift = np.where(self._second_order, 0.5 * self.dt, 0.0)
         self._tau_reach = np.maximum(
             np.abs(np.asarray(tau_min, dtype=float)), np.abs(np.asarray(tau_max, dtype=float))
         )
-        self._euler_correction = (
-            np.where(second, 0.5 * dt * dt, 0.0)
-            if plant == "semi_implicit_euler" and mode == "sampled"
-            else None
-        )
-        self.lyapunov = lyapunov
-        self.dt = float(dt)
-        # Constants of _euler_chain, computed once: rows keep their degrees for life.
-        self._second_order = second
-        self._ydot_shift = (
-            None if self._euler_correction is None else self._euler_correction / self.dt
-        )
 
-    def _row_gammas(self, gamma: float | Mapping[str, float] | None) -> FloatArray:
-        table = dict(DEFAULT_GAMMA)
-        if isinstance(gamma, Mapping):
-            unknown = sorted(set(gamma) - set(table))
+    def _row_gammas(self, gamma: GammaOverride) -> FloatArray:
+        """γ of every stacked row: the override's if it names the row's kind, else its own."""
+        constraints = self.constraints.constraints
+        if gamma is None:
+            overrides: dict[str, float] = {}
+        elif isinstance(gamma, Mapping):
+            kinds = sorted({c.kind for c in constraints})
+            unknown = sorted(set(gamma) - set(kinds))
             if unknown:
                 raise InvalidInputError(
-                    f"gamma: unknown constraint kind(s) {unknown}; kinds: {sorted(table)}"
+                    f"gamma: unknown constraint kind(s) {unknown}; kinds in this shield: {kinds}"
                 )
-            table.update(gamma)
+            overrides = {
+                kind: require_gamma(value, f"gamma[{kind!r}]") for kind, value in gamma.items()
+            }
+        else:
+            value = require_gamma(gamma, "gamma")
+            overrides = {c.kind: value for c in constraints}
         values = []
-        for constraint in self.constraints.constraints:
-            if constraint.kind not in table:
-                raise InvalidInputError(
-                    f"gamma: no γ for constraint kind {constraint.kind!r}; pass gamma={{...}}"
-                )
-            value = table[constraint.kind] if not isinstance(gamma, int | float) else gamma
-            values.extend([float(value)] * len(constraint.labels))
+        for constraint in constraints:
+            value = overrides.get(constraint.kind)
+            values.extend([constraint.gamma if value is None else value] * len(constraint.labels))
         return np.array(values)
 
     def _relative_degrees(self) -> NDArray[np.int64]:
@@ -170,19 +164,15 @@ class TorqueShield:
         """(y, ẏ) of the discrete chain that a nonlinear output follows under Euler.
 
         With H = ∇²h, one step gives ẏ⁺ = ẏ + Δt(c q̈ + d) + 2Δt² ċ q̈ (the rows carry
-        c + 2Δt ċ, ConstraintSet lead) and y⁺ = y + Δt ẏ⁺ − ½Δt² κ − Δt³ ċ q̈, κ = d (the
-        velocity terms of ÿ). So y moves by Δt u per step with u = ẏ⁺ − ½Δt κ: the chain's
-        velocity is u, not ẏ. Feeding u (and not only a one-step shift of y) keeps the
-        invariance function consistent over the whole braking manoeuvre; a y-shift alone let
-        the arm drift 1 mm into a sphere while braking at γ. The τ-dependent Δt³ ċ q̈ is
+        c + 2Δt ċ, ConstraintSet's ``c_lookahead``) and y⁺ = y + Δt ẏ⁺ − ½Δt² κ − Δt³ ċ q̈,
+        κ = d (the velocity terms of ÿ). So y moves by Δt u per step with u = ẏ⁺ − ½Δt κ:
+        the chain's velocity is u, not ẏ, and Φ is evaluated on u so that it stays
+        consistent over the whole braking manoeuvre, not only one step ahead. κ changes
+        along that manoeuvre (for a sphere it falls with the relative speed and changes
+        sign), so today's κ is replaced by its magnitude: ẏ + ½Δt |κ| ≥ u never promises a
+        shorter stopping distance than a falling κ gives. The τ-dependent Δt³ ċ q̈ is
         bounded over the torque box, |ċ M⁻¹| τ_max + |ċ M⁻¹ (τ_ext − C q̇ − g)|.
         """
-        assert self._ydot_shift is not None
-        # κ changes along the manoeuvre that Φ extrapolates (for a sphere it falls with the
-        # relative speed, and changes sign): u = ẏ⁺ − ½Δt κ with today's κ > 0 promises a
-        # shorter stopping distance than the arm will have once κ has fallen. Using
-        # ẏ + ½Δt |κ| never promises that (found by a failing adversarial episode: κ went
-        # 7 → 0 m/s² while braking at γ and the arm ended 1.5 mm inside the shield sphere).
         ydot = rows.ydot + self._ydot_shift * np.abs(rows.d)
         y = rows.y
         if rows.a_dot is not None and rows.b_dot is not None:
@@ -217,10 +207,10 @@ class TorqueShield:
         """As :meth:`__call__`, for a state the caller has already evaluated."""
         start = time.perf_counter()
         tau_no = np.asarray(tau_nominal, dtype=np.float64)
-        rows = self.constraints.rows(state, t, tau_external, self.disturbance_bound, self._lead)
+        rows = self.constraints.rows(
+            state, t, tau_external, self.disturbance_bound, self._c_lookahead
+        )
         extra = None if self.lyapunov is None else self.lyapunov(state, t, tau_no)
-        y, ydot = rows.y, rows.ydot
-        if self._ydot_shift is not None:
-            y, ydot = self._euler_chain(rows)
+        y, ydot = self._euler_chain(rows) if self._euler else (rows.y, rows.ydot)
         control = self.controller(y, ydot, rows.a, rows.b, tau_no, extra)
         return ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)
