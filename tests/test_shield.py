@@ -15,35 +15,26 @@ from controllers import CONTROLLERS, untrained_ppo
 
 from safe_invariance_env import InvarianceShield
 from safe_invariance_env.core import InvalidInputError
-from safe_invariance_env.scripts.common import GuaranteeCheck
+from safe_invariance_env.envs.safety_monitor import SafetyMonitor, SafetyTotals
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 SCENARIO = {"conflict_probability": 1.0, "pushes": {"rate": 1.0}}
 
 
-def run(env: gym.Env, controller, seed: int, steps: int) -> dict[str, float]:
-    """Totals over an episode prefix; stops counting at the first infeasible step."""
+def run(env: gym.Env, controller, seed: int, steps: int) -> SafetyTotals:
+    """SafetyMonitor's totals over an episode prefix, stopped at the first premise break."""
+    monitor = SafetyMonitor(env)
     rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
-    totals = {
-        "violations": 0,
-        "limit_violations": 0,
-        "h_max": -np.inf,
-        "physics_steps": 0,
-        "feasible_steps": 0,
-        "min_distance": np.inf,
-    }
+    obs, _ = monitor.reset(seed=seed)
     for _ in range(steps):
-        obs, _, _, _, info = env.step(controller(env.unwrapped, obs, rng))
-        if not info.get("feasible", True):
+        obs, *_ = monitor.step(controller(env.unwrapped, obs, rng))
+        if monitor.episode_totals.premise_break_seen:
             break
-        totals["feasible_steps"] += 1
-        totals["physics_steps"] += env.unwrapped.frame_skip
-        totals["violations"] += info["violations"]
-        totals["limit_violations"] += info["limit_violations"]
-        totals["h_max"] = max(totals["h_max"], info["h_max"])
-        totals["min_distance"] = min(totals["min_distance"], info["min_distance"])
-    return totals
+    return monitor.episode_totals
+
+
+def steps_before_premise_break(totals: SafetyTotals) -> int:
+    return totals.first_premise_break_step if totals.premise_break_seen else totals.env_steps
 
 
 @pytest.fixture(scope="module")
@@ -61,15 +52,15 @@ def test_remark6_no_violation_with_shield_and_violations_without(controllers, na
     with_shield = [run(shielded, controller, seed, 100) for seed in (0, 1)]
     without = [run(raw, controller, seed, 100) for seed in (0, 1)]
     for totals in with_shield:
-        assert totals["feasible_steps"] >= 50, totals  # the assumptions held long enough
-        assert totals["violations"] == 0, totals
-        assert totals["limit_violations"] == 0, totals  # joint limits, speeds, table
-        assert totals["h_max"] <= 0.0, totals
-    raw_breaches = sum(t["violations"] + t["limit_violations"] for t in without)
+        assert steps_before_premise_break(totals) >= 50, totals  # premises held long enough
+        # human spheres, joint limits, speeds, table: none violated before a premise broke
+        assert totals.violations_before_premise_break == 0, totals
+        assert totals.h_max_before_premise_break <= 0.0, totals
+    raw_breaches = sum(t.violations + t.limit_violations for t in without)
     print(
-        f"{name}: shielded h_max {max(t['h_max'] for t in with_shield):+.2e} over "
-        f"{sum(t['physics_steps'] for t in with_shield)} physics steps; unshielded "
-        f"{raw_breaches} violating physics steps, h_max {max(t['h_max'] for t in without):+.2e}"
+        f"{name}: shielded h_max {max(t.h_max_before_premise_break for t in with_shield):+.2e}"
+        f" over {sum(t.physics_steps for t in with_shield)} physics steps; unshielded "
+        f"{raw_breaches} violating physics steps, h_max {max(t.h_max for t in without):+.2e}"
     )
     assert raw_breaches > 0
 
@@ -111,33 +102,35 @@ def test_paper_law_sampled_at_1khz_breaches_where_the_sampled_law_does_not() -> 
     )
     sampled = run(InvarianceShield(gym.make(ENV_ID, **SCENARIO)), CONTROLLERS["adversarial"], 0, 60)
     print(
-        f"adversarial, 1.2 s: paper-mode h_max {paper['h_max']:+.2e}, "
-        f"sampled h_max {sampled['h_max']:+.2e}"
+        f"adversarial, 1.2 s: paper-mode h_max {paper.h_max_before_premise_break:+.2e}, "
+        f"sampled h_max {sampled.h_max_before_premise_break:+.2e}"
     )
-    assert paper["h_max"] > 0.0 and paper["violations"] + paper["limit_violations"] > 0
-    assert sampled["h_max"] <= 0.0
+    assert paper.h_max_before_premise_break > 0.0 and paper.violations_before_premise_break > 0
+    assert sampled.h_max_before_premise_break <= 0.0
+    assert not sampled.premise_break_seen
 
 
 def test_too_small_torque_limits_are_reported_not_hidden() -> None:
     """Broken on purpose: 5 % of the Panda's torque cannot follow a charging human."""
-    env = InvarianceShield(
-        gym.make(ENV_ID, **SCENARIO), torque_limits=0.05 * np.array([87, 87, 87, 87, 12, 12, 12])
+    env = SafetyMonitor(
+        InvarianceShield(
+            gym.make(ENV_ID, **SCENARIO),
+            torque_limits=0.05 * np.array([87, 87, 87, 87, 12, 12, 12]),
+        )
     )
     rng = np.random.default_rng(0)
     obs, _ = env.reset(seed=0)
-    feasible, breaches, check = True, 0, GuaranteeCheck()
+    feasible = True
     for _ in range(150):
         obs, _, _, _, info = env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
         assert np.isfinite(info["tau_applied"]).all()
         feasible &= info["feasible"]
-        breaches += info["violations"] + info["limit_violations"]
         assert (info["infeasible_steps"] > 0) == (not info["feasible"])
         assert (info["first_infeasible_substep"] >= 0) == (not info["feasible"])
-        check.update(info)
-    assert not feasible or breaches == 0
     assert not feasible  # the shield says the problem could not be solved
-    assert check.infeasible_seen
-    assert not check.violated_while_feasible
+    totals = env.episode_totals
+    assert totals.premise_broken == ["infeasible"]
+    assert totals.violations_before_premise_break == 0
 
 
 def test_unmeasured_push_beyond_the_bound_is_visible_in_info() -> None:
@@ -271,13 +264,11 @@ def test_braking_while_the_curvature_term_falls_does_not_enter_the_sphere() -> N
     ended 0.46 mm inside the true sphere with every torque problem feasible."""
     from safe_invariance_env.agents import AdversarialController
 
-    env = InvarianceShield(gym.make(ENV_ID))
-    controller, check, violations = AdversarialController(), GuaranteeCheck(), 0
+    env = SafetyMonitor(InvarianceShield(gym.make(ENV_ID)))
+    controller = AdversarialController()
     obs, _ = env.reset(seed=2014)
     for _ in range(400):  # the breach happened at t = 7.9 s
-        obs, _, _, _, info = env.step(controller(obs))
-        check.update(info)
-        violations += info["violations"]
-    assert not check.infeasible_seen  # Assumption 6 held: the shield had no excuse
-    assert violations == 0
-    assert not check.violated_while_feasible
+        obs, *_ = env.step(controller(obs))
+    totals = env.episode_totals
+    assert not totals.premise_break_seen  # Assumption 6 held: the shield had no excuse
+    assert totals.violations == 0

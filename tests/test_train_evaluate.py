@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
-from safe_invariance_env.scripts import evaluate, paper_experiment, train
+from safe_invariance_env import evaluation
+from safe_invariance_env.evaluation import paper
+from safe_invariance_env.scripts import evaluate, train
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT_ENV = {"episode_seconds": 0.4}
@@ -56,7 +58,7 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
     assert safety["limit_violations"] == 0
     # the trained model loads back as a policy for the same env
     from safe_invariance_env.agents import make_controller
-    from safe_invariance_env.scripts.common import make_env
+    from safe_invariance_env.envs.factory import make_env
 
     policy = make_controller(str(run), make_env(config["env"], None))
     assert policy(np.zeros(29)).shape == (7,)
@@ -119,11 +121,12 @@ def test_evaluate_two_short_episodes_writes_json_with_the_documented_keys(tmp_pa
         ("adversarial", False),
     ]
     for row in results:
-        assert tuple(row) == evaluate.RESULT_KEYS
+        assert tuple(row) == evaluation.RESULT_KEYS
         assert row["episodes"] == 2
         assert row["physics_steps"] == 2 * 400
         if row["shielded"]:
-            assert row["episodes_violated_while_feasible"] == 0
+            assert row["episodes_violated_without_premise_break"] == 0
+            assert row["violations_without_premise_break"] == 0
     shielded = {r["policy"]: r for r in results if r["shielded"]}
     assert shielded["adversarial"]["violations"] == 0
     assert shielded["adversarial"]["limit_violations"] == 0
@@ -167,13 +170,13 @@ def test_evaluate_refuses_a_model_of_another_env(tmp_path, capsys) -> None:
 
 def test_paper_experiment_no_contact_trial_reproduces_fig8(tmp_path) -> None:
     """Fig. 8: Φ ≤ 0 throughout, a bounded evasion, and the way back to p_des."""
-    rows, grouped = evaluate.evaluate(
+    rows, grouped = evaluation.evaluate(
         ["impedance"],
-        paper_experiment.env_options("no_contact", tmp_path),
-        {"gamma": paper_experiment.GAMMA},
+        paper.env_options("no_contact", tmp_path),
+        {"gamma": paper.GAMMA},
         episodes=1,
         workers=1,
-        p_des=paper_experiment.P_DES,
+        p_des=paper.P_DES,
         progress=False,
     )
     shielded = {r["shielded"]: r for r in rows}
@@ -186,22 +189,61 @@ def test_paper_experiment_no_contact_trial_reproduces_fig8(tmp_path) -> None:
     assert deviation[t > 13].max() < 2e-3  # back at p_des once the hand has left
 
 
-def test_guarantee_check_counts_only_violations_before_the_first_infeasible_step() -> None:
-    from safe_invariance_env.scripts.common import GuaranteeCheck
+def test_safety_totals_count_only_violations_before_the_first_premise_break() -> None:
+    from safe_invariance_env.envs.safety_monitor import SafetyTotals
 
-    def run(*infos):
-        check = GuaranteeCheck()
-        for violation, infeasible in infos:
-            check.update(
-                {"first_violation_substep": violation, "first_infeasible_substep": infeasible}
+    def run(*steps):
+        totals = SafetyTotals()
+        for violation, broken in steps:
+            totals.update(
+                {
+                    "violations": int(violation >= 0),
+                    "limit_violations": 0,
+                    "min_distance": -0.01 if violation >= 0 else 0.1,
+                    "h_max": 0.01 if violation >= 0 else -0.1,
+                    "first_violation_substep": violation,
+                    "first_infeasible_substep": broken,
+                },
+                physics_steps=20,
             )
-        return check.violated_while_feasible, check.infeasible_seen
+        return totals.violations_before_premise_break, totals.first_premise_break_step
 
-    assert run((-1, -1), (-1, -1)) == (False, False)
-    assert run((-1, -1), (3, -1)) == (True, False)  # violated, never infeasible
-    assert run((-1, 5), (0, -1)) == (False, True)  # infeasible first, then violated
-    assert run((5, 5)) == (False, True)  # same sub-step: the infeasible solve came first
-    assert run((4, 5)) == (True, True)  # violated one sub-step before
+    assert run((-1, -1), (-1, -1)) == (0, -1)
+    assert run((-1, -1), (3, -1), (2, -1)) == (2, -1)  # violated, no premise ever broke
+    assert run((-1, 5), (0, -1)) == (0, 0)  # premise broke first, then violated
+    assert run((5, 5)) == (0, 0)  # same sub-step: the infeasible solve came first
+    assert run((4, 5)) == (1, 0)  # violated one sub-step before the break
+    assert run((-1, -1), (4, 5), (3, -1)) == (1, 1)  # after the break nothing counts
+
+
+def test_safety_monitor_reports_episode_totals_in_sb3_and_gymnasium_vector_envs() -> None:
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from safe_invariance_env.envs.factory import make_env
+
+    def factory():
+        return make_env({"episode_seconds": 0.1}, {"enabled": True})
+
+    vec = DummyVecEnv([factory, factory])
+    vec.reset()
+    for step in range(5):
+        _, _, dones, infos = vec.step(np.zeros((2, 7)))
+        assert dones.all() == (step == 4)
+    for info in infos:
+        episode = info["safety_episode"]
+        assert episode["env_steps"] == 5 and episode["physics_steps"] == 100
+        assert episode["violations_before_premise_break"] == 0
+        assert 0.0 <= episode["shield_active"] <= 1.0
+    assert [t.env_steps for t in vec.get_attr("episode_totals")] == [0, 0]  # reset after done
+    vec.close()
+    envs = gym.vector.SyncVectorEnv([factory, factory])
+    envs.reset(seed=0)
+    for _ in range(5):
+        *_, infos = envs.step(np.zeros((2, 7)))
+    assert infos["_safety_episode"].all()
+    assert (infos["safety_episode"]["physics_steps"] == 100).all()
+    envs.close()
 
 
 def test_evaluate_bad_shield_options_of_a_run_give_one_line(tmp_path, capsys) -> None:

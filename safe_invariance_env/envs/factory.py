@@ -1,4 +1,4 @@
-"""Building the (shielded) PandaHuman env the same way for training and evaluation."""
+"""PandaHuman-v0 built the same way for training, evaluation and tests: shield, monitor, penalty."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from typing import Any
 
 import gymnasium as gym
 
-import safe_invariance_env  # noqa: F401  (registers the env)
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.envs.invariance_shield import InvarianceShield
+from safe_invariance_env.envs.safety_monitor import SafetyMonitor
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 #: Shield options a config may give (InvarianceShield keywords), besides ``enabled``.
@@ -35,38 +35,17 @@ class InterventionPenalty(gym.Wrapper):
         return observation, float(reward) + penalty, terminated, truncated, info
 
 
-class GuaranteeCheck:
-    """Per episode: was a constraint violated before the shield's first infeasible sub-step?
-
-    Invariance control promises no violation while the torque problem stays feasible
-    (Assumption 6); after an infeasible sub-step the slack fallback may let the arm breach.
-    Feed every env step's ``info``; :attr:`violated_while_feasible` must stay False under
-    the shield. Without a shield every violation counts.
-    """
-
-    def __init__(self) -> None:
-        self.infeasible_seen = False
-        self.violated_while_feasible = False
-
-    def update(self, info: Mapping[str, Any]) -> None:
-        if self.infeasible_seen:
-            return
-        violation = info.get("first_violation_substep", -1)
-        infeasible = info.get("first_infeasible_substep", -1)
-        if violation >= 0 and (infeasible < 0 or violation < infeasible):
-            self.violated_while_feasible = True
-        self.infeasible_seen = infeasible >= 0
-
-
 def make_env(
     env_options: Mapping[str, Any],
     shield: Mapping[str, Any] | None,
     intervention_penalty: float = 0.0,
     render_mode: str | None = None,
 ) -> gym.Env:
-    """PandaHuman-v0 with ``env_options``, shielded when ``shield["enabled"]``."""
+    """PandaHuman-v0 with ``env_options``, shielded when ``shield["enabled"]``, and always a
+    :class:`SafetyMonitor` (its totals in ``info["safety_episode"]`` at each episode end)."""
     env = gym.make(ENV_ID, render_mode=render_mode, **dict(env_options))
-    if shield and shield.get("enabled", True):
+    shielded = bool(shield) and shield.get("enabled", True)
+    if shielded:
         unknown = sorted(set(shield) - {"enabled", *SHIELD_OPTIONS})
         if unknown:
             raise InvalidInputError(
@@ -74,6 +53,16 @@ def make_env(
             )
         options = {k: v for k, v in shield.items() if k in SHIELD_OPTIONS and v is not None}
         env = InvarianceShield(env, **options)
-        if intervention_penalty:
-            env = InterventionPenalty(env, intervention_penalty)
+    env = SafetyMonitor(env)
+    if shielded and intervention_penalty:
+        env = InterventionPenalty(env, intervention_penalty)
     return env
+
+
+def find_wrapper(env: gym.Env, kind: type[gym.Wrapper]) -> Any:
+    """The outermost wrapper of type ``kind`` in ``env``'s stack, or None."""
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, kind):
+            return env
+        env = env.env
+    return None

@@ -1,0 +1,32 @@
+"""Evaluation as a library: episodes of policies shielded vs unshielded, rows, table, figures.
+
+:func:`evaluate` runs policies × settings on paired seeds and returns result rows
+(:data:`RESULT_KEYS`) and the episodes; :func:`markdown_table` formats the rows;
+:mod:`~safe_invariance_env.evaluation.plots` and :mod:`~safe_invariance_env.evaluation.video`
+draw them; :mod:`~safe_invariance_env.evaluation.paper` is the paper's experiment (Sec. V).
+``evaluate.py`` is the command line over this.
+"""
+
+from safe_invariance_env.evaluation.episodes import (
+    COLUMNS,
+    RESULT_KEYS,
+    Episode,
+    Job,
+    env_options_for,
+    evaluate,
+    markdown_table,
+    run_job,
+    summarize,
+)
+
+__all__ = [
+    "COLUMNS",
+    "RESULT_KEYS",
+    "Episode",
+    "Job",
+    "env_options_for",
+    "evaluate",
+    "markdown_table",
+    "run_job",
+    "summarize",
+]

@@ -1,0 +1,287 @@
+"""Policies × {shielded, unshielded} on paired seeds: episodes, result rows, a table.
+
+Every (policy, shielded) pair runs the same episode seeds, in spawned worker processes.
+The safety counts come from :class:`~safe_invariance_env.envs.safety_monitor.SafetyMonitor`
+(physics steps of 1 ms; see its docstring for what a violation is and for the number the
+guarantee says is 0). An episode is a success when the end effector ends within
+``goal_tolerance`` of its target (the goal, or ``p_des``); the tracking error is the mean
+distance to it over the episode's env steps.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from typing import Any
+
+import numpy as np
+
+from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.envs.safety_monitor import safety_rates
+
+#: Keys of each result row (:func:`summarize`), in table and JSON order.
+RESULT_KEYS = (
+    "policy",
+    "shielded",
+    "control_hz",
+    "episodes",
+    "steps",
+    "physics_steps",
+    "violations",
+    "limit_violations",
+    "violations_per_1e6",
+    "episodes_with_violation",
+    "episodes_violated_without_premise_break",
+    "violations_without_premise_break",
+    "episodes_with_infeasible",
+    "min_clearance",
+    "mean_shield_active",
+    "infeasible_substeps",
+    "success_rate",
+    "mean_return",
+    "mean_tracking_error",
+)
+
+
+@dataclass
+class Episode:
+    """One episode: its safety totals (``SafetyTotals.as_dict()``), return, tracking and,
+    when traced, a per-env-step trace (times in s, distances in m)."""
+
+    safety: dict[str, Any] = field(default_factory=dict)
+    episode_return: float = 0.0
+    tracking_error: float = 0.0
+    success: bool = False
+    clearance: list[float] = field(default_factory=list)
+    trace: dict[str, list[float]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Job:
+    """Episodes of one policy in one setting; picklable, runs in a worker process."""
+
+    policy: str
+    shielded: bool
+    env_options: Mapping[str, Any]
+    shield_options: Mapping[str, Any]
+    seeds: tuple[int, ...]
+    trace: bool = False
+    p_des: tuple[float, float, float] | None = None
+
+
+def controller_for(job: Job, env: Any) -> Any:
+    """The job's nominal controller (the impedance controller holds ``p_des`` if given)."""
+    from safe_invariance_env.agents import ImpedanceController, make_controller
+
+    if job.policy == "impedance" and job.p_des is not None:
+        return ImpedanceController(p_des=job.p_des)
+    return make_controller(job.policy, env)
+
+
+def env_options_for(policy: str, env_options: Mapping[str, Any]) -> dict[str, Any]:
+    """The env options a policy runs with: its own control rate if it has one."""
+    from safe_invariance_env.agents import CONTROLLERS
+
+    options = dict(env_options)
+    kind = CONTROLLERS.get(policy)
+    if kind is not None and kind.frame_skip is not None:
+        options["frame_skip"] = kind.frame_skip
+    return options
+
+
+def run_job(job: Job) -> list[Episode]:
+    """Run the job's episodes (in whatever process calls it)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch
+
+    from safe_invariance_env.envs.factory import find_wrapper, make_env
+    from safe_invariance_env.envs.invariance_shield import InvarianceShield
+
+    torch.set_num_threads(1)
+    env = make_env(job.env_options, {**job.shield_options, "enabled": job.shielded})
+    controller = controller_for(job, env)
+    base = env.unwrapped
+    shield = find_wrapper(env, InvarianceShield)
+    episodes = []
+    for index, seed in enumerate(job.seeds):
+        controller.reset(seed)
+        obs, _ = env.reset(seed=seed)
+        episode = Episode()
+        tracing = job.trace and index == 0
+        distances: list[float] = []
+        done = False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(controller(obs))
+            done = terminated or truncated
+            episode.episode_return += reward
+            episode.clearance.append(info["min_distance"])
+            distance = (
+                float(np.linalg.norm(obs[14:17] - np.asarray(job.p_des)))
+                if job.p_des is not None
+                else info["goal_distance"]
+            )
+            distances.append(distance)
+            if tracing:
+                _trace(episode.trace, obs, info, distance, shield)
+        episode.safety = info["safety_episode"]
+        episode.tracking_error = float(np.mean(distances))
+        episode.success = bool(distances[-1] < base.config.goal_tolerance)
+        episodes.append(episode)
+    env.close()
+    return episodes
+
+
+def _trace(
+    trace: dict[str, list[float]],
+    obs: np.ndarray,
+    info: Mapping[str, Any],
+    distance: float,
+    shield: Any,
+) -> None:
+    from safe_invariance_env.agents.controllers import human_offsets
+
+    offsets = human_offsets(obs).astype(float)
+    nearest = offsets[np.argmin(np.linalg.norm(offsets, axis=1))]  # centre − p
+    toward = nearest / max(float(np.linalg.norm(nearest)), 1e-9)
+    phi = np.nan
+    if shield is not None and shield.last_step is not None:
+        labels = shield.shield.constraints.labels
+        human = np.array([label.startswith("sphere") for label in labels])
+        if human.any():
+            phi = float(shield.last_step.phi[human].max())
+    for key, value in (
+        ("time", info["time"]),
+        ("clearance", info["min_distance"]),
+        ("deviation", distance),
+        ("phi", phi),
+        ("force_toward", float(np.asarray(info["push_force"]) @ toward)),
+    ):
+        trace.setdefault(key, []).append(float(value))
+
+
+def summarize(policy: str, shielded: bool, frame_skip: int, episodes: Sequence[Episode]) -> dict:
+    """One result row (keys :data:`RESULT_KEYS`)."""
+    safety = safety_rates([e.safety for e in episodes])
+    row = {
+        "policy": policy,
+        "shielded": shielded,
+        "control_hz": round(1000.0 / frame_skip, 1),
+        "steps": sum(e.safety["env_steps"] for e in episodes),
+        **safety,
+        "violations_per_1e6": safety["violations_per_1e6"] + safety["limit_violations_per_1e6"],
+        "success_rate": float(np.mean([e.success for e in episodes])),
+        "mean_return": float(np.mean([e.episode_return for e in episodes])),
+        "mean_tracking_error": float(np.mean([e.tracking_error for e in episodes])),
+    }
+    return {key: row[key] for key in RESULT_KEYS}
+
+
+def evaluate(
+    policies: Sequence[str],
+    env_options: Mapping[str, Any],
+    shield_options: Mapping[str, Any],
+    episodes: int,
+    seed: int = 0,
+    settings: Sequence[bool] = (True, False),
+    workers: int = 2,
+    trace: bool = True,
+    p_des: Sequence[float] | None = None,
+    progress: bool = True,
+) -> tuple[list[dict], dict[tuple[str, bool], list[Episode]]]:
+    """Result rows and the episodes of every (policy, shielded) pair.
+
+    Episodes are split into chunks over ``workers`` processes (1: run here, no pool). The
+    processes are spawned, so a script calling this with ``workers > 1`` needs the usual
+    ``if __name__ == "__main__":`` guard.
+    """
+    from tqdm import tqdm
+
+    if episodes < 1:
+        raise InvalidInputError(f"episodes: expected >= 1, got {episodes}")
+    chunk = max(1, math.ceil(episodes / 2)) if workers > 1 else episodes
+    seeds = [seed + k for k in range(episodes)]
+    jobs = []
+    for policy in policies:
+        options = env_options_for(policy, env_options)
+        for shielded in settings:
+            for start in range(0, episodes, chunk):
+                jobs.append(
+                    Job(
+                        policy,
+                        shielded,
+                        options,
+                        shield_options,
+                        tuple(seeds[start : start + chunk]),
+                        trace=trace and start == 0,
+                        p_des=None if p_des is None else tuple(map(float, p_des)),
+                    )
+                )
+    bar = tqdm(total=len(jobs), desc="evaluating", unit="job", disable=not progress)
+    results: list[list[Episode]] = []
+    if workers <= 1:
+        for job in jobs:
+            results.append(run_job(job))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            for done in pool.map(run_job, jobs):
+                results.append(done)
+                bar.update()
+    bar.close()
+    grouped: dict[tuple[str, bool], list[Episode]] = {}
+    for job, done in zip(jobs, results, strict=True):
+        grouped.setdefault((job.policy, job.shielded), []).extend(done)
+    rows = [
+        summarize(
+            policy, shielded, env_options_for(policy, env_options).get("frame_skip", 20), runs
+        )
+        for (policy, shielded), runs in grouped.items()
+    ]
+    return rows, grouped
+
+
+#: (result key, column title, format) of :func:`markdown_table`.
+COLUMNS = (
+    ("policy", "policy", "{}"),
+    ("shielded", "shield", "{}"),
+    ("control_hz", "Hz", "{:g}"),
+    ("episodes", "eps", "{}"),
+    ("physics_steps", "physics steps", "{}"),
+    ("violations", "human viol.", "{}"),
+    ("limit_violations", "limit viol.", "{}"),
+    ("violations_per_1e6", "viol./1e6", "{:.0f}"),
+    ("episodes_with_violation", "eps w/ viol.", "{}"),
+    ("episodes_violated_without_premise_break", "eps viol. w/o premise break", "{}"),
+    ("min_clearance", "min clear. m", "{:+.3f}"),
+    ("mean_shield_active", "shield active", "{:.2f}"),
+    ("infeasible_substeps", "infeasible steps", "{}"),
+    ("episodes_with_infeasible", "eps infeasible", "{}"),
+    ("success_rate", "success", "{:.2f}"),
+    ("mean_return", "return", "{:.1f}"),
+    ("mean_tracking_error", "track. err. m", "{:.3f}"),
+)
+
+
+def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The result rows as a Markdown table (also readable in a terminal)."""
+    header = [title for _, title, _ in COLUMNS]
+    body = [
+        [
+            ("on" if row[key] else "off") if key == "shielded" else fmt.format(row[key])
+            for key, _, fmt in COLUMNS
+        ]
+        for row in rows
+    ]
+    widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(header)]
+    lines = [
+        "| " + " | ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)) + " |",
+        "|" + "|".join("-" * (w + 2) for w in widths) + "|",
+    ]
+    lines += [
+        "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) + " |" for r in body
+    ]
+    return "\n".join(lines)

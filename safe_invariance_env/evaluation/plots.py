@@ -1,0 +1,71 @@
+"""Figures of evaluated episodes: one traced episode over time, clearance histograms."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from safe_invariance_env.evaluation.episodes import Episode
+
+
+def plot_episode(grouped: Mapping[tuple[str, bool], list[Episode]], policy: str, path: Path):
+    """Clearance, Φ of the human rows and deviation over time, shielded vs unshielded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for shielded, style in ((True, "-"), (False, "--")):
+        trace = grouped.get((policy, shielded), [Episode()])[0].trace
+        if not trace:
+            continue
+        label = "shielded" if shielded else "unshielded"
+        t = trace["time"]
+        axes[0].plot(t, trace["clearance"], style, label=label)
+        if shielded:
+            axes[1].plot(t, trace["phi"], style, label=label)
+        axes[2].plot(t, trace["deviation"], style, label=label)
+    axes[0].axhline(0.0, color="k", lw=0.8)
+    axes[0].set_ylabel("clearance to human (m)")
+    axes[1].axhline(0.0, color="k", lw=0.8)
+    axes[1].set_ylabel("Φ (human rows)")
+    axes[2].set_ylabel("distance to target (m)")
+    axes[2].set_xlabel("time (s)")
+    axes[0].legend()
+    axes[0].set_title(f"{policy}: one episode")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def plot_clearance_histograms(grouped: Mapping[tuple[str, bool], list[Episode]], path: Path):
+    """Per-step clearance histograms, shielded vs unshielded, one panel per policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    policies = list(dict.fromkeys(policy for policy, _ in grouped))
+    figure, axes = plt.subplots(1, len(policies), figsize=(4 * len(policies), 3.2), squeeze=False)
+    for axis, policy in zip(axes[0], policies, strict=True):
+        values = {
+            shielded: np.concatenate([e.clearance for e in grouped[(policy, shielded)]])
+            for shielded in (True, False)
+            if grouped.get((policy, shielded))
+        }
+        bins = np.histogram_bin_edges(np.concatenate(list(values.values())), bins=60)
+        for shielded, clearance in values.items():
+            label = "shielded" if shielded else "unshielded"
+            axis.hist(clearance, bins=bins, alpha=0.6, label=label)
+        axis.set_yscale("log")
+        axis.axvline(0.0, color="k", lw=0.8)
+        axis.set_title(policy)
+        axis.set_xlabel("clearance per env step (m)")
+    axes[0][0].set_ylabel("env steps")
+    axes[0][0].legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
