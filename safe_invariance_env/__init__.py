@@ -1,16 +1,18 @@
 """safe_invariance_env: invariance control (Kimmel & Hirche, T-RO 2017) as a safety shield.
 
-Layers, each importing only the ones before it:
+Layers, each importing only the ones before it (``tests/test_layers.py`` checks this):
 
 1. :mod:`safe_invariance_env.core` — the math of invariance control (no simulator, no gym).
 2. :mod:`safe_invariance_env.robots` — robot models (MuJoCo, Pinocchio) and the Panda.
-3. :mod:`safe_invariance_env.constraints` — constraint rows y, ẏ, a, b.
+3. :mod:`safe_invariance_env.constraints` — constraint rows y, ẏ, a, b, each with its γ.
 4. :mod:`safe_invariance_env.shield` — :class:`TorqueShield`: model + constraints + core → τ_c.
-5. :mod:`safe_invariance_env.envs` — ``SafeInvariance/PandaHuman-v0`` and the
-   :class:`InvarianceShield` Gymnasium wrapper.
-
+5. :mod:`safe_invariance_env.envs` — ``SafeInvariance/PandaHuman-v0``, the
+   :class:`InvarianceShield` and ``SafetyMonitor`` Gymnasium wrappers.
 6. :mod:`safe_invariance_env.agents` — nominal controllers (impedance (7), random, …, SB3).
-7. :mod:`safe_invariance_env.scripts` — ``train.py``, ``evaluate.py``, the paper's experiment.
+7. :mod:`safe_invariance_env.config` — YAML configs with checked overrides.
+8. :mod:`safe_invariance_env.evaluation` — policies shielded vs unshielded: rows, table, plots.
+9. :mod:`safe_invariance_env.training` — PPO behind the shield.
+10. :mod:`safe_invariance_env.scripts` — the command lines ``train.py``, ``evaluate.py``.
 
 :mod:`safe_invariance_env.paper` reproduces the paper's Examples 1–3 on the core;
 :mod:`safe_invariance_env.bench` measures what the shield costs.
