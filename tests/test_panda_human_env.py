@@ -110,11 +110,11 @@ def test_replay_human_from_csv(tmp_path: Path) -> None:
     path = tmp_path / "hand.csv"
     rows = "\n".join(f"{ti},{0.6 + 0.1 * ti},{np.sin(ti)},{0.5}" for ti in t)
     path.write_text("time,x,y,z\n" + rows)
-    human = ReplayHuman(path, [0.4])
+    human = ReplayHuman(path, [0.4], max_speed=1.6)  # it peaks at 1.005 m/s
     c, c_dot, _ = human(1.0)
     np.testing.assert_allclose(c[0], [0.7, np.sin(1.0), 0.5], atol=1e-4)
     np.testing.assert_allclose(c_dot[0], [0.1, np.cos(1.0), 0.0], atol=1e-3)
-    env = gym.make(ENV_ID, human_csv=str(path))
+    env = gym.make(ENV_ID, human_csv=str(path), human={"peak_speed": 1.6})
     env.reset(seed=0)
     env.step(np.zeros(7))
     path.write_text("time,x\n0,1\n")
@@ -277,3 +277,82 @@ def test_scheduled_pushes_act_when_given_and_bad_schedules_are_refused() -> None
     ):
         with pytest.raises(InvalidInputError, match="push schedule: expected rows"):
             PushConfig(schedule=bad)
+
+
+def _linear_recording(path: Path, start: float, end: float, x0: float, speed: float, ee) -> Path:
+    """A hand moving along −x at ``speed`` m/s from ``start`` to ``end`` s: mid-motion at both."""
+    t = np.arange(start, end + 1e-9, 0.01)
+    x = x0 - speed * (t - start)
+    rows = np.column_stack([t, x, np.full_like(t, ee[1]), np.full_like(t, ee[2])])
+    np.savetxt(path, rows, delimiter=",", header="time,x,y,z", comments="")
+    return path
+
+
+def test_replay_human_runs_in_and_out_of_a_recording_that_starts_and_ends_moving(
+    tmp_path: Path,
+) -> None:
+    path = _linear_recording(tmp_path / "hand.csv", 0.3, 0.8, 1.0, 1.0, (0.0, 0.2, 0.5))
+    human = ReplayHuman(path, [0.4], max_speed=1.0, max_acceleration=10.0)
+    times = np.arange(0.0, 1.2, 1e-4)
+    c, c_dot, c_ddot = (np.array([human(t)[k][0] for t in times]) for k in range(3))
+    # ċ and c̈ are the derivatives of the replayed c everywhere, run-in and run-out included.
+    np.testing.assert_allclose(np.gradient(c, times, axis=0)[1:-1], c_dot[1:-1], atol=1e-3)
+    jumps = np.array([0.2, 0.3, 0.8, 0.9])  # c̈ steps where the runs meet rest and spline
+    smooth = np.abs(times[:, None] - jumps).min(axis=1) > 2e-4
+    smooth[[0, -1]] = False
+    np.testing.assert_allclose(np.gradient(c_dot, times, axis=0)[smooth], c_ddot[smooth], atol=1e-6)
+    assert np.linalg.norm(c_dot, axis=1).max() <= 1.0 + 1e-9
+    assert np.linalg.norm(c_ddot, axis=1).max() <= 10.0 + 1e-9
+    # At rest before the run-in (0.3 − 0.1 s) and after the run-out (0.8 + 0.1 s).
+    np.testing.assert_allclose(c_dot[times < 0.19], 0.0, atol=1e-12)
+    np.testing.assert_allclose(c_dot[times > 0.91], 0.0, atol=1e-12)
+    np.testing.assert_allclose(c_dot[(times > 0.31) & (times < 0.79)][:, 0], -1.0, atol=1e-6)
+
+
+def test_replay_human_refuses_a_recording_beyond_the_declared_bounds(tmp_path: Path) -> None:
+    fast = _linear_recording(tmp_path / "fast.csv", 0.0, 1.0, 1.0, 2.0, (0.0, 0.2, 0.5))
+    with pytest.raises(InvalidInputError, match=r"fast.csv: the recording reaches 2 m/s"):
+        ReplayHuman(fast, [0.4], max_speed=1.6)
+    noisy = tmp_path / "noisy.csv"
+    t = np.arange(0.0, 1.0, 0.01)
+    jitter = np.random.default_rng(0).normal(0.0, 0.002, (t.size, 3))  # 2 mm capture noise
+    np.savetxt(noisy, np.column_stack([t, np.array([0.8, 0.0, 0.5]) + jitter]), delimiter=",")
+    with pytest.raises(InvalidInputError, match=r"max_acceleration = 10 m/s² .*smooth or resample"):
+        ReplayHuman(noisy, [0.4])
+    with pytest.raises(InvalidInputError, match=r"human max_acceleration: expected > 0 m/s²"):
+        gym.make(ENV_ID, human={"max_acceleration": 0.0})
+
+
+def test_a_recording_that_starts_mid_motion_next_to_the_arm_is_no_silent_breach(
+    tmp_path: Path,
+) -> None:
+    """The hand appears 5 cm from the end effector already moving at 1 m/s toward it.
+
+    Replayed with a rest before the first sample and a jump to full speed (as before the
+    run-in), the shield saw neither ċ nor c̈ coming: measured 32.9 mm inside the true
+    sphere with every torque problem feasible. With the run-in, c, ċ, c̈ are consistent;
+    any breach must follow a flagged premise break.
+    """
+    from safe_invariance_env import InvarianceShield
+    from safe_invariance_env.envs.safety_monitor import SafetyMonitor
+
+    options = {
+        "frame_skip": 1,
+        "episode_seconds": 1.5,
+        "initial_joint_noise": 0.0,
+        "protected_points": ["ee"],
+        "human": {"radii": [0.4], "offsets": [[0.0, 0.0, 0.0]]},
+        "pushes": {"rate": 0.0},
+    }
+    ee = gym.make(ENV_ID, **options).reset(seed=0)[0][14:17].astype(float)
+    path = _linear_recording(tmp_path / "hand.csv", 0.3, 0.8, ee[0] + 0.45, 1.0, ee)
+    totals = {}
+    for shielded in (True, False):
+        env = gym.make(ENV_ID, human_csv=str(path), **options)
+        env = SafetyMonitor(InvarianceShield(env) if shielded else env)
+        env.reset(seed=0)
+        for _ in range(1500):
+            env.step(np.zeros(7))
+        totals[shielded] = env.episode_totals
+    assert totals[True].violations_before_premise_break == 0
+    assert totals[False].violations > 100  # the replayed hand does sweep through the arm

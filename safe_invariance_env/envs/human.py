@@ -35,7 +35,10 @@ class HumanConfig:
     Attributes:
         radii: radius of each sphere; the first is the hand (the paper's c_r = 0.4 m).
         offsets: fixed offset of each sphere centre from the hand centre, (S, 3).
-        peak_speed: largest hand speed (ISO/TS 15066 uses 1.6 m/s for hand approach).
+        peak_speed: largest hand speed (ISO/TS 15066 uses 1.6 m/s for hand approach); a
+            replayed recording must stay within it.
+        max_acceleration: largest hand acceleration (m/s²) of a replayed recording, also
+            the deceleration of its run-in and run-out (see :class:`ReplayHuman`).
         min_speed_fraction: each segment's peak speed is drawn in [fraction, 1]·peak_speed.
         pause: (min, max) rest between segments.
         workspace_low, workspace_high: box the hand centre's waypoints are drawn from.
@@ -45,6 +48,7 @@ class HumanConfig:
     radii: tuple[float, ...] = (0.4,)
     offsets: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0),)
     peak_speed: float = 1.0
+    max_acceleration: float = 10.0
     min_speed_fraction: float = 0.5
     pause: tuple[float, float] = (0.0, 1.0)
     workspace_low: tuple[float, float, float] = (-0.9, -0.9, 0.0)
@@ -61,6 +65,10 @@ class HumanConfig:
             )
         if not (np.isfinite(self.peak_speed) and self.peak_speed > 0):
             raise InvalidInputError(f"human peak_speed: expected > 0 m/s, got {self.peak_speed!r}")
+        if not (np.isfinite(self.max_acceleration) and self.max_acceleration > 0):
+            raise InvalidInputError(
+                f"human max_acceleration: expected > 0 m/s², got {self.max_acceleration!r}"
+            )
         if not 0 < self.min_speed_fraction <= 1:
             raise InvalidInputError(
                 f"human min_speed_fraction: expected in (0, 1], got {self.min_speed_fraction!r}"
@@ -190,11 +198,24 @@ class ReplayHuman:
     """Replay a recorded hand trajectory from a CSV with columns time, x, y, z (s, m).
 
     c, ċ and c̈ come from one natural cubic spline through the samples (scipy), so the
-    derivatives are exactly those of the replayed c; outside the recorded times the hand
-    rests at the first or last sample.
+    derivatives are exactly those of the replayed c. A recording may start and end in
+    motion: before the first sample the hand runs in from rest, and after the last it runs
+    out to rest, each at the constant deceleration ``max_acceleration`` along its velocity
+    there (c continuous with ċ; c̈ bounded by ``max_acceleration``), so c, ċ, c̈ stay
+    consistent with each other at every time. A recording whose spline moves faster than
+    ``max_speed`` or accelerates more than ``max_acceleration`` (as noisy motion capture
+    does between samples) is refused: smooth or resample it first.
     """
 
-    def __init__(self, path: str | Path, radii: ArrayLike, offsets: ArrayLike | None = None):
+    def __init__(
+        self,
+        path: str | Path,
+        radii: ArrayLike,
+        offsets: ArrayLike | None = None,
+        *,
+        max_speed: float = HumanConfig.peak_speed,
+        max_acceleration: float = HumanConfig.max_acceleration,
+    ):
         from scipy.interpolate import CubicSpline
 
         file = Path(path)
@@ -209,6 +230,8 @@ class ReplayHuman:
             raise InvalidInputError(
                 f"{file.name}: expected >= 4 rows of time, x, y, z; got shape {data.shape}"
             )
+        if not np.isfinite(data).all():
+            raise InvalidInputError(f"{file.name}: expected finite numbers, got NaN or inf")
         if not (np.diff(data[:, 0]) > 0).all():
             raise InvalidInputError(f"{file.name}: expected strictly increasing times")
         self.radii = np.atleast_1d(np.asarray(radii, dtype=float))
@@ -217,13 +240,54 @@ class ReplayHuman:
         )
         self._spline = CubicSpline(data[:, 0], data[:, 1:], bc_type="natural", extrapolate=False)
         self._t0, self._t1 = data[0, 0], data[-1, 0]
+        self.max_speed, self.max_acceleration = float(max_speed), float(max_acceleration)
+        speed, accel = self._recorded_extremes(data[:, 0])
+        # 1e-9 relative: the spline of a motion at exactly the bound may round above it.
+        if speed > self.max_speed * (1 + 1e-9) or accel > self.max_acceleration * (1 + 1e-9):
+            raise InvalidInputError(
+                f"{file.name}: the recording reaches {speed:.4g} m/s and {accel:.4g} m/s², "
+                f"expected at most max_speed = {self.max_speed:g} m/s and max_acceleration = "
+                f"{self.max_acceleration:g} m/s² (human.peak_speed, human.max_acceleration); "
+                "smooth or resample the recording, or declare larger bounds"
+            )
+        self._start, self._end = self._edge(self._t0), self._edge(self._t1)
+
+    def _recorded_extremes(self, times: FloatArray) -> tuple[float, float]:
+        """Largest ‖ċ‖ and ‖c̈‖ of the spline between the first and last sample.
+
+        c̈ is linear between samples, so ‖c̈‖ peaks at a sample; ‖ċ‖ (quadratic per axis)
+        is taken at the samples and 16 points inside every interval.
+        """
+        inside = np.linspace(0.0, 1.0, 18)[1:-1]
+        dense = np.concatenate(
+            [times, (times[:-1, None] + np.diff(times)[:, None] * inside).ravel()]
+        )
+        speed = float(np.linalg.norm(self._spline(dense, 1), axis=1).max())
+        accel = float(np.linalg.norm(self._spline(times, 2), axis=1).max())
+        return speed, accel
+
+    def _edge(self, t_edge: float) -> tuple[float, FloatArray, FloatArray]:
+        """(run duration s, c, ċ) at the first or last sample."""
+        velocity = self._spline(t_edge, 1)
+        duration = float(np.linalg.norm(velocity)) / self.max_acceleration
+        return duration, self._spline(t_edge), velocity
 
     def __call__(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        time = float(np.clip(t, self._t0, self._t1))
-        hand = self._spline(time)
-        moving = self._t0 <= t <= self._t1
-        speed = self._spline(time, 1) if moving else np.zeros(3)
-        accel = self._spline(time, 2) if moving else np.zeros(3)
+        """(c, ċ, c̈) of every sphere at time t (s): arrays of shape (S, 3)."""
+        if self._t0 <= t <= self._t1:
+            hand, speed, accel = self._spline(t), self._spline(t, 1), self._spline(t, 2)
+        else:
+            (duration, edge, velocity), tau = (
+                (self._start, self._t0 - t) if t < self._t0 else (self._end, t - self._t1)
+            )
+            # Along ±τ from the edge: ċ falls linearly from the edge velocity to 0 in duration.
+            tau = min(tau, duration)
+            sign = 1.0 if t > self._t1 else -1.0
+            rate = velocity / duration if duration > 0 else np.zeros(3)
+            hand = edge + sign * (velocity * tau - 0.5 * rate * tau * tau)
+            speed = velocity - rate * tau
+            moving = tau < duration
+            accel = -sign * rate if moving else np.zeros(3)
         count = self.radii.size
         return hand + self.offsets, np.tile(speed, (count, 1)), np.tile(accel, (count, 1))
 

@@ -317,7 +317,11 @@ class PandaHumanEnv(MujocoEnv):
         points = self.protected_positions()
         if config.human_csv is not None:
             self.human = ReplayHuman(
-                Path(config.human_csv), config.human.radii, config.human.offsets
+                Path(config.human_csv),
+                config.human.radii,
+                config.human.offsets,
+                max_speed=config.human.peak_speed,
+                max_acceleration=config.human.max_acceleration,
             )
         else:
             self.human = self._clear_start(points, rng)
