@@ -2,6 +2,7 @@
 
 Layers, each importing only the ones before it:
 
+0. :mod:`safe_invariance_env.errors` — :class:`SafeInvarianceError` and every exception under it.
 1. :mod:`safe_invariance_env.core` — the math of invariance control (no simulator, no gym).
 2. :mod:`safe_invariance_env.robots` — robot models (MuJoCo, Pinocchio) and the Panda.
 3. :mod:`safe_invariance_env.constraints` — constraint rows y, ẏ, a, b.
@@ -22,8 +23,28 @@ import gymnasium
 __version__ = "0.1.0"
 
 from safe_invariance_env.envs.invariance_shield import InvarianceShield
+from safe_invariance_env.errors import (
+    ConfigError,
+    InfeasibleProblemError,
+    InvalidInputError,
+    InvalidTypeError,
+    MissingFileError,
+    SafeInvarianceError,
+    SolverNotFoundError,
+    UnknownNameError,
+)
 
-__all__ = ["InvarianceShield"]
+__all__ = [
+    "ConfigError",
+    "InfeasibleProblemError",
+    "InvalidInputError",
+    "InvalidTypeError",
+    "InvarianceShield",
+    "MissingFileError",
+    "SafeInvarianceError",
+    "SolverNotFoundError",
+    "UnknownNameError",
+]
 
 if "SafeInvariance/PandaHuman-v0" not in gymnasium.registry:
     gymnasium.register(

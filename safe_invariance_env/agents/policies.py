@@ -17,7 +17,7 @@ from safe_invariance_env.agents.controllers import (
     RandomController,
     ZeroController,
 )
-from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.errors import InvalidInputError, MissingFileError
 
 CONTROLLERS: dict[str, type[NominalController]] = {
     "impedance": ImpedanceController,
@@ -40,7 +40,7 @@ class SB3Policy(NominalController):
         if file.is_dir():
             file = file / "model.zip"
         if not file.is_file():
-            raise FileNotFoundError(f"trained model not found: {file}")
+            raise MissingFileError(f"trained model not found: {file}")
         if not zipfile.is_zipfile(file):
             raise InvalidInputError(f"{file}: not an SB3 model file (expected a .zip archive)")
         try:

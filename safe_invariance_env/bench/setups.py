@@ -31,6 +31,7 @@ from safe_invariance_env.constraints import (
 from safe_invariance_env.constraints.sphere import static_centers
 from safe_invariance_env.envs.invariance_shield import plant_of
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
+from safe_invariance_env.errors import InvalidInputError
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.shield.torque_shield import ShieldStep, TorqueShield
 
@@ -61,7 +62,7 @@ def panda_constraints(env: PandaHumanEnv, rows: int, margin: float = 1e-3) -> li
         else:
             chosen.append(MovingSpheres(points, static_centers(_cloud()), [0.08] * _CLOUD_SPHERES))
     else:
-        raise ValueError(f"rows: expected one of {ROW_COUNTS}, got {rows}")
+        raise InvalidInputError(f"rows: expected one of {ROW_COUNTS}, got {rows}")
     count = sum(len(c.labels) for c in chosen)
     assert count == rows, f"{rows}-row set has {count} rows"
     return chosen

@@ -29,22 +29,13 @@ from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv as _cholesky_solve
 
 from safe_invariance_env.core.torque_problem import TorqueProblem
+from safe_invariance_env.errors import InfeasibleProblemError as InfeasibleProblemError
+from safe_invariance_env.errors import SolverNotFoundError as SolverNotFoundError
 
 FloatArray = NDArray[np.float64]
 
 #: Rows are satisfied when G τ − h ≤ FEASIBILITY_TOL · (1 + |h|).
 FEASIBILITY_TOL = 1e-9
-
-
-class SolverNotFoundError(KeyError):
-    """Unknown solver name; the message lists the available ones."""
-
-    def __str__(self) -> str:  # KeyError would quote the message
-        return str(self.args[0])
-
-
-class InfeasibleProblemError(RuntimeError):
-    """Raised by a solver that proves the torque problem has no solution."""
 
 
 @dataclass(frozen=True, slots=True)

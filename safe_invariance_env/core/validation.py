@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-
-class InvalidInputError(ValueError):
-    """An argument has the wrong shape, a non-finite entry or an impossible value."""
+# Re-exported: callers import it from here as well as from safe_invariance_env.errors.
+from safe_invariance_env.errors import InvalidInputError as InvalidInputError
 
 
 def as_vector(value: ArrayLike, name: str, size: int | None = None) -> NDArray[np.float64]:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.errors import InvalidInputError, MissingFileError
 
 FloatArray = NDArray[np.float64]
 
@@ -199,7 +199,7 @@ class ReplayHuman:
 
         file = Path(path)
         if not file.is_file():
-            raise FileNotFoundError(f"human trajectory CSV not found: {file}")
+            raise MissingFileError(f"human trajectory CSV not found: {file}")
         with file.open() as handle:
             rows = [row for row in csv.reader(handle) if row and not row[0].startswith("#")]
         if rows and not _is_number(rows[0][0]):

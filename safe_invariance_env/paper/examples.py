@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from safe_invariance_env.core.boundedness import lyapunov_row
 from safe_invariance_env.core.controller import InvarianceController
 from safe_invariance_env.core.invariance import Mode
+from safe_invariance_env.errors import InfeasibleProblemError, InvalidInputError
 
 FloatArray = NDArray[np.float64]
 Variant = Literal["nominal", "invariance", "theorem3"]
@@ -100,7 +101,7 @@ class IntegratorRun:
         """First sample with h ≤ 0 (0 when the run starts admissible)."""
         inside = np.flatnonzero(self.h <= 0.0)
         if inside.size == 0:
-            raise ValueError(f"{self.example.name}/{self.variant}: never entered h ≤ 0")
+            raise InvalidInputError(f"{self.example.name}/{self.variant}: never entered h ≤ 0")
         return int(inside[0])
 
 
@@ -117,7 +118,7 @@ def simulate(
 ) -> IntegratorRun:
     """Simulate ẋ = u under ``variant``: nominal only, (36) alone, or (36) + Theorem 3."""
     if variant not in VARIANTS:
-        raise ValueError(f"variant: expected one of {VARIANTS}, got {variant!r}")
+        raise InvalidInputError(f"variant: expected one of {VARIANTS}, got {variant!r}")
     steps = round(duration / dt)
     controller = InvarianceController(
         GAMMA,
@@ -157,7 +158,7 @@ def simulate(
             b = np.array([-2.0 * np.pi * np.sin(phase)])
             step = controller(y, zero[:1], a, b, u_no, extra_rows=extra)
             if not step.solution.feasible:
-                raise RuntimeError(
+                raise InfeasibleProblemError(
                     f"{example.name}/{variant}: infeasible at t={t[k]:.3f} "
                     f"(rows {step.solution.unmet_rows.tolist()} short by "
                     f"{step.solution.shortfall.tolist()})"

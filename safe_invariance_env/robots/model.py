@@ -18,15 +18,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.lapack import dposv as _cholesky_solve
 
 from safe_invariance_env.core.validation import InvalidInputError, as_vector
+from safe_invariance_env.errors import UnknownNameError as UnknownNameError
 
 FloatArray = NDArray[np.float64]
-
-
-class UnknownNameError(KeyError):
-    """A body, site, frame or joint name the model does not have; lists the valid ones."""
-
-    def __str__(self) -> str:
-        return str(self.args[0])
 
 
 def unknown_name(kind: str, name: str, valid: Sequence[str]) -> UnknownNameError:

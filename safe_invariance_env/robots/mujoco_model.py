@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from safe_invariance_env.errors import InvalidInputError
 from safe_invariance_env.robots.model import (
     RobotState,
     check_points,
@@ -75,7 +76,7 @@ class MujocoRobotModel:
                 raise unknown_name("joint", name, one_dof)
             jid = model.joint(name).id
             if model.jnt_type[jid] not in _ONE_DOF:
-                raise ValueError(
+                raise InvalidInputError(
                     f"joint {name!r} is not a hinge or slide joint; use one of {one_dof}"
                 )
             ids.append(jid)

@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.errors import InvalidInputError, MissingFileError
 from safe_invariance_env.robots.model import (
     RobotState,
     check_points,
@@ -51,7 +51,7 @@ class PinocchioRobotModel:
         """Load a ``.urdf`` or MuJoCo ``.xml`` (MJCF) file."""
         file = Path(path)
         if not file.is_file():
-            raise FileNotFoundError(f"robot description not found: {file}")
+            raise MissingFileError(f"robot description not found: {file}")
         if file.suffix.lower() == ".urdf":
             return cls(pin.buildModelFromUrdf(str(file)))
         if file.suffix.lower() in (".xml", ".mjcf"):

@@ -17,13 +17,10 @@ from typing import Any
 import yaml
 
 from safe_invariance_env.envs.panda_human import PandaHumanConfig
+from safe_invariance_env.errors import ConfigError as ConfigError
 
 #: Sections whose keys are open (validated elsewhere, not against the default config).
 OPEN_SECTIONS = ("env", "shield", "ppo")
-
-
-class ConfigError(ValueError):
-    """A config file or override that cannot be used; the message says why."""
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:

@@ -1,0 +1,63 @@
+"""Every exception the package raises, under one base :class:`SafeInvarianceError`.
+
+``except SafeInvarianceError`` catches whatever the package reports about its inputs or
+its problems. Each class also derives from the builtin exception a caller would expect
+(``ValueError`` for a bad value, ``KeyError`` for an unknown name, …), so code written
+against the builtin types keeps working.
+
+This module is the lowest layer: it imports nothing from the package.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ConfigError",
+    "InfeasibleProblemError",
+    "InvalidInputError",
+    "InvalidTypeError",
+    "MissingFileError",
+    "SafeInvarianceError",
+    "SolverNotFoundError",
+    "UnknownNameError",
+]
+
+
+class SafeInvarianceError(Exception):
+    """Base of every package exception; ``str(error)`` is the plain message.
+
+    ``KeyError`` renders its message with ``repr`` (quoted, with escaped newlines); the
+    package's ``KeyError`` subclasses get the plain text through this ``__str__`` too.
+    """
+
+    def __str__(self) -> str:
+        if len(self.args) == 1:
+            return str(self.args[0])
+        return super().__str__()
+
+
+class InvalidInputError(SafeInvarianceError, ValueError):
+    """A value has the wrong shape, a non-finite entry or an impossible value."""
+
+
+class InvalidTypeError(SafeInvarianceError, TypeError):
+    """An argument is of the wrong type (e.g. an env where a PandaHuman env is needed)."""
+
+
+class UnknownNameError(SafeInvarianceError, KeyError):
+    """A body, site, frame or joint name the model does not have; lists the valid ones."""
+
+
+class SolverNotFoundError(SafeInvarianceError, KeyError):
+    """Unknown solver name; the message lists the available ones."""
+
+
+class InfeasibleProblemError(SafeInvarianceError, RuntimeError):
+    """No input satisfies every row of a problem (raised by a solver that proves it)."""
+
+
+class MissingFileError(SafeInvarianceError, FileNotFoundError):
+    """A file the caller named (model, trajectory, robot description) does not exist."""
+
+
+class ConfigError(SafeInvarianceError, ValueError):
+    """A config file or override that cannot be used; the message says why."""
