@@ -44,6 +44,21 @@ def test_sampled_mode_needs_dt_and_paper_mode_needs_nominal() -> None:
         corrective_pseudo_input([0.0], [0.0], -1.0, 2, mode="fast", dt=1.0)  # type: ignore[arg-type]
 
 
+def test_the_function_and_the_controller_check_mode_dt_plant_and_drift_alike() -> None:
+    """One set of checks: the same bad setting gets the same message from either entry."""
+    bad_settings = [
+        ({"mode": "fast", "dt": 1e-3}, r"mode: expected one of \('sampled', 'paper'\)"),
+        ({"dt": 1e-3, "plant": "rk4"}, r"plant: expected one of \('continuous', "),
+        ({"dt": 1e-3, "drift": -1.0}, r"drift: expected entries >= 0, got \[-1.0\]"),
+        ({"mode": "paper", "dt": -1.0}, r"dt: expected a finite number > 0, got -1.0"),
+    ]
+    for settings, message in bad_settings:
+        with pytest.raises(InvalidInputError, match=message):
+            corrective_pseudo_input([0.0], [0.0], -1.0, 2, z_nominal=[0.0], **settings)
+        with pytest.raises(InvalidInputError, match=message):
+            InvarianceController(-1.0, 2, **settings)
+
+
 def test_relative_degree_must_be_one_or_two() -> None:
     with pytest.raises(
         InvalidInputError, match=r"relative_degree: expected entries 1 or 2, got \[3\]"

@@ -14,11 +14,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.core.invariance import (
-    MODES,
-    PLANTS,
     Mode,
     Plant,
     PseudoInputLaw,
+    checked_drift,
+    checked_law_settings,
 )
 from safe_invariance_env.core.solvers import (
     DEFAULT_SOLVER,
@@ -37,7 +37,6 @@ from safe_invariance_env.core.validation import (
     as_relative_degree,
     as_vector,
     require_negative,
-    require_positive_scalar,
 )
 
 FloatArray = NDArray[np.float64]
@@ -93,17 +92,9 @@ class InvarianceController:
         self.gamma = as_vector(gamma, "gamma", self.m)
         require_negative(self.gamma, "gamma")
         self.relative_degree = as_relative_degree(relative_degree, self.m)
-        if mode not in MODES:
-            raise InvalidInputError(f"mode: expected one of {MODES}, got {mode!r}")
+        self.dt: float | None = checked_law_settings(mode, dt, plant)
         self.mode: Mode = mode
-        if mode == "sampled":
-            if dt is None:
-                raise InvalidInputError(
-                    "dt: mode='sampled' needs the sample period dt > 0, got None"
-                )
-            self.dt: float | None = require_positive_scalar(dt, "dt")
-        else:
-            self.dt = None if dt is None else require_positive_scalar(dt, "dt")
+        self.plant: Plant = plant
         get_solver(solver)
         self.solver = solver
         self.tau_min = tau_min
@@ -112,12 +103,9 @@ class InvarianceController:
         if tau_min is not None or tau_max is not None:
             n = int(np.size(tau_max if tau_max is not None else tau_min))
             self._bounds = torque_bounds(tau_min, tau_max, n)
-        self.drift = as_vector(drift, "drift", self.m)
-        if plant not in PLANTS:
-            raise InvalidInputError(f"plant: expected one of {PLANTS}, got {plant!r}")
-        self.plant: Plant = plant
+        self.drift = checked_drift(drift, self.m)
         self._law = PseudoInputLaw(
-            self.gamma, self.relative_degree, mode, self.dt, self.drift, plant
+            self.gamma, self.relative_degree, mode=mode, dt=self.dt, drift=self.drift, plant=plant
         )
         self._warm_start = WarmStart()
 

@@ -102,41 +102,77 @@ def corrective_pseudo_input(
             y⁺ = y + Δt ẏ⁺, as MuJoCo's Euler and implicit integrators do).
     """
     y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
+    dt_checked = checked_law_settings(mode, dt, plant)
     if mode == "sampled":
-        if dt is None:
-            raise InvalidInputError("dt: mode='sampled' needs the sample period dt > 0, got None")
-        step = require_positive_scalar(dt, "dt")
-        drift_arr = as_vector(drift, "drift", y_arr.shape[0])
-        if (drift_arr < 0.0).any():
-            raise InvalidInputError(f"drift: expected entries >= 0, got {drift_arr.tolist()}")
-        if plant not in PLANTS:
-            raise InvalidInputError(f"plant: expected one of {PLANTS}, got {plant!r}")
         return pseudo_input_bound_unchecked(
-            y_arr, ydot_arr, gamma_arr, degree, "sampled", step, None, drift_arr, plant
+            y=y_arr,
+            ydot=ydot_arr,
+            gamma=gamma_arr,
+            degree=degree,
+            mode="sampled",
+            dt=dt_checked,
+            drift=checked_drift(drift, y_arr.shape[0]),
+            plant=plant,
         )
-    if mode == "paper":
-        if z_nominal is None:
-            raise InvalidInputError("z_nominal: mode='paper' needs z_no = a·τ_no + b, got None")
-        z_no = as_vector(z_nominal, "z_nominal", y_arr.shape[0])
-        return pseudo_input_bound_unchecked(
-            y_arr, ydot_arr, gamma_arr, degree, "paper", None, z_no, 0.0
-        )
-    raise InvalidInputError(f"mode: expected one of {MODES}, got {mode!r}")
+    if z_nominal is None:
+        raise InvalidInputError("z_nominal: mode='paper' needs z_no = a·τ_no + b, got None")
+    return pseudo_input_bound_unchecked(
+        y=y_arr,
+        ydot=ydot_arr,
+        gamma=gamma_arr,
+        degree=degree,
+        mode="paper",
+        z_nominal=as_vector(z_nominal, "z_nominal", y_arr.shape[0]),
+    )
+
+
+def checked_law_settings(mode: str, dt: float | None, plant: str) -> float | None:
+    """Validate the settings of a pseudo-input law and return Δt in s (None if not given).
+
+    ``mode`` must be one of :data:`MODES` and ``plant`` one of :data:`PLANTS`;
+    ``mode="sampled"`` needs ``dt``, and a ``dt`` that is given must be finite and > 0.
+    """
+    if mode not in MODES:
+        raise InvalidInputError(f"mode: expected one of {MODES}, got {mode!r}")
+    if mode == "sampled" and dt is None:
+        raise InvalidInputError("dt: mode='sampled' needs the sample period dt > 0, got None")
+    if plant not in PLANTS:
+        raise InvalidInputError(f"plant: expected one of {PLANTS}, got {plant!r}")
+    return None if dt is None else require_positive_scalar(dt, "dt")
+
+
+def checked_drift(drift: ArrayLike, m: int) -> FloatArray:
+    """Drift bounds ρ_i ≥ 0 as an (m,) array (a scalar applies to every row)."""
+    drift_arr = as_vector(drift, "drift", m)
+    if (drift_arr < 0.0).any():
+        raise InvalidInputError(f"drift: expected entries >= 0, got {drift_arr.tolist()}")
+    return drift_arr
 
 
 def pseudo_input_bound_unchecked(
+    *,
     y: FloatArray,
     ydot: FloatArray,
     gamma: FloatArray,
     degree: NDArray[np.int64],
     mode: Mode,
-    dt: float | None,
-    z_nominal: FloatArray | None,
-    drift: FloatArray | float,
+    dt: float | None = None,
+    z_nominal: FloatArray | None = None,
+    drift: FloatArray | float = 0.0,
     plant: Plant = "continuous",
 ) -> PseudoInputBound:
-    """:func:`corrective_pseudo_input` without input checks, for callers that validated once."""
-    law = PseudoInputLaw(gamma, degree, mode, dt, np.asarray(drift, dtype=np.float64), plant)
+    """:func:`corrective_pseudo_input` without input checks, for callers that validated once.
+
+    Keyword-only: the arguments are arrays of the same shape, easy to swap by position.
+    """
+    law = PseudoInputLaw(
+        gamma,
+        degree,
+        mode=mode,
+        dt=dt,
+        drift=np.asarray(drift, dtype=np.float64),
+        plant=plant,
+    )
     return law(y, ydot, z_nominal)
 
 
@@ -163,8 +199,8 @@ def sampled_pseudo_input(
     within (ẏ + √(ẏ² + 2|γ|y))/|γ| (plus one step) for any z ≤ z_c.
     """
     y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
-    step = require_positive_scalar(dt, "dt")
-    return _sampled_bound(y_arr, ydot_arr, gamma_arr, degree, step)
+    dt_checked = require_positive_scalar(dt, "dt")
+    return _sampled_bound(y_arr, ydot_arr, gamma_arr, degree, dt_checked)
 
 
 def _checked_rows(
@@ -237,8 +273,8 @@ def euler_pseudo_input(
     continuous hold and a smaller y⁺.
     """
     y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
-    step = require_positive_scalar(dt, "dt")
-    return _euler_bound_of(y_arr, ydot_arr, _EulerConstants.of(gamma_arr, degree, step))
+    dt_checked = require_positive_scalar(dt, "dt")
+    return _euler_bound_of(y_arr, ydot_arr, _EulerConstants.of(gamma_arr, degree, dt_checked))
 
 
 class _EulerConstants(NamedTuple):
@@ -279,6 +315,7 @@ class PseudoInputLaw:
         self,
         gamma: FloatArray,
         degree: NDArray[np.int64],
+        *,
         mode: Mode,
         dt: float | None,
         drift: FloatArray,
