@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.robots.mujoco_model import compute_gravity
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
 
 FloatArray = NDArray[np.float64]
@@ -114,12 +115,7 @@ class _PandaKinematics:
 
     def update(self, q: FloatArray, qdot: FloatArray) -> None:
         m, d = self.model, self.data
-        d.qpos[:] = q
-        d.qvel[:] = 0.0
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_comVel(m, d)
-        mujoco.mj_rne(m, d, 0, self.gravity)  # g(q)
+        compute_gravity(m, d, q, out=self.gravity)  # leaves d with the kinematics at q
         d.qvel[:] = qdot
         mujoco.mj_comVel(m, d)
         mujoco.mj_rne(m, d, 0, self.bias)  # C(q, q̇) q̇ + g(q)

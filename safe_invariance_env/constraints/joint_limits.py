@@ -87,7 +87,6 @@ class JointPositionLimits(_SignedJointRows):
             bounds=np.concatenate([high[up], -low[down]]),
             labels=[f"q_max[{names[j]}]" for j in up] + [f"q_min[{names[j]}]" for j in down],
         )
-        self.n = low.size
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         s, j = self._signs, self._joints

@@ -68,7 +68,7 @@ from safe_invariance_env.constraints import (
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
-from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
+from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_gravity
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
 
 FloatArray = NDArray[np.float64]
@@ -259,16 +259,9 @@ class PandaHumanEnv(MujocoEnv):
         return self.human(t)
 
     def gravity_torque(self) -> FloatArray:
-        """g(q) at the current joint positions, N·m."""
-        scratch = self._gravity_data
-        scratch.qpos[:] = self.data.qpos
-        scratch.qvel[:] = 0.0
-        mujoco.mj_kinematics(self.model, scratch)
-        mujoco.mj_comPos(self.model, scratch)
-        mujoco.mj_comVel(self.model, scratch)
-        gravity = np.empty(self.model.nv)
-        mujoco.mj_rne(self.model, scratch, 0, gravity)
-        return gravity
+        """g(q) at the current joint positions, N·m (on a scratch MjData: the live one is
+        not touched)."""
+        return compute_gravity(self.model, self._gravity_data, self.data.qpos)
 
     def robot_model(self) -> MujocoRobotModel:
         """The shield's model of the arm: this env's MjModel, restricted to the 7 joints."""
@@ -425,11 +418,6 @@ class PandaHumanEnv(MujocoEnv):
         if self.config.pushes.measured:  # F/T sensor → measured external joint torque Jᵀf
             mujoco.mj_jac(self.model, d, self._jac, None, d.xipos[body], body)
             self._tau_ext = self._jac.T @ force
-
-    @property
-    def measured_external_torque(self) -> FloatArray:
-        """τ_ext = Jᵀ f of the current push as the F/T sensor reports it (0 if unmeasured)."""
-        return self._tau_ext
 
     def _safety(self, t: float) -> tuple[float, float]:
         """Clearance to the human spheres and the largest joint/table constraint value."""

@@ -47,6 +47,29 @@ def compute_dynamics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     mujoco.mj_rne(model, data, 0, data.qfrc_bias)
 
 
+def compute_gravity(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    qpos: ArrayLike,
+    out: FloatArray | None = None,
+) -> FloatArray:
+    """g(q) of eq. (1) in N·m, (nv,), at the positions ``qpos`` (nq,).
+
+    ``data`` is a scratch MjData: its qpos is set to ``qpos`` and its qvel to 0, then
+    only the stages recursive Newton–Euler needs are run (kinematics, com positions and
+    velocities). RNE without accelerations gives C(q, q̇)q̇ + g(q), which at q̇ = 0 is g(q).
+    ``data`` is left holding the kinematics at ``qpos``. Writes into ``out`` if given.
+    """
+    data.qpos[:] = qpos
+    data.qvel[:] = 0.0
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_comVel(model, data)
+    gravity = np.empty(model.nv) if out is None else out
+    mujoco.mj_rne(model, data, 0, gravity)
+    return gravity
+
+
 class MujocoRobotModel:
     """M(q), C q̇ + g and point kinematics from MuJoCo for the joints ``joints``.
 
