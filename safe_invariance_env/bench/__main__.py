@@ -37,7 +37,7 @@ from safe_invariance_env.bench import sections
 from safe_invariance_env.bench.setups import ROW_COUNTS
 from safe_invariance_env.core.solvers import available_solvers
 
-#: Targets of the benchmarks issue (limit, and whether larger is better).
+#: What the shield's cost is judged against: (limit, and whether larger is better).
 TARGETS = {
     "analytic_call_over_model_10_rows": (2.0, False),
     "analytic_call_400_rows_us": (1000.0, False),
@@ -137,7 +137,7 @@ def _cell(report: dict[str, Any], rows: int, solver: str) -> dict[str, Any]:
 
 
 def targets(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """The issue's four targets: value, limit, met."""
+    """Each of :data:`TARGETS` with its measured value, its limit and whether it is met."""
     limit = report["physical_limit"]
     values = {
         "analytic_call_over_model_10_rows": _cell(report, 10, "active_set")["total"]["median_us"]

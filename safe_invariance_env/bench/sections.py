@@ -94,7 +94,7 @@ def shield_calls(
     keep_problems: int,
     seed: int = 0,
 ) -> tuple[list[dict[str, Any]], dict[int, list[TorqueProblem]]]:
-    """Item 1: state → τ_c on PandaHuman, split into model read and shield, rows × solver.
+    """Section 1: state → τ_c on PandaHuman, split into model read and shield, rows × solver.
 
     The env runs with random actions; its torque hook reads the model
     (``MujocoRobotModel.evaluate_data``) and calls the shield (``TorqueShield.from_state``:
@@ -145,7 +145,7 @@ def _run_env(env: gym.Env, env_steps: int, seed: int, per_physics: bool = True) 
 
 
 def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[str, Any]:
-    """Item 2: the unavoidable part, on the Panda of PandaHuman-v0.
+    """Section 2: the unavoidable part, on the Panda of PandaHuman-v0.
 
     * ``mj_step``: one physics step of the env's model (what a simulator costs anyway);
     * ``backend_compute``: M, C q̇ + g and p, J, J̇q̇ of the shield's points computed from
@@ -217,7 +217,7 @@ def peer_comparison(
     shield_results: Sequence[dict[str, Any]],
     rebuilt_calls: int,
 ) -> list[dict[str, Any]]:
-    """Item 3: our torque-problem solve vs a cvxpy CBF-QP on the same recorded problems.
+    """Section 3: our torque-problem solve vs a cvxpy CBF-QP on the same recorded problems.
 
     ``ours_qp`` is :func:`solve_torque_problem` (active set) on each problem; the peer
     solves the same QP written the common way (:mod:`safe_invariance_env.bench.peer`).
@@ -270,7 +270,7 @@ def peer_comparison(
 def env_throughput(
     solvers: Sequence[str], rounds: int, env_steps: int, seed: int = 0
 ) -> dict[str, Any]:
-    """Item 4a: PandaHuman-v0 env steps/s, unshielded and shielded per solver, interleaved.
+    """Section 4a: PandaHuman-v0 env steps/s, unshielded and shielded per solver, interleaved.
 
     Each round runs every variant for ``env_steps`` env steps (20 physics steps each) back
     to back, so load on the machine affects all alike; medians over rounds.
@@ -300,7 +300,7 @@ def env_throughput(
 
 
 def ppo_fps(timesteps: int, n_steps: int = 256, seed: int = 0) -> dict[str, Any]:
-    """Item 4b: Stable-Baselines3 PPO training frames/s, without and with the shield.
+    """Section 4b: Stable-Baselines3 PPO training frames/s, without and with the shield.
 
     A short ``PPO("MlpPolicy").learn(timesteps)`` on CPU (rollouts of ``n_steps``,
     2 epochs), unshielded first, then shielded with the default solver.
@@ -330,7 +330,7 @@ def ppo_fps(timesteps: int, n_steps: int = 256, seed: int = 0) -> dict[str, Any]
 
 
 def dof_scaling(physics_steps: int, spheres: int, seed: int = 0) -> list[dict[str, Any]]:
-    """Item 5b: the same constraint set (``spheres`` static spheres around the tip) on the
+    """Section 5b: the same constraint set (``spheres`` static spheres around the tip) on the
     2-DOF arm and on the 7-DOF Panda, without an env; model read and shield timed apart."""
     results = []
     for name, path, tip in (("two_link", TWO_LINK_XML, "tip"), ("panda", PANDA_XML, "ee")):

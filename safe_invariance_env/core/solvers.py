@@ -116,8 +116,9 @@ def solve_active_set(rows: StackedRows) -> tuple[FloatArray, FloatArray, int]:
     minimiser. Otherwise it runs the dual active-set method of Goldfarb & Idnani from τ_no,
     which always terminates.
 
-    (The union of both guesses was tried first before: on 2975 PandaHuman solves it often
-    held more rows than torques and went to Goldfarb–Idnani 6× as often; 29 → 18 µs.)
+    The two guesses are tried one at a time, not as their union: the union often holds
+    more rows than torques, where (42) has no solution, and would hand the solve to
+    Goldfarb–Idnani far more often.
     """
     C, d, tolerance, tau_nominal = rows.C, rows.d, rows.tolerance, rows.tau_nominal
     violated = np.flatnonzero(rows.residual > tolerance)
