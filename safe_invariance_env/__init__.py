@@ -2,7 +2,8 @@
 
 Layers, each importing only the ones before it:
 
-0. :mod:`safe_invariance_env.errors` — :class:`SafeInvarianceError` and every exception under it.
+0. :mod:`safe_invariance_env.errors` — :class:`SafeInvarianceError` and every exception under
+   it; :mod:`safe_invariance_env.type_aliases` — ``FloatArray`` and the other array types.
 1. :mod:`safe_invariance_env.core` — the math of invariance control (no simulator, no gym).
 2. :mod:`safe_invariance_env.robots` — robot models (MuJoCo, Pinocchio) and the Panda.
 3. :mod:`safe_invariance_env.constraints` — constraint rows y, ẏ, a, b.

@@ -21,13 +21,12 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.robots.mujoco_model import compute_gravity
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray
 
 #: Observation layout of PandaHuman-v0 (see the env's module docstring).
 Q, QDOT, EE, GOAL = slice(0, 7), slice(7, 14), slice(14, 17), slice(17, 20)

@@ -18,6 +18,7 @@ from safe_invariance_env.agents.controllers import (
     ZeroController,
 )
 from safe_invariance_env.errors import InvalidInputError, MissingFileError
+from safe_invariance_env.type_aliases import FloatArray
 
 CONTROLLERS: dict[str, type[NominalController]] = {
     "impedance": ImpedanceController,
@@ -51,7 +52,7 @@ class SB3Policy(NominalController):
         if env is not None:
             check_spaces(self.model, env, file)
 
-    def act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+    def act(self, obs: FloatArray) -> FloatArray:
         action, _ = self.model.predict(obs.astype(np.float32), deterministic=True)
         return np.asarray(action, dtype=np.float64)
 

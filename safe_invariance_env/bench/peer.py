@@ -13,11 +13,10 @@ from __future__ import annotations
 import importlib.util
 
 import numpy as np
-from numpy.typing import NDArray
 
 from safe_invariance_env.core.torque_problem import TorqueProblem
+from safe_invariance_env.type_aliases import FloatArray
 
-FloatArray = NDArray[np.float64]
 #: Solvers tried through cvxpy, in order of preference, when installed.
 PEER_SOLVERS = ("CLARABEL", "DAQP")
 _NO_ROW = 1e9  # h of a padding row 0·τ ≤ h (rows left out of the problem)

@@ -13,7 +13,6 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
 
 from safe_invariance_env.bench.setups import (
     TWO_LINK_XML,
@@ -30,11 +29,11 @@ from safe_invariance_env.envs.panda_human import PandaHumanEnv
 from safe_invariance_env.robots.mujoco_model import compute_dynamics
 from safe_invariance_env.robots.panda import PANDA_XML
 from safe_invariance_env.shield.torque_shield import TorqueShield
+from safe_invariance_env.type_aliases import FloatArray
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 #: Physics steps run before a cell's timing starts (one env step).
 WARMUP_STEPS = 20
-FloatArray = NDArray[np.float64]
 
 
 class _Recorder:

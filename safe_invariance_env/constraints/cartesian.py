@@ -13,13 +13,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.constraints.base import Constraint, KinematicRows
 from safe_invariance_env.core.validation import InvalidInputError, as_matrix, as_vector
 from safe_invariance_env.robots.model import RobotState
-
-FloatArray = NDArray[np.float64]
 
 
 def _point_names(points: Sequence[str] | str) -> tuple[str, ...]:

@@ -15,8 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from safe_invariance_env.constraints.base import Constraint, KinematicRows
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.robots.model import RobotState
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray
 
 
 def _limits(value: ArrayLike, name: str) -> FloatArray:

@@ -17,13 +17,13 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.constraints.base import Constraint, KinematicRows
 from safe_invariance_env.core.validation import InvalidInputError, as_vector
 from safe_invariance_env.robots.model import RobotState
+from safe_invariance_env.type_aliases import FloatArray
 
-FloatArray = NDArray[np.float64]
 SphereCenters = Callable[[float], tuple[ArrayLike, ArrayLike, ArrayLike]]
 """t ↦ (c, ċ, c̈), each of shape (S, 3) (or (3,) for one sphere), in m, m/s, m/s²."""
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.core.invariance import (
     Mode,
@@ -38,8 +38,7 @@ from safe_invariance_env.core.validation import (
     as_vector,
     require_negative,
 )
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray
 
 
 @dataclass(frozen=True, slots=True)

@@ -24,7 +24,7 @@ from __future__ import annotations
 from typing import Literal, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.core.validation import (
     InvalidInputError,
@@ -33,13 +33,12 @@ from safe_invariance_env.core.validation import (
     require_negative,
     require_positive_scalar,
 )
+from safe_invariance_env.type_aliases import BoolArray, FloatArray, IntArray
 
 Mode = Literal["sampled", "paper"]
 MODES: tuple[Mode, ...] = ("sampled", "paper")
 Plant = Literal["continuous", "semi_implicit_euler"]
 PLANTS: tuple[Plant, ...] = ("continuous", "semi_implicit_euler")
-
-FloatArray = NDArray[np.float64]
 
 
 def invariance_function(
@@ -55,7 +54,7 @@ def invariance_function(
     return _phi_of(y_arr, ydot_arr, degree == 2, 2.0 * gamma_arr)
 
 
-def active_set(phi: ArrayLike) -> NDArray[np.bool_]:
+def active_set(phi: ArrayLike) -> BoolArray:
     """Active set K, eq. (34): the rows with Φ_i ≥ 0, which need corrective action."""
     return as_vector(phi, "phi") >= 0.0
 
@@ -154,7 +153,7 @@ def pseudo_input_bound_unchecked(
     y: FloatArray,
     ydot: FloatArray,
     gamma: FloatArray,
-    degree: NDArray[np.int64],
+    degree: IntArray,
     mode: Mode,
     dt: float | None = None,
     z_nominal: FloatArray | None = None,
@@ -205,7 +204,7 @@ def sampled_pseudo_input(
 
 def _checked_rows(
     y: ArrayLike, ydot: ArrayLike, gamma: ArrayLike, relative_degree: ArrayLike
-) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+) -> tuple[FloatArray, FloatArray, FloatArray, IntArray]:
     """Validated y, ẏ, γ < 0 (m,) and relative degrees in {1, 2}."""
     y_arr = as_vector(y, "y")
     m = y_arr.shape[0]
@@ -216,7 +215,7 @@ def _checked_rows(
 
 
 def _phi_of(
-    y: FloatArray, ydot: FloatArray, second: NDArray[np.bool_], two_gamma: FloatArray
+    y: FloatArray, ydot: FloatArray, second: BoolArray, two_gamma: FloatArray
 ) -> FloatArray:
     """(22)–(23) with the row constants r = 2 and 2γ given."""
     return np.where(second & (ydot > 0.0), y - ydot * ydot / two_gamma, y)
@@ -226,7 +225,7 @@ def _paper_law(
     phi: FloatArray,
     ydot: FloatArray,
     gamma: FloatArray,
-    degree: NDArray[np.int64],
+    degree: IntArray,
     z_nominal: FloatArray,
 ) -> FloatArray:
     """Switching law (26) for r = 1 and (27) with the sets (28)–(33) for r = 2."""
@@ -242,7 +241,7 @@ def _sampled_bound(
     y: FloatArray,
     ydot: FloatArray,
     gamma: FloatArray,
-    degree: NDArray[np.int64],
+    degree: IntArray,
     dt: float,
 ) -> FloatArray:
     g = -gamma
@@ -281,7 +280,7 @@ class _EulerConstants(NamedTuple):
     """The parts of :func:`euler_pseudo_input` that depend only on γ, r and Δt."""
 
     gamma: FloatArray
-    first: NDArray[np.bool_]
+    first: BoolArray
     dt: float
     g_dt: FloatArray  # g Δt, g = |γ|
     g2_dt2: FloatArray  # g g Δt Δt
@@ -289,7 +288,7 @@ class _EulerConstants(NamedTuple):
     minus_two_g: FloatArray  # −2 g
 
     @classmethod
-    def of(cls, gamma: FloatArray, degree: NDArray[np.int64], dt: float) -> _EulerConstants:
+    def of(cls, gamma: FloatArray, degree: IntArray, dt: float) -> _EulerConstants:
         g = -gamma
         return cls(gamma, degree == 1, dt, g * dt, g * g * dt * dt, 2.0 * g, -2.0 * g)
 
@@ -314,7 +313,7 @@ class PseudoInputLaw:
     def __init__(
         self,
         gamma: FloatArray,
-        degree: NDArray[np.int64],
+        degree: IntArray,
         *,
         mode: Mode,
         dt: float | None,

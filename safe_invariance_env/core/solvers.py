@@ -25,14 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 import qpsolvers
 import scipy.sparse
-from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv as _cholesky_solve
 
 from safe_invariance_env.core.torque_problem import TorqueProblem
 from safe_invariance_env.errors import InfeasibleProblemError as InfeasibleProblemError
 from safe_invariance_env.errors import SolverNotFoundError as SolverNotFoundError
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 #: Rows are satisfied when G τ − h ≤ FEASIBILITY_TOL · (1 + |h|).
 FEASIBILITY_TOL = 1e-9
@@ -56,8 +54,8 @@ class TorqueSolution:
     tau: FloatArray
     feasible: bool
     solver: str
-    active_rows: NDArray[np.int64]
-    unmet_rows: NDArray[np.int64]
+    active_rows: IntArray
+    unmet_rows: IntArray
     shortfall: FloatArray
     iterations: int = 0
 
@@ -74,7 +72,7 @@ class StackedRows:
     tolerance: FloatArray
     residual: FloatArray
     tau_nominal: FloatArray
-    guess: NDArray[np.int64] = dataclasses.field(default_factory=lambda: _NO_ROWS)
+    guess: IntArray = dataclasses.field(default_factory=lambda: _NO_ROWS)
 
 
 @dataclass
@@ -82,7 +80,7 @@ class WarmStart:
     """The previous solve's binding rows (indices into :class:`StackedRows`), reused as the
     first guess of the active set. At 1 kHz the active set rarely changes between steps."""
 
-    active: NDArray[np.int64] = dataclasses.field(default_factory=lambda: _NO_ROWS)
+    active: IntArray = dataclasses.field(default_factory=lambda: _NO_ROWS)
     size: int = -1
 
 

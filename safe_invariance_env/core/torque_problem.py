@@ -11,11 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.core.validation import InvalidInputError, as_matrix, as_vector
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,7 +39,7 @@ class TorqueProblem:
     h: FloatArray
     lower: FloatArray
     upper: FloatArray
-    row_ids: NDArray[np.int64]
+    row_ids: IntArray
 
     @property
     def n(self) -> int:

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-# Re-exported: callers import it from here as well as from safe_invariance_env.errors.
-from safe_invariance_env.errors import InvalidInputError as InvalidInputError
+from safe_invariance_env.errors import InvalidInputError as InvalidInputError  # re-exported
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 
-def as_vector(value: ArrayLike, name: str, size: int | None = None) -> NDArray[np.float64]:
+def as_vector(value: ArrayLike, name: str, size: int | None = None) -> FloatArray:
     """Return ``value`` as a finite 1-D float array, optionally of length ``size``."""
     array = np.asarray(value, dtype=np.float64)
     if array.ndim == 0 and size is not None:
@@ -23,7 +23,7 @@ def as_vector(value: ArrayLike, name: str, size: int | None = None) -> NDArray[n
 
 def as_matrix(
     value: ArrayLike, name: str, rows: int | None = None, cols: int | None = None
-) -> NDArray[np.float64]:
+) -> FloatArray:
     """Return ``value`` as a finite 2-D float array of shape ``(rows, cols)``."""
     array = np.asarray(value, dtype=np.float64)
     if (
@@ -37,7 +37,7 @@ def as_matrix(
     return array
 
 
-def as_relative_degree(value: ArrayLike, size: int) -> NDArray[np.int64]:
+def as_relative_degree(value: ArrayLike, size: int) -> IntArray:
     """Return relative degrees as an int array of length ``size`` with entries in {1, 2}."""
     array = np.asarray(value)
     if array.ndim == 0:
@@ -50,7 +50,7 @@ def as_relative_degree(value: ArrayLike, size: int) -> NDArray[np.int64]:
     return array.astype(np.int64)
 
 
-def require_negative(array: NDArray[np.float64], name: str) -> None:
+def require_negative(array: FloatArray, name: str) -> None:
     """Raise unless every entry is strictly negative (the paper's γ_i < 0)."""
     if (array >= 0.0).any():
         raise InvalidInputError(
@@ -75,7 +75,7 @@ def require_nonnegative_scalar(value: float, name: str) -> float:
     return number
 
 
-def _require_finite(array: NDArray[np.float64], name: str) -> None:
+def _require_finite(array: FloatArray, name: str) -> None:
     if not np.isfinite(array).all():
         where = np.argwhere(~np.isfinite(array)).tolist()
         raise InvalidInputError(f"{name}: expected finite values, got NaN/inf at index {where}")

@@ -70,8 +70,8 @@ from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, Replay
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_gravity
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
+from safe_invariance_env.type_aliases import FloatArray
 
-FloatArray = NDArray[np.float64]
 TorqueHook = Callable[["PandaHumanEnv", FloatArray, FloatArray], FloatArray]
 """hook(env, τ_nominal, τ_ext_measured) → torque to apply, called at every physics step."""
 

@@ -16,13 +16,11 @@ import sys
 
 import gymnasium as gym
 import numpy as np
-from numpy.typing import NDArray
 
 from safe_invariance_env.constraints import JointPositionLimits, MovingSpheres
 from safe_invariance_env.envs.invariance_shield import InvarianceShield
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray
 
 PUSHER_ARM_JOINTS = (
     "r_shoulder_pan_joint",

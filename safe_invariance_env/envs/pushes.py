@@ -12,11 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from safe_invariance_env.core.validation import InvalidInputError
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray
 
 
 @dataclass(frozen=True)

@@ -17,14 +17,13 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
 from safe_invariance_env.core.boundedness import lyapunov_row
 from safe_invariance_env.core.controller import InvarianceController
 from safe_invariance_env.core.invariance import Mode
 from safe_invariance_env.errors import InfeasibleProblemError, InvalidInputError
+from safe_invariance_env.type_aliases import FloatArray
 
-FloatArray = NDArray[np.float64]
 Variant = Literal["nominal", "invariance", "theorem3"]
 VARIANTS: tuple[Variant, ...] = ("nominal", "invariance", "theorem3")
 

@@ -14,13 +14,12 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.linalg.lapack import dposv as _cholesky_solve
 
 from safe_invariance_env.core.validation import InvalidInputError, as_vector
 from safe_invariance_env.errors import UnknownNameError as UnknownNameError
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray
 
 
 def unknown_name(kind: str, name: str, valid: Sequence[str]) -> UnknownNameError:

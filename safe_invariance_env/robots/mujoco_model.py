@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.errors import InvalidInputError
 from safe_invariance_env.robots.model import (
@@ -31,8 +31,8 @@ from safe_invariance_env.robots.model import (
     check_state,
     unknown_name,
 )
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
-FloatArray = NDArray[np.float64]
 _ONE_DOF = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 
 
@@ -236,8 +236,8 @@ class _PointLayout:
     """Where each requested point's position lives in MjData, and its body."""
 
     bodies: list[int]
-    site_rows: NDArray[np.int64]
-    site_ids: NDArray[np.int64]
-    body_rows: NDArray[np.int64]
-    body_ids: NDArray[np.int64]
+    site_rows: IntArray
+    site_ids: IntArray
+    body_rows: IntArray
+    body_ids: IntArray
     index: dict[str, int]

@@ -8,9 +8,8 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray
 
 PANDA_XML: Path = Path(str(resources.files("safe_invariance_env.robots") / "assets" / "panda.xml"))
 #: Tool centre point site, 0.1034 m beyond the flange.

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.errors import InvalidInputError, MissingFileError
 from safe_invariance_env.robots.model import (
@@ -26,7 +26,6 @@ from safe_invariance_env.robots.model import (
     check_state,
 )
 
-FloatArray = NDArray[np.float64]
 _WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
