@@ -1,6 +1,6 @@
 """Examples 2 and 3 of the paper (Sec. IV-B, Fig. 5) reproduced on the math core.
 
-Run with ``-s`` to see the figures that the issue note quotes.
+Run with ``-s`` to print the figures the README quotes.
 """
 
 from __future__ import annotations

@@ -144,7 +144,10 @@ def test_unmeasured_push_beyond_the_bound_is_visible_in_info() -> None:
     """Broken on purpose: 150-200 N pushes the shield cannot see, no robust bound.
 
     The shield cannot promise anything here; what it must do is not crash and let the
-    env's true-constraint telemetry tell the truth.
+    env's true-constraint telemetry tell the truth. The pushes do breach true constraints,
+    also on steps whose torque problems were all feasible (the shield did not see the
+    push), and every breaching step says so: violation counts, h_max > 0 and the index of
+    the first violating physics step.
     """
     env = InvarianceShield(
         gym.make(
@@ -153,17 +156,26 @@ def test_unmeasured_push_beyond_the_bound_is_visible_in_info() -> None:
             pushes={"rate": 5.0, "magnitude": [150.0, 200.0], "measured": False},
         )
     )
-    breaches = 0
+    breaches = breaching_env_steps = unseen_by_the_shield = 0
     for seed in range(2):
         env.reset(seed=seed)
         for _ in range(100):
             _, _, _, _, info = env.step(np.zeros(7))
             assert np.isfinite(info["tau_applied"]).all() and np.isfinite(info["h_max"])
+            breached = info["violations"] + info["limit_violations"]
             assert info["cost"] == float(info["violations"] > 0)
             assert (info["min_distance"] < 0) == (info["violations"] > 0)
-            assert (info["h_max"] > 0) == (info["violations"] + info["limit_violations"] > 0)
-            breaches += info["violations"] + info["limit_violations"]
-    print(f"unmeasured 200 N pushes: {breaches} breaching physics steps, all reported")
+            assert (info["h_max"] > 0) == (breached > 0)
+            assert (info["first_violation_substep"] >= 0) == (breached > 0)
+            breaches += breached
+            breaching_env_steps += breached > 0
+            unseen_by_the_shield += breached > 0 and info["feasible"]
+    print(
+        f"unmeasured 200 N pushes: {breaches} breaching physics steps in "
+        f"{breaching_env_steps} env steps ({unseen_by_the_shield} with every problem feasible)"
+    )
+    assert breaching_env_steps > 0, "the unmeasured pushes breached no true constraint"
+    assert unseen_by_the_shield > 0, "no breach while the shield reported feasible problems"
 
 
 def test_bad_shield_options() -> None:

@@ -1,7 +1,9 @@
 """Long Remark 6 study (``pytest -m slow``): ≥ 10⁶ shielded physics steps per mode.
 
-Prints, per mode, the largest true h and violating physics steps per 10⁶ — the numbers the
-issue note quotes — and asserts zero breaches for the sampled law while feasible.
+Prints, per mode, the largest true h and violating physics steps per 10⁶ (the numbers in
+the README's Remark 6 table), and asserts what they show: while every torque problem is
+feasible the sampled law keeps every true h ≤ 0, while the paper's continuous-time law,
+which switches only once Φ ≥ 0 has happened, lets h go above 0 and breaches.
 """
 
 from __future__ import annotations
@@ -61,5 +63,10 @@ def test_remark6_million_physics_steps(mode: str) -> None:
         f"{totals['limit_violations'] * per_million:.1f} per 10⁶ steps, "
         f"{totals['infeasible_steps']} episodes cut at an infeasible step"
     )
+    breaches = totals["violations"] + totals["limit_violations"]
     if mode == "sampled":
-        assert totals["violations"] == 0 and totals["limit_violations"] == 0
+        assert totals["h_max"] <= 0.0, f"sampled law let a true h reach {totals['h_max']:+.3e}"
+        assert breaches == 0
+    else:
+        assert totals["h_max"] > 0.0, "paper law kept every true h <= 0 (no overshoot after Φ ≥ 0)"
+        assert breaches > 0
