@@ -12,10 +12,10 @@ Two laws are provided:
     Φ ≥ 0 has already happened and overshoots by O(Δt).
 
 ``mode="sampled"`` (default)
-    A sampled-data condition for a zero-order-held pseudo input over one step Δt: z_c,i
-    is the largest z such that, holding z constant for Δt, the output stays ≤ 0 during
-    the whole step *and* Φ ≤ 0 at the next sample; never below the paper's recovery
-    input γ_i. Every row takes part in the torque problem (a row with Φ < 0 can still be
+    A sampled-data condition for a zero-order-held pseudo input over one sample period
+    Δt: z_c,i is the largest z such that, holding z constant for Δt, the output stays ≤ 0
+    during the whole period *and* Φ ≤ 0 at the next sample; never below the paper's
+    recovery input γ_i. Every row takes part in the torque problem (a row with Φ < 0 can still be
     violated by one aggressive step). See :func:`sampled_pseudo_input`.
 """
 
@@ -262,7 +262,7 @@ def _sampled_bound(
 def euler_pseudo_input(
     y: ArrayLike, ydot: ArrayLike, gamma: ArrayLike, relative_degree: ArrayLike, dt: float
 ) -> FloatArray:
-    """Sampled-data bound z_c for a semi-implicit Euler plant with step ``dt`` (no drift).
+    """Sampled-data bound z_c for a semi-implicit Euler plant of period ``dt`` (no drift).
 
     The plant updates ẏ⁺ = ẏ + Δt z, then y⁺ = y + Δt ẏ⁺ (MuJoCo's Euler integrator).
     The states exist only at the samples, so the condition is y⁺ ≤ 0 and Φ(y⁺, ẏ⁺) ≤ 0.
