@@ -15,8 +15,8 @@ Two laws are provided:
     A sampled-data condition for a zero-order-held pseudo input over one sample period
     Δt: z_c,i is the largest z such that, holding z constant for Δt, the output stays ≤ 0
     during the whole period *and* Φ ≤ 0 at the next sample; never below the paper's
-    recovery input γ_i. Every row takes part in the torque problem (a row with Φ < 0 can still be
-    violated by one aggressive step). See :func:`sampled_pseudo_input`.
+    recovery input γ_i. Every row takes part in the torque problem (a row with Φ < 0 can
+    still be violated by one aggressive step). See :func:`sampled_pseudo_input`.
 """
 
 from __future__ import annotations
