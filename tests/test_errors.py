@@ -18,10 +18,10 @@ import pytest
 
 import safe_invariance_env
 from safe_invariance_env import errors
+from safe_invariance_env.config import merge, parse_overrides
 from safe_invariance_env.core import get_solver
 from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.robots import PANDA_HOME, PANDA_XML, MujocoRobotModel
-from safe_invariance_env.scripts.config import merge, parse_overrides
 
 PACKAGE = Path(safe_invariance_env.__file__).parent
 
@@ -90,9 +90,9 @@ def test_every_package_error_is_exported_under_the_base(name: str) -> None:
 
 
 def test_the_old_import_paths_give_the_same_classes() -> None:
+    from safe_invariance_env import config
     from safe_invariance_env.core import solvers, validation
     from safe_invariance_env.robots import model
-    from safe_invariance_env.scripts import config
 
     assert validation.InvalidInputError is errors.InvalidInputError
     assert solvers.SolverNotFoundError is errors.SolverNotFoundError
