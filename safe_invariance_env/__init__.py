@@ -2,6 +2,8 @@
 
 Layers, each importing only the ones before it (``tests/test_layers.py`` checks this):
 
+0. :mod:`safe_invariance_env.errors` — :class:`SafeInvarianceError` and every exception under
+   it; :mod:`safe_invariance_env.type_aliases` — ``FloatArray`` and the other array types.
 1. :mod:`safe_invariance_env.core` — the math of invariance control (no simulator, no gym).
 2. :mod:`safe_invariance_env.robots` — robot models (MuJoCo, Pinocchio) and the Panda.
 3. :mod:`safe_invariance_env.constraints` — constraint rows y, ẏ, a, b, each with its γ.
@@ -24,8 +26,28 @@ import gymnasium
 __version__ = "0.1.0"
 
 from safe_invariance_env.envs.invariance_shield import InvarianceShield
+from safe_invariance_env.errors import (
+    ConfigError,
+    InfeasibleProblemError,
+    InvalidInputError,
+    InvalidTypeError,
+    MissingFileError,
+    SafeInvarianceError,
+    SolverNotFoundError,
+    UnknownNameError,
+)
 
-__all__ = ["InvarianceShield"]
+__all__ = [
+    "ConfigError",
+    "InfeasibleProblemError",
+    "InvalidInputError",
+    "InvalidTypeError",
+    "InvarianceShield",
+    "MissingFileError",
+    "SafeInvarianceError",
+    "SolverNotFoundError",
+    "UnknownNameError",
+]
 
 if "SafeInvariance/PandaHuman-v0" not in gymnasium.registry:
     gymnasium.register(

@@ -21,12 +21,12 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.robots.mujoco_model import compute_gravity
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray
 
 #: Observation layout of PandaHuman-v0 (see the env's module docstring).
 Q, QDOT, EE, GOAL = slice(0, 7), slice(7, 14), slice(14, 17), slice(17, 20)
@@ -114,12 +114,7 @@ class _PandaKinematics:
 
     def update(self, q: FloatArray, qdot: FloatArray) -> None:
         m, d = self.model, self.data
-        d.qpos[:] = q
-        d.qvel[:] = 0.0
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_comVel(m, d)
-        mujoco.mj_rne(m, d, 0, self.gravity)  # g(q)
+        compute_gravity(m, d, q, out=self.gravity)  # leaves d with the kinematics at q
         d.qvel[:] = qdot
         mujoco.mj_comVel(m, d)
         mujoco.mj_rne(m, d, 0, self.bias)  # C(q, q̇) q̇ + g(q)

@@ -17,7 +17,8 @@ from safe_invariance_env.agents.controllers import (
     RandomController,
     ZeroController,
 )
-from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.errors import InvalidInputError, MissingFileError
+from safe_invariance_env.type_aliases import FloatArray
 
 CONTROLLERS: dict[str, type[NominalController]] = {
     "impedance": ImpedanceController,
@@ -40,7 +41,7 @@ class SB3Policy(NominalController):
         if file.is_dir():
             file = file / "model.zip"
         if not file.is_file():
-            raise FileNotFoundError(f"trained model not found: {file}")
+            raise MissingFileError(f"trained model not found: {file}")
         if not zipfile.is_zipfile(file):
             raise InvalidInputError(f"{file}: not an SB3 model file (expected a .zip archive)")
         try:
@@ -51,7 +52,7 @@ class SB3Policy(NominalController):
         if env is not None:
             check_spaces(self.model, env, file)
 
-    def act(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+    def act(self, obs: FloatArray) -> FloatArray:
         action, _ = self.model.predict(obs.astype(np.float32), deterministic=True)
         return np.asarray(action, dtype=np.float64)
 

@@ -15,8 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from safe_invariance_env.constraints.base import Constraint, KinematicRows
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.robots.model import RobotState
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray
 
 
 def _limits(value: ArrayLike, name: str) -> FloatArray:
@@ -95,7 +94,6 @@ class JointPositionLimits(_SignedJointRows):
             bounds=np.concatenate([high[up], -low[down]]),
             labels=[f"q_max[{names[j]}]" for j in up] + [f"q_min[{names[j]}]" for j in down],
         )
-        self.n = low.size
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         s, j = self._signs, self._joints

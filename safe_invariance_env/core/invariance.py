@@ -12,11 +12,11 @@ Two laws are provided:
     Φ ≥ 0 has already happened and overshoots by O(Δt).
 
 ``mode="sampled"`` (default)
-    A sampled-data condition for a zero-order-held pseudo input over one step Δt: z_c,i
-    is the largest z such that, holding z constant for Δt, the output stays ≤ 0 during
-    the whole step *and* Φ ≤ 0 at the next sample; never below the paper's recovery
-    input γ_i. Every row takes part in the torque problem (a row with Φ < 0 can still be
-    violated by one aggressive step). See :func:`sampled_pseudo_input`.
+    A sampled-data condition for a zero-order-held pseudo input over one sample period
+    Δt: z_c,i is the largest z such that, holding z constant for Δt, the output stays ≤ 0
+    during the whole period *and* Φ ≤ 0 at the next sample; never below the paper's
+    recovery input γ_i. Every row takes part in the torque problem (a row with Φ < 0 can
+    still be violated by one aggressive step). See :func:`sampled_pseudo_input`.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from __future__ import annotations
 from typing import Literal, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.core.validation import (
     InvalidInputError,
@@ -33,13 +33,12 @@ from safe_invariance_env.core.validation import (
     require_negative,
     require_positive_scalar,
 )
+from safe_invariance_env.type_aliases import BoolArray, FloatArray, IntArray
 
 Mode = Literal["sampled", "paper"]
 MODES: tuple[Mode, ...] = ("sampled", "paper")
 Plant = Literal["continuous", "semi_implicit_euler"]
 PLANTS: tuple[Plant, ...] = ("continuous", "semi_implicit_euler")
-
-FloatArray = NDArray[np.float64]
 
 
 def invariance_function(
@@ -55,7 +54,7 @@ def invariance_function(
     return _phi_of(y_arr, ydot_arr, degree == 2, 2.0 * gamma_arr)
 
 
-def active_set(phi: ArrayLike) -> NDArray[np.bool_]:
+def active_set(phi: ArrayLike) -> BoolArray:
     """Active set K, eq. (34): the rows with Φ_i ≥ 0, which need corrective action."""
     return as_vector(phi, "phi") >= 0.0
 
@@ -102,41 +101,77 @@ def corrective_pseudo_input(
             y⁺ = y + Δt ẏ⁺, as MuJoCo's Euler and implicit integrators do).
     """
     y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
+    dt_checked = checked_law_settings(mode, dt, plant)
     if mode == "sampled":
-        if dt is None:
-            raise InvalidInputError("dt: mode='sampled' needs the sample period dt > 0, got None")
-        step = require_positive_scalar(dt, "dt")
-        drift_arr = as_vector(drift, "drift", y_arr.shape[0])
-        if (drift_arr < 0.0).any():
-            raise InvalidInputError(f"drift: expected entries >= 0, got {drift_arr.tolist()}")
-        if plant not in PLANTS:
-            raise InvalidInputError(f"plant: expected one of {PLANTS}, got {plant!r}")
         return pseudo_input_bound_unchecked(
-            y_arr, ydot_arr, gamma_arr, degree, "sampled", step, None, drift_arr, plant
+            y=y_arr,
+            ydot=ydot_arr,
+            gamma=gamma_arr,
+            degree=degree,
+            mode="sampled",
+            dt=dt_checked,
+            drift=checked_drift(drift, y_arr.shape[0]),
+            plant=plant,
         )
-    if mode == "paper":
-        if z_nominal is None:
-            raise InvalidInputError("z_nominal: mode='paper' needs z_no = a·τ_no + b, got None")
-        z_no = as_vector(z_nominal, "z_nominal", y_arr.shape[0])
-        return pseudo_input_bound_unchecked(
-            y_arr, ydot_arr, gamma_arr, degree, "paper", None, z_no, 0.0
-        )
-    raise InvalidInputError(f"mode: expected one of {MODES}, got {mode!r}")
+    if z_nominal is None:
+        raise InvalidInputError("z_nominal: mode='paper' needs z_no = a·τ_no + b, got None")
+    return pseudo_input_bound_unchecked(
+        y=y_arr,
+        ydot=ydot_arr,
+        gamma=gamma_arr,
+        degree=degree,
+        mode="paper",
+        z_nominal=as_vector(z_nominal, "z_nominal", y_arr.shape[0]),
+    )
+
+
+def checked_law_settings(mode: str, dt: float | None, plant: str) -> float | None:
+    """Validate the settings of a pseudo-input law and return Δt in s (None if not given).
+
+    ``mode`` must be one of :data:`MODES` and ``plant`` one of :data:`PLANTS`;
+    ``mode="sampled"`` needs ``dt``, and a ``dt`` that is given must be finite and > 0.
+    """
+    if mode not in MODES:
+        raise InvalidInputError(f"mode: expected one of {MODES}, got {mode!r}")
+    if mode == "sampled" and dt is None:
+        raise InvalidInputError("dt: mode='sampled' needs the sample period dt > 0, got None")
+    if plant not in PLANTS:
+        raise InvalidInputError(f"plant: expected one of {PLANTS}, got {plant!r}")
+    return None if dt is None else require_positive_scalar(dt, "dt")
+
+
+def checked_drift(drift: ArrayLike, m: int) -> FloatArray:
+    """Drift bounds ρ_i ≥ 0 as an (m,) array (a scalar applies to every row)."""
+    drift_arr = as_vector(drift, "drift", m)
+    if (drift_arr < 0.0).any():
+        raise InvalidInputError(f"drift: expected entries >= 0, got {drift_arr.tolist()}")
+    return drift_arr
 
 
 def pseudo_input_bound_unchecked(
+    *,
     y: FloatArray,
     ydot: FloatArray,
     gamma: FloatArray,
-    degree: NDArray[np.int64],
+    degree: IntArray,
     mode: Mode,
-    dt: float | None,
-    z_nominal: FloatArray | None,
-    drift: FloatArray | float,
+    dt: float | None = None,
+    z_nominal: FloatArray | None = None,
+    drift: FloatArray | float = 0.0,
     plant: Plant = "continuous",
 ) -> PseudoInputBound:
-    """:func:`corrective_pseudo_input` without input checks, for callers that validated once."""
-    law = PseudoInputLaw(gamma, degree, mode, dt, np.asarray(drift, dtype=np.float64), plant)
+    """:func:`corrective_pseudo_input` without input checks, for callers that validated once.
+
+    Keyword-only: the arguments are arrays of the same shape, easy to swap by position.
+    """
+    law = PseudoInputLaw(
+        gamma,
+        degree,
+        mode=mode,
+        dt=dt,
+        drift=np.asarray(drift, dtype=np.float64),
+        plant=plant,
+    )
     return law(y, ydot, z_nominal)
 
 
@@ -163,13 +198,13 @@ def sampled_pseudo_input(
     within (ẏ + √(ẏ² + 2|γ|y))/|γ| (plus one step) for any z ≤ z_c.
     """
     y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
-    step = require_positive_scalar(dt, "dt")
-    return _sampled_bound(y_arr, ydot_arr, gamma_arr, degree, step)
+    dt_checked = require_positive_scalar(dt, "dt")
+    return _sampled_bound(y_arr, ydot_arr, gamma_arr, degree, dt_checked)
 
 
 def _checked_rows(
     y: ArrayLike, ydot: ArrayLike, gamma: ArrayLike, relative_degree: ArrayLike
-) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+) -> tuple[FloatArray, FloatArray, FloatArray, IntArray]:
     """Validated y, ẏ, γ < 0 (m,) and relative degrees in {1, 2}."""
     y_arr = as_vector(y, "y")
     m = y_arr.shape[0]
@@ -180,7 +215,7 @@ def _checked_rows(
 
 
 def _phi_of(
-    y: FloatArray, ydot: FloatArray, second: NDArray[np.bool_], two_gamma: FloatArray
+    y: FloatArray, ydot: FloatArray, second: BoolArray, two_gamma: FloatArray
 ) -> FloatArray:
     """(22)–(23) with the row constants r = 2 and 2γ given."""
     return np.where(second & (ydot > 0.0), y - ydot * ydot / two_gamma, y)
@@ -190,7 +225,7 @@ def _paper_law(
     phi: FloatArray,
     ydot: FloatArray,
     gamma: FloatArray,
-    degree: NDArray[np.int64],
+    degree: IntArray,
     z_nominal: FloatArray,
 ) -> FloatArray:
     """Switching law (26) for r = 1 and (27) with the sets (28)–(33) for r = 2."""
@@ -206,7 +241,7 @@ def _sampled_bound(
     y: FloatArray,
     ydot: FloatArray,
     gamma: FloatArray,
-    degree: NDArray[np.int64],
+    degree: IntArray,
     dt: float,
 ) -> FloatArray:
     g = -gamma
@@ -227,7 +262,7 @@ def _sampled_bound(
 def euler_pseudo_input(
     y: ArrayLike, ydot: ArrayLike, gamma: ArrayLike, relative_degree: ArrayLike, dt: float
 ) -> FloatArray:
-    """Sampled-data bound z_c for a semi-implicit Euler plant with step ``dt`` (no drift).
+    """Sampled-data bound z_c for a semi-implicit Euler plant of period ``dt`` (no drift).
 
     The plant updates ẏ⁺ = ẏ + Δt z, then y⁺ = y + Δt ẏ⁺ (MuJoCo's Euler integrator).
     The states exist only at the samples, so the condition is y⁺ ≤ 0 and Φ(y⁺, ẏ⁺) ≤ 0.
@@ -237,15 +272,15 @@ def euler_pseudo_input(
     continuous hold and a smaller y⁺.
     """
     y_arr, ydot_arr, gamma_arr, degree = _checked_rows(y, ydot, gamma, relative_degree)
-    step = require_positive_scalar(dt, "dt")
-    return _euler_bound_of(y_arr, ydot_arr, _EulerConstants.of(gamma_arr, degree, step))
+    dt_checked = require_positive_scalar(dt, "dt")
+    return _euler_bound_of(y_arr, ydot_arr, _EulerConstants.of(gamma_arr, degree, dt_checked))
 
 
 class _EulerConstants(NamedTuple):
     """The parts of :func:`euler_pseudo_input` that depend only on γ, r and Δt."""
 
     gamma: FloatArray
-    first: NDArray[np.bool_]
+    first: BoolArray
     dt: float
     g_dt: FloatArray  # g Δt, g = |γ|
     g2_dt2: FloatArray  # g g Δt Δt
@@ -253,7 +288,7 @@ class _EulerConstants(NamedTuple):
     minus_two_g: FloatArray  # −2 g
 
     @classmethod
-    def of(cls, gamma: FloatArray, degree: NDArray[np.int64], dt: float) -> _EulerConstants:
+    def of(cls, gamma: FloatArray, degree: IntArray, dt: float) -> _EulerConstants:
         g = -gamma
         return cls(gamma, degree == 1, dt, g * dt, g * g * dt * dt, 2.0 * g, -2.0 * g)
 
@@ -278,7 +313,8 @@ class PseudoInputLaw:
     def __init__(
         self,
         gamma: FloatArray,
-        degree: NDArray[np.int64],
+        degree: IntArray,
+        *,
         mode: Mode,
         dt: float | None,
         drift: FloatArray,

@@ -25,26 +25,15 @@ from dataclasses import dataclass
 import numpy as np
 import qpsolvers
 import scipy.sparse
-from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv as _cholesky_solve
 
 from safe_invariance_env.core.torque_problem import TorqueProblem
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.errors import InfeasibleProblemError as InfeasibleProblemError
+from safe_invariance_env.errors import SolverNotFoundError as SolverNotFoundError
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 #: Rows are satisfied when G τ − h ≤ FEASIBILITY_TOL · (1 + |h|).
 FEASIBILITY_TOL = 1e-9
-
-
-class SolverNotFoundError(KeyError):
-    """Unknown solver name; the message lists the available ones."""
-
-    def __str__(self) -> str:  # KeyError would quote the message
-        return str(self.args[0])
-
-
-class InfeasibleProblemError(RuntimeError):
-    """Raised by a solver that proves the torque problem has no solution."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,8 +54,8 @@ class TorqueSolution:
     tau: FloatArray
     feasible: bool
     solver: str
-    active_rows: NDArray[np.int64]
-    unmet_rows: NDArray[np.int64]
+    active_rows: IntArray
+    unmet_rows: IntArray
     shortfall: FloatArray
     iterations: int = 0
 
@@ -83,7 +72,7 @@ class StackedRows:
     tolerance: FloatArray
     residual: FloatArray
     tau_nominal: FloatArray
-    guess: NDArray[np.int64] = dataclasses.field(default_factory=lambda: _NO_ROWS)
+    guess: IntArray = dataclasses.field(default_factory=lambda: _NO_ROWS)
 
 
 @dataclass
@@ -91,7 +80,7 @@ class WarmStart:
     """The previous solve's binding rows (indices into :class:`StackedRows`), reused as the
     first guess of the active set. At 1 kHz the active set rarely changes between steps."""
 
-    active: NDArray[np.int64] = dataclasses.field(default_factory=lambda: _NO_ROWS)
+    active: IntArray = dataclasses.field(default_factory=lambda: _NO_ROWS)
     size: int = -1
 
 
@@ -125,8 +114,9 @@ def solve_active_set(rows: StackedRows) -> tuple[FloatArray, FloatArray, int]:
     minimiser. Otherwise it runs the dual active-set method of Goldfarb & Idnani from τ_no,
     which always terminates.
 
-    (The union of both guesses was tried first before: on 2975 PandaHuman solves it often
-    held more rows than torques and went to Goldfarb–Idnani 6× as often; 29 → 18 µs.)
+    The two guesses are tried one at a time, not as their union: the union often holds
+    more rows than torques, where (42) has no solution, and would hand the solve to
+    Goldfarb–Idnani far more often.
     """
     C, d, tolerance, tau_nominal = rows.C, rows.d, rows.tolerance, rows.tau_nominal
     violated = np.flatnonzero(rows.residual > tolerance)

@@ -21,11 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from safe_invariance_env.core.validation import InvalidInputError
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.errors import InvalidInputError, MissingFileError
+from safe_invariance_env.type_aliases import FloatArray
 
 
 @dataclass(frozen=True)
@@ -220,7 +219,7 @@ class ReplayHuman:
 
         file = Path(path)
         if not file.is_file():
-            raise FileNotFoundError(f"human trajectory CSV not found: {file}")
+            raise MissingFileError(f"human trajectory CSV not found: {file}")
         with file.open() as handle:
             rows = [row for row in csv.reader(handle) if row and not row[0].startswith("#")]
         if rows and not _is_number(rows[0][0]):

@@ -22,16 +22,17 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from safe_invariance_env.errors import InvalidInputError
 from safe_invariance_env.robots.model import (
     RobotState,
     check_points,
     check_state,
     unknown_name,
 )
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
-FloatArray = NDArray[np.float64]
 _ONE_DOF = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 
 
@@ -44,6 +45,29 @@ def compute_dynamics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     mujoco.mj_comVel(model, data)
     mujoco.mj_passive(model, data)
     mujoco.mj_rne(model, data, 0, data.qfrc_bias)
+
+
+def compute_gravity(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    qpos: ArrayLike,
+    out: FloatArray | None = None,
+) -> FloatArray:
+    """g(q) of eq. (1) in N·m, (nv,), at the positions ``qpos`` (nq,).
+
+    ``data`` is a scratch MjData: its qpos is set to ``qpos`` and its qvel to 0, then
+    only the stages recursive Newton–Euler needs are run (kinematics, com positions and
+    velocities). RNE without accelerations gives C(q, q̇)q̇ + g(q), which at q̇ = 0 is g(q).
+    ``data`` is left holding the kinematics at ``qpos``. Writes into ``out`` if given.
+    """
+    data.qpos[:] = qpos
+    data.qvel[:] = 0.0
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_comVel(model, data)
+    gravity = np.empty(model.nv) if out is None else out
+    mujoco.mj_rne(model, data, 0, gravity)
+    return gravity
 
 
 class MujocoRobotModel:
@@ -75,7 +99,7 @@ class MujocoRobotModel:
                 raise unknown_name("joint", name, one_dof)
             jid = model.joint(name).id
             if model.jnt_type[jid] not in _ONE_DOF:
-                raise ValueError(
+                raise InvalidInputError(
                     f"joint {name!r} is not a hinge or slide joint; use one of {one_dof}"
                 )
             ids.append(jid)
@@ -212,8 +236,8 @@ class _PointLayout:
     """Where each requested point's position lives in MjData, and its body."""
 
     bodies: list[int]
-    site_rows: NDArray[np.int64]
-    site_ids: NDArray[np.int64]
-    body_rows: NDArray[np.int64]
-    body_ids: NDArray[np.int64]
+    site_rows: IntArray
+    site_ids: IntArray
+    body_rows: IntArray
+    body_ids: IntArray
     index: dict[str, int]

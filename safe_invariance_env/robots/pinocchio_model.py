@@ -17,16 +17,15 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.errors import InvalidInputError, MissingFileError
 from safe_invariance_env.robots.model import (
     RobotState,
     check_points,
     check_state,
 )
 
-FloatArray = NDArray[np.float64]
 _WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -51,7 +50,7 @@ class PinocchioRobotModel:
         """Load a ``.urdf`` or MuJoCo ``.xml`` (MJCF) file."""
         file = Path(path)
         if not file.is_file():
-            raise FileNotFoundError(f"robot description not found: {file}")
+            raise MissingFileError(f"robot description not found: {file}")
         if file.suffix.lower() == ".urdf":
             return cls(pin.buildModelFromUrdf(str(file)))
         if file.suffix.lower() in (".xml", ".mjcf"):
