@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from numbers import Real
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.core.validation import (
     InvalidInputError,
@@ -28,8 +28,7 @@ from safe_invariance_env.core.validation import (
     require_nonnegative_scalar,
 )
 from safe_invariance_env.robots.model import RobotState
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,7 +43,7 @@ class KinematicRows:
     ydot: FloatArray
     c: FloatArray
     d: FloatArray
-    relative_degree: NDArray[np.int64]
+    relative_degree: IntArray
     c_dot: FloatArray | None = None
 
 
@@ -60,7 +59,7 @@ class ConstraintRows:
     ydot: FloatArray
     a: FloatArray
     b: FloatArray
-    relative_degree: NDArray[np.int64]
+    relative_degree: IntArray
     labels: tuple[str, ...]
     d: FloatArray
     a_dot: FloatArray | None = None

@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.constraints.base import (
     Constraint,
@@ -28,8 +28,7 @@ from safe_invariance_env.core.solvers import DEFAULT_SOLVER
 from safe_invariance_env.core.torque_problem import LinearRows
 from safe_invariance_env.core.validation import InvalidInputError, require_nonnegative_scalar
 from safe_invariance_env.robots.model import RobotModel, RobotState
-
-FloatArray = NDArray[np.float64]
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 GammaOverride = float | Mapping[str, float] | None
 """γ for every row (a real number < 0), or constraint kind → γ, overriding the constraints' own."""
@@ -152,7 +151,7 @@ class TorqueShield:
             values.extend([constraint.gamma if value is None else value] * len(constraint.labels))
         return np.array(values)
 
-    def _relative_degrees(self) -> NDArray[np.int64]:
+    def _relative_degrees(self) -> IntArray:
         return np.concatenate(
             [
                 np.full(len(c.labels), c.relative_degree, dtype=np.int64)
