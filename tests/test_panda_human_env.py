@@ -18,7 +18,6 @@ from safe_invariance_env.envs import (
     HumanConfig,
     MinimumJerkHuman,
     PandaHumanConfig,
-    PandaHumanEnv,
     PushConfig,
     PushProcess,
     ReplayHuman,
@@ -168,15 +167,15 @@ def test_push_profile_is_smooth_and_bounded() -> None:
     assert np.abs(np.diff(forces, axis=0)).max() < 20.0 * 2 * np.pi * 1e-3 / 0.2 + 1e-9
 
 
-def test_torque_hook_runs_every_physics_step_and_its_torque_is_applied() -> None:
+def test_torque_filter_runs_every_physics_step_and_its_torque_is_applied() -> None:
     env = gym.make(ENV_ID, pushes={"rate": 0.0}).unwrapped
     calls = []
 
-    def hook(e: PandaHumanEnv, tau_nominal: np.ndarray, tau_ext: np.ndarray) -> np.ndarray:
-        calls.append(e.time)
+    def beyond_limit(model, data, tau_nominal: np.ndarray, tau_ext: np.ndarray) -> np.ndarray:
+        calls.append(float(data.time))
         return np.array([100.0, 0, 0, 0, 0, 0, 5.0])  # joint 1 beyond its 87 N·m limit
 
-    env.torque_hook = hook
+    env.torque_filter = beyond_limit
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.zeros(7))
     assert len(calls) == 20
@@ -188,11 +187,11 @@ def test_nominal_torque_is_scaled_action_plus_gravity() -> None:
     env = gym.make(ENV_ID, pushes={"rate": 0.0}).unwrapped
     seen = {}
 
-    def hook(e: PandaHumanEnv, tau_nominal: np.ndarray, tau_ext: np.ndarray) -> np.ndarray:
-        seen["nominal"], seen["gravity"] = tau_nominal.copy(), e.gravity_torque()
+    def keep(model, data, tau_nominal: np.ndarray, tau_ext: np.ndarray) -> np.ndarray:
+        seen["nominal"], seen["gravity"] = tau_nominal.copy(), env.gravity_torque()
         return tau_nominal
 
-    env.torque_hook = hook
+    env.torque_filter = keep
     env.reset(seed=0)
     action = np.array([0.5, -0.5, 0, 0, 1, 0, -1])
     env.step(action)

@@ -96,7 +96,7 @@ def shield_calls(
 ) -> tuple[list[dict[str, Any]], dict[int, list[TorqueProblem]]]:
     """Item 1: state → τ_c on PandaHuman, split into model read and shield, rows × solver.
 
-    The env runs with random actions; its torque hook reads the model
+    The env runs with random actions; its torque filter reads the model
     (``MujocoRobotModel.evaluate_data``) and calls the shield (``TorqueShield.from_state``:
     rows, pseudo-input bounds, torque problem), each timed. Every cell starts from the same
     reset; its first WARMUP_STEPS calls are not timed. Also returns up to ``keep_problems``
@@ -112,17 +112,17 @@ def shield_calls(
             recorder = _Recorder(keep_problems if solver == solvers[0] else 0, WARMUP_STEPS)
             bounds, points = _bounds(shield), shield.points
 
-            def hook(e: PandaHumanEnv, tau_nominal, tau_ext, shield=shield, recorder=recorder):
+            def timed_shield(model, data, tau_nominal, tau_ext, shield=shield, recorder=recorder):
                 start = clock()
-                state = robot.evaluate_data(e.data, points)  # noqa: B023 (used at once)
+                state = robot.evaluate_data(data, points)  # noqa: B023 (used at once)
                 middle = clock()
-                step = shield.from_state(state, e.time, tau_nominal, tau_ext)
+                step = shield.from_state(state, float(data.time), tau_nominal, tau_ext)
                 recorder.add(middle - start, clock() - middle, step, bounds)  # noqa: B023
                 return step.tau
 
-            env.torque_hook = hook
+            env.torque_filter = timed_shield
             _run_env(env, physics_steps + WARMUP_STEPS, seed)
-            env.torque_hook = None
+            env.torque_filter = None
             results.append(recorder.result(robot="panda", dof=7, rows=rows, solver=solver))
             if recorder.problems:
                 problems[rows] = recorder.problems

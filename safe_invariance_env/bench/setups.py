@@ -29,8 +29,8 @@ from safe_invariance_env.constraints import (
     MovingSpheres,
 )
 from safe_invariance_env.constraints.sphere import static_centers
-from safe_invariance_env.envs.invariance_shield import plant_of
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
+from safe_invariance_env.envs.stepping import PHYSICS_STEP_PLANT, JointMotors, physics_step
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.shield.torque_shield import ShieldStep, TorqueShield
 
@@ -87,7 +87,7 @@ def panda_shield(
         tau_max=tau_max,
         dt=float(env.model.opt.timestep),
         solver=solver,
-        plant=plant_of(env.model),
+        plant=PHYSICS_STEP_PLANT,
     )
 
 
@@ -115,7 +115,7 @@ class BareArm:
             tau_max=self.tau_max,
             dt=float(self.model.opt.timestep),
             solver=solver,
-            plant=plant_of(self.model),
+            plant=PHYSICS_STEP_PLANT,
         )
 
     def tip_spheres(self, count: int) -> list[Constraint]:
@@ -140,16 +140,24 @@ class BareArm:
         """
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        points = shield.points
-        tau_nominal = np.zeros(m.nu)
-        for k in range(steps):
-            mujoco.mj_step1(m, d)
-            if k % 20 == 0:
-                tau_nominal = rng.uniform(-1.0, 1.0, m.nu) * self.tau_max / 3.0
+        robot, points = self.robot, shield.points
+        motors = JointMotors.of(m, robot.joint_names)
+
+        def timed_shield(
+            model: mujoco.MjModel,
+            data: mujoco.MjData,
+            tau_nominal: FloatArray,
+            tau_external: FloatArray | None,
+        ) -> FloatArray:
             start = clock()
-            state = self.robot.evaluate_data(d, points)
+            state = robot.evaluate_data(data, points)
             middle = clock()
-            step = shield.from_state(state, float(d.time), tau_nominal)
+            step = shield.from_state(state, float(data.time), tau_nominal, tau_external)
             record(middle - start, clock() - middle, step)
-            d.ctrl[:] = step.tau
-            mujoco.mj_step2(m, d)
+            return step.tau
+
+        ctrl = np.zeros(m.nu)
+        for k in range(steps):
+            if k % 20 == 0:
+                ctrl = rng.uniform(-1.0, 1.0, m.nu) * self.tau_max / 3.0
+            physics_step(m, d, ctrl, motors, timed_shield)

@@ -1,14 +1,17 @@
 """``InvarianceShield``: a Gymnasium wrapper that corrects the nominal torque at every physics step.
 
-On ``SafeInvariance/PandaHuman-v0`` the shield plugs into the env's per-physics-step torque
-hook and takes everything from the env: robot model, human spheres (c, ċ, c̈), joint and
-velocity limits, the table, torque limits and the measured push torque::
+The shield is a :class:`~safe_invariance_env.envs.stepping.TorqueFilter`: installed into
+the env, it runs between ``mj_step1`` and ``mj_step2`` of every physics step
+(:func:`~safe_invariance_env.envs.stepping.physics_step`). On
+``SafeInvariance/PandaHuman-v0`` it takes everything from the env: robot model, human
+spheres (c, ċ, c̈), joint and velocity limits, the table, torque limits and the measured
+push torque::
 
     env = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v0"))
 
-On any other Gymnasium ``MujocoEnv`` whose actions drive joint motors, it takes over the
-env's ``do_simulation``: every physics step becomes ``mj_step1`` → shield → ``mj_step2``
-(then ``mj_rnePostConstraint`` as Gymnasium does). Give it the joints and constraints::
+Any other Gymnasium ``MujocoEnv`` whose actions drive joint motors gets the same stepping
+(then ``mj_rnePostConstraint`` per env step, as Gymnasium does). Give it the joints and
+constraints::
 
     base = gym.make("Pusher-v5")
     model = MujocoRobotModel(base.unwrapped.model, joints=PUSHER_ARM_JOINTS)
@@ -24,7 +27,8 @@ Telemetry added to ``info`` for the env step (over its physics steps): ``shield_
 ``feasible`` (False if any physics step needed the slack fallback), ``infeasible_steps``
 (how many physics steps did), ``first_infeasible_substep`` (index of the first, −1 if
 none), ``solve_time_us``
-(mean shield time per physics step), ``tau_nominal`` and ``tau_applied``.
+(mean shield time per physics step), ``tau_nominal`` and ``tau_applied`` (unless the env
+reports its own).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from gymnasium.error import ClosedEnvironmentError
 from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.constraints.base import Constraint
@@ -43,17 +48,19 @@ from safe_invariance_env.core.invariance import Mode, Plant
 from safe_invariance_env.core.solvers import DEFAULT_SOLVER
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
+from safe_invariance_env.envs.stepping import (
+    PHYSICS_STEP_PLANT,
+    JointMotors,
+    env_name,
+    install_torque_filter,
+    refuse_filtered,
+    remove_torque_filter,
+    use_euler,
+)
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.shield.torque_shield import LyapunovRow, ShieldStep, TorqueShield
 
 FloatArray = NDArray[np.float64]
-
-
-def plant_of(model: mujoco.MjModel) -> Plant:
-    """The discretisation a MuJoCo model integrates with: RK4 ≈ continuous, else Euler-like."""
-    if model.opt.integrator == int(mujoco.mjtIntegrator.mjINT_RK4):
-        return "continuous"
-    return "semi_implicit_euler"
 
 
 class InvarianceShield(gym.Wrapper):
@@ -74,7 +81,20 @@ class InvarianceShield(gym.Wrapper):
         torque_limits: symmetric torque bounds (N·m); default: the env's actuator limits.
         lyapunov: Theorem 3 row from a nominal controller with a Lyapunov function.
         model: robot model for generic MuJoCo envs (PandaHuman supplies its own).
-        plant: override the discretisation taken from the model's integrator.
+        plant: the discretisation the shield assumes; default ``"semi_implicit_euler"``,
+            the one every shielded physics step integrates with.
+
+    A model whose integrator is not Euler (RK4, implicit, implicitfast) is switched to
+    ``mjINT_EULER`` at wrap time, with a warning: ``mj_step2`` integrates RK4 with Euler,
+    and its ``mj_implicit`` treats more velocity terms implicitly than the Euler plant
+    (M + Δt D) the robot model predicts (see
+    :func:`~safe_invariance_env.envs.stepping.use_euler`). A ``model`` built on the env's
+    MjModel before the switch is rebuilt (same joints and live data) so that it predicts
+    Euler's implicit joint damping.
+
+    One shield per env: wrapping an env that already has a shield (or another torque
+    filter) is refused. ``close()`` removes the filter, so the base env steps unshielded
+    again; a closed shield refuses ``step`` and ``reset``.
     """
 
     def __init__(
@@ -103,9 +123,11 @@ class InvarianceShield(gym.Wrapper):
             )
         if not (isinstance(margin, int | float) and np.isfinite(margin) and margin >= 0):
             raise InvalidInputError(f"margin: expected a distance >= 0 m, got {margin!r}")
+        refuse_filtered(base)
         self._base = base
-        self._panda = isinstance(base, PandaHumanEnv)
-        if self._panda:
+        self._closed = False
+        switched = use_euler(base.model, env_name(base))
+        if isinstance(base, PandaHumanEnv):
             model = model or base.robot_model()
             defaults = base.shield_constraints(margin)
         elif model is None or constraints is None:
@@ -115,10 +137,12 @@ class InvarianceShield(gym.Wrapper):
             )
         else:
             defaults = []
+        if switched and model.model is base.model:
+            model = MujocoRobotModel(base.model, joints=model.joint_names, data=model.live_data)
         chosen = list(constraints if constraints is not None else defaults) + list(
             extra_constraints
         )
-        self._actuators, self._gear, limits = self._actuator_map(model)
+        limits = JointMotors.of(base.model, model.joint_names).torque_limits
         tau_max = np.asarray(torque_limits if torque_limits is not None else limits, dtype=float)
         if tau_max.shape != (len(model.joint_names),) or not (tau_max > 0).all():
             raise InvalidInputError(
@@ -137,13 +161,10 @@ class InvarianceShield(gym.Wrapper):
             disturbance_bound=disturbance_bound,
             drift=drift,
             lyapunov=lyapunov,
-            plant=plant or plant_of(base.model),
+            plant=plant or PHYSICS_STEP_PLANT,
         )
         self._reset_telemetry()
-        if self._panda:
-            base.torque_hook = self._panda_hook
-        else:
-            base.do_simulation = self._shielded_simulation  # type: ignore[method-assign]
+        install_torque_filter(base, self._filter, model.joint_names)
 
     # -- the hot path ----------------------------------------------------------------------
 
@@ -165,61 +186,18 @@ class InvarianceShield(gym.Wrapper):
         self._tau_nominal, self._tau = step.tau_nominal, step.tau
         self.last_step = step
 
-    def _panda_hook(self, env: PandaHumanEnv, tau_nominal: FloatArray, tau_ext: FloatArray):
-        state = self.model.evaluate_data(env.data, self.shield.points)
-        step = self.shield.from_state(state, env.time, tau_nominal, tau_ext)
+    def _filter(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        tau_nominal: FloatArray,
+        tau_external: FloatArray | None,
+    ) -> FloatArray:
+        """The shield's torque τ_c (N·m) for the state after ``mj_step1`` (a TorqueFilter)."""
+        state = self.model.evaluate_data(data, self.shield.points)
+        step = self.shield.from_state(state, float(data.time), tau_nominal, tau_external)
         self._record(step)
         return step.tau
-
-    def _shielded_simulation(self, ctrl: ArrayLike, n_frames: int) -> None:
-        base = self._base
-        m, d = base.model, base.data
-        ctrl = np.asarray(ctrl, dtype=np.float64)
-        if ctrl.shape != (m.nu,):
-            raise ValueError(f"Action dimension mismatch. Expected {(m.nu,)}, found {ctrl.shape}")
-        applied = ctrl.copy()
-        for _ in range(n_frames):
-            mujoco.mj_step1(m, d)
-            tau_nominal = ctrl[self._actuators] * self._gear
-            state = self.model.evaluate_data(d, self.shield.points)
-            step = self.shield.from_state(state, float(d.time), tau_nominal)
-            self._record(step)
-            applied[self._actuators] = step.tau / self._gear
-            d.ctrl[:] = applied
-            mujoco.mj_step2(m, d)
-        mujoco.mj_rnePostConstraint(m, d)
-
-    def _actuator_map(
-        self, model: MujocoRobotModel
-    ) -> tuple[NDArray[np.int64], FloatArray, FloatArray]:
-        """Actuator driving each model joint, its gear and torque limit (gear · ctrlrange)."""
-        m = self._base.model
-        actuators, gears, limits = [], [], []
-        for name in model.joint_names:
-            jid = m.joint(name).id
-            found = [
-                i
-                for i in range(m.nu)
-                if m.actuator_trntype[i] == int(mujoco.mjtTrn.mjTRN_JOINT)
-                and m.actuator_trnid[i, 0] == jid
-            ]
-            if len(found) != 1:
-                raise InvalidInputError(
-                    f"joint {name!r}: expected exactly one joint actuator, found {len(found)}"
-                )
-            i = found[0]
-            if m.actuator_biastype[i] != 0 or m.actuator_gaintype[i] != 0:
-                raise InvalidInputError(
-                    f"actuator {m.actuator(i).name or i}: expected a motor (force = gear · ctrl)"
-                )
-            gear = float(m.actuator_gear[i, 0])
-            actuators.append(i)
-            gears.append(gear)
-            limited = bool(m.actuator_ctrllimited[i])
-            limits.append(
-                abs(gear) * float(np.abs(m.actuator_ctrlrange[i]).min()) if limited else np.inf
-            )
-        return np.array(actuators), np.array(gears), np.array(limits)
 
     # -- gym API --------------------------------------------------------------------------
 
@@ -233,11 +211,20 @@ class InvarianceShield(gym.Wrapper):
         self._tau_nominal = self._tau = np.zeros(n)
         self.last_step: ShieldStep | None = None
 
+    def _refuse_if_closed(self, call: str) -> None:
+        if self._closed:
+            raise ClosedEnvironmentError(
+                f"InvarianceShield.{call}(): the shield is closed and no longer filters the "
+                "torque, so the env would run unshielded; wrap the env in a new InvarianceShield"
+            )
+
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        self._refuse_if_closed("reset")
         self._reset_telemetry()
         return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        self._refuse_if_closed("step")
         self._reset_telemetry()
         observation, reward, terminated, truncated, info = self.env.step(action)
         labels = self.shield.constraints.labels
@@ -253,11 +240,12 @@ class InvarianceShield(gym.Wrapper):
             "solve_time_us": 1e6 * self._time / max(self._steps, 1),
             "tau_nominal": self._tau_nominal,
         }
-        if not self._panda:
-            info["tau_applied"] = self._tau
+        info.setdefault("tau_applied", self._tau)
         return observation, reward, terminated, truncated, info
 
     def close(self) -> None:
-        if self._panda:
-            self._base.torque_hook = None
+        """Remove the torque filter from the env, then close the env; idempotent."""
+        if not self._closed:
+            remove_torque_filter(self._base, self._filter)
+            self._closed = True
         super().close()

@@ -2,12 +2,15 @@
 
 The robot should reach a goal while a human hand (one or more spheres) moves through its
 workspace and a second person pushes its links. The action is a *nominal* torque; every
-physics step (1 kHz) can pass it through a torque hook — where a safety shield plugs in —
-and the env applies what the hook returns, clipped to the Panda's torque limits.
+physics step (1 kHz) can pass it through a torque filter (``env.torque_filter``, a
+:class:`~safe_invariance_env.envs.stepping.TorqueFilter` — where a safety shield plugs in)
+and the env applies what the filter returns, clipped to the Panda's torque limits.
 
 Physics: Δt = 1 ms, the policy acts every ``frame_skip`` steps (default 20, i.e. 50 Hz).
-Each physics step runs ``mj_step1`` (kinematics and dynamics at the current state), calls
-the hook, then ``mj_step2``; the safety telemetry checks the state after every step.
+Each physics step is :func:`~safe_invariance_env.envs.stepping.physics_step`:
+``mj_step1`` (kinematics and dynamics at the current state), the push of that step and
+its measured joint torque, the filter, then ``mj_step2``; the safety telemetry checks the
+state after every step.
 
 Action space: ``Box(-1, 1, (7,), float32)``; τ_nominal = a ⊙ τ_max (+ g(q) when
 ``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m.
@@ -49,7 +52,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -68,12 +71,11 @@ from safe_invariance_env.constraints import (
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
+from safe_invariance_env.envs.stepping import JointMotors, TorqueFilter, physics_step
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
 
 FloatArray = NDArray[np.float64]
-TorqueHook = Callable[["PandaHumanEnv", FloatArray, FloatArray], FloatArray]
-"""hook(env, τ_nominal, τ_ext_measured) → torque to apply, called at every physics step."""
 
 #: Robot points kept out of the human spheres and above the table, by default.
 PROTECTED_POINTS = ("link3", "link4", "link5", "link6", "link7", "hand", "ee")
@@ -174,7 +176,7 @@ class PandaHumanEnv(MujocoEnv):
     ) -> None:
         self.config = PandaHumanConfig.from_options(options)
         self.limits = panda_limits()
-        self.torque_hook: TorqueHook | None = None
+        self.torque_filter: TorqueFilter | None = None
         spheres = len(self.config.human.radii)
         self.metadata = {
             **self.metadata,
@@ -197,6 +199,8 @@ class PandaHumanEnv(MujocoEnv):
         )
         self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
         self._setup_indices()
+        self.joint_motors = JointMotors.of(self.model, self.limits.names)
+        self._substeps = _SubstepTelemetry()
         self._gravity_data = mujoco.MjData(self.model)
         self._jac = np.zeros((3, self.model.nv))
         self.human: MinimumJerkHuman | ReplayHuman | None = None
@@ -349,37 +353,9 @@ class PandaHumanEnv(MujocoEnv):
         if a.shape != (7,) or not np.isfinite(a).all():
             raise InvalidInputError(f"action: expected 7 finite numbers in [-1, 1], got {action!r}")
         a = np.clip(a, -1.0, 1.0)
-        tau_max = self.limits.torque
-        m, d = self.model, self.data
-        min_distance, h_max = np.inf, -np.inf
-        violations = limit_violations = 0
-        tau_nominal = tau_applied = np.zeros(7)
-        first_violation = -1
-        for substep in range(self.frame_skip):
-            mujoco.mj_step1(m, d)  # kinematics, M and bias at the current state
-            self._apply_push(float(d.time))  # used by mj_step2; measured with fresh Jacobians
-            tau_nominal = a * tau_max
-            if self.config.gravity_compensation:
-                tau_nominal = tau_nominal + self.gravity_torque()
-            tau = (
-                tau_nominal
-                if self.torque_hook is None
-                else self.torque_hook(self, tau_nominal, self._tau_ext)
-            )
-            tau = np.asarray(tau, dtype=np.float64)
-            if tau.shape != (7,) or not np.isfinite(tau).all():
-                raise InvalidInputError(f"torque hook: expected 7 finite torques, got {tau!r}")
-            d.ctrl[:] = tau
-            mujoco.mj_step2(m, d)
-            tau_applied = d.actuator_force.copy()
-            mujoco.mj_kinematics(m, d)  # the state after the step, for the telemetry
-            clearance, h_limits = self._safety(float(d.time))
-            min_distance = min(min_distance, clearance)
-            h_max = max(h_max, -clearance, h_limits)
-            violations += clearance < 0.0
-            limit_violations += h_limits > 0.0
-            if first_violation < 0 and (clearance < 0.0 or h_limits > 0.0):
-                first_violation = substep
+        self._substeps = _SubstepTelemetry()
+        self.do_simulation(a * self.limits.torque, self.frame_skip)
+        d, substeps = self.data, self._substeps
         self._place_markers(float(d.time))
         observation = self._observation()
         ee = d.site_xpos[self._ee_site]
@@ -394,14 +370,14 @@ class PandaHumanEnv(MujocoEnv):
         truncated = bool(d.time >= self.config.episode_seconds - 1e-9)
         info = {
             **terms,
-            "cost": float(violations > 0),
-            "min_distance": float(min_distance),
-            "h_max": float(h_max),
-            "violations": int(violations),
-            "limit_violations": int(limit_violations),
-            "first_violation_substep": first_violation,
-            "tau_applied": tau_applied,
-            "tau_nominal": tau_nominal,
+            "cost": float(substeps.violations > 0),
+            "min_distance": float(substeps.min_distance),
+            "h_max": float(substeps.h_max),
+            "violations": int(substeps.violations),
+            "limit_violations": int(substeps.limit_violations),
+            "first_violation_substep": substeps.first_violation,
+            "tau_applied": substeps.tau_applied,
+            "tau_nominal": substeps.tau_nominal,
             "push_force": self._push_force.copy(),
             "goal_distance": distance,
             "time": float(d.time),
@@ -410,21 +386,42 @@ class PandaHumanEnv(MujocoEnv):
             self.render()
         return observation, reward, False, truncated, info
 
-    def _apply_push(self, t: float) -> None:
+    def _step_mujoco_simulation(self, ctrl: FloatArray, n_frames: int) -> None:
+        """``n_frames`` physics steps from the action torque ``ctrl`` = a ⊙ τ_max (N·m).
+
+        Per step: τ_nominal = ctrl (+ g(q)), :func:`physics_step` with this env's push,
+        then the safety telemetry of the state it reached.
+        """
+        m, d, substeps = self.model, self.data, self._substeps
+        gravity = self.config.gravity_compensation
+        for substep in range(n_frames):
+            tau_nominal = ctrl + self.gravity_torque() if gravity else ctrl
+            physics_step(m, d, tau_nominal, self.joint_motors, self.torque_filter, self._apply_push)
+            mujoco.mj_kinematics(m, d)  # the state after the step, for the telemetry
+            substeps.add(substep, *self._safety(float(d.time)))
+            substeps.tau_nominal = tau_nominal
+        substeps.tau_applied = d.actuator_force.copy()
+
+    def _apply_push(self) -> FloatArray:
+        """Apply this physics step's push; returns the measured joint torque Jᵀf (N·m).
+
+        Runs after ``mj_step1``, whose Jacobians it uses; ``mj_step2`` applies the force.
+        """
         assert self.pushes is not None
         d = self.data
         d.xfrc_applied[:] = 0.0
-        force = self.pushes.force(t)
+        force = self.pushes.force(float(d.time))
         self._tau_ext = np.zeros(7)
         if force is None:
             self._push_force = np.zeros(3)
-            return
+            return self._tau_ext
         body = self._push_bodies[self.pushes.body]
         d.xfrc_applied[body, :3] = force
         self._push_force = force
         if self.config.pushes.measured:  # F/T sensor → measured external joint torque Jᵀf
             mujoco.mj_jac(self.model, d, self._jac, None, d.xipos[body], body)
             self._tau_ext = self._jac.T @ force
+        return self._tau_ext
 
     @property
     def measured_external_torque(self) -> FloatArray:
@@ -472,6 +469,28 @@ class PandaHumanEnv(MujocoEnv):
             quat = np.empty(4)
             mujoco.mju_quatZ2Vec(quat, force / magnitude)
             d.mocap_quat[self._arrow_mocap] = quat
+
+
+@dataclasses.dataclass
+class _SubstepTelemetry:
+    """Safety over the physics steps of one env step (see the module docstring)."""
+
+    min_distance: float = np.inf
+    h_max: float = -np.inf
+    violations: int = 0
+    limit_violations: int = 0
+    first_violation: int = -1
+    tau_nominal: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(7))
+    tau_applied: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(7))
+
+    def add(self, substep: int, clearance: float, h_limits: float) -> None:
+        """One physics step's clearance (m) and largest joint/table constraint value."""
+        self.min_distance = min(self.min_distance, clearance)
+        self.h_max = max(self.h_max, -clearance, h_limits)
+        self.violations += clearance < 0.0
+        self.limit_violations += h_limits > 0.0
+        if self.first_violation < 0 and (clearance < 0.0 or h_limits > 0.0):
+            self.first_violation = substep
 
 
 def scene_xml(radii: tuple[float, ...]) -> str:

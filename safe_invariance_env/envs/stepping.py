@@ -1,0 +1,249 @@
+"""The one physics step of every env here: ``mj_step1`` → torque filter → ctrl → ``mj_step2``.
+
+A :class:`TorqueFilter` sees every physics step between MuJoCo's two halves: ``data`` then
+holds the kinematics, M and bias of the current state, and the filter returns the torque
+to apply on the controlled joints (N·m). :func:`physics_step` is the only place that
+calls ``mj_step2``; ``SafeInvariance/PandaHuman-v0`` calls it from its
+``_step_mujoco_simulation`` (Gymnasium's override point of ``do_simulation``), and
+:func:`install_torque_filter` gives any other Gymnasium ``MujocoEnv`` the same stepping.
+
+``mj_step2`` integrates with semi-implicit Euler (joint damping D implicit: M + Δt D)
+unless the model asks for ``implicit``/``implicitfast``, and never with RK4 (only
+``mj_step`` runs RK4). :func:`use_euler` switches a model to Euler so that the physics
+that runs is the plant the shield assumes, :data:`PHYSICS_STEP_PLANT`.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import mujoco
+import numpy as np
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from numpy.typing import NDArray
+
+from safe_invariance_env.core.invariance import Plant
+from safe_invariance_env.core.validation import InvalidInputError
+
+FloatArray = NDArray[np.float64]
+
+#: The discretisation :func:`physics_step` integrates with on a model that :func:`use_euler`
+#: prepared: q̇⁺ = q̇ + Δt q̈, q⁺ = q + Δt q̇⁺.
+PHYSICS_STEP_PLANT: Plant = "semi_implicit_euler"
+
+
+class TorqueFilter(Protocol):
+    """Per-physics-step torque correction on the controlled joints."""
+
+    def __call__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        tau_nominal: FloatArray,
+        tau_external: FloatArray | None,
+    ) -> FloatArray:
+        """Torque τ (N·m) to apply now, one per controlled joint.
+
+        Called after ``mj_step1``: ``data`` holds the kinematics, M and bias at the
+        current state and time ``data.time``. ``tau_nominal`` is the env's torque,
+        ``tau_external`` the measured external joint torque (None if the env measures
+        none); the filter must not modify either.
+        """
+        ...
+
+
+@dataclass(frozen=True)
+class JointMotors:
+    """The motors driving the controlled joints: τ_j = gear_j · ctrl[actuators_j] (N·m)."""
+
+    joint_names: tuple[str, ...]
+    actuators: NDArray[np.intp]
+    gear: FloatArray
+    torque_limits: FloatArray
+    """|gear| · the smaller |ctrlrange| bound (N·m); inf for an actuator without ctrlrange."""
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel, joint_names: Sequence[str]) -> JointMotors:
+        """Find the one motor actuator on each joint in ``joint_names``."""
+        actuators, gears, limits = [], [], []
+        for name in joint_names:
+            joint = model.joint(name).id
+            found = [
+                i
+                for i in range(model.nu)
+                if model.actuator_trntype[i] == int(mujoco.mjtTrn.mjTRN_JOINT)
+                and model.actuator_trnid[i, 0] == joint
+            ]
+            if len(found) != 1:
+                raise InvalidInputError(
+                    f"joint {name!r}: expected exactly one joint actuator, found {len(found)}"
+                )
+            i = found[0]
+            if model.actuator_biastype[i] != 0 or model.actuator_gaintype[i] != 0:
+                raise InvalidInputError(
+                    f"actuator {model.actuator(i).name or i}: expected a motor "
+                    "(force = gear · ctrl)"
+                )
+            gear = float(model.actuator_gear[i, 0])
+            actuators.append(i)
+            gears.append(gear)
+            limited = bool(model.actuator_ctrllimited[i])
+            bound = float(np.abs(model.actuator_ctrlrange[i]).min())
+            limits.append(abs(gear) * bound if limited else np.inf)
+        return cls(
+            tuple(joint_names),
+            np.array(actuators, dtype=np.intp),
+            np.array(gears, dtype=np.float64),
+            np.array(limits, dtype=np.float64),
+        )
+
+
+def physics_step(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    ctrl: FloatArray,
+    motors: JointMotors,
+    torque_filter: TorqueFilter | None = None,
+    measure_external: Callable[[], FloatArray] | None = None,
+) -> None:
+    """Advance ``data`` by one physics step Δt = ``model.opt.timestep`` (s).
+
+    ``mj_step1`` → ``measure_external()`` → ``torque_filter`` → ``data.ctrl`` → ``mj_step2``.
+
+    Args:
+        ctrl: actuator controls, shape (nu,); on the motors of ``motors`` they give the
+            nominal torque τ_no = gear ⊙ ctrl (N·m).
+        torque_filter: replaces τ_no by its τ; None applies ``ctrl`` as given.
+        measure_external: the env's work that needs this step's fresh kinematics and
+            must precede the filter (e.g. apply a push to ``data.xfrc_applied``); returns
+            the measured external joint torque (N·m) handed to the filter.
+
+    A control whose torque the filter leaves unchanged is written back as given (not as
+    τ / gear), so an unchanged step is bitwise the unfiltered physics.
+    """
+    mujoco.mj_step1(model, data)
+    tau_external = None if measure_external is None else measure_external()
+    data.ctrl[:] = ctrl
+    if torque_filter is not None:
+        actuators, gear = motors.actuators, motors.gear
+        tau_nominal = ctrl[actuators] * gear
+        tau = np.asarray(torque_filter(model, data, tau_nominal, tau_external), dtype=np.float64)
+        if tau.shape != gear.shape or not np.isfinite(tau).all():
+            raise InvalidInputError(
+                f"torque filter: expected {gear.size} finite torques (N·m), got {tau!r}"
+            )
+        data.ctrl[actuators] = np.where(tau == tau_nominal, ctrl[actuators], tau / gear)
+    mujoco.mj_step2(model, data)
+
+
+def use_euler(model: mujoco.MjModel, owner: str) -> bool:
+    """Switch ``model`` to Euler if :func:`physics_step` would not run its integrator.
+
+    ``mj_step2`` integrates RK4 models with Euler (RK4 needs ``mj_step``), so stepping an
+    RK4 env through :func:`physics_step` silently changes its physics; ``implicit`` and
+    ``implicitfast`` run ``mj_implicit``, which treats every velocity derivative of the
+    forces implicitly (actuator and passive terms, for ``implicit`` also Coriolis), while
+    the shield's robot model predicts Euler's M + Δt D with joint damping D only. All
+    three are switched to ``mjINT_EULER`` with a warning naming ``owner``; returns
+    whether the model was switched.
+    """
+    integrator = mujoco.mjtIntegrator(model.opt.integrator)
+    if integrator == mujoco.mjtIntegrator.mjINT_EULER:
+        return False
+    model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    warnings.warn(
+        f"{owner}: integrator {integrator.name} switched to mjINT_EULER, because every "
+        f"physics step runs mj_step1 → torque filter → mj_step2 and {_WHY_NOT[integrator]}; "
+        "the env's dynamics now differ from its unwrapped default",
+        UserWarning,
+        stacklevel=3,
+    )
+    return True
+
+
+_WHY_NOT = {
+    mujoco.mjtIntegrator.mjINT_RK4: "mj_step2 integrates RK4 models with Euler (RK4 needs mj_step)",
+    mujoco.mjtIntegrator.mjINT_IMPLICIT: "mj_implicit there is not the Euler plant the shield "
+    "predicts (it also treats Coriolis and actuator velocity terms implicitly)",
+    mujoco.mjtIntegrator.mjINT_IMPLICITFAST: "mj_implicit there is not the Euler plant the "
+    "shield predicts (it also treats actuator and passive velocity terms implicitly)",
+}
+
+
+def install_torque_filter(
+    env: MujocoEnv, torque_filter: TorqueFilter, joint_names: Sequence[str]
+) -> JointMotors:
+    """Make every physics step of ``env`` apply ``torque_filter``; return the motors it drives.
+
+    The env's ``torque_filter`` attribute is where its stepping finds the filter (None:
+    unfiltered). PandaHuman-v0 has one and drives its 7 arm joints; any ``MujocoEnv`` with
+    Gymnasium's own ``_step_mujoco_simulation`` (one ``mj_step`` for all frames) gets one
+    here, with a ``_step_mujoco_simulation`` that runs each frame as :func:`physics_step`
+    on the motors of ``joint_names``. Refused: an env that already has a filter, an env
+    with its own ``_step_mujoco_simulation`` that knows no filter, and joints other than
+    those the env drives.
+    """
+    refuse_filtered(env)
+    name = env_name(env)
+    if not hasattr(env, "torque_filter"):
+        if type(env)._step_mujoco_simulation is not MujocoEnv._step_mujoco_simulation:
+            raise InvalidInputError(
+                f"{name}: overrides _step_mujoco_simulation and has no torque_filter "
+                "attribute, so a torque filter cannot reach its physics steps"
+            )
+        _give_filtered_stepping(env, JointMotors.of(env.model, joint_names))
+    motors: JointMotors = env.joint_motors
+    if motors.joint_names != tuple(joint_names):
+        raise InvalidInputError(
+            f"{name}: the filter's joints {tuple(joint_names)} differ from the joints the env "
+            f"drives {motors.joint_names}"
+        )
+    env.torque_filter = torque_filter
+    return motors
+
+
+def refuse_filtered(env: MujocoEnv) -> None:
+    """Raise if ``env`` already has a torque filter: a second one would silently replace it."""
+    installed = getattr(env, "torque_filter", None)
+    if installed is not None:
+        raise InvalidInputError(
+            f"{env_name(env)}: a torque filter is already installed "
+            f"({_filter_name(installed)}); one InvarianceShield per env: pass all "
+            "constraints to that one shield (constraints=[...] or extra_constraints=[...]) "
+            "instead of wrapping it again"
+        )
+
+
+def remove_torque_filter(env: MujocoEnv, torque_filter: TorqueFilter) -> None:
+    """Step ``env`` unfiltered again if ``torque_filter`` is the one installed."""
+    if getattr(env, "torque_filter", None) == torque_filter:
+        env.torque_filter = None
+
+
+def _give_filtered_stepping(env: MujocoEnv, motors: JointMotors) -> None:
+    """Replace Gymnasium's ``mj_step`` stepping of ``env`` by frames of :func:`physics_step`."""
+    model, data = env.model, env.data
+
+    def step_mujoco_simulation(ctrl: Any, n_frames: int) -> None:
+        controls = np.asarray(ctrl, dtype=np.float64)
+        for _ in range(n_frames):
+            physics_step(model, data, controls, motors, env.torque_filter)
+        mujoco.mj_rnePostConstraint(model, data)  # cacc, cfrc_* as Gymnasium's stepping leaves
+
+    env.joint_motors = motors
+    env.torque_filter = None
+    env._step_mujoco_simulation = step_mujoco_simulation
+
+
+def env_name(env: MujocoEnv) -> str:
+    """The env's registered id, else its class name (for messages)."""
+    spec = getattr(env, "spec", None)
+    return spec.id if spec is not None else type(env).__name__
+
+
+def _filter_name(torque_filter: TorqueFilter) -> str:
+    owner = getattr(torque_filter, "__self__", torque_filter)
+    return type(owner).__name__
