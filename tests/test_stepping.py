@@ -1,0 +1,190 @@
+"""One physics-step path: every env steps through ``physics_step``, with or without a filter."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.error import ClosedEnvironmentError
+
+from safe_invariance_env import InvarianceShield
+from safe_invariance_env.constraints import MovingSpheres
+from safe_invariance_env.constraints.sphere import static_centers
+from safe_invariance_env.core import InvalidInputError
+from safe_invariance_env.envs.pusher import PUSHER_ARM_JOINTS, make_shielded_pusher
+from safe_invariance_env.envs.stepping import install_torque_filter
+from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
+
+ENV_ID = "SafeInvariance/PandaHuman-v0"
+REACHER_JOINTS = ("joint0", "joint1")
+
+
+def far_sphere(point: str) -> list[MovingSpheres]:
+    """A keep-out sphere 8 m away: never binding, so the shield corrects nothing."""
+    return [MovingSpheres([point], static_centers(np.array([[5.0, 5.0, 5.0]])), [0.1])]
+
+
+def idle_shield(env_id: str, joints, point: str) -> InvarianceShield:
+    base = gym.make(env_id)
+    model = MujocoRobotModel(base.unwrapped.model, joints=joints)
+    return InvarianceShield(base, model=model, constraints=far_sphere(point))
+
+
+def trajectory(env: gym.Env, steps: int, scale: float = 1.0, seed: int = 0):
+    """qpos, qvel after each of ``steps`` random actions, and the last info."""
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low, env.action_space.high
+    states, info = [], {}
+    for _ in range(steps):
+        _, _, _, _, info = env.step(scale * rng.uniform(low, high))
+        data = env.unwrapped.data
+        states.append(np.concatenate([data.qpos, data.qvel]))
+    return np.array(states), info
+
+
+def test_panda_shielded_without_correction_steps_exactly_like_unshielded() -> None:
+    shielded = InvarianceShield(gym.make(ENV_ID), constraints=far_sphere("ee"))
+    raw = gym.make(ENV_ID)
+    with_shield, info = trajectory(shielded, 10, scale=0.3)
+    without, raw_info = trajectory(raw, 10, scale=0.3)
+    assert info["correction_norm"] == 0.0 and info["feasible"]
+    assert np.array_equal(with_shield, without)
+    for key, value in raw_info.items():
+        np.testing.assert_array_equal(info[key], value, err_msg=key)
+
+
+@pytest.mark.parametrize(("env_id", "frame_skip"), [(ENV_ID, 20), ("Pusher-v5", 5)])
+def test_an_installed_filter_runs_once_per_physics_step(env_id: str, frame_skip: int) -> None:
+    base = gym.make(env_id)
+    times: list[float] = []
+
+    def count(model, data, tau_nominal, tau_external):
+        times.append(float(data.time))
+        return tau_nominal
+
+    joints = PUSHER_ARM_JOINTS if env_id == "Pusher-v5" else base.unwrapped.limits.names
+    install_torque_filter(base.unwrapped, count, joints)
+    base.reset(seed=0)
+    start = float(base.unwrapped.data.time)
+    for _ in range(3):
+        base.step(base.action_space.sample())
+    dt = float(base.unwrapped.model.opt.timestep)
+    assert len(times) == 3 * frame_skip
+    np.testing.assert_allclose(np.array(times) - start, dt * np.arange(3 * frame_skip), atol=1e-12)
+
+
+def test_close_removes_the_filter_and_the_env_steps_unshielded_again() -> None:
+    shielded, _ = make_shielded_pusher(radius=0.12)
+    base = shielded.unwrapped
+    rng = np.random.default_rng(0)
+    active = [shielded.step(rng.uniform(-2.0, 2.0, 7))[4]["shield_active"] for _ in range(100)]
+    assert max(active) > 0  # the shield did correct before close
+    shielded.close()
+    assert base.torque_filter is None
+    raw = gym.make("Pusher-v5").unwrapped
+    raw.reset(seed=0)
+    raw.set_state(base.data.qpos.copy(), base.data.qvel.copy())
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        action = rng.uniform(-2.0, 2.0, 7)
+        base.step(action)
+        raw.step(action)
+    assert np.array_equal(base.data.qpos, raw.data.qpos)
+    assert np.array_equal(base.data.qvel, raw.data.qvel)
+
+
+def test_panda_after_close_steps_like_a_raw_env() -> None:
+    shielded = InvarianceShield(gym.make(ENV_ID))
+    shielded.close()
+    assert shielded.unwrapped.torque_filter is None
+    after_close, _ = trajectory(shielded.unwrapped, 5)
+    raw, _ = trajectory(gym.make(ENV_ID).unwrapped, 5)
+    assert np.array_equal(after_close, raw)
+
+
+def test_a_closed_shield_refuses_step_and_reset() -> None:
+    env = InvarianceShield(gym.make(ENV_ID))
+    env.reset(seed=0)
+    env.close()
+    env.close()  # idempotent
+    message = "the shield is closed and no longer filters the torque"
+    with pytest.raises(ClosedEnvironmentError, match=r"InvarianceShield\.step\(\): " + message):
+        env.step(np.zeros(7))
+    with pytest.raises(ClosedEnvironmentError, match=r"InvarianceShield\.reset\(\): " + message):
+        env.reset(seed=0)
+
+
+def test_wrapping_a_shielded_env_again_is_refused_and_the_inner_shield_stays() -> None:
+    inner = InvarianceShield(gym.make(ENV_ID))
+    with pytest.raises(
+        InvalidInputError,
+        match=r"PandaHuman-v0: a torque filter is already installed \(InvarianceShield\); "
+        r"one InvarianceShield per env: pass all constraints to that one shield",
+    ):
+        InvarianceShield(inner)
+    assert inner.unwrapped.torque_filter == inner._filter
+    inner.reset(seed=0)
+    _, _, _, _, info = inner.step(np.zeros(7))
+    assert "shield_active" in info
+
+
+def test_a_filter_returning_the_wrong_torques_is_an_error() -> None:
+    env = gym.make(ENV_ID).unwrapped
+    env.torque_filter = lambda model, data, tau_nominal, tau_external: tau_nominal[:3]
+    env.reset(seed=0)
+    with pytest.raises(InvalidInputError, match=r"torque filter: expected 7 finite torques"):
+        env.step(np.zeros(7))
+
+
+def test_rk4_reacher_is_switched_to_euler_once_and_steps_like_euler_reacher() -> None:
+    assert gym.make("Reacher-v5").unwrapped.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        shielded = idle_shield("Reacher-v5", REACHER_JOINTS, "fingertip")
+        with_shield, info = trajectory(shielded, 50)
+    messages = [str(w.message) for w in caught if "integrator" in str(w.message)]
+    assert len(messages) == 1
+    assert messages[0].startswith("Reacher-v5: integrator mjINT_RK4 switched to mjINT_EULER")
+    assert shielded.unwrapped.model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert shielded.shield.controller.plant == "semi_implicit_euler"
+    assert info["correction_norm"] == 0.0
+
+    euler = gym.make("Reacher-v5")
+    euler.unwrapped.model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    assert np.array_equal(with_shield, trajectory(euler, 50)[0])
+    rk4, _ = trajectory(gym.make("Reacher-v5"), 50)
+    assert np.abs(with_shield - rk4).max() > 1e-3  # the switch does change the physics
+
+
+def test_a_robot_model_built_before_the_switch_is_rebuilt_with_euler_damping() -> None:
+    base = gym.make("Reacher-v5")
+    before = MujocoRobotModel(base.unwrapped.model, joints=REACHER_JOINTS)
+    with pytest.warns(UserWarning, match="mjINT_RK4 switched"):
+        env = InvarianceShield(base, model=before, constraints=far_sphere("fingertip"))
+    q, qdot = np.array([0.3, -0.2]), np.array([0.1, 0.4])
+    m = base.unwrapped.model
+    damping = m.opt.timestep * m.dof_damping[:2]
+    added = env.model.evaluate(q, qdot).mass_matrix - before.evaluate(q, qdot).mass_matrix
+    np.testing.assert_allclose(added, np.diag(damping), atol=1e-12)
+
+
+def test_implicitfast_is_switched_to_euler_too() -> None:
+    base = gym.make("Pusher-v5")
+    base.unwrapped.model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    model = MujocoRobotModel(base.unwrapped.model, joints=PUSHER_ARM_JOINTS)
+    with pytest.warns(UserWarning, match="Pusher-v5: integrator mjINT_IMPLICITFAST switched"):
+        InvarianceShield(base, model=model, constraints=far_sphere("tips_arm"))
+    assert base.unwrapped.model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+
+
+def test_euler_env_without_correction_equals_the_unwrapped_env_bitwise() -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # Euler: nothing to switch, no warning
+        shielded = idle_shield("Pusher-v5", PUSHER_ARM_JOINTS, "tips_arm")
+    with_shield, info = trajectory(shielded, 50)
+    assert info["correction_norm"] == 0.0
+    assert np.array_equal(with_shield, trajectory(gym.make("Pusher-v5"), 50)[0])
