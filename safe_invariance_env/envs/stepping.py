@@ -144,11 +144,12 @@ def use_euler(model: mujoco.MjModel, owner: str) -> bool:
 
     ``mj_step2`` integrates RK4 models with Euler (RK4 needs ``mj_step``), so stepping an
     RK4 env through :func:`physics_step` silently changes its physics; ``implicit`` and
-    ``implicitfast`` run ``mj_implicit``, which treats every velocity derivative of the
-    forces implicitly (actuator and passive terms, for ``implicit`` also Coriolis), while
-    the shield's robot model predicts Euler's M + Δt D with joint damping D only. All
-    three are switched to ``mjINT_EULER`` with a warning naming ``owner``; returns
-    whether the model was switched.
+    ``implicitfast`` run ``mj_implicit``, which treats the velocity derivatives of the
+    actuator and passive forces (for ``implicit`` also of Coriolis) implicitly, while the
+    shield's robot model predicts Euler's M + Δt D with joint damping D only. Switching
+    (rather than refusing) keeps such envs usable, with the plant the shield predicts
+    exactly. All three are switched to ``mjINT_EULER`` with a warning naming ``owner``;
+    returns whether the model was switched.
     """
     integrator = mujoco.mjtIntegrator(model.opt.integrator)
     if integrator == mujoco.mjtIntegrator.mjINT_EULER:
@@ -166,10 +167,10 @@ def use_euler(model: mujoco.MjModel, owner: str) -> bool:
 
 _WHY_NOT = {
     mujoco.mjtIntegrator.mjINT_RK4: "mj_step2 integrates RK4 models with Euler (RK4 needs mj_step)",
-    mujoco.mjtIntegrator.mjINT_IMPLICIT: "mj_implicit there is not the Euler plant the shield "
-    "predicts (it also treats Coriolis and actuator velocity terms implicitly)",
-    mujoco.mjtIntegrator.mjINT_IMPLICITFAST: "mj_implicit there is not the Euler plant the "
-    "shield predicts (it also treats actuator and passive velocity terms implicitly)",
+    mujoco.mjtIntegrator.mjINT_IMPLICIT: "mj_step2's mj_implicit treats Coriolis, actuator and "
+    "passive velocity terms implicitly, the Euler plant the shield predicts only joint damping",
+    mujoco.mjtIntegrator.mjINT_IMPLICITFAST: "mj_step2's mj_implicit treats actuator and "
+    "passive velocity terms implicitly, the Euler plant the shield predicts only joint damping",
 }
 
 
