@@ -123,18 +123,19 @@ class InvarianceShield(gym.Wrapper):
             )
         if not (isinstance(margin, int | float) and np.isfinite(margin) and margin >= 0):
             raise InvalidInputError(f"margin: expected a distance >= 0 m, got {margin!r}")
-        refuse_filtered(base)
-        self._base = base
-        self._closed = False
-        switched = use_euler(base.model, env_name(base))
-        if isinstance(base, PandaHumanEnv):
-            model = model or base.robot_model()
-            defaults = base.shield_constraints(margin)
-        elif model is None or constraints is None:
+        panda = isinstance(base, PandaHumanEnv)
+        if not panda and (model is None or constraints is None):
             raise InvalidInputError(
                 f"{type(base).__name__}: pass model=MujocoRobotModel(...) and constraints=[...]"
                 " (only PandaHuman-v0 supplies its own)"
             )
+        refuse_filtered(base)
+        self._base = base
+        self._closed = False
+        switched = use_euler(base.model, env_name(base))
+        if panda:
+            model = model or base.robot_model()
+            defaults = base.shield_constraints(margin)
         else:
             defaults = []
         if switched and model.model is base.model:
