@@ -31,8 +31,6 @@ PACKAGE = Path(safe_invariance_env.__file__).parent
 #: raises package errors instead, the stale-entry check below asks for its entries to go.
 ALLOWED_BUILTIN_RAISES = {
     ("agents/controllers.py", "NotImplementedError"),
-    ("envs/invariance_shield.py", "TypeError"),
-    ("envs/invariance_shield.py", "ValueError"),
 }
 
 
