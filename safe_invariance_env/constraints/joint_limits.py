@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from safe_invariance_env.constraints.base import Constraint, KinematicRows
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.robots.model import RobotState
-from safe_invariance_env.type_aliases import FloatArray
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 
 def _limits(value: ArrayLike, name: str) -> FloatArray:
@@ -43,6 +43,21 @@ class _SignedJointRows(Constraint):
     @property
     def labels(self) -> tuple[str, ...]:
         return self._labels
+
+    @property
+    def joints(self) -> IntArray:
+        """Joint index j of each row (read-only)."""
+        return _frozen(self._joints.copy())
+
+    @property
+    def signs(self) -> FloatArray:
+        """Sign s (±1) of each row (read-only)."""
+        return _frozen(self._signs.copy())
+
+    @property
+    def bounds(self) -> FloatArray:
+        """Bound of each row, y = s x_j − bound (read-only; rad, m, rad/s or m/s)."""
+        return _frozen(self._bounds.copy())
 
     def _c(self, n: int) -> FloatArray:
         """±e_j rows for n joints; constant, so built once per n (read-only)."""

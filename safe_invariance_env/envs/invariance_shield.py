@@ -92,6 +92,8 @@ class InvarianceShield(gym.Wrapper):
         model: robot model for generic MuJoCo envs (PandaHuman supplies its own).
         plant: the discretisation the shield assumes; default ``"semi_implicit_euler"``,
             the one every shielded physics step integrates with.
+        backend: ``"compiled"`` (numba kernels, the default) or ``"numpy"`` (the
+            reference); None: ``$SAFE_INVARIANCE_BACKEND``, else ``"compiled"``.
 
     A model whose integrator is not Euler (RK4, implicit, implicitfast) is switched to
     ``mjINT_EULER`` at wrap time, with a warning: ``mj_step2`` integrates RK4 with Euler,
@@ -122,6 +124,7 @@ class InvarianceShield(gym.Wrapper):
         lyapunov: LyapunovRow | None = None,
         model: MujocoRobotModel | None = None,
         plant: Plant | None = None,
+        backend: str | None = None,
     ) -> None:
         super().__init__(env)
         base = env.unwrapped
@@ -172,6 +175,7 @@ class InvarianceShield(gym.Wrapper):
             drift=drift,
             lyapunov=lyapunov,
             plant=plant or PHYSICS_STEP_PLANT,
+            backend=backend,
         )
         self._reset_telemetry()
         install_torque_filter(base, self._filter, model.joint_names)
@@ -204,8 +208,7 @@ class InvarianceShield(gym.Wrapper):
         tau_external: FloatArray | None,
     ) -> FloatArray:
         """The shield's torque τ_c (N·m) for the state after ``mj_step1`` (a TorqueFilter)."""
-        state = self.model.evaluate_data(data, self.shield.points)
-        step = self.shield.from_state(state, float(data.time), tau_nominal, tau_external)
+        step = self.shield.from_data(data, tau_nominal, tau_external)
         self._record(step)
         return step.tau
 

@@ -134,6 +134,21 @@ class MujocoRobotModel:
     def point_names(self) -> tuple[str, ...]:
         return self._point_names
 
+    @property
+    def implicit_damping(self) -> FloatArray:
+        """Δt D (nv,) that the state's mass matrix adds to M (0 unless Euler with damping)."""
+        return self._implicit_damping.copy()
+
+    def point_addresses(self, points: Sequence[str]) -> tuple[IntArray, IntArray, IntArray]:
+        """For each point: its body id, 1 if it is a site (else 0), and its site or body id."""
+        layout = self._layout(tuple(points))
+        is_site = np.zeros(len(layout.bodies), dtype=np.int64)
+        ids = np.zeros(len(layout.bodies), dtype=np.int64)
+        is_site[layout.site_rows] = 1
+        ids[layout.site_rows] = layout.site_ids
+        ids[layout.body_rows] = layout.body_ids
+        return np.array(layout.bodies, dtype=np.int64), is_site, ids
+
     def joint_limits(self) -> tuple[FloatArray, FloatArray]:
         """Position limits (lower, upper) of the joints; ±inf where a joint is unlimited."""
         ids = [self.model.joint(n).id for n in self._joint_names]

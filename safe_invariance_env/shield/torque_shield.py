@@ -5,6 +5,10 @@
 Per call: one model evaluation, one stacking of all constraint rows (y, ẏ, a, b), the
 pseudo-input bounds z_c (sampled or paper law), and one torque problem (36) with the
 torque bounds. Nothing here knows about Gymnasium.
+
+This module is the readable reference (``backend="numpy"``). The default
+``backend="compiled"`` runs the same step as numba kernels (``shield/compiled/``), with the
+same answers to round-off; see ``shield/backends.py``.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -28,7 +33,11 @@ from safe_invariance_env.core.solvers import DEFAULT_SOLVER
 from safe_invariance_env.core.torque_problem import LinearRows
 from safe_invariance_env.core.validation import InvalidInputError, require_nonnegative_scalar
 from safe_invariance_env.robots.model import RobotModel, RobotState
+from safe_invariance_env.shield.backends import resolve_backend
 from safe_invariance_env.type_aliases import FloatArray, IntArray
+
+if TYPE_CHECKING:
+    import mujoco
 
 GammaOverride = float | Mapping[str, float] | None
 """γ for every row (a real number < 0), or constraint kind → γ, overriding the constraints' own."""
@@ -79,6 +88,8 @@ class TorqueShield:
         drift: bound ρ ≥ 0 on how fast each row's pseudo input changes during a step.
         lyapunov: optional Theorem 3 row from the nominal controller.
         plant: ``"continuous"`` (real robot) or ``"semi_implicit_euler"`` (MuJoCo's Euler).
+        backend: ``"compiled"`` or ``"numpy"``; None: ``$SAFE_INVARIANCE_BACKEND``, else
+            ``"compiled"`` (``"numpy"`` with a warning when numba is missing).
     """
 
     def __init__(
@@ -96,7 +107,9 @@ class TorqueShield:
         drift: float = 0.0,
         lyapunov: LyapunovRow | None = None,
         plant: Plant = "continuous",
+        backend: str | None = None,
     ) -> None:
+        self.backend = resolve_backend(backend)
         self.model = model
         self.constraints = ConstraintSet(constraints)
         if not self.constraints.constraints:
@@ -126,6 +139,11 @@ class TorqueShield:
         self._tau_reach = np.maximum(
             np.abs(np.asarray(tau_min, dtype=float)), np.abs(np.asarray(tau_max, dtype=float))
         )
+        self._compiled = None
+        if self.backend == "compiled":
+            from safe_invariance_env.shield.compiled.compiled_shield import CompiledShield
+
+            self._compiled = CompiledShield(self)
 
     def _row_gammas(self, gamma: GammaOverride) -> FloatArray:
         """γ of every stacked row: the override's if it names the row's kind, else its own."""
@@ -204,6 +222,33 @@ class TorqueShield:
         tau_external: ArrayLike | None = None,
     ) -> ShieldStep:
         """As :meth:`__call__`, for a state the caller has already evaluated."""
+        if self._compiled is not None:
+            return self._compiled.from_state(state, t, tau_nominal, tau_external)
+        return self._reference_step(state, t, tau_nominal, tau_external)
+
+    def from_data(
+        self,
+        data: mujoco.MjData,
+        tau_nominal: ArrayLike,
+        tau_external: ArrayLike | None = None,
+    ) -> ShieldStep:
+        """As :meth:`__call__`, for a live ``MjData`` of the model's MjModel after ``mj_step1``
+        (or ``mj_forward``) at time ``data.time``: the 1 kHz path of a simulation. Needs a
+        ``MujocoRobotModel``; the compiled backend reads MuJoCo from compiled code.
+        """
+        if self._compiled is not None:
+            return self._compiled.from_data(data, tau_nominal, tau_external)
+        state = self.model.evaluate_data(data, self.points)  # type: ignore[attr-defined]
+        return self._reference_step(state, float(data.time), tau_nominal, tau_external)
+
+    def _reference_step(
+        self,
+        state: RobotState,
+        t: float,
+        tau_nominal: ArrayLike,
+        tau_external: ArrayLike | None,
+    ) -> ShieldStep:
+        """The numpy backend's step (the reference the compiled kernels mirror)."""
         start = time.perf_counter()
         tau_no = np.asarray(tau_nominal, dtype=np.float64)
         rows = self.constraints.rows(

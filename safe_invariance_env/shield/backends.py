@@ -1,0 +1,63 @@
+"""Which implementation runs the shield's per-step math: ``"compiled"`` or ``"numpy"``.
+
+``"compiled"`` (the default) runs the step as numba kernels (``shield/compiled/``), compiled
+once per machine into numba's cache; ``"numpy"`` is the readable reference
+(``torque_shield.py``, ``constraints/``, ``core/``). Both give the same answers to
+round-off. The default can be set for a whole process with the environment variable
+``SAFE_INVARIANCE_BACKEND=numpy`` (e.g. to run the test suite on the reference). Without
+numba the package runs on ``"numpy"`` and says so once.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import os
+import warnings
+
+from safe_invariance_env.core.validation import InvalidInputError
+
+BACKENDS = ("compiled", "numpy")
+DEFAULT_BACKEND = "compiled"
+#: Environment variable that sets the default backend of every shield in the process.
+BACKEND_VARIABLE = "SAFE_INVARIANCE_BACKEND"
+_warned = False
+
+
+@functools.cache
+def compiled_unavailable() -> str | None:
+    """Why the compiled backend cannot run here (numba or MuJoCo's library missing), or None."""
+    try:
+        importlib.import_module("safe_invariance_env.shield.compiled.compiled_shield")
+    except (ImportError, OSError) as error:
+        return f"{type(error).__name__}: {error}"
+    return None
+
+
+def resolve_backend(backend: str | None) -> str:
+    """The backend a shield runs: ``backend``, or the process default when None.
+
+    Raises InvalidInputError for a name not in :data:`BACKENDS`. ``"compiled"`` without a
+    working numba falls back to ``"numpy"`` with one warning per process naming the reason.
+    """
+    source = f"{BACKEND_VARIABLE}={os.environ.get(BACKEND_VARIABLE)!r}"
+    name = os.environ.get(BACKEND_VARIABLE, DEFAULT_BACKEND) if backend is None else backend
+    if name not in BACKENDS:
+        where = f" (from {source})" if backend is None else ""
+        raise InvalidInputError(
+            f"backend: expected one of {', '.join(map(repr, BACKENDS))}, got {name!r}{where}"
+        )
+    if name == "compiled":
+        reason = compiled_unavailable()
+        if reason is not None:
+            global _warned
+            if not _warned:
+                warnings.warn(
+                    f"safe_invariance_env: the compiled shield backend is unavailable "
+                    f"({reason}); running the numpy backend (pip install numba>=0.68 for speed)",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+                _warned = True
+            return "numpy"
+    return name

@@ -1,0 +1,400 @@
+"""The compiled backend of a :class:`~safe_invariance_env.shield.torque_shield.TorqueShield`.
+
+:class:`CompiledShield` lays out one :class:`~.workspace.Workspace` for the shield and
+runs a step in as few kernel calls as possible:
+
+* every constraint compiled and no Theorem 3 row, on a live MjData: one call
+  (:func:`~.kernels.shield_data`: MuJoCo reads, rows, stacking, Euler chain, Φ, z_c,
+  the active-set QP with warm start);
+* with a ``FunctionConstraint`` (or another class without compiled rows) or a
+  ``lyapunov`` row: the model state is read (compiled, or taken from the caller's
+  RobotState), the Python rows are computed from a RobotState and written into the row
+  buffers in their place in the stack, then the compiled rows and the rest run compiled.
+
+Human sphere centres (c, ċ, c̈) come from each MovingSpheres' callable, read once per step.
+What the kernels leave to Python: the slack-QP fallback of an infeasible problem
+(:func:`~safe_invariance_env.core.solvers.minimum_violation_solution`), solvers other than
+``active_set``, and the reference step itself when M has no Cholesky factor or an input is
+not finite (the reference then solves with LU or raises the error it always raises).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from safe_invariance_env.constraints.base import ConstraintRows
+from safe_invariance_env.core.controller import InvarianceStep
+from safe_invariance_env.core.solvers import (
+    FEASIBILITY_TOL,
+    TorqueSolution,
+    WarmStart,
+    minimum_violation_solution,
+    solve_torque_problem,
+)
+from safe_invariance_env.core.torque_problem import LinearRows, TorqueProblem, assemble_unchecked
+from safe_invariance_env.robots.model import RobotState
+from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
+from safe_invariance_env.shield.compiled import kernels as k
+from safe_invariance_env.shield.compiled.workspace import ShieldConstants, Workspace
+from safe_invariance_env.type_aliases import FloatArray
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from safe_invariance_env.shield.torque_shield import ShieldStep, TorqueShield
+
+logger = logging.getLogger(__name__)
+
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_ROWS.flags.writeable = False
+_NO_SHORTFALL = np.zeros(0)
+_NO_SHORTFALL.flags.writeable = False
+_LAWS = {
+    ("sampled", "continuous"): k.LAW_SAMPLED,
+    ("sampled", "semi_implicit_euler"): k.LAW_EULER,
+    ("paper", "continuous"): k.LAW_PAPER,
+    ("paper", "semi_implicit_euler"): k.LAW_PAPER,
+}
+#: Measured on a 2-core machine: the first call compiles every kernel once.
+_COMPILE_SECONDS = 25
+_announced = False
+
+
+def kernel_cache_is_warm() -> bool:
+    """Whether numba's on-disk cache holds the entry kernel (else the first call compiles)."""
+    try:
+        index = Path(k.shield_data._cache._cache_file._index_path)
+    except AttributeError:  # another numba cache layout: say nothing rather than guess
+        return True
+    return index.exists()
+
+
+def _announce_compile() -> None:
+    """One log line, once per process, when the kernels are about to be compiled."""
+    global _announced
+    if not _announced and not kernel_cache_is_warm():
+        logger.warning(
+            "compiling the shield kernel (once per machine, ~%d s; cached in %s)",
+            _COMPILE_SECONDS,
+            Path(k.__file__).parent / "__pycache__",
+        )
+    _announced = True
+
+
+class CompiledShield:
+    """Runs a TorqueShield's steps on the compiled kernels (see the module docstring)."""
+
+    def __init__(self, shield: TorqueShield) -> None:
+        _announce_compile()
+        self._shield = shield
+        model = shield.model
+        self._mujoco = model if isinstance(model, MujocoRobotModel) else None
+        controller = shield.controller
+        lower, upper = controller._bounds if controller._bounds is not None else (None, None)
+        assert lower is not None and upper is not None, "a TorqueShield always has bounds"
+        self._lower, self._upper = lower, upper
+        n = len(model.joint_names)
+        self.points = shield.points
+        if self._mujoco is not None:
+            bodies, sites, ids = self._mujoco.point_addresses(self.points)
+            dofs = self._mujoco.model.nv
+            damping = self._mujoco.implicit_damping
+            qpos_index, dof_index = self._mujoco.qpos_index, self._mujoco.dof_index
+        else:
+            bodies = sites = ids = np.zeros(len(self.points), dtype=np.int64)
+            dofs, damping = n, np.zeros(n)
+            qpos_index = dof_index = np.arange(n)
+        law = _LAWS[(controller.mode, controller.plant)]
+        self._euler = law == k.LAW_EULER
+        self._constants = ShieldConstants(
+            constraints=shield.constraints.constraints,
+            points=self.points,
+            joints=n,
+            dofs=dofs,
+            gamma=controller.gamma,
+            degree=controller.relative_degree,
+            drift_dt=(
+                controller.drift * controller.dt
+                if controller.mode == "sampled" and controller.dt is not None
+                else np.zeros_like(controller.drift)
+            ),
+            tau_min=lower,
+            tau_max=upper,
+            tau_reach=shield._tau_reach,
+            dt=shield.dt,
+            lookahead=shield._c_lookahead,
+            disturbance_bound=shield.disturbance_bound,
+            law=law,
+            compiled_qp=controller.solver == "active_set",
+            extra_rows=0 if shield.lyapunov is None else 1,
+            feasibility_tol=FEASIBILITY_TOL,
+            damping=damping,
+            qpos_index=qpos_index,
+            dof_index=dof_index,
+            point_body=bodies,
+            point_site=sites,
+            point_id=ids,
+        )
+        self._layout(Workspace(self._constants))
+        self._point_index = {name: row for row, name in enumerate(self.points)}
+        self._labels = shield.constraints.labels
+        self._degree = np.array(controller.relative_degree)
+        self._degree.flags.writeable = False
+        self._data: mujoco.MjData | None = None
+        self._handles = np.zeros(2, dtype=np.uint64)
+        self._mj: tuple[np.ndarray, ...] = ()
+
+    def _layout(self, ws: Workspace) -> None:
+        """Adopt ``ws`` and its views (also after growing the extra-row capacity)."""
+        self.ws = ws
+        self.spec, self.consts, self.work, self.iwork = ws.spec, ws.consts, ws.work, ws.iwork
+        v = ws.view
+        self._tau_no, self._tau_ext = v(k.W_TAU_NOMINAL), v(k.W_TAU_EXTERNAL)
+        self._centers, self._extra_g, self._extra_h = v(k.W_CENTERS), v(k.W_EXTRA_G), v(k.W_EXTRA_H)
+        self._state = tuple(
+            v(s)
+            for s in (k.W_Q, k.W_QDOT, k.W_MASS, k.W_BIAS, k.W_POSITIONS, k.W_JACOBIANS,
+                      k.W_JACOBIAN_DOTS, k.W_JDOT_QDOT)
+        )  # fmt: skip
+        self._y, self._ydot, self._c, self._c_dot, self._d = (
+            v(k.W_Y), v(k.W_YDOT), v(k.W_C), v(k.W_C_DOT), v(k.W_D)
+        )  # fmt: skip
+        self._a, self._b, self._a_dot, self._b_dot = v(k.W_A), v(k.W_B), v(k.W_A_DOT), v(k.W_B_DOT)
+        self._phi, self._z_max, self._z_nominal = v(k.W_PHI), v(k.W_Z_MAX), v(k.W_Z_NOMINAL)
+        self._tau, self._status = v(k.W_TAU), v(k.I_STATUS)
+        self._active_rows, self._warm = v(k.I_ACTIVE_ROWS), v(k.I_WARM)
+        self._python_blocks = [b for b in ws.blocks if b.kind == k.BLOCK_PYTHON]
+        self._sphere_blocks = [b for b in ws.blocks if b.kind == k.BLOCK_SPHERES]
+        self._one_call = (
+            not self._python_blocks and self._shield.lyapunov is None and self._mujoco is not None
+        )
+
+    # -- steps -----------------------------------------------------------------------------
+
+    def from_data(
+        self, data: mujoco.MjData, tau_nominal: FloatArray, tau_external: FloatArray | None
+    ) -> ShieldStep:
+        """The shield step for a live ``data`` after ``mj_step1`` (MuJoCo read compiled)."""
+        start = time.perf_counter()
+        tau_no = np.asarray(tau_nominal, dtype=np.float64)
+        t = float(data.time)
+        if self._mujoco is None or not self._set_inputs(tau_no, tau_external):
+            state = self._shield.model.evaluate_data(data, self.points)
+            return self._reference(state, t, tau_no, tau_external)
+        self._set_centers(t)
+        handles, mj = self._mujoco_views(data)
+        if self._one_call:
+            status = k.shield_data(handles, mj, self.spec, self.consts, self.work, self.iwork)
+            return self._finish(status, None, t, tau_no, tau_external, None, start)
+        k.read_mujoco(handles, mj, self.spec, self.consts, self.work)
+        return self._solve(self._state_from_work(), t, tau_no, tau_external, start)
+
+    def from_state(
+        self,
+        state: RobotState,
+        t: float,
+        tau_nominal: FloatArray,
+        tau_external: FloatArray | None,
+    ) -> ShieldStep:
+        """The shield step for a RobotState the caller has evaluated."""
+        start = time.perf_counter()
+        tau_no = np.asarray(tau_nominal, dtype=np.float64)
+        if not (self._set_inputs(tau_no, tau_external) and self._set_state(state)):
+            return self._reference(state, t, tau_no, tau_external)
+        self._set_centers(t)
+        return self._solve(state, t, tau_no, tau_external, start)
+
+    def _solve(
+        self,
+        state: RobotState,
+        t: float,
+        tau_no: FloatArray,
+        tau_external: FloatArray | None,
+        start: float,
+    ) -> ShieldStep:
+        """Python rows and the Theorem 3 row into the buffers, then the compiled rest."""
+        degree = self._degree
+        if self._python_blocks:
+            degree = degree.copy()
+            for block in self._python_blocks:
+                rows = block.constraint.rows(state, t)
+                span = slice(block.first_row, block.first_row + block.rows)
+                n = self._c.shape[1]
+                shapes = (rows.y.shape, rows.ydot.shape, rows.d.shape, np.shape(rows.c))
+                if shapes != ((block.rows,),) * 3 + ((block.rows, n),):
+                    return self._reference(state, t, tau_no, tau_external)
+                self._y[span], self._ydot[span], self._d[span] = rows.y, rows.ydot, rows.d
+                self._c[span] = rows.c
+                self._c_dot[span] = 0.0 if rows.c_dot is None else rows.c_dot
+                degree[span] = rows.relative_degree
+        extra = None
+        if self._shield.lyapunov is not None:
+            extra = self._shield.lyapunov(state, t, tau_no)
+            if not self._set_extra(extra):
+                return self._reference(state, t, tau_no, tau_external)
+        k.constraint_rows(self.spec, self.consts, self.work)
+        status = k.solve_rows(self.spec, self.consts, self.work, self.iwork)
+        return self._finish(status, state, t, tau_no, tau_external, extra, start, degree)
+
+    def _finish(
+        self,
+        status: int,
+        state: RobotState | None,
+        t: float,
+        tau_no: FloatArray,
+        tau_external: FloatArray | None,
+        extra: LinearRows | None,
+        start: float,
+        degree: np.ndarray | None = None,
+    ) -> ShieldStep:
+        """The ShieldStep from the kernels' buffers (copies: the next step reuses them)."""
+        from safe_invariance_env.shield.torque_shield import ShieldStep
+
+        if status in (k.STATUS_NOT_POSITIVE_DEFINITE, k.STATUS_NOT_FINITE):
+            return self._reference(state or self._state_from_work(), t, tau_no, tau_external)
+        rows = ConstraintRows(
+            self._y.copy(),
+            self._ydot.copy(),
+            self._a.copy(),
+            self._b.copy(),
+            self._degree if degree is None else degree,
+            self._labels,
+            self._d.copy(),
+            self._a_dot.copy() if self._euler else None,
+            self._b_dot.copy() if self._euler else None,
+        )
+        z_max = self._z_max.copy()
+        if status == k.STATUS_NOMINAL or status == k.STATUS_SOLVED:
+            solution = TorqueSolution(
+                self._tau.copy(),
+                True,
+                "active_set",
+                self._active_rows[: self._status[4]].copy(),
+                _NO_ROWS,
+                _NO_SHORTFALL,
+                int(self._status[1]),
+            )
+        else:
+            problem = self._problem(rows, z_max, tau_no, extra)
+            if status == k.STATUS_INFEASIBLE:
+                solution = minimum_violation_solution(problem)
+            else:
+                controller = self._shield.controller
+                solution = solve_torque_problem(problem, controller.solver, controller._warm_start)
+        control = InvarianceStep(solution, self._phi.copy(), z_max, self._z_nominal.copy())
+        return ShieldStep(solution.tau, tau_no, control, rows, time.perf_counter() - start)
+
+    def _problem(
+        self, rows: ConstraintRows, z_max: FloatArray, tau_no: FloatArray, extra: LinearRows | None
+    ) -> TorqueProblem:
+        """(36) as the reference assembles it, for the Python fallback and solvers."""
+        return assemble_unchecked(rows.a, rows.b, z_max, tau_no, self._lower, self._upper, extra)
+
+    def _reference(
+        self,
+        state: RobotState,
+        t: float,
+        tau_no: FloatArray,
+        tau_external: FloatArray | None,
+    ) -> ShieldStep:
+        """The numpy backend's step, sharing this backend's warm start."""
+        warm = self._shield.controller._warm_start
+        size, count = int(self._warm[0]), int(self._warm[1])
+        warm.size, warm.active = size, self._warm[2 : 2 + max(count, 0)].copy()
+        step = self._shield._reference_step(state, t, tau_no, tau_external)
+        self._warm[0], self._warm[1] = warm.size, warm.active.size
+        self._warm[2 : 2 + warm.active.size] = warm.active
+        return step
+
+    # -- inputs ------------------------------------------------------------------------------
+
+    def _set_inputs(self, tau_no: FloatArray, tau_external: FloatArray | None) -> bool:
+        """τ_no and τ_ext into the buffers; False if their shapes are not (n,)."""
+        if tau_no.shape != self._tau_no.shape:
+            return False
+        self._tau_no[:] = tau_no
+        if tau_external is None:
+            self._tau_ext[:] = 0.0
+            return True
+        try:
+            external = np.asarray(tau_external, dtype=np.float64)
+        except (TypeError, ValueError):
+            return False
+        if external.shape != self._tau_ext.shape:
+            return False
+        self._tau_ext[:] = external
+        return True
+
+    def _set_centers(self, t: float) -> None:
+        """(c, ċ, c̈) of every sphere block at time t, checked by MovingSpheres."""
+        centers = self._centers
+        for block in self._sphere_blocks:
+            c, c_dot, c_ddot = block.constraint.sphere_states(t)
+            span = slice(block.sphere, block.sphere + c.shape[0])
+            centers[0, span], centers[1, span], centers[2, span] = c, c_dot, c_ddot
+
+    def _set_state(self, state: RobotState) -> bool:
+        """A caller's RobotState into the buffers; False if its sizes do not fit."""
+        q, qdot, mass, bias, positions, jacobians, jacobian_dots, jdot_qdot = self._state
+        if state.q.shape != q.shape or state.mass_matrix.shape != mass.shape:
+            return False
+        rows = state.indices(self.points)
+        q[:], qdot[:], mass[:], bias[:] = state.q, state.qdot, state.mass_matrix, state.bias
+        positions[:] = state.positions[rows]
+        jacobians[:] = state.jacobians[rows]
+        jacobian_dots[:] = state.jacobian_dots[rows]
+        jdot_qdot[:] = state.jdot_qdot[rows]
+        return True
+
+    def _set_extra(self, extra: LinearRows) -> bool:
+        """The Theorem 3 rows into the buffers (growing them if needed); False if malformed."""
+        G = np.asarray(extra.G, dtype=np.float64)
+        h = np.asarray(extra.h, dtype=np.float64)
+        n = self._tau_no.shape[0]
+        if G.ndim != 2 or G.shape[1] != n or h.shape != (G.shape[0],):
+            return False
+        if G.shape[0] > self._extra_h.shape[0]:
+            warm = self._warm.copy()
+            self._constants = dataclasses.replace(self._constants, extra_rows=G.shape[0])
+            self._layout(Workspace(self._constants))
+            self._warm[: warm.size] = warm
+        count = G.shape[0]
+        self._extra_g[:count], self._extra_h[:count] = G, h
+        self.spec[k.H_EXTRA_ROWS] = count
+        return True
+
+    def _mujoco_views(self, data: mujoco.MjData) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """(mjModel*, mjData*) and the MjData arrays the reads need, made once per data."""
+        if data is not self._data:
+            assert self._mujoco is not None
+            self._handles[:] = (self._mujoco.model._address, data._address)
+            self._mj = (data.qpos, data.qvel, data.qfrc_bias, data.qfrc_passive, data.site_xpos,
+                        data.xpos)  # fmt: skip
+            self._data = data
+        return self._handles, self._mj
+
+    def _state_from_work(self) -> RobotState:
+        """The model state in the buffers as a RobotState (copies), for Python rows."""
+        q, qdot, mass, bias, positions, jacobians, jacobian_dots, jdot_qdot = self._state
+        return RobotState(
+            q=q.copy(),
+            qdot=qdot.copy(),
+            mass_matrix=mass.copy(),
+            bias=bias.copy(),
+            point_index=self._point_index,
+            positions=positions.copy(),
+            jacobians=jacobians.copy(),
+            jdot_qdot=jdot_qdot.copy(),
+            jacobian_dots=jacobian_dots.copy(),
+        )
+
+    def warm_start(self) -> WarmStart:
+        """The current warm start (binding rows of the last solve), as the reference holds it."""
+        count = max(int(self._warm[1]), 0)
+        return WarmStart(self._warm[2 : 2 + count].copy(), int(self._warm[0]))
