@@ -14,8 +14,7 @@ same answers to round-off; see ``shield/backends.py``.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -27,13 +26,13 @@ from safe_invariance_env.constraints.base import (
     ConstraintSet,
     require_gamma,
 )
-from safe_invariance_env.core.controller import InvarianceController, InvarianceStep
+from safe_invariance_env.core.controller import InvarianceController
 from safe_invariance_env.core.invariance import Mode, Plant
 from safe_invariance_env.core.solvers import DEFAULT_SOLVER
-from safe_invariance_env.core.torque_problem import LinearRows
 from safe_invariance_env.core.validation import InvalidInputError, require_nonnegative_scalar
 from safe_invariance_env.robots.model import RobotModel, RobotState
 from safe_invariance_env.shield.backends import resolve_backend
+from safe_invariance_env.shield.step import LyapunovRow, ShieldStep
 from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 if TYPE_CHECKING:
@@ -41,36 +40,6 @@ if TYPE_CHECKING:
 
 GammaOverride = float | Mapping[str, float] | None
 """γ for every row (a real number < 0), or constraint kind → γ, overriding the constraints' own."""
-
-LyapunovRow = Callable[[RobotState, float, FloatArray], LinearRows]
-"""(state, t, τ_nominal) ↦ the Theorem 3 row, supplied with a nominal controller's V(e)."""
-
-
-@dataclass(frozen=True, slots=True)
-class ShieldStep:
-    """What the shield did at one physics step.
-
-    ``tau`` is τ_c; ``corrected`` tells whether it differs from τ_nominal; ``feasible`` is
-    False when the torque problem had no solution and the slack fallback was used.
-    """
-
-    tau: FloatArray
-    tau_nominal: FloatArray
-    control: InvarianceStep
-    rows: ConstraintRows
-    solve_time: float
-
-    @property
-    def feasible(self) -> bool:
-        return self.control.solution.feasible
-
-    @property
-    def corrected(self) -> bool:
-        return bool(np.any(self.tau != self.tau_nominal))
-
-    @property
-    def phi(self) -> FloatArray:
-        return self.control.phi
 
 
 class TorqueShield:
@@ -143,7 +112,17 @@ class TorqueShield:
         if self.backend == "compiled":
             from safe_invariance_env.shield.compiled.compiled_shield import CompiledShield
 
-            self._compiled = CompiledShield(self)
+            self._compiled = CompiledShield(
+                model,
+                self.constraints,
+                self.controller,
+                dt=self.dt,
+                lookahead=self._c_lookahead,
+                tau_reach=self._tau_reach,
+                disturbance_bound=self.disturbance_bound,
+                lyapunov=lyapunov,
+                reference_step=self._reference_step,
+            )
 
     def _row_gammas(self, gamma: GammaOverride) -> FloatArray:
         """γ of every stacked row: the override's if it names the row's kind, else its own."""

@@ -23,13 +23,14 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from safe_invariance_env.constraints.base import ConstraintRows
-from safe_invariance_env.core.controller import InvarianceStep
+from safe_invariance_env.constraints.base import ConstraintRows, ConstraintSet
+from safe_invariance_env.core.controller import InvarianceController, InvarianceStep
 from safe_invariance_env.core.solvers import (
     FEASIBILITY_TOL,
     TorqueSolution,
@@ -38,16 +39,18 @@ from safe_invariance_env.core.solvers import (
     solve_torque_problem,
 )
 from safe_invariance_env.core.torque_problem import LinearRows, TorqueProblem, assemble_unchecked
-from safe_invariance_env.robots.model import RobotState
+from safe_invariance_env.robots.model import RobotModel, RobotState
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.shield.compiled import kernels as k
 from safe_invariance_env.shield.compiled.workspace import ShieldConstants, Workspace
+from safe_invariance_env.shield.step import LyapunovRow, ShieldStep
 from safe_invariance_env.type_aliases import FloatArray
 
 if TYPE_CHECKING:
     import mujoco
 
-    from safe_invariance_env.shield.torque_shield import ShieldStep, TorqueShield
+ReferenceStep = Callable[[RobotState, float, FloatArray, "FloatArray | None"], ShieldStep]
+"""The numpy backend's step (state, t, τ_no, τ_ext) ↦ ShieldStep."""
 
 logger = logging.getLogger(__name__)
 
@@ -88,19 +91,38 @@ def _announce_compile() -> None:
 
 
 class CompiledShield:
-    """Runs a TorqueShield's steps on the compiled kernels (see the module docstring)."""
+    """Runs a TorqueShield's steps on the compiled kernels (see the module docstring).
 
-    def __init__(self, shield: TorqueShield) -> None:
+    Args:
+        model, constraints, controller: the TorqueShield's.
+        dt: control period Δt (s); lookahead: the c look-ahead (s, 2Δt on an Euler plant);
+        tau_reach: max(|τ_min|, |τ_max|) (N·m); disturbance_bound: δ (N·m).
+        lyapunov: the Theorem 3 row, or None.
+        reference_step: the numpy backend's step, for what the kernels leave to it.
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        constraints: ConstraintSet,
+        controller: InvarianceController,
+        *,
+        dt: float,
+        lookahead: float,
+        tau_reach: FloatArray,
+        disturbance_bound: float,
+        lyapunov: LyapunovRow | None,
+        reference_step: ReferenceStep,
+    ) -> None:
         _announce_compile()
-        self._shield = shield
-        model = shield.model
+        self._model, self._controller = model, controller
+        self._lyapunov, self._reference_step = lyapunov, reference_step
         self._mujoco = model if isinstance(model, MujocoRobotModel) else None
-        controller = shield.controller
         lower, upper = controller._bounds if controller._bounds is not None else (None, None)
         assert lower is not None and upper is not None, "a TorqueShield always has bounds"
         self._lower, self._upper = lower, upper
         n = len(model.joint_names)
-        self.points = shield.points
+        self.points = constraints.points
         if self._mujoco is not None:
             bodies, sites, ids = self._mujoco.point_addresses(self.points)
             dofs = self._mujoco.model.nv
@@ -113,7 +135,7 @@ class CompiledShield:
         law = _LAWS[(controller.mode, controller.plant)]
         self._euler = law == k.LAW_EULER
         self._constants = ShieldConstants(
-            constraints=shield.constraints.constraints,
+            constraints=constraints.constraints,
             points=self.points,
             joints=n,
             dofs=dofs,
@@ -126,13 +148,13 @@ class CompiledShield:
             ),
             tau_min=lower,
             tau_max=upper,
-            tau_reach=shield._tau_reach,
-            dt=shield.dt,
-            lookahead=shield._c_lookahead,
-            disturbance_bound=shield.disturbance_bound,
+            tau_reach=tau_reach,
+            dt=dt,
+            lookahead=lookahead,
+            disturbance_bound=disturbance_bound,
             law=law,
             compiled_qp=controller.solver == "active_set",
-            extra_rows=0 if shield.lyapunov is None else 1,
+            extra_rows=0 if lyapunov is None else 1,
             feasibility_tol=FEASIBILITY_TOL,
             damping=damping,
             qpos_index=qpos_index,
@@ -143,7 +165,7 @@ class CompiledShield:
         )
         self._layout(Workspace(self._constants))
         self._point_index = {name: row for row, name in enumerate(self.points)}
-        self._labels = shield.constraints.labels
+        self._labels = constraints.labels
         self._degree = np.array(controller.relative_degree)
         self._degree.flags.writeable = False
         self._data: mujoco.MjData | None = None
@@ -172,7 +194,7 @@ class CompiledShield:
         self._python_blocks = [b for b in ws.blocks if b.kind == k.BLOCK_PYTHON]
         self._sphere_blocks = [b for b in ws.blocks if b.kind == k.BLOCK_SPHERES]
         self._one_call = (
-            not self._python_blocks and self._shield.lyapunov is None and self._mujoco is not None
+            not self._python_blocks and self._lyapunov is None and self._mujoco is not None
         )
 
     # -- steps -----------------------------------------------------------------------------
@@ -185,7 +207,7 @@ class CompiledShield:
         tau_no = np.asarray(tau_nominal, dtype=np.float64)
         t = float(data.time)
         if self._mujoco is None or not self._set_inputs(tau_no, tau_external):
-            state = self._shield.model.evaluate_data(data, self.points)
+            state = self._model.evaluate_data(data, self.points)
             return self._reference(state, t, tau_no, tau_external)
         self._set_centers(t)
         handles, mj = self._mujoco_views(data)
@@ -234,8 +256,8 @@ class CompiledShield:
                 self._c_dot[span] = 0.0 if rows.c_dot is None else rows.c_dot
                 degree[span] = rows.relative_degree
         extra = None
-        if self._shield.lyapunov is not None:
-            extra = self._shield.lyapunov(state, t, tau_no)
+        if self._lyapunov is not None:
+            extra = self._lyapunov(state, t, tau_no)
             if not self._set_extra(extra):
                 return self._reference(state, t, tau_no, tau_external)
         k.constraint_rows(self.spec, self.consts, self.work)
@@ -254,8 +276,6 @@ class CompiledShield:
         degree: np.ndarray | None = None,
     ) -> ShieldStep:
         """The ShieldStep from the kernels' buffers (copies: the next step reuses them)."""
-        from safe_invariance_env.shield.torque_shield import ShieldStep
-
         if status in (k.STATUS_NOT_POSITIVE_DEFINITE, k.STATUS_NOT_FINITE):
             return self._reference(state or self._state_from_work(), t, tau_no, tau_external)
         rows = ConstraintRows(
@@ -285,7 +305,7 @@ class CompiledShield:
             if status == k.STATUS_INFEASIBLE:
                 solution = minimum_violation_solution(problem)
             else:
-                controller = self._shield.controller
+                controller = self._controller
                 solution = solve_torque_problem(problem, controller.solver, controller._warm_start)
         control = InvarianceStep(solution, self._phi.copy(), z_max, self._z_nominal.copy())
         return ShieldStep(solution.tau, tau_no, control, rows, time.perf_counter() - start)
@@ -304,10 +324,10 @@ class CompiledShield:
         tau_external: FloatArray | None,
     ) -> ShieldStep:
         """The numpy backend's step, sharing this backend's warm start."""
-        warm = self._shield.controller._warm_start
+        warm = self._controller._warm_start
         size, count = int(self._warm[0]), int(self._warm[1])
         warm.size, warm.active = size, self._warm[2 : 2 + max(count, 0)].copy()
-        step = self._shield._reference_step(state, t, tau_no, tau_external)
+        step = self._reference_step(state, t, tau_no, tau_external)
         self._warm[0], self._warm[1] = warm.size, warm.active.size
         self._warm[2 : 2 + warm.active.size] = warm.active
         return step

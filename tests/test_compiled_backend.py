@@ -1,0 +1,371 @@
+"""The compiled backend against the numpy reference: per function, per step, per rollout.
+
+Parity is round-off: the kernels repeat the reference's operations, but matrix products
+sum in another order than BLAS, so a = c M⁻¹ differs by ~1e-15 relative and a torque
+problem passes that on, amplified by its conditioning.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from controllers import CONTROLLERS
+
+import safe_invariance_env  # noqa: F401  (registers the env)
+from safe_invariance_env import InvarianceShield
+from safe_invariance_env.constraints import (
+    Box,
+    CartesianSpeedLimit,
+    FunctionConstraint,
+    HalfSpaces,
+    JointPositionLimits,
+    JointVelocityLimits,
+    MovingSpheres,
+    static_centers,
+)
+from safe_invariance_env.core.boundedness import lyapunov_row
+from safe_invariance_env.core.solvers import (
+    InfeasibleProblemError,
+    WarmStart,
+    solve_active_set,
+    solve_torque_problem,
+    stack_rows,
+)
+from safe_invariance_env.core.torque_problem import TorqueProblem
+from safe_invariance_env.errors import InvalidInputError
+from safe_invariance_env.shield import TorqueShield, backends
+
+pytest.importorskip("numba")
+kernels = pytest.importorskip("safe_invariance_env.shield.compiled.kernels")
+
+ENV_ID = "SafeInvariance/PandaHuman-v0"
+SCENARIO = {"conflict_probability": 1.0, "pushes": {"rate": 1.0}}
+TORQUE_TOL = 1e-9  # N·m
+
+
+@pytest.fixture(scope="module")
+def panda():
+    env = gym.make(ENV_ID).unwrapped
+    env.reset(seed=3)
+    yield env
+    env.close()
+
+
+def _end_effector_ceiling(state, t):
+    ee = state.point("ee")
+    return (
+        [ee.position[2] - 1.2],
+        [ee.jacobian[2] @ state.qdot],
+        ee.jacobian[2:3],
+        [ee.jdot_qdot[2]],
+    )
+
+
+def _every_type(env) -> list:
+    """Every built-in constraint type, twice for spheres, with a Python row in between.
+
+    Some rows are parallel (a joint's position and velocity limits both have c = e_j): a
+    guessed set holding both has a singular Gram matrix in (42), and round-off decides
+    whether its Cholesky factor exists, so the backends may take different paths (solver
+    iterations) to the same minimiser.
+    """
+    points = env.config.protected_points
+    rng = np.random.default_rng(5)
+    limits = env.limits
+    return [
+        MovingSpheres(points, env.human_state, env.human_radii + 1e-3),
+        FunctionConstraint(_end_effector_ceiling, relative_degree=2, points=["ee"]),
+        HalfSpaces(points[:3], [[0.0, 0.0, -1.0], [1.0, 0.2, 0.0]], [0.0, 0.9]),
+        MovingSpheres(["ee", "hand"], static_centers(rng.uniform(-0.8, 0.8, (5, 3))), [0.1] * 5),
+        Box(points[-1], [-0.9, -0.9, 0.0], [0.9, 0.9, 1.3]),
+        JointPositionLimits(limits.position_lower + 0.02, limits.position_upper - 0.02),
+        JointVelocityLimits(limits.velocity - 0.01),
+        CartesianSpeedLimit(["ee", "hand"], 1.2),
+    ]
+
+
+def _pair(env, constraints, **options) -> tuple[TorqueShield, TorqueShield]:
+    tau_max = env.limits.torque
+    make = lambda backend: TorqueShield(  # noqa: E731
+        env.robot_model(),
+        constraints,
+        tau_min=-tau_max,
+        tau_max=tau_max,
+        dt=1e-3,
+        backend=backend,
+        **options,
+    )
+    return make("numpy"), make("compiled")
+
+
+def _random_state(env, shield, rng):
+    limits = env.limits
+    q = rng.uniform(limits.position_lower, limits.position_upper)
+    qdot = rng.uniform(-1.0, 1.0, 7) * limits.velocity
+    return shield.model.evaluate(q, qdot, shield.points)
+
+
+def _assert_steps_agree(reference, compiled) -> None:
+    for name in ("y", "ydot", "a", "b", "d", "a_dot", "b_dot"):
+        ours, theirs = getattr(compiled.rows, name), getattr(reference.rows, name)
+        if theirs is None:
+            assert ours is None, name
+            continue
+        scale = 1.0 + np.abs(theirs).max()
+        assert np.abs(ours - theirs).max() <= 1e-12 * scale, name
+    np.testing.assert_array_equal(compiled.rows.relative_degree, reference.rows.relative_degree)
+    assert compiled.rows.labels == reference.rows.labels
+    for name in ("phi", "z_max", "z_nominal"):
+        ours, theirs = getattr(compiled.control, name), getattr(reference.control, name)
+        finite = np.isfinite(theirs)
+        np.testing.assert_array_equal(np.isfinite(ours), finite, err_msg=name)
+        scale = 1.0 + np.abs(theirs[finite]).max(initial=0.0)
+        assert np.abs(ours[finite] - theirs[finite]).max(initial=0.0) <= 1e-11 * scale, name
+    assert compiled.feasible == reference.feasible
+    assert np.abs(compiled.tau - reference.tau).max() <= TORQUE_TOL
+    if reference.feasible:
+        solution, theirs = compiled.control.solution, reference.control.solution
+        np.testing.assert_array_equal(solution.active_rows, theirs.active_rows)
+        assert solution.solver == theirs.solver
+
+
+LAWS = [
+    {"plant": "semi_implicit_euler"},
+    {"plant": "continuous"},
+    {"mode": "paper"},
+    {"plant": "semi_implicit_euler", "disturbance_bound": 2.0, "drift": 0.5},
+]
+
+
+@pytest.mark.parametrize("options", LAWS, ids=lambda o: "-".join(map(str, o.values())))
+def test_every_constraint_type_matches_the_reference_on_random_states(panda, options) -> None:
+    reference, compiled = _pair(panda, _every_type(panda), **options)
+    rng = np.random.default_rng(11)
+    corrected = 0
+    for k in range(60):
+        state = _random_state(panda, reference, rng)
+        tau_no = rng.uniform(-1.0, 1.0, 7) * panda.limits.torque
+        tau_ext = rng.normal(0.0, 3.0, 7) if k % 2 else None
+        theirs = reference.from_state(state, 0.01 * k, tau_no, tau_ext)
+        ours = compiled.from_state(state, 0.01 * k, tau_no, tau_ext)
+        _assert_steps_agree(theirs, ours)
+        corrected += theirs.corrected
+    assert corrected > 10  # the problems exercised the solver, not only τ_no
+
+
+def test_the_theorem3_row_joins_the_compiled_rows(panda) -> None:
+    def lyapunov(state, t, tau_no):
+        error = np.concatenate([0.3 - state.q, -state.qdot])
+        gradient = error  # V = ½‖e‖²
+        G = np.vstack([np.zeros((7, 7)), state.solve_mass(np.eye(7))])
+        drift = -np.concatenate([state.qdot, -state.solve_mass(state.bias)])
+        return lyapunov_row(-gradient, G, drift, 0.5 * error @ error, 1.0, 2.0, tau_no)
+
+    reference, compiled = _pair(panda, _every_type(panda)[:3], lyapunov=lyapunov)
+    rng = np.random.default_rng(2)
+    for _k in range(30):
+        state = _random_state(panda, reference, rng)
+        tau_no = rng.uniform(-1.0, 1.0, 7) * panda.limits.torque
+        _assert_steps_agree(
+            reference.from_state(state, 0.0, tau_no), compiled.from_state(state, 0.0, tau_no)
+        )
+
+
+def _random_problem(rng, rows: int, infeasible: bool) -> TorqueProblem:
+    n = 7
+    G = rng.normal(size=(rows, n))
+    tau_no = rng.normal(0.0, 20.0, n)
+    h = G @ tau_no - rng.uniform(-5.0, 20.0, rows)  # many rows violated by τ_no
+    if infeasible:  # two opposite rows with an empty strip between them
+        G[1] = -G[0]
+        h[1] = -h[0] - 1.0
+    upper = np.full(n, 40.0)
+    return TorqueProblem(tau_no, G, h, -upper, upper, np.arange(rows))
+
+
+def _compiled_solve(problem: TorqueProblem, warm: np.ndarray):
+    stacked = stack_rows(problem)
+    total, n = stacked.d.shape[0], problem.n
+    tau, residual = np.empty(n), np.empty(total)
+    status, iterations = kernels.solve_stacked(
+        np.ascontiguousarray(stacked.C),
+        stacked.d.copy(),
+        stacked.tolerance,
+        stacked.residual,
+        total,
+        problem.tau_nominal,
+        warm,
+        np.empty(n + 2, dtype=np.int64),
+        np.empty(total, dtype=np.int64),
+        np.empty(3 * (n + 1) ** 2 + 5 * (n + 1)),
+        tau,
+        residual,
+    )
+    return status, iterations, tau
+
+
+def test_the_active_set_qp_matches_the_reference_with_warm_start_and_infeasible() -> None:
+    rng = np.random.default_rng(0)
+    seen = {"nominal": 0, "guessed": 0, "goldfarb_idnani": 0, "infeasible": 0}
+    for k in range(600):
+        problem = _random_problem(rng, int(rng.integers(2, 30)), infeasible=k % 5 == 0)
+        warm_start = WarmStart()
+        stacked = stack_rows(problem, warm_start)
+        try:
+            theirs, residual, iterations = solve_active_set(stacked)
+            feasible = bool((residual <= stacked.tolerance).all())
+        except InfeasibleProblemError:
+            feasible = False
+        status, our_iterations, ours = _compiled_solve(problem, np.full(2 + 60, -1))
+        if not feasible:
+            assert status == kernels.STATUS_INFEASIBLE
+            seen["infeasible"] += 1
+            continue
+        assert status in (kernels.STATUS_NOMINAL, kernels.STATUS_SOLVED)
+        assert np.abs(ours - theirs).max() <= TORQUE_TOL
+        assert our_iterations == iterations
+        if iterations == 0:
+            seen["nominal"] += 1
+        elif len(np.flatnonzero(stacked.residual > stacked.tolerance)) > problem.n:
+            seen["goldfarb_idnani"] += 1
+        else:
+            seen["guessed"] += 1
+    assert min(seen.values()) > 0, seen
+
+
+def test_the_warm_start_is_the_references() -> None:
+    rng = np.random.default_rng(4)
+    reference = WarmStart()
+    while True:  # a feasible problem that needs the solver
+        problem = _random_problem(rng, 12, infeasible=False)
+        solution = solve_torque_problem(problem, "active_set", reference)
+        if solution.feasible and solution.iterations:
+            break
+    warm = np.full(2 + 40, -1)
+    _compiled_solve(problem, warm)
+    assert warm[0] == reference.size
+    np.testing.assert_array_equal(warm[2 : 2 + warm[1]], reference.active)
+    nudged = TorqueProblem(
+        problem.tau_nominal + 0.01, problem.G, problem.h, problem.lower, problem.upper,
+        problem.row_ids,
+    )  # fmt: skip
+    step = solve_torque_problem(nudged, "active_set", reference)
+    _status, iterations, tau = _compiled_solve(nudged, warm)
+    assert iterations == step.iterations == 1  # the warm start was the answer
+    assert np.abs(tau - step.tau).max() <= TORQUE_TOL
+
+
+def _shadowed(backend_under_test: str, mode: str, seed: int, env_steps: int):
+    """A numpy-shielded rollout; at every physics step a compiled shield sees the same data."""
+    env = InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="numpy", mode=mode)
+    reference = env.shield
+    controller = reference.controller
+    other = TorqueShield(
+        reference.model,
+        reference.constraints.constraints,
+        tau_min=controller.tau_min,
+        tau_max=controller.tau_max,
+        mode=mode,
+        dt=reference.dt,
+        plant=controller.plant,
+        backend=backend_under_test,
+    )
+    differences, steps = [], []
+    shielded_filter = env._filter
+
+    def both(model, data, tau_nominal, tau_external):
+        tau = shielded_filter(model, data, tau_nominal, tau_external)
+        ours = other.from_data(data, tau_nominal, tau_external)
+        differences.append(float(np.abs(ours.tau - tau).max()))
+        steps.append((env.last_step, ours))
+        return tau
+
+    env.unwrapped.torque_filter = both
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(env_steps):
+        obs, *_ = env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
+    env.close()
+    return np.array(differences), steps
+
+
+def test_recorded_rollout_problems_match_the_reference_step_by_step() -> None:
+    differences, steps = _shadowed("compiled", "sampled", seed=0, env_steps=120)
+    corrected = sum(theirs.corrected for theirs, _ in steps)
+    assert corrected > 100  # the adversarial controller keeps the shield busy
+    assert differences.max() <= TORQUE_TOL
+    for theirs, ours in steps[::7]:
+        _assert_steps_agree(theirs, ours)
+
+
+def test_lockstep_rollouts_give_the_same_observations() -> None:
+    """Both backends drive their own env: the same observations up to round-off growth.
+
+    Not bitwise: per-step τ agree to ~1e-10 N·m (different summation order), and while the
+    shield corrects every step the closed loop amplifies that round-off.
+    """
+    envs = [
+        InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend=name)
+        for name in ("numpy", "compiled")
+    ]
+    observations = [env.reset(seed=1)[0] for env in envs]
+    rngs = [np.random.default_rng(1) for _ in envs]
+    worst = 0.0
+    for _ in range(200):
+        results = [
+            env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
+            for env, obs, rng in zip(envs, observations, rngs, strict=True)
+        ]
+        observations = [result[0] for result in results]
+        worst = max(worst, float(np.abs(observations[0] - observations[1]).max()))
+        theirs, ours = results[0][4], results[1][4]
+        assert ours["active_rows"] == theirs["active_rows"]
+        assert ours["infeasible_steps"] == theirs["infeasible_steps"]
+        assert ours["cost"] == theirs["cost"]
+    assert worst <= 1e-5
+
+
+def test_backend_names_are_checked(panda, monkeypatch) -> None:
+    constraints = _every_type(panda)[:1]
+    with pytest.raises(InvalidInputError, match="'compiled', 'numpy'"):
+        TorqueShield(panda.robot_model(), constraints, tau_min=-1.0, tau_max=1.0, backend="fortran")
+    monkeypatch.setenv(backends.BACKEND_VARIABLE, "numpy")
+    shield = TorqueShield(panda.robot_model(), constraints, tau_min=-1.0, tau_max=1.0)
+    assert shield.backend == "numpy"
+    monkeypatch.setenv(backends.BACKEND_VARIABLE, "numbaa")
+    with pytest.raises(InvalidInputError, match="SAFE_INVARIANCE_BACKEND"):
+        TorqueShield(panda.robot_model(), constraints, tau_min=-1.0, tau_max=1.0)
+    monkeypatch.delenv(backends.BACKEND_VARIABLE)
+    assert TorqueShield(panda.robot_model(), constraints, tau_min=-1.0, tau_max=1.0).backend == (
+        "compiled"
+    )
+
+
+_WITHOUT_NUMBA = """
+import sys, warnings
+sys.modules["numba"] = None  # import numba now fails, as on a machine without it
+import gymnasium as gym
+import safe_invariance_env
+from safe_invariance_env import InvarianceShield
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    env = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v0"))
+    second = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v0"))
+env.reset(seed=0)
+env.step(env.action_space.sample())
+print(env.shield.backend, second.shield.backend, len(caught), caught[0].message)
+"""
+
+
+def test_without_numba_the_package_runs_numpy_and_says_so_once() -> None:
+    done = subprocess.run(
+        [sys.executable, "-c", _WITHOUT_NUMBA], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    backend, second, count, message = done.stdout.strip().split(" ", 3)
+    assert (backend, second, count) == ("numpy", "numpy", "1")
+    assert "numba" in message and "numpy backend" in message
