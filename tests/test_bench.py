@@ -8,6 +8,7 @@ import math
 import pytest
 
 from safe_invariance_env.bench.__main__ import TARGETS, main
+from safe_invariance_env.bench.sections import shield_cells
 from safe_invariance_env.bench.setups import ROW_COUNTS
 
 pytest.importorskip("cvxpy")
@@ -42,8 +43,8 @@ def test_quick_bench_writes_every_documented_key(tmp_path, capsys) -> None:
     }
     solvers = report["meta"]["solvers"]
     assert "active_set" in solvers
-    cells = {(r["rows"], r["solver"]) for r in report["shield_call"]}
-    assert cells == {(rows, s) for rows in ROW_COUNTS for s in solvers}
+    cells = {(r["rows"], r["backend"], r["solver"]) for r in report["shield_call"]}
+    assert cells == {(rows, *cell) for rows in ROW_COUNTS for cell in shield_cells(solvers)}
     for cell in report["shield_call"]:
         assert set(cell) >= {"model", "shield", "total", "corrected_fraction"}
         assert 0.0 <= cell["infeasible_fraction"] <= 1.0
@@ -52,6 +53,9 @@ def test_quick_bench_writes_every_documented_key(tmp_path, capsys) -> None:
         "backend_compute",
         "backend_read",
         "evaluate_data",
+        "physics_step",
+        "physics_step_shielded_compiled",
+        "physics_step_shielded_numpy",
     }
     for entry in report["peer"]:
         peers = [key for key in entry if key.startswith("cvxpy_")]
@@ -59,7 +63,10 @@ def test_quick_bench_writes_every_documented_key(tmp_path, capsys) -> None:
         for key in peers:
             assert entry[key]["max_tau_difference"] < 1e-3  # the peer solves the same QP
             assert entry[key]["qp_ratio"] > 0.0
-    assert set(report["throughput"]) >= {"unshielded", *solvers}
+    assert set(report["throughput"]) >= {
+        "unshielded",
+        *(f"{b}:{s}" for b, s in shield_cells(solvers)),
+    }
     assert report["ppo"]["ratio"] > 0.0
     assert {r["dof"] for r in report["scaling"]["dof"]} == {2, 7}
     assert set(report["targets"]) == set(TARGETS)

@@ -2,14 +2,14 @@
 
 Measures in one run, on this machine, and prints a table (see the README, "Benchmarks"):
 
-1. the shield call (state → τ_c) on the Panda for 1, 10, 50 and 400 rows, per solver,
-   split into model read and shield (median and p99 µs);
-2. the physical limit: one ``mj_step`` and the model quantities from MuJoCo, and the
-   shield's ratio to them;
+1. the shield call (MjData → τ_c) on the Panda for 1, 10, 50 and 400 rows, per backend
+   (compiled, numpy) and solver, split into model read and the rest (median and p99 µs);
+2. the physical limit: one ``mj_step``, the model quantities from MuJoCo, and one
+   physics step unshielded and shielded per backend, and the shield's ratio to them;
 3. a peer: the same torque problems as a cvxpy CBF-QP (parameters reused, and rebuilt),
    checked to agree with ours;
-4. PandaHuman-v0 env steps/s unshielded vs shielded per solver (interleaved), and SB3 PPO
-   training frames/s with and without the shield;
+4. PandaHuman-v0 env steps/s unshielded vs shielded per backend and solver (interleaved),
+   and SB3 PPO training frames/s with and without the shield;
 5. scaling: shield time vs rows, and on a 2-DOF arm vs the 7-DOF Panda.
 
 The full run took 56 s on this 2-core machine idle (76–77 s under load); ``--quick`` is a
@@ -37,12 +37,15 @@ from safe_invariance_env.bench import sections
 from safe_invariance_env.bench.setups import ROW_COUNTS
 from safe_invariance_env.core.solvers import available_solvers
 
-#: What the shield's cost is judged against: (limit, and whether larger is better).
+#: What the shield's cost is judged against (default backend, ``active_set``): (limit,
+#: whether larger is better, stretch goal or None).
 TARGETS = {
-    "analytic_call_over_model_10_rows": (2.0, False),
-    "analytic_call_400_rows_us": (1000.0, False),
-    "shielded_throughput_ratio": (0.5, True),
-    "peer_speedup_min": (10.0, True),
+    "shielded_throughput_ratio": (0.5, True, 0.8),
+    "shielded_physics_step_over_mj_step": (8.0, False, 5.0),
+    "compiled_call_over_model_10_rows": (2.0, False, None),
+    "compiled_call_400_rows_p99_us": (1000.0, False, None),
+    "ppo_fps_ratio": (0.7, True, None),
+    "peer_speedup_min": (10.0, True, None),
 }
 
 
@@ -107,7 +110,11 @@ def run(budget: Budget, solvers: tuple[str, ...], progress: bool = True) -> dict
         elif key == "ppo":
             report[key] = sections.ppo_fps(budget.ppo_timesteps, budget.ppo_n_steps)
         else:
-            analytic = [r for r in report["shield_call"] if r["solver"] == "active_set"]
+            analytic = [
+                r
+                for r in report["shield_call"]
+                if r["solver"] == "active_set" and r["backend"] == "compiled"
+            ]
             report[key] = {
                 "rows": [
                     {"rows": r["rows"], "shield": r["shield"], "total": r["total"]}
@@ -132,18 +139,29 @@ def run(budget: Budget, solvers: tuple[str, ...], progress: bool = True) -> dict
     return report
 
 
-def _cell(report: dict[str, Any], rows: int, solver: str) -> dict[str, Any]:
-    return next(r for r in report["shield_call"] if r["rows"] == rows and r["solver"] == solver)
+def _cell(
+    report: dict[str, Any], rows: int, solver: str, backend: str = "compiled"
+) -> dict[str, Any]:
+    return next(
+        r
+        for r in report["shield_call"]
+        if r["rows"] == rows and r["solver"] == solver and r["backend"] == backend
+    )
 
 
 def targets(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """Each of :data:`TARGETS` with its measured value, its limit and whether it is met."""
     limit = report["physical_limit"]
     values = {
-        "analytic_call_over_model_10_rows": _cell(report, 10, "active_set")["total"]["median_us"]
+        "shielded_throughput_ratio": report["throughput"]["compiled:active_set"][
+            "ratio_to_unshielded"
+        ],
+        "shielded_physics_step_over_mj_step": limit["physics_step_shielded_compiled"]["median_us"]
+        / limit["mj_step"]["median_us"],
+        "compiled_call_over_model_10_rows": _cell(report, 10, "active_set")["total"]["median_us"]
         / limit["backend_compute"]["median_us"],
-        "analytic_call_400_rows_us": _cell(report, 400, "active_set")["total"]["median_us"],
-        "shielded_throughput_ratio": report["throughput"]["active_set"]["ratio_to_unshielded"],
+        "compiled_call_400_rows_p99_us": _cell(report, 400, "active_set")["total"]["p99_us"],
+        "ppo_fps_ratio": report["ppo"]["ratio"],
     }
     speedups = [
         entry[key]["qp_ratio"]
@@ -155,11 +173,15 @@ def targets(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
         values["peer_speedup_min"] = min(speedups)
     out = {}
     for name, value in values.items():
-        bound, larger = TARGETS[name]
+        bound, larger, stretch = TARGETS[name]
         out[name] = {
             "value": value,
             "limit": bound,
             "met": bool(value >= bound if larger else value <= bound),
+            "stretch": stretch,
+            "stretch_met": None
+            if stretch is None
+            else bool(value >= stretch if larger else value <= stretch),
         }
     return out
 
@@ -177,18 +199,24 @@ def print_report(report: dict[str, Any]) -> None:
         f"{meta['seconds']:.0f} s. Absolute times vary; compare ratios."
     )
     print("\n1. Shield call on the Panda (µs, median / p99)")
-    print(f"{'rows':>5} {'solver':<11} {'model':>19} {'shield':>19} {'total':>19} {'corr.':>6}")
+    print(
+        f"{'rows':>5} {'backend':<9} {'solver':<11} {'model':>19} {'shield':>19} {'total':>19} "
+        f"{'corr.':>6}"
+    )
     for r in report["shield_call"]:
         print(
-            f"{r['rows']:>5} {r['solver']:<11} {_us(r['model'])} {_us(r['shield'])} "
-            f"{_us(r['total'])} {100 * r['corrected_fraction']:5.0f}%"
+            f"{r['rows']:>5} {r['backend']:<9} {r['solver']:<11} {_us(r['model'])} "
+            f"{_us(r['shield'])} {_us(r['total'])} {100 * r['corrected_fraction']:5.0f}%"
         )
     limit = report["physical_limit"]
     analytic10 = _cell(report, 10, "active_set")["total"]["median_us"]
     print(f"\n2. Physical limit ({len(limit['points'])} points; µs, median / p99)")
     for key in ("mj_step", "backend_compute", "backend_read", "evaluate_data"):
         ratio = analytic10 / limit[key]["median_us"]
-        print(f"   {key:<16} {_us(limit[key])}   analytic 10-row call / this = {ratio:5.1f}×")
+        print(f"   {key:<16} {_us(limit[key])}   compiled 10-row call / this = {ratio:5.1f}×")
+    for key in ("physics_step", "physics_step_shielded_compiled", "physics_step_shielded_numpy"):
+        ratio = limit[key]["median_us"] / limit["mj_step"]["median_us"]
+        print(f"   {key:<31} {_us(limit[key])}   / mj_step = {ratio:5.1f}×")
     print("\n3. Peer: cvxpy CBF-QP on the same problems (µs median; ratio = peer / ours)")
     for entry in report["peer"]:
         if "skipped" in entry:
@@ -217,7 +245,7 @@ def print_report(report: dict[str, Any]) -> None:
         f"   PPO ({ppo['timesteps']} steps): {ppo['unshielded']['fps']:.0f} fps unshielded, "
         f"{ppo['shielded']['fps']:.0f} fps shielded, ratio {ppo['ratio']:.2f}"
     )
-    print("\n5. Scaling (analytic solver; µs median)")
+    print("\n5. Scaling (compiled, active_set; µs median)")
     for r in report["scaling"]["rows"]:
         print(f"   {r['rows']:>4} rows: shield {r['shield']['median_us']:7.1f}")
     for r in report["scaling"]["dof"]:
@@ -230,7 +258,11 @@ def print_report(report: dict[str, Any]) -> None:
     print("\nTargets")
     for name, value in report["targets"].items():
         met = "met" if value["met"] else "NOT met"
-        print(f"   {name:<34} {value['value']:9.2f}  (limit {value['limit']:g}): {met}")
+        if value["stretch"] is not None:
+            met += f"; stretch {value['stretch']:g} " + (
+                "met" if value["stretch_met"] else "not met"
+            )
+        print(f"   {name:<36} {value['value']:9.2f}  (limit {value['limit']:g}): {met}")
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:

@@ -26,6 +26,7 @@ from safe_invariance_env.core.solvers import solve_torque_problem
 from safe_invariance_env.core.torque_problem import TorqueProblem, assemble_unchecked
 from safe_invariance_env.envs.invariance_shield import InvarianceShield
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
+from safe_invariance_env.envs.stepping import JointMotors, physics_step
 from safe_invariance_env.robots.mujoco_model import compute_dynamics
 from safe_invariance_env.robots.panda import PANDA_XML
 from safe_invariance_env.shield.torque_shield import TorqueShield
@@ -86,6 +87,12 @@ def _bounds(shield: TorqueShield) -> tuple[FloatArray, FloatArray]:
     return np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
 
 
+def shield_cells(solvers: Sequence[str]) -> list[tuple[str, str]]:
+    """The (backend, solver) pairs section 1 measures: the compiled backend with its own QP,
+    and the numpy reference with every solver."""
+    return [("compiled", "active_set"), *(("numpy", solver) for solver in solvers)]
+
+
 def shield_calls(
     rows_list: Sequence[int],
     solvers: Sequence[str],
@@ -93,40 +100,63 @@ def shield_calls(
     keep_problems: int,
     seed: int = 0,
 ) -> tuple[list[dict[str, Any]], dict[int, list[TorqueProblem]]]:
-    """Section 1: state → τ_c on PandaHuman, split into model read and shield, rows × solver.
+    """Section 1: MjData → τ_c on PandaHuman, rows × (backend, solver).
 
-    The env runs with random actions; its torque filter reads the model
-    (``MujocoRobotModel.evaluate_data``) and calls the shield (``TorqueShield.from_state``:
-    rows, pseudo-input bounds, torque problem), each timed. Every cell starts from the same
-    reset; its first WARMUP_STEPS calls are not timed. Also returns up to ``keep_problems``
-    torque problems per row count (from the first solver's run) for the peer comparison.
+    The env runs with random actions; its torque filter calls ``TorqueShield.from_data``
+    (model read, rows, pseudo-input bounds, torque problem). ``model`` is the model read
+    alone, timed just before on the same data (numpy: ``evaluate_data``; compiled: the
+    read kernel) and ``shield`` the rest; ``total`` is the whole ``from_data`` call. Every
+    cell starts from the same reset; its first WARMUP_STEPS calls are not timed. Also
+    returns up to ``keep_problems`` torque problems per row count (from the numpy
+    ``active_set`` run) for the peer comparison.
     """
     env = gym.make(ENV_ID).unwrapped
     assert isinstance(env, PandaHumanEnv)
     robot = env.robot_model()
     results, problems = [], {}
     for rows in rows_list:
-        for solver in solvers:
-            shield = panda_shield(env, panda_constraints(env, rows), solver)
-            recorder = _Recorder(keep_problems if solver == solvers[0] else 0, WARMUP_STEPS)
-            bounds, points = _bounds(shield), shield.points
+        for backend, solver in shield_cells(solvers):
+            shield = panda_shield(env, panda_constraints(env, rows), solver, backend)
+            keep = keep_problems if (backend, solver) == ("numpy", "active_set") else 0
+            recorder = _Recorder(keep, WARMUP_STEPS)
+            read = _model_read(shield, robot)
 
-            def timed_shield(model, data, tau_nominal, tau_ext, shield=shield, recorder=recorder):
+            def timed_shield(
+                model, data, tau_nominal, tau_ext, shield=shield, recorder=recorder, read=read
+            ):
                 start = clock()
-                state = robot.evaluate_data(data, points)  # noqa: B023 (used at once)
+                read(data)
                 middle = clock()
-                step = shield.from_state(state, float(data.time), tau_nominal, tau_ext)
-                recorder.add(middle - start, clock() - middle, step, bounds)  # noqa: B023
+                step = shield.from_data(data, tau_nominal, tau_ext)
+                call, model_read = clock() - middle, middle - start
+                recorder.add(model_read, call - model_read, step, _bounds(shield))
                 return step.tau
 
             env.torque_filter = timed_shield
             _run_env(env, physics_steps + WARMUP_STEPS, seed)
             env.torque_filter = None
-            results.append(recorder.result(robot="panda", dof=7, rows=rows, solver=solver))
+            results.append(
+                recorder.result(robot="panda", dof=7, rows=rows, solver=solver, backend=backend)
+            )
             if recorder.problems:
                 problems[rows] = recorder.problems
     env.close()
     return results, problems
+
+
+def _model_read(shield: TorqueShield, robot: Any) -> Any:
+    """The model read of ``shield``'s backend alone: data ↦ None."""
+    points = shield.points
+    compiled = shield._compiled
+    if compiled is None:
+        return lambda data: robot.evaluate_data(data, points)
+    from safe_invariance_env.shield.compiled import kernels
+
+    def read(data: mujoco.MjData) -> None:
+        handles, views = compiled._mujoco_views(data)
+        kernels.read_mujoco(handles, views, compiled.spec, compiled.consts, compiled.work)
+
+    return read
 
 
 def _run_env(env: gym.Env, env_steps: int, seed: int, per_physics: bool = True) -> float:
@@ -152,7 +182,9 @@ def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[s
       what a real robot's 1 kHz loop must pay;
     * ``backend_read``: the same quantities read after ``mj_step1`` (fullM, jac, jacDot),
       the least a shield inside a simulator must do;
-    * ``evaluate_data``: our :meth:`MujocoRobotModel.evaluate_data` for the same points.
+    * ``evaluate_data``: our :meth:`MujocoRobotModel.evaluate_data` for the same points;
+    * ``physics_step``: :func:`physics_step` unfiltered (``mj_step1`` + ``mj_step2``), and
+      ``physics_step_shielded_<backend>``: with the env's default 42-row shield as filter.
     """
     env = gym.make(ENV_ID).unwrapped
     env.reset(seed=seed)
@@ -207,6 +239,31 @@ def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[s
     result["evaluate_data"] = summary_us(
         time_calls(lambda i: robot.evaluate_data(d, points_tuple), repeats)
     )
+    motors = JointMotors.of(m, robot.joint_names)
+    ctrl = np.zeros(m.nu)
+
+    def stepping(torque_filter: Any) -> Any:
+        def run(i: int) -> None:
+            physics_step(m, d, ctrl, motors, torque_filter)
+            if i % 20 == 19:
+                set_state(i)
+
+        return run
+
+    shields = {
+        backend: panda_shield(env, env.shield_constraints(), "active_set", backend)
+        for backend in ("compiled", "numpy")
+    }
+    set_state(0)
+    result["physics_step"] = summary_us(time_calls(stepping(None), repeats))
+    for backend, shield in shields.items():
+        set_state(0)
+        filtered = stepping(
+            lambda model, data, tau, external, shield=shield: (
+                shield.from_data(data, tau, external).tau
+            )
+        )
+        result[f"physics_step_shielded_{backend}"] = summary_us(time_calls(filtered, repeats))
     env.close()
     return result
 
@@ -235,7 +292,11 @@ def peer_comparison(
                 lambda i, ps=recorded: solve_torque_problem(ps[i], "active_set"), len(recorded)
             )
         )
-        shield = next(r for r in shield_results if r["rows"] == rows)
+        shield = next(
+            r
+            for r in shield_results
+            if r["rows"] == rows and (r["backend"], r["solver"]) == ("numpy", "active_set")
+        )
         ours_call = shield["shield"]["median_us"]  # rows + bounds + QP
         entry: dict[str, Any] = {"rows": rows, "problems": len(recorded), "ours_qp": ours_qp}
         entry["ours_shield"] = {k: shield["shield"][k] for k in ("median_us", "p99_us")}
@@ -269,14 +330,17 @@ def peer_comparison(
 def env_throughput(
     solvers: Sequence[str], rounds: int, env_steps: int, seed: int = 0
 ) -> dict[str, Any]:
-    """Section 4a: PandaHuman-v0 env steps/s, unshielded and shielded per solver, interleaved.
+    """Section 4a: PandaHuman-v0 env steps/s, unshielded and shielded per (backend, solver),
+    interleaved (keys ``"unshielded"`` and ``"<backend>:<solver>"``).
 
     Each round runs every variant for ``env_steps`` env steps (20 physics steps each) back
     to back, so load on the machine affects all alike; medians over rounds.
     """
     variants: dict[str, gym.Env] = {"unshielded": gym.make(ENV_ID)}
-    for solver in solvers:
-        variants[solver] = InvarianceShield(gym.make(ENV_ID), solver=solver)
+    for backend, solver in shield_cells(solvers):
+        variants[f"{backend}:{solver}"] = InvarianceShield(
+            gym.make(ENV_ID), solver=solver, backend=backend
+        )
     rates: dict[str, list[float]] = {name: [] for name in variants}
     for env in variants.values():  # warm-up
         _run_env(env, 2, seed, per_physics=False)
@@ -302,7 +366,7 @@ def ppo_fps(timesteps: int, n_steps: int = 256, seed: int = 0) -> dict[str, Any]
     """Section 4b: Stable-Baselines3 PPO training frames/s, without and with the shield.
 
     A short ``PPO("MlpPolicy").learn(timesteps)`` on CPU (rollouts of ``n_steps``,
-    2 epochs), unshielded first, then shielded with the default solver.
+    2 epochs), unshielded first, then shielded with the default backend and solver.
     """
     from stable_baselines3 import PPO
 

@@ -77,9 +77,9 @@ def _cloud() -> FloatArray:
 
 
 def panda_shield(
-    env: PandaHumanEnv, constraints: Sequence[Constraint], solver: str
+    env: PandaHumanEnv, constraints: Sequence[Constraint], solver: str, backend: str | None = None
 ) -> TorqueShield:
-    """The shield InvarianceShield builds for PandaHuman, with other constraints/solver."""
+    """The shield InvarianceShield builds for PandaHuman, with other constraints/solver/backend."""
     tau_max = env.limits.torque
     return TorqueShield(
         env.robot_model(),
@@ -89,6 +89,7 @@ def panda_shield(
         dt=float(env.model.opt.timestep),
         solver=solver,
         plant=PHYSICS_STEP_PLANT,
+        backend=backend,
     )
 
 
