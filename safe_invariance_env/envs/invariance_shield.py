@@ -183,20 +183,19 @@ class InvarianceShield(gym.Wrapper):
     # -- the hot path ----------------------------------------------------------------------
 
     def _record(self, step: ShieldStep) -> None:
-        correction = float(np.linalg.norm(step.tau - step.tau_nominal))
+        correction = step.correction_norm
         self._steps += 1
         self._active += correction > 1e-9
         self._correction = max(self._correction, correction)
-        if step.phi.size:
-            self._phi_max = max(self._phi_max, float(step.phi.max()))
+        self._phi_max = max(self._phi_max, step.phi_max)
         self._feasible &= step.feasible
         if not step.feasible:
             if not self._infeasible:
                 self._first_infeasible = self._steps - 1
             self._infeasible += 1
         self._time += step.solve_time
-        if step.control.solution.active_rows.size:
-            self._binding.update(step.control.solution.active_rows.tolist())
+        if step.active_rows.size:
+            self._binding.update(step.active_rows.tolist())
         self._tau_nominal, self._tau = step.tau_nominal, step.tau
         self.last_step = step
 

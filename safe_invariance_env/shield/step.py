@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -11,28 +11,89 @@ from safe_invariance_env.constraints.base import ConstraintRows
 from safe_invariance_env.core.controller import InvarianceStep
 from safe_invariance_env.core.torque_problem import LinearRows
 from safe_invariance_env.robots.model import RobotState
-from safe_invariance_env.type_aliases import FloatArray
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 LyapunovRow = Callable[[RobotState, float, FloatArray], LinearRows]
 """(state, t, τ_nominal) ↦ the Theorem 3 row, supplied with a nominal controller's V(e)."""
 
 
-@dataclass(frozen=True, slots=True)
+class StepSummary(NamedTuple):
+    """The numbers a wrapper records per physics step, known before ``control``/``rows``.
+
+    ``correction_norm`` is ‖τ_c − τ_no‖₂ (N·m), ``phi_max`` the largest Φ (−inf for no
+    rows), ``active_rows`` the row ids binding at τ_c.
+    """
+
+    feasible: bool
+    correction_norm: float
+    phi_max: float
+    active_rows: IntArray
+
+
 class ShieldStep:
     """What the shield did at one physics step.
 
     ``tau`` is τ_c; ``corrected`` tells whether it differs from τ_nominal; ``feasible`` is
     False when the torque problem had no solution and the slack fallback was used.
+    ``control`` (the invariance step: solution, Φ, z_c, z_no) and ``rows`` (the stacked
+    rows) may be built on first access (:meth:`deferred`); read-only attributes.
     """
 
-    tau: FloatArray
-    tau_nominal: FloatArray
-    control: InvarianceStep
-    rows: ConstraintRows
-    solve_time: float
+    __slots__ = ("_build", "_control", "_rows", "_summary", "solve_time", "tau", "tau_nominal")
+
+    def __init__(
+        self,
+        tau: FloatArray,
+        tau_nominal: FloatArray,
+        control: InvarianceStep,
+        rows: ConstraintRows,
+        solve_time: float,
+    ) -> None:
+        self.tau, self.tau_nominal, self.solve_time = tau, tau_nominal, solve_time
+        self._control: InvarianceStep | None = control
+        self._rows: ConstraintRows | None = rows
+        self._build: Callable[[], tuple[InvarianceStep, ConstraintRows]] | None = None
+        self._summary: StepSummary | None = None
+
+    @classmethod
+    def deferred(
+        cls,
+        tau: FloatArray,
+        tau_nominal: FloatArray,
+        solve_time: float,
+        summary: StepSummary,
+        build: Callable[[], tuple[InvarianceStep, ConstraintRows]],
+    ) -> ShieldStep:
+        """A step whose ``control`` and ``rows`` come from ``build()`` when first read."""
+        step = cls.__new__(cls)
+        step.tau, step.tau_nominal, step.solve_time = tau, tau_nominal, solve_time
+        step._control = step._rows = None
+        step._build, step._summary = build, summary
+        return step
+
+    def _built(self) -> None:
+        assert self._build is not None
+        self._control, self._rows = self._build()
+        self._build = None
+
+    @property
+    def control(self) -> InvarianceStep:
+        if self._control is None:
+            self._built()
+        assert self._control is not None
+        return self._control
+
+    @property
+    def rows(self) -> ConstraintRows:
+        if self._rows is None:
+            self._built()
+        assert self._rows is not None
+        return self._rows
 
     @property
     def feasible(self) -> bool:
+        if self._summary is not None:
+            return self._summary.feasible
         return self.control.solution.feasible
 
     @property
@@ -42,3 +103,25 @@ class ShieldStep:
     @property
     def phi(self) -> FloatArray:
         return self.control.phi
+
+    @property
+    def correction_norm(self) -> float:
+        """‖τ_c − τ_no‖₂ in N·m."""
+        if self._summary is not None:
+            return self._summary.correction_norm
+        return float(np.linalg.norm(self.tau - self.tau_nominal))
+
+    @property
+    def phi_max(self) -> float:
+        """The largest Φ over the rows (−inf without rows)."""
+        if self._summary is not None:
+            return self._summary.phi_max
+        phi = self.control.phi
+        return float(phi.max()) if phi.size else -np.inf
+
+    @property
+    def active_rows(self) -> IntArray:
+        """Row ids binding at τ_c (``control.solution.active_rows``)."""
+        if self._summary is not None:
+            return self._summary.active_rows
+        return self.control.solution.active_rows

@@ -21,6 +21,7 @@ not finite (the reference then solves with LU or raises the error it always rais
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -43,7 +44,7 @@ from safe_invariance_env.robots.model import RobotModel, RobotState
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.shield.compiled import kernels as k
 from safe_invariance_env.shield.compiled.workspace import ShieldConstants, Workspace
-from safe_invariance_env.shield.step import LyapunovRow, ShieldStep
+from safe_invariance_env.shield.step import LyapunovRow, ShieldStep, StepSummary
 from safe_invariance_env.type_aliases import FloatArray
 
 if TYPE_CHECKING:
@@ -189,7 +190,10 @@ class CompiledShield:
         )  # fmt: skip
         self._a, self._b, self._a_dot, self._b_dot = v(k.W_A), v(k.W_B), v(k.W_A_DOT), v(k.W_B_DOT)
         self._phi, self._z_max, self._z_nominal = v(k.W_PHI), v(k.W_Z_MAX), v(k.W_Z_NOMINAL)
-        self._tau, self._status = v(k.W_TAU), v(k.I_STATUS)
+        self._tau, self._status, self._telemetry = v(k.W_TAU), v(k.I_STATUS), v(k.W_TELEMETRY)
+        # The results a ShieldStep keeps: one contiguous region of ``work``, copied per step.
+        first, last = ws.offsets[k.W_Y], ws.offsets[k.W_Z_NOMINAL] + ws.sizes[k.W_Z_NOMINAL][1]
+        self._results = slice(int(first), int(last))
         self._active_rows, self._warm = v(k.I_ACTIVE_ROWS), v(k.I_WARM)
         self._python_blocks = [b for b in ws.blocks if b.kind == k.BLOCK_PYTHON]
         self._sphere_blocks = [b for b in ws.blocks if b.kind == k.BLOCK_SPHERES]
@@ -275,40 +279,63 @@ class CompiledShield:
         start: float,
         degree: np.ndarray | None = None,
     ) -> ShieldStep:
-        """The ShieldStep from the kernels' buffers (copies: the next step reuses them)."""
+        """The ShieldStep from the kernels' buffers, which the next step reuses: one copy of
+        the results now; ``control`` and ``rows`` are built from it only when read."""
         if status in (k.STATUS_NOT_POSITIVE_DEFINITE, k.STATUS_NOT_FINITE):
             return self._reference(state or self._state_from_work(), t, tau_no, tau_external)
-        rows = ConstraintRows(
-            self._y.copy(),
-            self._ydot.copy(),
-            self._a.copy(),
-            self._b.copy(),
-            self._degree if degree is None else degree,
-            self._labels,
-            self._d.copy(),
-            self._a_dot.copy() if self._euler else None,
-            self._b_dot.copy() if self._euler else None,
-        )
-        z_max = self._z_max.copy()
+        results = self.work[self._results].copy()
+        degree = self._degree if degree is None else degree
         if status == k.STATUS_NOMINAL or status == k.STATUS_SOLVED:
-            solution = TorqueSolution(
-                self._tau.copy(),
-                True,
-                "active_set",
-                self._active_rows[: self._status[4]].copy(),
-                _NO_ROWS,
-                _NO_SHORTFALL,
-                int(self._status[1]),
-            )
+            tau = self._tau.copy()
+            active_rows = self._active_rows[: self._status[4]].copy()
+            iterations = int(self._status[1])
+            telemetry = self._telemetry
+            summary = StepSummary(True, float(telemetry[0]), float(telemetry[1]), active_rows)
+
+            def build() -> tuple[InvarianceStep, ConstraintRows]:
+                solution = TorqueSolution(
+                    tau, True, "active_set", active_rows, _NO_ROWS, _NO_SHORTFALL, iterations
+                )
+                return self._control_and_rows(results, solution, degree)
+
+            return ShieldStep.deferred(tau, tau_no, time.perf_counter() - start, summary, build)
+        rows = self._rows_of(results, degree)
+        problem = self._problem(rows, self._view_of(results, k.W_Z_MAX), tau_no, extra)
+        if status == k.STATUS_INFEASIBLE:
+            solution = minimum_violation_solution(problem)
         else:
-            problem = self._problem(rows, z_max, tau_no, extra)
-            if status == k.STATUS_INFEASIBLE:
-                solution = minimum_violation_solution(problem)
-            else:
-                controller = self._controller
-                solution = solve_torque_problem(problem, controller.solver, controller._warm_start)
-        control = InvarianceStep(solution, self._phi.copy(), z_max, self._z_nominal.copy())
+            controller = self._controller
+            solution = solve_torque_problem(problem, controller.solver, controller._warm_start)
+        control, rows = self._control_and_rows(results, solution, degree)
         return ShieldStep(solution.tau, tau_no, control, rows, time.perf_counter() - start)
+
+    def _view_of(self, results: FloatArray, section: int) -> np.ndarray:
+        """``section`` of a copy of the results region, shaped as its workspace view."""
+        start = self.ws.offsets[section] - self._results.start
+        view = results[start : start + self.ws.sizes[section][1]]
+        shape = self.ws.shapes.get(section)
+        return view if shape is None else view.reshape(shape)
+
+    def _rows_of(self, results: FloatArray, degree: np.ndarray) -> ConstraintRows:
+        v = functools.partial(self._view_of, results)
+        return ConstraintRows(
+            v(k.W_Y),
+            v(k.W_YDOT),
+            v(k.W_A),
+            v(k.W_B),
+            degree,
+            self._labels,
+            v(k.W_D),
+            v(k.W_A_DOT) if self._euler else None,
+            v(k.W_B_DOT) if self._euler else None,
+        )
+
+    def _control_and_rows(
+        self, results: FloatArray, solution: TorqueSolution, degree: np.ndarray
+    ) -> tuple[InvarianceStep, ConstraintRows]:
+        v = functools.partial(self._view_of, results)
+        control = InvarianceStep(solution, v(k.W_PHI), v(k.W_Z_MAX), v(k.W_Z_NOMINAL))
+        return control, self._rows_of(results, degree)
 
     def _problem(
         self, rows: ConstraintRows, z_max: FloatArray, tau_no: FloatArray, extra: LinearRows | None
@@ -355,9 +382,17 @@ class CompiledShield:
         """(c, ċ, c̈) of every sphere block at time t, checked by MovingSpheres."""
         centers = self._centers
         for block in self._sphere_blocks:
-            c, c_dot, c_ddot = block.constraint.sphere_states(t)
-            span = slice(block.sphere, block.sphere + c.shape[0])
-            centers[0, span], centers[1, span], centers[2, span] = c, c_dot, c_ddot
+            constraint = block.constraint
+            count = constraint.radii.shape[0]
+            states = constraint.centers(t)
+            if not (  # the kernel checks finiteness; anything else MovingSpheres checks
+                type(states) is tuple
+                and len(states) == 3
+                and all(type(v) is np.ndarray and v.shape == (count, 3) for v in states)
+            ):
+                states = constraint.sphere_states(t)
+            span = slice(block.sphere, block.sphere + count)
+            centers[0, span], centers[1, span], centers[2, span] = states
 
     def _set_state(self, state: RobotState) -> bool:
         """A caller's RobotState into the buffers; False if its sizes do not fit."""

@@ -472,19 +472,22 @@ def _stack(spec, consts, work):
         _vector(work, spec, W_B_DOT, m),
         _vector(work, spec, W_D, m),
     )
-    for r in range(m):
+    for r in range(m):  # zero entries of c (joint rows) add nothing to the sums: skipped
         for j in range(n):
-            total = 0.0
-            for i in range(n):
-                total += inverse[j, i] * c[r, i]
-            a[r, j] = total
+            a[r, j] = 0.0
+        for i in range(n):
+            if c[r, i] != 0.0:
+                for j in range(n):
+                    a[r, j] += inverse[j, i] * c[r, i]
         if lookahead != 0.0:
             for j in range(n):
-                total = 0.0
-                for i in range(n):
-                    total += inverse[j, i] * c_dot[r, i]
-                a_dot[r, j] = total
-                a[r, j] = a[r, j] + lookahead * total
+                a_dot[r, j] = 0.0
+            for i in range(n):
+                if c_dot[r, i] != 0.0:
+                    for j in range(n):
+                        a_dot[r, j] += inverse[j, i] * c_dot[r, i]
+            for j in range(n):
+                a[r, j] = a[r, j] + lookahead * a_dot[r, j]
             total = 0.0
             for i in range(n):
                 total += a_dot[r, i] * drive[i]
@@ -884,10 +887,15 @@ def solve_rows(spec, consts, work, iwork):
     status = _vector(iwork, spec, I_STATUS, 6)
     status[1] = 0
     tau_no, tau_ext = _vector(work, spec, W_TAU_NOMINAL, n), _vector(work, spec, W_TAU_EXTERNAL, n)
+    centers = _vector(work, spec, W_CENTERS, 9 * spec[H_SPHERES])
+    inputs = 0.0
     for i in range(n):
-        if not (np.isfinite(tau_no[i]) and np.isfinite(tau_ext[i])):
-            status[0] = STATUS_NOT_FINITE
-            return STATUS_NOT_FINITE
+        inputs += tau_no[i] + tau_ext[i]
+    for i in range(centers.shape[0]):
+        inputs += centers[i]
+    if not np.isfinite(inputs):  # the reference raises the error for the culprit
+        status[0] = STATUS_NOT_FINITE
+        return STATUS_NOT_FINITE
     if not _stack(spec, consts, work):
         status[0] = STATUS_NOT_POSITIVE_DEFINITE
         return STATUS_NOT_POSITIVE_DEFINITE

@@ -176,8 +176,8 @@ class Workspace:
         for section, (array, size) in sorted(sizes.items()):
             offsets[section] = ends[array]
             ends[array] += size
-        self._sizes = sizes
-        self._shapes = {
+        self.sizes = sizes
+        self.shapes = {
             k.W_CENTERS: (3, spheres, 3),
             k.W_EXTRA_G: (extra, n),
             k.W_MASS: (n, n),
@@ -191,7 +191,7 @@ class Workspace:
             k.W_A_DOT: (m, n),
             k.W_QP_C: (stacked, n),
         }
-        self._offsets = offsets
+        self.offsets = offsets
         int_start, value_start = ends["spec"], ends["consts"]
         self.spec = np.zeros(int_start + block_ints_size, dtype=np.int64)
         self.consts = np.zeros(value_start + block_values_size)
@@ -232,14 +232,14 @@ class Workspace:
         self.view(k.C_DAMPING)[:] = constants.damping
         self.view(k.C_BOUND_SIGN)[:] = bound_sign
         self.view(k.C_BOUND_VALUE)[:] = bound_value
-        self.iwork[self._offsets[k.I_WARM]] = -1  # no warm start yet
+        self.iwork[self.offsets[k.I_WARM]] = -1  # no warm start yet
 
     def view(self, section: int) -> np.ndarray:
         """The numpy view of one section, shaped as the kernels use it."""
-        array, size = self._sizes[section]
-        start = self._offsets[section]
+        array, size = self.sizes[section]
+        start = self.offsets[section]
         flat = getattr(self, array)[start : start + size]
-        shape = self._shapes.get(section)
+        shape = self.shapes.get(section)
         return flat if shape is None else flat.reshape(shape)
 
 
