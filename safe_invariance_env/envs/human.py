@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
+from safe_invariance_env.envs.acceleration import env_kernels
 from safe_invariance_env.errors import InvalidInputError, MissingFileError
 from safe_invariance_env.type_aliases import FloatArray
 
@@ -108,6 +109,7 @@ class MinimumJerkHuman:
         self._last = 0
         self._cached_time = np.nan
         self._cached: tuple[FloatArray, FloatArray, FloatArray] = (first, first, first)
+        self._kernels = env_kernels()
 
     def head_for(self, target: ArrayLike) -> None:
         """Make the next segment go to ``target`` (clipped to the allowed waypoints)."""
@@ -132,20 +134,31 @@ class MinimumJerkHuman:
             k += 1
         self._last = k
         t0, duration, a, b = self._segments[k]
+        kernels = self._kernels
+        if kernels is None:
+            out = self._segment_numpy(t, t0, duration, a, b)
+        else:
+            out = tuple(np.empty_like(self.offsets) for _ in range(3))
+            kernels.minimum_jerk(t, t0, duration, a, b, self.offsets, *out)
+        for array in out:
+            array.flags.writeable = False
+        return out
+
+    def _segment_numpy(
+        self, t: float, t0: float, duration: float, a: FloatArray, b: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(c, ċ, c̈) of every sphere at time t on the segment a → b (module docstring)."""
         s = (t - t0) / duration
         delta = b - a
         hand = a + delta * (s**3 * (10 - 15 * s + 6 * s * s))
         speed = delta * (s * s * (30 - 60 * s + 30 * s * s) / duration)
         accel = delta * (s * (60 - 180 * s + 120 * s * s) / duration**2)
         count = self.radii.size
-        out = (
+        return (
             hand + self.offsets,
             np.repeat(speed[None], count, axis=0),
             np.repeat(accel[None], count, axis=0),
         )
-        for array in out:
-            array.flags.writeable = False
-        return out
 
     def _extend(self) -> None:
         pause = self._rng.uniform(*self.config.pause)

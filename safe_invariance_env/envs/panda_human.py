@@ -69,6 +69,7 @@ from safe_invariance_env.constraints import (
     MovingSpheres,
 )
 from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.envs.acceleration import env_kernels
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
 from safe_invariance_env.envs.stepping import JointMotors, TorqueFilter, physics_step
@@ -202,6 +203,8 @@ class PandaHumanEnv(MujocoEnv):
         self._substeps = _SubstepTelemetry()
         self._gravity_data = mujoco.MjData(self.model)
         self._jac = np.zeros((3, self.model.nv))
+        self._kernels = env_kernels()
+        self._setup_kernel_inputs()
         self.human: MinimumJerkHuman | ReplayHuman | None = None
         self.pushes: PushProcess | None = None
         self.goal = np.zeros(3)
@@ -244,6 +247,23 @@ class PandaHumanEnv(MujocoEnv):
         self._arrow_geom = m.geom("push_arrow").id
         self._radii = np.asarray(self.config.human.radii, dtype=float)
 
+    def _setup_kernel_inputs(self) -> None:
+        """The arrays the compiled ``_safety`` and ``gravity_torque`` read (views of MjData)."""
+        m, d, g = self.model, self.data, self._gravity_data
+        points = self.config.protected_points
+        sites = {m.site(i).name: i for i in range(m.nsite)}
+        self._point_site = np.array([p in sites for p in points], dtype=np.int64)
+        self._point_id = np.array(
+            [sites[p] if p in sites else m.body(p).id for p in points], dtype=np.int64
+        )
+        limits = self.limits
+        self._limit_table = np.stack(
+            [limits.position_lower, limits.position_upper, limits.velocity]
+        ).astype(np.float64)
+        self._mj_views = (d.site_xpos, d.xpos, d.qpos, d.qvel)
+        self._gravity_handles = np.array([m._address, g._address], dtype=np.uint64)
+        self._gravity_views = (g.qpos, g.qvel)
+
     # -- dynamics pieces used by the loop and by shields ------------------------------------
 
     @property
@@ -264,7 +284,12 @@ class PandaHumanEnv(MujocoEnv):
     def gravity_torque(self) -> FloatArray:
         """g(q) at the current joint positions, N·m (on a scratch MjData: the live one is
         not touched)."""
-        return compute_gravity(self.model, self._gravity_data, self.data.qpos)
+        if self._kernels is None:
+            return compute_gravity(self.model, self._gravity_data, self.data.qpos)
+        out = np.empty(self.model.nv)
+        qpos, qvel = self._gravity_views
+        self._kernels.gravity_torque(self._gravity_handles, self._mj_views[2], qpos, qvel, out)
+        return out
 
     def robot_model(self) -> MujocoRobotModel:
         """The shield's model of the arm: this env's MjModel, restricted to the 7 joints."""
@@ -420,7 +445,25 @@ class PandaHumanEnv(MujocoEnv):
         return self._tau_ext
 
     def _safety(self, t: float) -> tuple[float, float]:
-        """Clearance to the human spheres and the largest joint/table constraint value."""
+        """Clearance to the human spheres (m) and the largest joint/table constraint value."""
+        if self._kernels is None:
+            return self._safety_numpy(t)
+        site_xpos, xpos, qpos, qvel = self._mj_views
+        return self._kernels.safety(
+            site_xpos,
+            xpos,
+            self._point_site,
+            self._point_id,
+            self.human_state(t)[0],
+            self._radii,
+            qpos,
+            qvel,
+            self._limit_table,
+            float(self.config.table_height),
+        )
+
+    def _safety_numpy(self, t: float) -> tuple[float, float]:
+        """:meth:`_safety` in numpy (the reference of the compiled kernel)."""
         points = self.protected_positions()
         delta = points[:, None] - self.human_state(t)[0]
         clearance = float((np.sqrt((delta * delta).sum(axis=2)) - self._radii).min())

@@ -1,0 +1,32 @@
+"""Whether the env's per-physics-step code runs compiled (``envs/kernels.py``) or in numpy.
+
+Compiled when numba works and ``SAFE_INVARIANCE_BACKEND`` is not ``numpy`` (the same switch
+as the shield's default backend, so one variable runs everything on the numpy reference).
+Both give bitwise the same results.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import os
+from types import ModuleType
+
+from safe_invariance_env.shield.backends import BACKEND_VARIABLE, compiled_unavailable
+
+
+@functools.cache
+def _kernels() -> ModuleType | None:
+    if compiled_unavailable() is not None:
+        return None
+    try:
+        return importlib.import_module("safe_invariance_env.envs.kernels")
+    except (ImportError, OSError):
+        return None
+
+
+def env_kernels() -> ModuleType | None:
+    """The compiled env kernels, or None to run the numpy code."""
+    if os.environ.get(BACKEND_VARIABLE) == "numpy":
+        return None
+    return _kernels()
