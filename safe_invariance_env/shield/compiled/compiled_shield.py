@@ -65,28 +65,33 @@ _LAWS = {
     ("paper", "continuous"): k.LAW_PAPER,
     ("paper", "semi_implicit_euler"): k.LAW_PAPER,
 }
-#: Measured on a 2-core machine: the first call compiles every kernel once.
-_COMPILE_SECONDS = 25
+#: Measured on a shared 2-core machine: the first call compiles every kernel once.
+_COMPILE_SECONDS = 30
 _announced = False
 
 
-def kernel_cache_is_warm() -> bool:
-    """Whether numba's on-disk cache holds the entry kernel (else the first call compiles)."""
+def kernel_cache_index() -> Path | None:
+    """numba's on-disk index of the entry kernel (None if numba's cache layout is unknown).
+
+    numba caches next to the module (``shield/compiled/__pycache__``), or in
+    ``$NUMBA_CACHE_DIR``, or, when the package folder is read-only, in the user's cache
+    folder; the index exists once the kernels have been compiled on this machine.
+    """
     try:
-        index = Path(k.shield_data._cache._cache_file._index_path)
-    except AttributeError:  # another numba cache layout: say nothing rather than guess
-        return True
-    return index.exists()
+        return Path(k.shield_data._cache._cache_file._index_path)
+    except AttributeError:
+        return None
 
 
 def _announce_compile() -> None:
     """One log line, once per process, when the kernels are about to be compiled."""
     global _announced
-    if not _announced and not kernel_cache_is_warm():
+    index = kernel_cache_index()
+    if not _announced and index is not None and not index.exists():
         logger.warning(
             "compiling the shield kernel (once per machine, ~%d s; cached in %s)",
             _COMPILE_SECONDS,
-            Path(k.__file__).parent / "__pycache__",
+            index.parent,
         )
     _announced = True
 
