@@ -138,7 +138,7 @@ class MinimumJerkHuman:
         if kernels is None:
             out = self._segment_numpy(t, t0, duration, a, b)
         else:
-            out = tuple(np.empty_like(self.offsets) for _ in range(3))
+            out = tuple(np.empty((3, *self.offsets.shape)))
             kernels.minimum_jerk(t, t0, duration, a, b, self.offsets, *out)
         for array in out:
             array.flags.writeable = False

@@ -201,7 +201,11 @@ class CompiledShield:
         self._results = slice(int(first), int(last))
         self._active_rows, self._warm = v(k.I_ACTIVE_ROWS), v(k.I_WARM)
         self._python_blocks = [b for b in ws.blocks if b.kind == k.BLOCK_PYTHON]
-        self._sphere_blocks = [b for b in ws.blocks if b.kind == k.BLOCK_SPHERES]
+        self._sphere_blocks = [
+            (b.constraint, b.spheres, b.center_shape)
+            for b in ws.blocks
+            if b.kind == k.BLOCK_SPHERES
+        ]
         self._one_call = (
             not self._python_blocks and self._lyapunov is None and self._mujoco is not None
         )
@@ -292,10 +296,10 @@ class CompiledShield:
         degree = self._degree if degree is None else degree
         if status == k.STATUS_NOMINAL or status == k.STATUS_SOLVED:
             tau = self._tau.copy()
-            active_rows = self._active_rows[: self._status[4]].copy()
-            iterations = int(self._status[1])
-            telemetry = self._telemetry
-            summary = StepSummary(True, float(telemetry[0]), float(telemetry[1]), active_rows)
+            _, iterations, _, _, binding, _ = self._status.tolist()
+            active_rows = self._active_rows[:binding].copy()
+            correction_norm, phi_max = self._telemetry.tolist()
+            summary = StepSummary(True, correction_norm, phi_max, active_rows)
 
             def build() -> tuple[InvarianceStep, ConstraintRows]:
                 solution = TorqueSolution(
@@ -386,18 +390,18 @@ class CompiledShield:
     def _set_centers(self, t: float) -> None:
         """(c, ċ, c̈) of every sphere block at time t, checked by MovingSpheres."""
         centers = self._centers
-        for block in self._sphere_blocks:
-            constraint = block.constraint
-            count = constraint.radii.shape[0]
+        for constraint, span, shape in self._sphere_blocks:
             states = constraint.centers(t)
-            if not (  # the kernel checks finiteness; anything else MovingSpheres checks
-                type(states) is tuple
-                and len(states) == 3
-                and all(type(v) is np.ndarray and v.shape == (count, 3) for v in states)
-            ):
-                states = constraint.sphere_states(t)
-            span = slice(block.sphere, block.sphere + count)
-            centers[0, span], centers[1, span], centers[2, span] = states
+            if type(states) is tuple and len(states) == 3:  # the kernel checks finiteness
+                c, c_dot, c_ddot = states
+                if not (
+                    type(c) is type(c_dot) is type(c_ddot) is np.ndarray
+                    and c.shape == c_dot.shape == c_ddot.shape == shape
+                ):  # anything else: MovingSpheres checks and converts
+                    c, c_dot, c_ddot = constraint.sphere_states(t)
+            else:
+                c, c_dot, c_ddot = constraint.sphere_states(t)
+            centers[0, span], centers[1, span], centers[2, span] = c, c_dot, c_ddot
 
     def _set_state(self, state: RobotState) -> bool:
         """A caller's RobotState into the buffers; False if its sizes do not fit."""

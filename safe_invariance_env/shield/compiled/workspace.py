@@ -43,6 +43,17 @@ class Block:
     rows: int
     sphere: int = 0
 
+    @property
+    def spheres(self) -> slice:
+        """This block's spheres in the centre arrays (sphere blocks)."""
+        count = self.constraint.radii.shape[0] if self.kind == k.BLOCK_SPHERES else 0
+        return slice(self.sphere, self.sphere + count)
+
+    @property
+    def center_shape(self) -> tuple[int, int]:
+        """Shape (S, 3) of each of this block's c, ċ, c̈ (sphere blocks)."""
+        return (self.spheres.stop - self.spheres.start, 3)
+
 
 @dataclass(frozen=True)
 class ShieldConstants:
