@@ -7,6 +7,7 @@ problem passes that on, amplified by its conditioning.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -362,8 +363,13 @@ print(env.shield.backend, second.shield.backend, len(caught), caught[0].message)
 
 
 def test_without_numba_the_package_runs_numpy_and_says_so_once() -> None:
+    environment = {k: v for k, v in os.environ.items() if k != backends.BACKEND_VARIABLE}
     done = subprocess.run(
-        [sys.executable, "-c", _WITHOUT_NUMBA], capture_output=True, text=True, check=False
+        [sys.executable, "-c", _WITHOUT_NUMBA],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=environment,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     backend, second, count, message = done.stdout.strip().split(" ", 3)
