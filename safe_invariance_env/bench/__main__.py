@@ -12,7 +12,7 @@ Measures in one run, on this machine, and prints a table (see the README, "Bench
    and SB3 PPO training frames/s with and without the shield;
 5. scaling: shield time vs rows, and on a 2-DOF arm vs the 7-DOF Panda.
 
-The full run took 56 s on this 2-core machine idle (76–77 s under load); ``--quick`` is a
+The full run took 67–73 s on this 2-core machine (load 0.5–2.6); ``--quick`` is a
 smoke test with tiny sample counts (its numbers mean nothing). Absolute times vary with the
 machine and its load; compare the ratios, which are measured within one run.
 """
