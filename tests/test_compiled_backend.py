@@ -7,6 +7,7 @@ problem passes that on, amplified by its conditioning.
 
 from __future__ import annotations
 
+import copy
 import os
 import subprocess
 import sys
@@ -344,6 +345,27 @@ def test_backend_names_are_checked(panda, monkeypatch) -> None:
     assert TorqueShield(panda.robot_model(), constraints, tau_min=-1.0, tau_max=1.0).backend == (
         "compiled"
     )
+
+
+def test_a_copied_shielded_env_steps_like_the_original() -> None:
+    """deepcopy (as vector-env tools and checkpointing do) keeps the kernels' buffers and
+    MuJoCo pointers its own."""
+    env = InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="compiled")
+    obs, _ = env.reset(seed=6)
+    rng = np.random.default_rng(6)
+    for _ in range(5):
+        obs, *_ = env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
+    twin = copy.deepcopy(env)
+    twin_rng = copy.deepcopy(rng)
+    twin_obs = obs
+    for _ in range(20):
+        obs, _, _, _, info = env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
+        twin_obs, _, _, _, twin_info = twin.step(
+            CONTROLLERS["adversarial"](twin.unwrapped, twin_obs, twin_rng)
+        )
+        np.testing.assert_array_equal(obs, twin_obs)
+        assert info["correction_norm"] == twin_info["correction_norm"]
+    assert info["shield_active"] > 0
 
 
 _WITHOUT_NUMBA = """

@@ -19,7 +19,7 @@ ENV_ID = "SafeInvariance/PandaHuman-v0"
 def recorded():
     """States of a rollout with the human heading for the arm, pushes on."""
     env = gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 1.0}).unwrapped
-    if env._kernels is None:
+    if not env._compiled:
         pytest.skip("the env runs its numpy code (SAFE_INVARIANCE_BACKEND=numpy)")
     env.reset(seed=4)
     rng = np.random.default_rng(4)

@@ -16,7 +16,8 @@ from safe_invariance_env.shield.backends import BACKEND_VARIABLE, compiled_unava
 
 
 @functools.cache
-def _kernels() -> ModuleType | None:
+def loaded_kernels() -> ModuleType | None:
+    """The compiled env kernels module, or None if numba cannot run here."""
     if compiled_unavailable() is not None:
         return None
     try:
@@ -25,8 +26,9 @@ def _kernels() -> ModuleType | None:
         return None
 
 
-def env_kernels() -> ModuleType | None:
-    """The compiled env kernels, or None to run the numpy code."""
-    if os.environ.get(BACKEND_VARIABLE) == "numpy":
-        return None
-    return _kernels()
+def use_env_kernels() -> bool:
+    """Whether a new env (or human) runs the compiled kernels (else the numpy code).
+
+    Objects keep the answer, not the module, so that they stay picklable and copyable.
+    """
+    return os.environ.get(BACKEND_VARIABLE) != "numpy" and loaded_kernels() is not None

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
-from safe_invariance_env.envs.acceleration import env_kernels
+from safe_invariance_env.envs.acceleration import loaded_kernels, use_env_kernels
 from safe_invariance_env.errors import InvalidInputError, MissingFileError
 from safe_invariance_env.type_aliases import FloatArray
 
@@ -109,7 +109,7 @@ class MinimumJerkHuman:
         self._last = 0
         self._cached_time = np.nan
         self._cached: tuple[FloatArray, FloatArray, FloatArray] = (first, first, first)
-        self._kernels = env_kernels()
+        self._compiled = use_env_kernels()
 
     def head_for(self, target: ArrayLike) -> None:
         """Make the next segment go to ``target`` (clipped to the allowed waypoints)."""
@@ -134,12 +134,11 @@ class MinimumJerkHuman:
             k += 1
         self._last = k
         t0, duration, a, b = self._segments[k]
-        kernels = self._kernels
-        if kernels is None:
-            out = self._segment_numpy(t, t0, duration, a, b)
-        else:
+        if self._compiled:
             out = tuple(np.empty((3, *self.offsets.shape)))
-            kernels.minimum_jerk(t, t0, duration, a, b, self.offsets, *out)
+            loaded_kernels().minimum_jerk(t, t0, duration, a, b, self.offsets, *out)
+        else:
+            out = self._segment_numpy(t, t0, duration, a, b)
         for array in out:
             array.flags.writeable = False
         return out

@@ -9,8 +9,8 @@ results are bitwise those of the numpy code (``tests/test_panda_human_env.py`` c
   kinematics, com and RNE calls, made from compiled code);
 * :func:`minimum_jerk` — ``MinimumJerkHuman._segment_numpy`` (c, ċ, c̈ on one segment).
 
-Imported only when numba is available (see :func:`~safe_invariance_env.envs.panda_human.
-env_kernels`); the env falls back to its numpy code otherwise.
+Imported only when numba is available (see :mod:`safe_invariance_env.envs.acceleration`);
+the env falls back to its numpy code otherwise.
 """
 
 from __future__ import annotations

@@ -69,7 +69,7 @@ from safe_invariance_env.constraints import (
     MovingSpheres,
 )
 from safe_invariance_env.core.validation import InvalidInputError
-from safe_invariance_env.envs.acceleration import env_kernels
+from safe_invariance_env.envs.acceleration import loaded_kernels, use_env_kernels
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
 from safe_invariance_env.envs.stepping import JointMotors, TorqueFilter, physics_step
@@ -203,8 +203,9 @@ class PandaHumanEnv(MujocoEnv):
         self._substeps = _SubstepTelemetry()
         self._gravity_data = mujoco.MjData(self.model)
         self._jac = np.zeros((3, self.model.nv))
-        self._kernels = env_kernels()
+        self._compiled = use_env_kernels()
         self._setup_kernel_inputs()
+        self._views_of = (0, 0)
         self.human: MinimumJerkHuman | ReplayHuman | None = None
         self.pushes: PushProcess | None = None
         self.goal = np.zeros(3)
@@ -248,8 +249,8 @@ class PandaHumanEnv(MujocoEnv):
         self._radii = np.asarray(self.config.human.radii, dtype=float)
 
     def _setup_kernel_inputs(self) -> None:
-        """The arrays the compiled ``_safety`` and ``gravity_torque`` read (views of MjData)."""
-        m, d, g = self.model, self.data, self._gravity_data
+        """The constants the compiled ``_safety`` reads."""
+        m = self.model
         points = self.config.protected_points
         sites = {m.site(i).name: i for i in range(m.nsite)}
         self._point_site = np.array([p in sites for p in points], dtype=np.int64)
@@ -260,9 +261,17 @@ class PandaHumanEnv(MujocoEnv):
         self._limit_table = np.stack(
             [limits.position_lower, limits.position_upper, limits.velocity]
         ).astype(np.float64)
-        self._mj_views = (d.site_xpos, d.xpos, d.qpos, d.qvel)
-        self._gravity_handles = np.array([m._address, g._address], dtype=np.uint64)
-        self._gravity_views = (g.qpos, g.qvel)
+
+    def _kernel_views(self) -> tuple[np.ndarray, ...]:
+        """(site_xpos, xpos, qpos, qvel) of the live MjData, the scratch data's (qpos, qvel)
+        and (mjModel*, scratch mjData*) for the kernels, made again whenever the MjData
+        objects are new ones (a copied or unpickled env must not reach the old ones)."""
+        d, g = self.data, self._gravity_data
+        if self._views_of != (d._address, g._address):
+            handles = np.array([self.model._address, g._address], dtype=np.uint64)
+            self._views = (d.site_xpos, d.xpos, d.qpos, d.qvel, g.qpos, g.qvel, handles)
+            self._views_of = (d._address, g._address)
+        return self._views
 
     # -- dynamics pieces used by the loop and by shields ------------------------------------
 
@@ -284,11 +293,11 @@ class PandaHumanEnv(MujocoEnv):
     def gravity_torque(self) -> FloatArray:
         """g(q) at the current joint positions, N·m (on a scratch MjData: the live one is
         not touched)."""
-        if self._kernels is None:
+        if not self._compiled:
             return compute_gravity(self.model, self._gravity_data, self.data.qpos)
         out = np.empty(self.model.nv)
-        qpos, qvel = self._gravity_views
-        self._kernels.gravity_torque(self._gravity_handles, self._mj_views[2], qpos, qvel, out)
+        _, _, qpos, _, scratch_qpos, scratch_qvel, handles = self._kernel_views()
+        loaded_kernels().gravity_torque(handles, qpos, scratch_qpos, scratch_qvel, out)
         return out
 
     def robot_model(self) -> MujocoRobotModel:
@@ -446,10 +455,10 @@ class PandaHumanEnv(MujocoEnv):
 
     def _safety(self, t: float) -> tuple[float, float]:
         """Clearance to the human spheres (m) and the largest joint/table constraint value."""
-        if self._kernels is None:
+        if not self._compiled:
             return self._safety_numpy(t)
-        site_xpos, xpos, qpos, qvel = self._mj_views
-        return self._kernels.safety(
+        site_xpos, xpos, qpos, qvel, *_ = self._kernel_views()
+        return loaded_kernels().safety(
             site_xpos,
             xpos,
             self._point_site,

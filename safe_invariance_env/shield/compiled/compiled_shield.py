@@ -35,7 +35,6 @@ from safe_invariance_env.core.controller import InvarianceController, Invariance
 from safe_invariance_env.core.solvers import (
     FEASIBILITY_TOL,
     TorqueSolution,
-    WarmStart,
     minimum_violation_solution,
     solve_torque_problem,
 )
@@ -209,6 +208,22 @@ class CompiledShield:
         self._one_call = (
             not self._python_blocks and self._lyapunov is None and self._mujoco is not None
         )
+
+    #: What :meth:`_layout` derives from the workspace: views into its arrays, which a copy
+    #: (deepcopy, pickle) would turn into unrelated arrays, so they are made anew instead.
+    _VIEWS = frozenset(
+        ("_tau_no", "_tau_ext", "_centers", "_extra_g", "_extra_h", "_state", "_y", "_ydot",
+         "_c", "_c_dot", "_d", "_a", "_b", "_a_dot", "_b_dot", "_phi", "_z_max", "_z_nominal",
+         "_tau", "_status", "_telemetry", "_active_rows", "_warm", "_mj", "_data")
+    )  # fmt: skip
+
+    def __getstate__(self) -> dict[str, object]:
+        return {name: value for name, value in vars(self).items() if name not in self._VIEWS}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        vars(self).update(state)
+        self._layout(self.ws)
+        self._data, self._mj = None, ()
 
     # -- steps -----------------------------------------------------------------------------
 
@@ -434,10 +449,19 @@ class CompiledShield:
         return True
 
     def _mujoco_views(self, data: mujoco.MjData) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
-        """(mjModel*, mjData*) and the MjData arrays the reads need, made once per data."""
-        if data is not self._data:
-            assert self._mujoco is not None
-            self._handles[:] = (self._mujoco.model._address, data._address)
+        """(mjModel*, mjData*) and the MjData arrays the reads need, made once per data.
+
+        Keyed on the addresses too: a copied shield (deepcopy, pickle) holds new MjModel
+        and MjData objects, and must never call MuJoCo with the old ones' pointers.
+        """
+        assert self._mujoco is not None
+        model_address = self._mujoco.model._address
+        if (
+            data is not self._data
+            or self._handles[0] != model_address
+            or self._handles[1] != data._address
+        ):
+            self._handles[:] = (model_address, data._address)
             self._mj = (data.qpos, data.qvel, data.qfrc_bias, data.qfrc_passive, data.site_xpos,
                         data.xpos)  # fmt: skip
             self._data = data
@@ -457,8 +481,3 @@ class CompiledShield:
             jdot_qdot=jdot_qdot.copy(),
             jacobian_dots=jacobian_dots.copy(),
         )
-
-    def warm_start(self) -> WarmStart:
-        """The current warm start (binding rows of the last solve), as the reference holds it."""
-        count = max(int(self._warm[1]), 0)
-        return WarmStart(self._warm[2 : 2 + count].copy(), int(self._warm[0]))
