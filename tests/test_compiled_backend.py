@@ -8,6 +8,7 @@ problem passes that on, amplified by its conditioning.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import subprocess
 import sys
@@ -177,6 +178,58 @@ def test_the_theorem3_row_joins_the_compiled_rows(panda) -> None:
         )
 
 
+@pytest.mark.parametrize("case", ["weak motors", "daqp"])
+def test_fallbacks_and_python_solvers_match_the_reference(panda, case) -> None:
+    """Infeasible problems take the reference's slack QP; other solvers run in Python."""
+    constraints = _every_type(panda)
+    if case == "weak motors":  # 3 % of the torque: many steps cannot meet every row
+        tau_max = 0.03 * panda.limits.torque
+        make = lambda backend: TorqueShield(  # noqa: E731
+            panda.robot_model(), constraints, tau_min=-tau_max, tau_max=tau_max, dt=1e-3,
+            plant="semi_implicit_euler", backend=backend,
+        )  # fmt: skip
+        reference, compiled = make("numpy"), make("compiled")
+    else:
+        reference, compiled = _pair(panda, constraints, solver="daqp")
+    rng = np.random.default_rng(8)
+    infeasible = 0
+    for _ in range(40):
+        state = _random_state(panda, reference, rng)
+        tau_no = rng.uniform(-1.0, 1.0, 7) * panda.limits.torque
+        theirs = reference.from_state(state, 0.0, tau_no)
+        ours = compiled.from_state(state, 0.0, tau_no)
+        assert ours.control.solution.solver == theirs.control.solution.solver
+        assert ours.feasible == theirs.feasible
+        infeasible += not theirs.feasible
+        if theirs.feasible:
+            _assert_steps_agree(theirs, ours)
+        else:  # the slack QP (an interior-point solver) passes round-off on, amplified
+            assert np.abs(ours.tau - theirs.tau).max() <= 1e-5
+            np.testing.assert_array_equal(
+                ours.control.solution.unmet_rows, theirs.control.solution.unmet_rows
+            )
+    assert infeasible > 5 if case == "weak motors" else infeasible == 0
+
+
+def test_what_the_kernels_leave_to_the_reference(panda) -> None:
+    """A mass matrix without a Cholesky factor is solved by LU, a non-finite input raises."""
+    reference, compiled = _pair(panda, _every_type(panda))
+    state = _random_state(panda, reference, np.random.default_rng(1))
+    indefinite = dataclasses.replace(state, mass_matrix=state.mass_matrix - 5.0 * np.eye(7))
+    tau_no = np.full(7, 3.0)
+    theirs = reference.from_state(indefinite, 0.0, tau_no)
+    ours = compiled.from_state(indefinite, 0.0, tau_no)
+    np.testing.assert_array_equal(ours.tau, theirs.tau)  # the same code ran
+    for bad in (np.array([np.nan, 0, 0, 0, 0, 0, 0.0]), np.zeros(6)):
+        with pytest.raises(InvalidInputError) as expected:
+            reference.from_state(state, 0.0, bad)
+        with pytest.raises(InvalidInputError) as ours_raised:
+            compiled.from_state(state, 0.0, bad)
+        assert str(ours_raised.value) == str(expected.value)
+    with pytest.raises(InvalidInputError):
+        compiled.from_state(state, 0.0, tau_no, np.array([np.inf, 0, 0, 0, 0, 0, 0]))
+
+
 def _random_problem(rng, rows: int, infeasible: bool) -> TorqueProblem:
     n = 7
     G = rng.normal(size=(rows, n))
@@ -329,6 +382,24 @@ def test_lockstep_rollouts_give_the_same_observations() -> None:
         assert ours["infeasible_steps"] == theirs["infeasible_steps"]
         assert ours["cost"] == theirs["cost"]
     assert worst <= 1e-5
+
+
+def test_a_generic_mujoco_env_with_more_dofs_than_the_robot_matches() -> None:
+    """Pusher-v5: 7 arm joints of 11 degrees of freedom (the object's are read past)."""
+    from safe_invariance_env.envs.pusher import make_shielded_pusher
+
+    envs = [make_shielded_pusher(seed=0, backend=name)[0] for name in ("numpy", "compiled")]
+    for env in envs:
+        env.reset(seed=0)
+    assert envs[1].shield.model.model.nv == 11
+    rng = np.random.default_rng(0)
+    corrected = 0
+    for _ in range(100):
+        action = rng.uniform(-1.0, 1.0, envs[0].action_space.shape)
+        (theirs, *_, info), (ours, *_) = (env.step(action) for env in envs)
+        assert np.abs(ours - theirs).max() <= 1e-9
+        corrected += info["shield_active"] > 0
+    assert corrected > 20
 
 
 def test_backend_names_are_checked(panda, monkeypatch) -> None:
