@@ -129,7 +129,7 @@ def test_too_small_torque_limits_are_reported_not_hidden() -> None:
         assert (info["first_infeasible_substep"] >= 0) == (not info["feasible"])
     assert not feasible  # the shield says the problem could not be solved
     totals = env.episode_totals
-    assert totals.premise_broken == ["infeasible"]
+    assert "infeasible" in totals.premise_broken
     assert totals.violations_before_premise_break == 0
 
 
@@ -169,6 +169,29 @@ def test_unmeasured_push_beyond_the_bound_is_visible_in_info() -> None:
     )
     assert breaching_env_steps > 0, "the unmeasured pushes breached no true constraint"
     assert unseen_by_the_shield > 0, "no breach while the shield reported feasible problems"
+
+
+def test_a_violation_after_an_unmeasured_push_is_explained_by_the_premise_break() -> None:
+    """The same pushes, counted by SafetyMonitor: every violation follows a flagged
+    ``external_torque`` break, so none counts against the guarantee."""
+    env = SafetyMonitor(
+        InvarianceShield(
+            gym.make(
+                ENV_ID,
+                conflict_probability=1.0,
+                pushes={"rate": 5.0, "magnitude": [150.0, 200.0], "measured": False},
+            )
+        )
+    )
+    totals = []
+    for seed in range(2):
+        env.reset(seed=seed)
+        for _ in range(100):
+            env.step(np.zeros(7))
+        totals.append(env.episode_totals)
+    assert sum(t.violations + t.limit_violations for t in totals) > 0
+    assert all("external_torque" in t.premise_broken for t in totals)
+    assert sum(t.violations_before_premise_break for t in totals) == 0
 
 
 def test_bad_shield_options() -> None:
@@ -227,7 +250,12 @@ def test_human_faster_than_the_arm_can_flee_is_reported() -> None:
     Measured: the default shield still keeps a 4 m/s human off (these seeds); from about
     8 m/s the torque problem turns infeasible, and the shield says so.
     """
-    human = {"peak_speed": 15.0, "min_speed_fraction": 1.0, "pause": [0.0, 0.1]}
+    human = {
+        "peak_speed": 15.0,
+        "max_acceleration": 1000.0,
+        "min_speed_fraction": 1.0,
+        "pause": [0.0, 0.1],
+    }
     env = InvarianceShield(gym.make(ENV_ID, conflict_probability=1.0, human=human))
     flagged = breached = 0
     for seed in range(3):

@@ -38,8 +38,25 @@ def static_centers(centers: ArrayLike) -> SphereCenters:
     return lambda t: (c, zeros, zeros)
 
 
+def _optional_bound(value: float | None, name: str, unit: str) -> float | None:
+    if value is None:
+        return None
+    bound = float(value)
+    if not (np.isfinite(bound) and bound > 0.0):
+        raise InvalidInputError(
+            f"{name}: expected a finite bound > 0 {unit} or None, got {value!r}"
+        )
+    return bound
+
+
 class MovingSpheres(Constraint):
-    """Keep robot ``points`` outside spheres of ``radii`` whose centres follow ``centers``."""
+    """Keep robot ``points`` outside spheres of ``radii`` whose centres follow ``centers``.
+
+    ``max_speed`` (m/s) and ``max_acceleration`` (m/s²) declare bounds on every centre's
+    ‖ċ‖ and ‖c̈‖ that the guarantee assumes (docs/guarantee.md); the shield's premise
+    monitor reports a centre that exceeds them or jumps between physics steps. None: not
+    declared, not monitored.
+    """
 
     kind = "sphere"
     #: m/s². The paper uses −18 for its one sphere; the Panda's torque limits cannot produce
@@ -53,8 +70,12 @@ class MovingSpheres(Constraint):
         radii: ArrayLike,
         *,
         gamma: float | None = None,
+        max_speed: float | None = None,
+        max_acceleration: float | None = None,
     ) -> None:
         self.gamma = gamma
+        self.max_speed = _optional_bound(max_speed, "max_speed", "m/s")
+        self.max_acceleration = _optional_bound(max_acceleration, "max_acceleration", "m/s²")
         if isinstance(points, str) or not points:
             raise InvalidInputError(f"points: expected a non-empty list of names, got {points!r}")
         self.points = tuple(points)

@@ -6,8 +6,9 @@ A segment from A to B over T seconds follows, with s = (t − t₀)/T ∈ [0, 1]
     ċ(t) = (B − A)/T · (30s² − 60s³ + 30s⁴),         peak 1.875 ‖B − A‖/T at s = ½,
     c̈(t) = (B − A)/T² · (60s − 180s² + 120s³),
 
-so c, ċ, c̈ are exact (the shield needs ċ and c̈, eq. (46)). Segment durations are chosen
-from the configured peak speed; between segments the hand rests for a random pause.
+so c, ċ, c̈ are exact (the shield needs ċ and c̈, eq. (46)). c̈ peaks at (10/√3)‖B − A‖/T².
+Segment durations are the shortest that keep both peaks within the configured
+``peak_speed`` and ``max_acceleration``; between segments the hand rests for a random pause.
 
 Waypoints keep a vertical cylinder of radius ``keep_out_radius`` around the robot's base
 axis free: every segment (not only its ends) stays at least ``keep_out_radius + radius``
@@ -26,6 +27,9 @@ from numpy.typing import ArrayLike
 from safe_invariance_env.errors import InvalidInputError, MissingFileError
 from safe_invariance_env.type_aliases import FloatArray
 
+#: max over s ∈ [0, 1] of |60s − 180s² + 120s³|, at s = (3 ± √3)/6: c̈ peaks at this · d/T².
+_PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
+
 
 @dataclass(frozen=True)
 class HumanConfig:
@@ -36,8 +40,9 @@ class HumanConfig:
         offsets: fixed offset of each sphere centre from the hand centre, (S, 3).
         peak_speed: largest hand speed (ISO/TS 15066 uses 1.6 m/s for hand approach); a
             replayed recording must stay within it.
-        max_acceleration: largest hand acceleration (m/s²) of a replayed recording, also
-            the deceleration of its run-in and run-out (see :class:`ReplayHuman`).
+        max_acceleration: largest hand acceleration (m/s²): minimum-jerk segments are slowed
+            to keep within it, a replayed recording must, and its run-in and run-out
+            decelerate at it (see :class:`ReplayHuman`).
         min_speed_fraction: each segment's peak speed is drawn in [fraction, 1]·peak_speed.
         pause: (min, max) rest between segments.
         workspace_low, workspace_high: box the hand centre's waypoints are drawn from.
@@ -163,7 +168,9 @@ class MinimumJerkHuman:
     def _append_move(self, point: FloatArray) -> None:
         distance = float(np.linalg.norm(point - self._end_point))
         peak = self.config.peak_speed * self._rng.uniform(self.config.min_speed_fraction, 1.0)
-        duration = max(1.875 * distance / peak, 0.05)
+        # Peak speed 1.875 d/T and peak acceleration (10/√3) d/T² both within the bounds.
+        reach = _PEAK_ACCELERATION * distance / self.config.max_acceleration
+        duration = max(1.875 * distance / peak, float(np.sqrt(reach)), 0.05)
         self._segments.append((self._end_time, duration, self._end_point, point))
         self._end_time += duration
         self._end_point = point

@@ -26,9 +26,16 @@ Telemetry added to ``info`` for the env step (over its physics steps): ``shield_
 ``phi_max`` (largest Φ), ``active_rows`` (labels of rows binding at any physics step),
 ``feasible`` (False if any physics step needed the slack fallback), ``infeasible_steps``
 (how many physics steps did), ``first_infeasible_substep`` (index of the first, −1 if
-none), ``solve_time_us``
-(mean shield time per physics step), ``tau_nominal`` and ``tau_applied`` (unless the env
-reports its own).
+none), ``solve_time_us`` (mean shield time per physics step), ``tau_nominal`` and
+``tau_applied`` (unless the env reports its own).
+
+Premises of the guarantee, checked at every physics step
+(:mod:`~safe_invariance_env.envs.premises`, ``docs/guarantee.md``): ``premise_ok`` (False
+if any premise broke during the env step), ``premise_broken`` (sorted reasons from
+:data:`~safe_invariance_env.envs.premises.PREMISE_REASONS`) and
+``first_premise_break_substep`` (index of the first physics step with a break, −1 if none;
+the same convention as the env's ``first_violation_substep``, so a violation at an index
+below it had no earlier premise break).
 """
 
 from __future__ import annotations
@@ -47,6 +54,7 @@ from safe_invariance_env.constraints.base import Constraint
 from safe_invariance_env.core.invariance import Mode, Plant
 from safe_invariance_env.core.solvers import DEFAULT_SOLVER
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
+from safe_invariance_env.envs.premises import PremiseMonitor
 from safe_invariance_env.envs.stepping import (
     PHYSICS_STEP_PLANT,
     JointMotors,
@@ -173,6 +181,9 @@ class InvarianceShield(gym.Wrapper):
             lyapunov=lyapunov,
             plant=plant or PHYSICS_STEP_PLANT,
         )
+        self.premises = PremiseMonitor(
+            base.model, model.dof_index, chosen, self.shield.disturbance_bound
+        )
         self._reset_telemetry()
         install_torque_filter(base, self._filter, model.joint_names)
 
@@ -196,6 +207,12 @@ class InvarianceShield(gym.Wrapper):
         self._tau_nominal, self._tau = step.tau_nominal, step.tau
         self.last_step = step
 
+    def _record_breaks(self, substep: int, reasons: Sequence[str]) -> None:
+        if reasons:
+            self._broken.update(reasons)
+            if self._first_break < 0:
+                self._first_break = substep
+
     def _filter(
         self,
         model: mujoco.MjModel,
@@ -204,9 +221,14 @@ class InvarianceShield(gym.Wrapper):
         tau_external: FloatArray | None,
     ) -> FloatArray:
         """The shield's torque τ_c (N·m) for the state after ``mj_step1`` (a TorqueFilter)."""
+        if self._steps and self.premises.contact_in_last_step(data):
+            self._record_breaks(self._steps - 1, ("contact",))
         state = self.model.evaluate_data(data, self.shield.points)
         step = self.shield.from_state(state, float(data.time), tau_nominal, tau_external)
         self._record(step)
+        self._record_breaks(
+            self._steps - 1, self.premises.before_step(data, step.feasible, tau_external)
+        )
         return step.tau
 
     # -- gym API --------------------------------------------------------------------------
@@ -216,6 +238,8 @@ class InvarianceShield(gym.Wrapper):
         self._first_infeasible = -1
         self._correction, self._phi_max, self._time = 0.0, -np.inf, 0.0
         self._feasible = True
+        self._broken: set[str] = set()
+        self._first_break = -1
         self._binding: set[int] = set()
         n = len(self.model.joint_names)
         self._tau_nominal = self._tau = np.zeros(n)
@@ -231,12 +255,15 @@ class InvarianceShield(gym.Wrapper):
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         self._refuse_if_closed("reset")
         self._reset_telemetry()
+        self.premises.reset()
         return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         self._refuse_if_closed("step")
         self._reset_telemetry()
         observation, reward, terminated, truncated, info = self.env.step(action)
+        if self._steps and self.premises.contact_in_last_step(self._base.data):
+            self._record_breaks(self._steps - 1, ("contact",))
         labels = self.shield.constraints.labels
         info = {
             **info,
@@ -249,6 +276,9 @@ class InvarianceShield(gym.Wrapper):
             "first_infeasible_substep": self._first_infeasible,
             "solve_time_us": 1e6 * self._time / max(self._steps, 1),
             "tau_nominal": self._tau_nominal,
+            "premise_ok": not self._broken,
+            "premise_broken": sorted(self._broken),
+            "first_premise_break_substep": self._first_break,
         }
         info.setdefault("tau_applied", self._tau)
         return observation, reward, terminated, truncated, info

@@ -282,7 +282,13 @@ class PandaHumanEnv(MujocoEnv):
         points = self.config.protected_points
         limits = self.limits
         return [
-            MovingSpheres(points, self.human_state, self._radii + margin),
+            MovingSpheres(
+                points,
+                self.human_state,
+                self._radii + margin,
+                max_speed=self.config.human.peak_speed,
+                max_acceleration=self.config.human.max_acceleration,
+            ),
             HalfSpaces(points, [0.0, 0.0, -1.0], -(self.config.table_height + margin)),
             JointPositionLimits(
                 limits.position_lower + joint_margin,

@@ -1,0 +1,141 @@
+"""Runtime monitors for the premises of the shield's guarantee, checked every physics step.
+
+The guarantee (``docs/guarantee.md``) holds while these premises hold; each reason below
+names one that can be checked against the running simulation. The shield reports a
+break, it never hides one:
+
+``"infeasible"``
+    The torque problem (36) had no solution within the torque box (Assumption 6).
+``"human_acceleration"``
+    A monitored sphere centre (``MovingSpheres`` with declared ``max_speed`` /
+    ``max_acceleration``) moved faster or accelerated more than declared, or jumped
+    between physics steps: ‖ċ(t) − ċ(t − Δt)‖ > a_max Δt or
+    ‖c(t) − c(t − Δt) − Δt ċ(t − Δt)‖ > ½ a_max Δt² (what a bounded c̈ allows).
+``"external_torque"``
+    External joint torque the shield was not told about — the simulator's applied forces
+    (``qfrc_applied`` and ``xfrc_applied`` mapped by Jᵀ) minus the measured τ_ext — larger
+    than the declared bound δ (``disturbance_bound``, ‖·‖₂ in N·m).
+``"contact"``
+    MuJoCo's constraint solver put force on a controlled joint during the physics step
+    (``qfrc_constraint``: contacts, joint-range stops, equality constraints, dry friction):
+    forces the robot model does not predict.
+``"integrator"``
+    The model no longer integrates with Euler, the plant the shield assumes.
+
+Tolerances are relative to the quantity's own scale (1e-9, round-off), never a margin.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from safe_invariance_env.constraints.sphere import MovingSpheres
+from safe_invariance_env.type_aliases import FloatArray
+
+#: Every reason a premise monitor can report, in ``info["premise_broken"]``.
+PREMISE_REASONS = ("contact", "external_torque", "human_acceleration", "infeasible", "integrator")
+
+_ROUND_OFF = 1e-9
+
+
+class PremiseMonitor:
+    """The checks of the module docstring for one robot in one MuJoCo model.
+
+    Args:
+        model: the MjModel that runs.
+        dofs: indices of the controlled degrees of freedom in ``qvel``.
+        constraints: the shield's constraints; its ``MovingSpheres`` with declared bounds
+            are monitored.
+        disturbance_bound: δ ≥ 0 (N·m), the unmeasured external torque the shield allows for.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        dofs: Sequence[int],
+        constraints: Sequence[object],
+        disturbance_bound: float,
+    ) -> None:
+        self.model = model
+        self.dofs = np.asarray(dofs, dtype=np.intp)
+        self.dt = float(model.opt.timestep)
+        self.disturbance_bound = float(disturbance_bound)
+        self.spheres = [
+            c
+            for c in constraints
+            if isinstance(c, MovingSpheres)
+            and (c.max_speed is not None or c.max_acceleration is not None)
+        ]
+        self._jacobian = np.zeros((3, model.nv))
+        self._rotation = np.zeros((3, model.nv))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous physics step (a new episode starts)."""
+        self._previous: list[tuple[float, FloatArray, FloatArray] | None] = [None] * len(
+            self.spheres
+        )
+
+    def before_step(
+        self, data: mujoco.MjData, feasible: bool, tau_external: FloatArray | None
+    ) -> list[str]:
+        """Premises broken for the physics step about to run (after ``mj_step1``)."""
+        broken = []
+        if not feasible:
+            broken.append("infeasible")
+        if self.model.opt.integrator != int(mujoco.mjtIntegrator.mjINT_EULER):
+            broken.append("integrator")
+        if (
+            self._unmeasured_torque(data, tau_external)
+            > self.disturbance_bound * (1.0 + _ROUND_OFF) + _ROUND_OFF
+        ):
+            broken.append("external_torque")
+        if self.spheres and not self._humans_within_bounds(float(data.time)):
+            broken.append("human_acceleration")
+        return broken
+
+    def contact_in_last_step(self, data: mujoco.MjData) -> bool:
+        """Whether the physics step that just ran put constraint force on a controlled joint."""
+        force = data.qfrc_constraint[self.dofs]
+        scale = _ROUND_OFF * (1.0 + float(np.abs(data.qfrc_bias[self.dofs]).max(initial=0.0)))
+        return bool(np.abs(force).max(initial=0.0) > scale)
+
+    def _unmeasured_torque(self, data: mujoco.MjData, measured: FloatArray | None) -> float:
+        """‖applied external joint torque − measured τ_ext‖₂ on the controlled joints (N·m)."""
+        applied = data.qfrc_applied[self.dofs].copy()
+        for body in np.flatnonzero(np.any(data.xfrc_applied != 0.0, axis=1)):
+            mujoco.mj_jac(
+                self.model, data, self._jacobian, self._rotation, data.xipos[body], int(body)
+            )
+            wrench = data.xfrc_applied[body]
+            applied += (self._jacobian.T @ wrench[:3] + self._rotation.T @ wrench[3:])[self.dofs]
+        if measured is not None:
+            applied -= measured
+        return float(np.linalg.norm(applied))
+
+    def _humans_within_bounds(self, t: float) -> bool:
+        ok = True
+        for k, spheres in enumerate(self.spheres):
+            c, c_dot, c_ddot = spheres.sphere_states(t)
+            v_max, a_max = spheres.max_speed, spheres.max_acceleration
+            if v_max is not None:
+                ok &= _within(np.linalg.norm(c_dot, axis=1).max(), v_max)
+            if a_max is not None:
+                ok &= _within(np.linalg.norm(c_ddot, axis=1).max(), a_max)
+                previous = self._previous[k]
+                if previous is not None and abs(t - previous[0] - self.dt) <= 1e-9 * self.dt:
+                    _, c_then, c_dot_then = previous
+                    dt = self.dt
+                    speed_change = np.linalg.norm(c_dot - c_dot_then, axis=1).max()
+                    drift = np.linalg.norm(c - c_then - dt * c_dot_then, axis=1).max()
+                    ok &= _within(speed_change, a_max * dt)
+                    ok &= _within(drift, 0.5 * a_max * dt * dt)
+            self._previous[k] = (t, c.copy(), c_dot.copy())
+        return bool(ok)
+
+
+def _within(value: float, bound: float) -> bool:
+    return bool(value <= bound * (1.0 + _ROUND_OFF) + _ROUND_OFF * 1e-3)

@@ -1,0 +1,104 @@
+"""Each premise of the guarantee, broken on purpose, is reported; when it holds, nothing is."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+from safe_invariance_env import InvarianceShield
+from safe_invariance_env.constraints import MovingSpheres, static_centers
+from safe_invariance_env.envs.premises import PREMISE_REASONS
+
+ENV_ID = "SafeInvariance/PandaHuman-v0"
+QUIET = {"conflict_probability": 0.0, "pushes": {"rate": 0.0}}
+
+
+def _breaks(env: gym.Env, steps: int, action=None, seed: int = 0) -> tuple[set[str], list]:
+    env.reset(seed=seed)
+    reasons: set[str] = set()
+    infos = []
+    for _ in range(steps):
+        *_, info = env.step(np.zeros(7) if action is None else action(env))
+        assert info["premise_ok"] == (not info["premise_broken"])
+        assert (info["first_premise_break_substep"] >= 0) == (not info["premise_ok"])
+        assert set(info["premise_broken"]) <= set(PREMISE_REASONS)
+        reasons.update(info["premise_broken"])
+        infos.append(info)
+    return reasons, infos
+
+
+def test_no_premise_breaks_on_the_default_scenario() -> None:
+    env = InvarianceShield(gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 1.0}))
+    rng = np.random.default_rng(0)
+    reasons, _ = _breaks(env, 150, lambda env: rng.uniform(-1.0, 1.0, 7))
+    assert reasons == set()
+
+
+def test_infeasible_is_reported() -> None:
+    env = InvarianceShield(
+        gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 1.0}),
+        torque_limits=0.05 * np.array([87, 87, 87, 87, 12, 12, 12]),
+    )
+    reasons, infos = _breaks(env, 150, lambda env: np.ones(7))
+    assert "infeasible" in reasons
+    for info in infos:  # the first infeasible sub-step is a premise break at that index
+        if info["first_infeasible_substep"] >= 0:
+            assert info["first_premise_break_substep"] <= info["first_infeasible_substep"]
+
+
+def _jumping(t: float):
+    """A sphere that teleports 5 cm at t = 0.1 s: c is not the integral of ċ."""
+    c = np.array([[1.5 + (0.05 if t >= 0.1 else 0.0), 0.0, 0.5]])
+    return c, np.zeros((1, 3)), np.zeros((1, 3))
+
+
+def _too_fast(t: float):
+    """Within its declared 10 m/s² but at 2 m/s, over a declared 1 m/s."""
+    return np.array([[1.5 + 2.0 * t, 0.0, 0.5]]), np.array([[2.0, 0.0, 0.0]]), np.zeros((1, 3))
+
+
+@pytest.mark.parametrize("centers", [_jumping, _too_fast])
+def test_human_beyond_its_declared_bounds_is_reported(centers) -> None:
+    sphere = MovingSpheres(["ee"], centers, 0.1, max_speed=1.0, max_acceleration=10.0)
+    env = InvarianceShield(gym.make(ENV_ID, **QUIET), extra_constraints=[sphere])
+    reasons, infos = _breaks(env, 10)
+    assert reasons == {"human_acceleration"}
+    if centers is _jumping:  # flagged at the physics step of the jump, t = 0.1 s
+        broken = [i for i, info in enumerate(infos) if not info["premise_ok"]]
+        assert broken == [5] and infos[5]["first_premise_break_substep"] == 0
+    undeclared = MovingSpheres(["ee"], centers, 0.1)  # no bounds declared: not monitored
+    env = InvarianceShield(gym.make(ENV_ID, **QUIET), extra_constraints=[undeclared])
+    assert _breaks(env, 10)[0] == set()
+
+
+def test_unmeasured_external_torque_over_the_bound_is_reported() -> None:
+    pushes = {"rate": 5.0, "magnitude": [150.0, 200.0]}
+    unmeasured = InvarianceShield(gym.make(ENV_ID, pushes={**pushes, "measured": False}))
+    assert "external_torque" in _breaks(unmeasured, 60)[0]
+    measured = InvarianceShield(gym.make(ENV_ID, pushes={**pushes, "measured": True}))
+    assert "external_torque" not in _breaks(measured, 60)[0]
+    # δ above what a 200 N push gives through the arm's Jacobian: within the bound.
+    allowed = InvarianceShield(
+        gym.make(ENV_ID, pushes={**pushes, "measured": False}), disturbance_bound=500.0
+    )
+    assert "external_torque" not in _breaks(allowed, 60)[0]
+
+
+def test_contact_with_a_joint_stop_is_reported() -> None:
+    """Without the shield's joint rows, full torque drives joints into MuJoCo's stops."""
+    far = MovingSpheres(["ee"], static_centers([[3.0, 3.0, 3.0]]), 0.1)
+    env = InvarianceShield(gym.make(ENV_ID, **QUIET), constraints=[far])
+    _, infos = _breaks(env, 60, lambda env: np.ones(7))
+    first = next(info for info in infos if not info["premise_ok"])
+    assert first["premise_broken"] == ["contact"]
+
+
+def test_an_integrator_changed_after_wrapping_is_reported() -> None:
+    env = InvarianceShield(gym.make(ENV_ID, **QUIET))
+    env.reset(seed=0)
+    assert env.step(np.zeros(7))[-1]["premise_ok"]
+    env.unwrapped.model.opt.integrator = int(mujoco.mjtIntegrator.mjINT_RK4)
+    *_, info = env.step(np.zeros(7))
+    assert info["premise_broken"] == ["integrator"] and info["first_premise_break_substep"] == 0
