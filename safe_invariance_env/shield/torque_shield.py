@@ -5,6 +5,9 @@
 Per call: one model evaluation, one stacking of all constraint rows (y, ẏ, a, b), the
 pseudo-input bounds z_c (sampled or paper law), and one torque problem (36) with the
 torque bounds. Nothing here knows about Gymnasium.
+
+What the result guarantees, under which premises, and which terms are bounds or still
+approximations: ``docs/guarantee.md``.
 """
 
 from __future__ import annotations
