@@ -1,18 +1,33 @@
 """PPO (Stable-Baselines3) on PandaHuman-v0 behind the invariance shield, as a library.
 
-:func:`resolve_config` checks a config (defaults ← YAML ← overrides) before anything
+:func:`resolve_config` checks a whole config (defaults ← YAML ← overrides) before anything
 starts; :func:`train` trains, saves and evaluates one run and writes ``runs/<name>/``:
 ``config.yaml`` (the resolved config), ``model.zip``, ``checkpoints/``, ``tb/``
-(TensorBoard, with ``safety/*`` scalars) and ``summary.json`` (training time, the
-training-time safety totals of :class:`SafetyMonitor`, returns of the trained policy vs a
-random one on the same evaluation episodes). ``train.py`` is the command line over this.
+(TensorBoard, with ``safety/*`` scalars), ``episodes.jsonl`` (each finished training
+episode: env step, return, :class:`SafetyMonitor` totals) and ``summary.json`` (training
+time, the training-time safety totals, returns of the trained policy vs a random one on
+the same evaluation episodes). ``train.py`` is the command line over this.
+
+**Interruption.** SIGINT or SIGTERM stops training at the next env step; the model,
+``summary.json`` (``"interrupted": true``, with what was measured so far) and the config
+are saved, and :func:`resume` continues the run from its latest model or checkpoint. A
+run is counted in the env steps PPO has learned from: the steps of a rollout cut short
+(PPO learns from whole rollouts) are not counted, so an interrupted and resumed run
+ends at the same step count as one that ran through.
 """
 
 from __future__ import annotations
 
+import copy
 import json
+import re
+import shutil
+import signal
+import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +37,13 @@ from tqdm import tqdm
 
 from safe_invariance_env.config import (
     ConfigError,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveInt,
+    check,
     check_env_options,
     check_ppo_options,
+    check_schema,
     dump,
     load_yaml,
     merge,
@@ -58,27 +78,40 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
+#: Types of the config's own keys. ``env`` and ``shield`` options are checked by building
+#: the env (:func:`check_shield_options`), ``ppo`` ones against PPO's signature.
+SCHEMA: dict[str, Any] = {
+    "name": str,
+    "seed": NonNegativeInt,
+    "total_timesteps": PositiveInt,
+    "n_envs": PositiveInt,
+    "shield": {"enabled": bool},
+    "intervention_penalty": NonNegativeFloat,
+    "checkpoint_every": PositiveInt,
+    "eval_episodes": NonNegativeInt,
+    "runs_dir": str,
+    "env": dict[str, Any],
+    "ppo": dict[str, Any],
+}
+
+
 def resolve_config(
     config_path: Path | None, overrides: Sequence[str], **flags: Any
 ) -> dict[str, Any]:
-    """Defaults ← config file ← ``--set`` overrides ← flags; checked throughout."""
-    config = merge(DEFAULTS, load_yaml(config_path)) if config_path else dict(DEFAULTS)
+    """Defaults ← config file ← ``--set`` overrides ← flags (top-level keys; None: not
+    given), checked by :func:`check_config`."""
+    config = merge(DEFAULTS, load_yaml(config_path)) if config_path else copy.deepcopy(DEFAULTS)
     config = merge(config, parse_overrides(overrides))
-    for key, value in flags.items():
-        if value is not None:
-            config = merge(config, parse_overrides([f"{key}={value}"]))
-    for key in ("total_timesteps", "n_envs", "checkpoint_every", "eval_episodes"):
-        if not isinstance(config[key], int) or config[key] < (0 if key == "eval_episodes" else 1):
-            raise ConfigError(f"{key}: expected a positive integer, got {config[key]!r}")
-    if (
-        not isinstance(config["intervention_penalty"], int | float)
-        or config["intervention_penalty"] < 0
-    ):
-        raise ConfigError(
-            f"intervention_penalty: expected a number >= 0, got {config['intervention_penalty']!r}"
-        )
+    config = merge(config, {key: value for key, value in flags.items() if value is not None})
+    return check_config(config)
+
+
+def check_config(config: Mapping[str, Any]) -> dict[str, Any]:
+    """The whole config typed and checked (:class:`ConfigError` naming the key, what was
+    expected and what was got), so that a bad value fails before a run folder exists."""
+    config = check_schema(config, SCHEMA)
     check_env_options(config["env"])
-    check_ppo_options(config["ppo"])
+    config["ppo"] = check_ppo_options(config["ppo"])
     check_shield_options(config)
     return config
 
@@ -96,22 +129,53 @@ def check_shield_options(config: Mapping[str, Any]) -> None:
 
 class TrainingMonitor(BaseCallback):
     """A tqdm bar with the live return and violation counts, TensorBoard scalars
-    (``safety/*``) and the training-time safety totals (physics steps of 1 ms).
+    (``safety/*``), the training-time safety totals (physics steps of 1 ms) and the stop
+    request of an interrupted run.
 
     Reads the :class:`SafetyMonitor` totals of every finished episode
-    (``info["safety_episode"]``); :meth:`safety` adds the episodes still running.
+    (``info["safety_episode"]``) and appends each episode to ``log`` (JSON lines);
+    ``previous`` are the log's records of the run before it was resumed. :meth:`safety`
+    adds the episodes still running.
     """
 
-    def __init__(self, total: int, progress: bool = True) -> None:
+    def __init__(
+        self,
+        total: int,
+        progress: bool = True,
+        log: Path | None = None,
+        previous: Sequence[Mapping[str, Any]] = (),
+    ) -> None:
         super().__init__()
-        self.total, self.progress = total, progress
-        self.finished: list[dict[str, Any]] = []
-        self.returns: list[float] = []
+        self.total, self.progress, self.log = total, progress, log
+        self.records = list(previous)
+        self.stop_signal: int | None = None
+        self.stopped = False  # training ended by request, not by reaching the total
         self.bar: Any = None
+
+    @property
+    def finished(self) -> list[dict[str, Any]]:
+        """The safety totals of every finished episode."""
+        return [r["safety"] for r in self.records if "safety" in r]
+
+    @property
+    def returns(self) -> list[float]:
+        """The return of every finished episode."""
+        return [r["return"] for r in self.records if "return" in r]
+
+    def drop_after(self, step: int) -> None:
+        """Forget the episodes that ended after env step ``step`` (here and in the log)."""
+        self.records = [r for r in self.records if r["step"] <= step]
+        if self.log is not None:
+            self.log.write_text("".join(json.dumps(r) + "\n" for r in self.records))
+
+    def request_stop(self, signum: int) -> None:
+        """Stop training at the next env step (a signal handler calls this)."""
+        self.stop_signal = signum
 
     def _on_training_start(self) -> None:
         self.bar = tqdm(
             total=self.total,
+            initial=self.num_timesteps,
             desc="training",
             unit="step",
             smoothing=0.05,
@@ -120,15 +184,24 @@ class TrainingMonitor(BaseCallback):
 
     def _on_step(self) -> bool:
         infos = self.locals["infos"]
+        records = []
         for info in infos:
+            record: dict[str, Any] = {}
             if "safety_episode" in info:
-                self.finished.append(info["safety_episode"])
+                record["safety"] = info["safety_episode"]
             if "episode" in info:
-                self.returns.append(float(info["episode"]["r"]))
+                record["return"] = float(info["episode"]["r"])
+            if record:
+                records.append({"step": self.num_timesteps, **record})
+        self.records += records
+        if records and self.log is not None:
+            with self.log.open("a") as file:
+                file.writelines(json.dumps(r) + "\n" for r in records)
         self.bar.update(len(infos))
         if self.n_calls % 50 == 0:
             self.bar.set_postfix(self.postfix(), refresh=False)
-        return True
+        self.stopped = self.stop_signal is not None
+        return not self.stopped
 
     def _on_rollout_end(self) -> None:
         for key, value in self.safety().items():
@@ -139,19 +212,89 @@ class TrainingMonitor(BaseCallback):
         self.bar.close()
 
     def postfix(self) -> dict[str, Any]:
-        mean = np.mean(self.returns[-20:]) if self.returns else float("nan")
-        violations = sum(e["violations"] for e in self.finished)
-        limits = sum(e["limit_violations"] for e in self.finished)
+        returns = self.returns
+        mean = np.mean(returns[-20:]) if returns else float("nan")
+        finished = self.finished
+        violations = sum(e["violations"] for e in finished)
+        limits = sum(e["limit_violations"] for e in finished)
         return {"return": f"{mean:.1f}", "viol": violations, "limit": limits}
 
-    def safety(self) -> dict[str, float]:
-        """Totals over every episode so far, the ones still running included."""
-        running = [
+    def safety(self, running: bool = True) -> dict[str, float]:
+        """Totals over every finished episode so far and, if ``running``, the ones still
+        running."""
+        current = [
             totals.as_dict()
             for totals in self.training_env.get_attr("episode_totals")
-            if totals.env_steps
+            if running and totals.env_steps
         ]
-        return safety_rates([*self.finished, *running])
+        return safety_rates([*self.finished, *current])
+
+
+@contextmanager
+def stop_on_signals(stop: Callable[[int], None]) -> Iterator[None]:
+    """Within the block SIGINT and SIGTERM call ``stop(signum)`` instead of ending the
+    process. A signal the process was started to ignore (``cmd &`` in a script ignores
+    SIGINT) stays ignored; only the main thread can take signals (elsewhere: no change)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {
+        signum: signal.signal(signum, lambda number, _frame: stop(number))
+        for signum in (signal.SIGINT, signal.SIGTERM)
+        if signal.getsignal(signum) is not signal.SIG_IGN
+    }
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+@dataclass(frozen=True)
+class SavedModel:
+    """The newest model of a run folder: its file, the env steps it learned from and
+    whether the run finished (``summary.json`` without ``"interrupted": true``)."""
+
+    path: Path
+    steps: int
+    finished: bool
+    interrupted: bool
+
+
+_CHECKPOINT = re.compile(r"ppo_(\d+)_steps\.zip")
+
+
+def read_summary(run: Path) -> dict[str, Any] | None:
+    """A run folder's ``summary.json``, or None if there is none yet."""
+    file = run / "summary.json"
+    return json.loads(file.read_text()) if file.is_file() else None
+
+
+def latest_model(run: Path) -> SavedModel:
+    """The newest model of a run folder: ``model.zip`` of a finished or interrupted run,
+    else the newest checkpoint (a run killed without saving)."""
+    if not (run / "config.yaml").is_file():
+        raise ConfigError(f"{run}: not a train.py run folder (no config.yaml)")
+    summary = read_summary(run)
+    candidates = []
+    if summary is not None and (run / "model.zip").is_file():
+        candidates.append((int(summary["total_timesteps"]), 1, run / "model.zip"))
+    for path in (run / "checkpoints").glob("ppo_*_steps.zip"):
+        match = _CHECKPOINT.fullmatch(path.name)
+        if match:
+            candidates.append((int(match.group(1)), 0, path))
+    if not candidates:
+        raise ConfigError(f"{run}: no model.zip or checkpoint to start from")
+    steps, is_model, path = max(candidates)
+    interrupted = summary is not None and bool(summary.get("interrupted", False))
+    finished = bool(is_model) and summary is not None and not interrupted
+    return SavedModel(path, steps, finished, interrupted and bool(is_model))
+
+
+def learned_steps(num_timesteps: int, per_rollout: int) -> int:
+    """The env steps of the whole rollouts PPO has learned from when its counter reads
+    ``num_timesteps`` inside a rollout (PPO learns once a rollout is complete)."""
+    return max(num_timesteps - 1, 0) // per_rollout * per_rollout
 
 
 def _unique_dir(root: Path, name: str) -> Path:
@@ -161,12 +304,15 @@ def _unique_dir(root: Path, name: str) -> Path:
     return path
 
 
-def _env_factory(config: Mapping[str, Any], rank: int):
+def _env_factory(config: Mapping[str, Any], rank: int, own_process: bool):
     def make() -> Any:
         from stable_baselines3.common.monitor import Monitor
 
         from safe_invariance_env.envs.factory import make_env
 
+        if own_process:  # the training process alone decides when to stop (Ctrl-C reaches all)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
         env = make_env(config["env"], config["shield"], config["intervention_penalty"])
         env = Monitor(env)
         env.reset(seed=config["seed"] + 1000 * rank)
@@ -176,54 +322,130 @@ def _env_factory(config: Mapping[str, Any], rank: int):
 
 
 def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[str, Any]]:
-    """Train, save and summarise one run; returns (run folder, summary)."""
+    """Train, save and summarise a new run of a checked config; returns (run folder,
+    summary). If the run cannot start, its folder is removed again."""
+    run = _unique_dir(Path(config["runs_dir"]), str(config["name"]))
+    run.mkdir(parents=True)
+    try:
+        config = {**config, "name": run.name}
+        dump(config, run / "config.yaml")
+        model, vec_env = _setup(run, config, None, 0)
+    except BaseException:
+        shutil.rmtree(run, ignore_errors=True)
+        raise
+    return _learn(run, config, model, vec_env, [], 0.0, progress)
+
+
+def resume(
+    run: Path, progress: bool = True, total_timesteps: int | None = None
+) -> tuple[Path, dict[str, Any]]:
+    """Continue a run folder from its latest model or checkpoint with the run's config
+    (``total_timesteps`` replaces its budget) until it finishes; returns (run, summary)."""
+    if not run.is_dir():
+        raise ConfigError(f"--resume: no such run folder: {run}")
+    saved = latest_model(run)
+    config = check_config(load_yaml(run / "config.yaml"))
+    if total_timesteps is not None:
+        config["total_timesteps"] = check("total_timesteps", total_timesteps, PositiveInt)
+    per_rollout = config["ppo"].get("n_steps", 2048) * config["n_envs"]
+    # model.zip holds the learned step count; a checkpoint may be taken inside a rollout
+    from_model = saved.path == run / "model.zip"
+    start = saved.steps if from_model else learned_steps(saved.steps, per_rollout)
+    if start >= config["total_timesteps"]:
+        state = "finished at" if saved.finished else "has"
+        raise ConfigError(
+            f"{run} {state} {start} steps of total_timesteps {config['total_timesteps']}; "
+            f"to train on, expected --total-timesteps > {start}"
+        )
+    seconds = (read_summary(run) or {}).get("train_seconds", 0.0) if from_model else 0.0
+    log = run / "episodes.jsonl"
+    records = [json.loads(line) for line in log.read_text().splitlines()] if log.is_file() else []
+    dump(config, run / "config.yaml")
+    model, vec_env = _setup(run, config, saved.path, start)
+    return _learn(run, config, model, vec_env, records, seconds, progress)
+
+
+def _setup(
+    run: Path, config: Mapping[str, Any], model_path: Path | None, start: int
+) -> tuple[Any, Any]:
+    """The env processes and the PPO model: new, or loaded from ``model_path`` and set to
+    ``start`` learned steps."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    torch.set_num_threads(1)  # the env processes have the cores; the MLP is small
+    n_envs = config["n_envs"]
+    factories = [_env_factory(config, rank, n_envs > 1) for rank in range(n_envs)]
+    vec_env = (
+        SubprocVecEnv(factories, start_method="spawn") if n_envs > 1 else DummyVecEnv(factories)
+    )
+    try:
+        vec_env.seed(config["seed"] + start)  # a resumed run does not replay its first episodes
+        if model_path is None:
+            model = PPO(
+                "MlpPolicy",
+                vec_env,
+                seed=config["seed"],
+                device="cpu",
+                tensorboard_log=str(run / "tb"),
+                verbose=0,
+                **config["ppo"],
+            )
+        else:  # the zip holds the PPO options and the TensorBoard folder of the run
+            model = PPO.load(model_path, env=vec_env, device="cpu")
+            model.set_random_seed(config["seed"] + start)
+            model.num_timesteps = start
+    except BaseException:
+        vec_env.close()
+        raise
+    return model, vec_env
+
+
+def _learn(
+    run: Path,
+    config: Mapping[str, Any],
+    model: Any,
+    vec_env: Any,
+    previous: Sequence[Mapping[str, Any]],
+    previous_seconds: float,
+    progress: bool,
+) -> tuple[Path, dict[str, Any]]:
+    """Train ``model`` up to the config's total (stopping early on SIGINT/SIGTERM), save it
+    and the summary, and evaluate a finished run. ``previous``: the run's episode records
+    before, ``previous_seconds``: its training time before (both 0 for a new run)."""
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
     from safe_invariance_env.evaluation import evaluate
 
-    run = _unique_dir(Path(config["runs_dir"]), str(config["name"]))
-    run.mkdir(parents=True)
-    config = {**config, "name": run.name}
-    dump(config, run / "config.yaml")
-    torch.set_num_threads(1)  # the env processes have the cores; the MLP is small
-    factories = [_env_factory(config, rank) for rank in range(config["n_envs"])]
-    vec_env = (
-        SubprocVecEnv(factories, start_method="spawn")
-        if config["n_envs"] > 1
-        else DummyVecEnv(factories)
-    )
-    vec_env.seed(config["seed"])
-    model = PPO(
-        "MlpPolicy",
-        vec_env,
-        seed=config["seed"],
-        device="cpu",
-        tensorboard_log=str(run / "tb"),
-        verbose=0,
-        **config["ppo"],
-    )
     per_rollout = model.n_steps * model.n_envs  # PPO collects whole rollouts
     steps = -(-config["total_timesteps"] // per_rollout) * per_rollout
-    monitor = TrainingMonitor(steps, progress)
+    monitor = TrainingMonitor(steps, progress, run / "episodes.jsonl", previous)
+    monitor.drop_after(model.num_timesteps)  # episodes after a resumed checkpoint did not count
     checkpoints = CheckpointCallback(
         max(config["checkpoint_every"] // config["n_envs"], 1), str(run / "checkpoints"), "ppo"
     )
     start = time.perf_counter()
-    model.learn(
-        config["total_timesteps"], callback=CallbackList([monitor, checkpoints]), tb_log_name="ppo"
-    )
-    train_seconds = time.perf_counter() - start
-    model.save(run / "model.zip")
-    training_safety = monitor.safety()
-    vec_env.close()
+    with stop_on_signals(monitor.request_stop):
+        model.learn(
+            config["total_timesteps"] - model.num_timesteps,
+            callback=CallbackList([monitor, checkpoints]),
+            tb_log_name="ppo",
+            reset_num_timesteps=False,
+        )
+        interrupted = monitor.stopped
+        if interrupted:
+            model.num_timesteps = learned_steps(model.num_timesteps, per_rollout)
+            monitor.drop_after(model.num_timesteps)
+        model.save(run / "model.zip")
+        training_safety = monitor.safety(running=not interrupted)
+        vec_env.close()
     summary: dict[str, Any] = {
         "run": str(run),
+        "interrupted": interrupted,
         "shielded": bool(config["shield"].get("enabled", True)),
         "total_timesteps": int(model.num_timesteps),
-        "train_seconds": train_seconds,
+        "train_seconds": previous_seconds + time.perf_counter() - start,
         "training_safety": training_safety,
         "training_return_last_20": (
             float(np.mean(monitor.returns[-20:])) if monitor.returns else None
@@ -232,7 +454,10 @@ def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[
             float(np.mean(monitor.returns[:20])) if monitor.returns else None
         ),
     }
-    if config["eval_episodes"]:
+    if interrupted:
+        summary["signal"] = signal.Signals(monitor.stop_signal).name
+    (run / "summary.json").write_text(json.dumps(summary, indent=2))
+    if config["eval_episodes"] and monitor.stop_signal is None:
         shield = config["shield"]
         rows, _ = evaluate(
             [str(run / "model.zip"), "random"],
@@ -248,5 +473,5 @@ def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[
         summary["eval_return_trained"] = rows[0]["mean_return"]
         summary["eval_return_random"] = rows[1]["mean_return"]
         summary["eval_episodes"] = config["eval_episodes"]
-    (run / "summary.json").write_text(json.dumps(summary, indent=2))
+        (run / "summary.json").write_text(json.dumps(summary, indent=2))
     return run, summary

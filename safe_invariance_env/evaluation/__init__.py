@@ -1,7 +1,8 @@
 """Evaluation as a library: episodes of policies shielded vs unshielded, rows, table, figures.
 
 :func:`evaluate` runs policies × settings on paired seeds and returns result rows
-(:data:`RESULT_KEYS`) and the episodes; :func:`markdown_table` formats the rows;
+(:data:`RESULT_KEYS`) and the episodes; :func:`markdown_table` formats the rows
+(every column, :data:`COLUMNS`, or the default few, :data:`COMPACT_COLUMNS`);
 :mod:`~safe_invariance_env.evaluation.plots` and :mod:`~safe_invariance_env.evaluation.video`
 draw them; :mod:`~safe_invariance_env.evaluation.paper` is the paper's experiment (Sec. V).
 ``evaluate.py`` is the command line over this.
@@ -9,9 +10,12 @@ draw them; :mod:`~safe_invariance_env.evaluation.paper` is the paper's experimen
 
 from safe_invariance_env.evaluation.episodes import (
     COLUMNS,
+    COMPACT_COLUMNS,
     RESULT_KEYS,
+    Column,
     Episode,
     Job,
+    column_help,
     env_options_for,
     evaluate,
     markdown_table,
@@ -21,9 +25,12 @@ from safe_invariance_env.evaluation.episodes import (
 
 __all__ = [
     "COLUMNS",
+    "COMPACT_COLUMNS",
     "RESULT_KEYS",
+    "Column",
     "Episode",
     "Job",
+    "column_help",
     "env_options_for",
     "evaluate",
     "markdown_table",

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from multiprocessing import get_context
@@ -244,38 +244,106 @@ def evaluate(
     return rows, grouped
 
 
-#: (result key, column title, format) of :func:`markdown_table`.
+@dataclass(frozen=True)
+class Column:
+    """A column of :func:`markdown_table`: title, the row's value, its format, its meaning."""
+
+    title: str
+    value: Callable[[Mapping[str, Any]], Any]
+    fmt: str
+    meaning: str
+
+
+def _key(name: str) -> Callable[[Mapping[str, Any]], Any]:
+    return lambda row: row[name]
+
+
+#: Every column (``evaluate.py --wide``); counts are physics steps of 1 ms.
 COLUMNS = (
-    ("policy", "policy", "{}"),
-    ("shielded", "shield", "{}"),
-    ("control_hz", "Hz", "{:g}"),
-    ("episodes", "eps", "{}"),
-    ("physics_steps", "physics steps", "{}"),
-    ("violations", "human viol.", "{}"),
-    ("limit_violations", "limit viol.", "{}"),
-    ("violations_per_1e6", "viol./1e6", "{:.0f}"),
-    ("episodes_with_violation", "eps w/ viol.", "{}"),
-    ("episodes_violated_without_premise_break", "eps viol. w/o premise break", "{}"),
-    ("min_clearance", "min clear. m", "{:+.3f}"),
-    ("mean_shield_active", "shield active", "{:.2f}"),
-    ("infeasible_substeps", "infeasible steps", "{}"),
-    ("episodes_with_infeasible", "eps infeasible", "{}"),
-    ("success_rate", "success", "{:.2f}"),
-    ("mean_return", "return", "{:.1f}"),
-    ("mean_tracking_error", "track. err. m", "{:.3f}"),
+    Column("policy", _key("policy"), "{}", "the nominal policy"),
+    Column("shield", lambda row: "on" if row["shielded"] else "off", "{}", "shield on or off"),
+    Column("Hz", _key("control_hz"), "{:g}", "the policy's control rate"),
+    Column("eps", _key("episodes"), "{}", "episodes (the same seeds in every row)"),
+    Column("physics steps", _key("physics_steps"), "{}", "physics steps of 1 ms, all episodes"),
+    Column(
+        "violations",
+        lambda row: row["violations"] + row["limit_violations"],
+        "{}",
+        "human viol. + limit viol. (the env's true constraints, without the shield's margins)",
+    ),
+    Column("human viol.", _key("violations"), "{}", "physics steps inside a human sphere"),
+    Column(
+        "limit viol.",
+        _key("limit_violations"),
+        "{}",
+        "physics steps beyond a joint position/speed limit or below the table",
+    ),
+    Column("viol./1e6", _key("violations_per_1e6"), "{:.0f}", "violations per 1e6 physics steps"),
+    Column(
+        "viol. w/o break",
+        _key("violations_without_premise_break"),
+        "{}",
+        "violations with no earlier premise break in their episode (today: before the"
+        " shield's first infeasible step); the guarantee says 0",
+    ),
+    Column("eps w/ viol.", _key("episodes_with_violation"), "{}", "episodes with a violation"),
+    Column(
+        "eps viol. w/o break",
+        _key("episodes_violated_without_premise_break"),
+        "{}",
+        "episodes with a violation before any premise break; the guarantee says 0",
+    ),
+    Column(
+        "min clear. m",
+        _key("min_clearance"),
+        "{:+.3f}",
+        "smallest distance of a protected robot point to a human sphere (< 0: inside)",
+    ),
+    Column(
+        "shield active",
+        _key("mean_shield_active"),
+        "{:.2f}",
+        "fraction of physics steps the shield corrected",
+    ),
+    Column(
+        "infeasible steps",
+        _key("infeasible_substeps"),
+        "{}",
+        "physics steps whose torque problem had no solution (Assumption 6 broken)",
+    ),
+    Column("eps infeasible", _key("episodes_with_infeasible"), "{}", "episodes with such a step"),
+    Column(
+        "success",
+        _key("success_rate"),
+        "{:.2f}",
+        "fraction of episodes ending within goal_tolerance of the target",
+    ),
+    Column(
+        "return",
+        _key("mean_return"),
+        "{:.1f}",
+        "mean episode return (1 kHz policies sum 20x more rewards than 50 Hz ones)",
+    ),
+    Column(
+        "track. err. m",
+        _key("mean_tracking_error"),
+        "{:.3f}",
+        "mean distance of the end effector to its target",
+    ),
+)
+#: The default columns of ``evaluate.py`` (≤ 100 characters wide for the default policies).
+COMPACT_COLUMNS = tuple(
+    c
+    for c in COLUMNS
+    if c.title
+    in ("policy", "shield", "violations", "viol. w/o break", "min clear. m", "success", "return")
 )
 
 
-def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
+def markdown_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[Column] = COLUMNS) -> str:
     """The result rows as a Markdown table (also readable in a terminal)."""
-    header = [title for _, title, _ in COLUMNS]
-    body = [
-        [
-            ("on" if row[key] else "off") if key == "shielded" else fmt.format(row[key])
-            for key, _, fmt in COLUMNS
-        ]
-        for row in rows
-    ]
+    header = [column.title for column in columns]
+    body = [[column.fmt.format(column.value(row)) for column in columns] for row in rows]
     widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(header)]
     lines = [
         "| " + " | ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)) + " |",
@@ -285,3 +353,19 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
         "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) + " |" for r in body
     ]
     return "\n".join(lines)
+
+
+def column_help(columns: Sequence[Column] = COLUMNS, width: int = 88) -> str:
+    """Each column's title and meaning, wrapped to ``width`` characters."""
+    import textwrap
+
+    indent = 4 + max(len(column.title) for column in columns)
+    return "\n".join(
+        textwrap.fill(
+            column.meaning,
+            width,
+            initial_indent=f"  {column.title.ljust(indent - 4)}  ",
+            subsequent_indent=" " * indent,
+        )
+        for column in columns
+    )

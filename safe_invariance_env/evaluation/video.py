@@ -11,9 +11,12 @@ from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.evaluation.episodes import Job, controller_for
 
 
-def write_video(job: Job, path: Path, fps: int = 25) -> None:
-    """Render one episode of ``job`` to a GIF (Pillow) or MP4 (imageio's ffmpeg)."""
+def write_video(job: Job, path: Path, fps: int = 25, progress: bool = True) -> None:
+    """Render one episode of ``job`` to a GIF (Pillow) or MP4 (imageio's ffmpeg), with a
+    progress bar over its env steps."""
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from tqdm import tqdm
+
     from safe_invariance_env.envs.factory import make_env
 
     env = make_env(
@@ -23,13 +26,17 @@ def write_video(job: Job, path: Path, fps: int = 25) -> None:
     base = env.unwrapped
     every = max(1, round(1.0 / (fps * base.dt)))
     obs, _ = env.reset(seed=job.seeds[0])
+    steps = round(base.config.episode_seconds / base.dt)
+    bar = tqdm(total=steps, desc=f"video {job.policy}", unit="step", disable=not progress)
     frames, step, done = [env.render()], 0, False
     while not done:
         obs, _, terminated, truncated, _ = env.step(controller(obs))
         done = terminated or truncated
         step += 1
+        bar.update()
         if step % every == 0:
             frames.append(env.render())
+    bar.close()
     env.close()
     if path.suffix.lower() == ".gif":
         from PIL import Image

@@ -3,12 +3,9 @@
     python evaluate.py --policy impedance random adversarial --run runs/ppo_shielded
     python evaluate.py --preset paper-experiment
 
-Prints the table of policies × {shielded, unshielded} on paired seeds, writes JSON,
-Markdown, plots and a video on request. Counts are physics steps (1 ms): ``human viol.``
-steps with a protected robot point inside a human sphere, ``limit viol.`` steps beyond a
-joint position/speed limit or below the table (the env's true constraints, without the
-shield's margins); ``eps viol. w/o premise break`` counts episodes with a violation before
-any premise of the guarantee broke — the guarantee says 0 (see ``SafetyMonitor``).
+Prints the table of policies × {shielded, unshielded} on paired seeds (a few columns;
+``--wide`` all of them, their meanings in ``--help``), writes JSON, Markdown, plots
+(``--plots DIR``) and a video (``--video PATH``) on request.
 """
 
 from __future__ import annotations
@@ -24,27 +21,55 @@ from typing import Any
 
 import numpy as np
 
-from safe_invariance_env.config import ConfigError, check_env_options, load_yaml
+from safe_invariance_env.config import (
+    ConfigError,
+    NonNegativeInt,
+    PositiveInt,
+    argument_type,
+    check_env_options,
+    load_yaml,
+)
 from safe_invariance_env.core.solvers import SolverNotFoundError
 from safe_invariance_env.core.validation import InvalidInputError
-from safe_invariance_env.evaluation import Job, env_options_for, evaluate, markdown_table
+from safe_invariance_env.evaluation import (
+    COLUMNS,
+    COMPACT_COLUMNS,
+    Job,
+    column_help,
+    env_options_for,
+    evaluate,
+    markdown_table,
+)
+
+#: Where ``--preset paper-experiment`` writes its figures unless ``--plots`` is given.
+PAPER_FIGURES = Path("figures/evaluation")
 
 # -- command line -------------------------------------------------------------------------
 
 
-def _run_config(run: Path) -> dict[str, Any]:
+def _run_model(run: Path) -> tuple[Path, dict[str, Any]]:
+    """The newest model of a train.py run folder and the run's config; says in one line
+    when that is not the model of a finished run."""
+    from safe_invariance_env.training import latest_model
+
     if not run.is_dir():
         raise ConfigError(f"--run: no such run folder: {run}")
-    config_file = run / "config.yaml"
-    if not (run / "model.zip").is_file() or not config_file.is_file():
-        raise ConfigError(f"--run {run}: expected model.zip and config.yaml (written by train.py)")
-    return load_yaml(config_file)
+    saved = latest_model(run)
+    if not saved.finished:
+        state = "was interrupted" if saved.interrupted else "did not finish (no model.zip)"
+        print(f"evaluate.py: {run} {state}; evaluating {saved.path} ({saved.steps} steps)")
+    return saved.path, load_yaml(run / "config.yaml")
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="evaluate.py",
         description="Evaluate policies shielded vs unshielded on PandaHuman-v0.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="table columns (counts are physics steps of 1 ms):\n"
+        + column_help(COMPACT_COLUMNS)
+        + "\nand with --wide:\n"
+        + column_help([c for c in COLUMNS if c not in COMPACT_COLUMNS]),
     )
     parser.add_argument(
         "--policy",
@@ -53,19 +78,41 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="impedance, zero, random, adversarial, ppo:PATH or a model .zip "
         "(default: impedance random adversarial, plus the --run model)",
     )
-    parser.add_argument("--run", type=Path, help="a train.py run folder: adds its model as 'ppo'")
+    parser.add_argument(
+        "--run",
+        type=Path,
+        help="a train.py run folder: adds its model as 'ppo' (an unfinished run's newest "
+        "checkpoint)",
+    )
     parser.add_argument("--preset", choices=["paper-experiment"], help="the paper's Sec. V")
-    parser.add_argument("--episodes", type=int, default=10, help="per policy and setting")
-    parser.add_argument("--seed", type=int, default=1000, help="first episode seed")
-    parser.add_argument("--workers", type=int, default=2, help="parallel processes")
+    parser.add_argument(
+        "--episodes", type=argument_type(PositiveInt), default=10, help="per policy and setting"
+    )
+    parser.add_argument(
+        "--seed", type=argument_type(NonNegativeInt), default=1000, help="first episode seed"
+    )
+    parser.add_argument(
+        "--workers", type=argument_type(PositiveInt), default=2, help="parallel processes"
+    )
     parser.add_argument("--env-config", type=Path, help="YAML of PandaHuman-v0 options")
     parser.add_argument(
         "--only", choices=["shielded", "unshielded"], help="run one setting instead of both"
     )
+    parser.add_argument("--wide", action="store_true", help="print every column of the table")
     parser.add_argument("--json", type=Path, help="write the results as JSON here")
     parser.add_argument("--markdown", type=Path, help="write the table as Markdown here")
-    parser.add_argument("--plots", type=Path, default=Path("figures/evaluation"), help="PNG folder")
-    parser.add_argument("--video", type=Path, help="write one episode as .gif or .mp4")
+    parser.add_argument(
+        "--plots",
+        type=Path,
+        metavar="DIR",
+        help=f"write PNGs here (default: none; the paper preset: {PAPER_FIGURES})",
+    )
+    parser.add_argument("--video", type=Path, metavar="PATH", help="record one episode (.gif/.mp4)")
+    parser.add_argument(
+        "--video-policy",
+        metavar="POLICY",
+        help="the policy of --video (default: the --run model, else the first policy)",
+    )
     return parser.parse_args(argv)
 
 
@@ -75,7 +122,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.preset == "paper-experiment":
             from safe_invariance_env.scripts.paper_experiment import run_preset
 
-            return run_preset(args.plots, args.workers, args.json)
+            columns = COLUMNS if args.wide else COMPACT_COLUMNS
+            return run_preset(args.plots or PAPER_FIGURES, args.workers, args.json, columns)
         return _evaluate_cli(args)
     except (ConfigError, InvalidInputError, FileNotFoundError, SolverNotFoundError) as error:
         message = error.args[0] if isinstance(error, KeyError) and error.args else error
@@ -87,21 +135,22 @@ def _evaluate_cli(args: argparse.Namespace) -> int:
     env_options: dict[str, Any] = {}
     shield_options: dict[str, Any] = {}
     policies = list(args.policy or ["impedance", "random", "adversarial"])
+    video_policy = args.video_policy
     if args.run is not None:
-        config = _run_config(args.run)
+        model, config = _run_model(args.run)
         env_options = dict(config.get("env", {}))
         shield_options = {k: v for k, v in config.get("shield", {}).items() if k != "enabled"}
-        policies.append(str(args.run / "model.zip"))
+        policies.append(str(model))
+        video_policy = video_policy or str(model)
+    video_policy = video_policy or policies[0]
     if args.env_config is not None:
         env_options = {**env_options, **load_yaml(args.env_config)}
     check_env_options(env_options)
     from safe_invariance_env.agents import make_controller
     from safe_invariance_env.envs.factory import make_env
-    from safe_invariance_env.evaluation.plots import plot_clearance_histograms, plot_episode
-    from safe_invariance_env.evaluation.video import write_video
 
     probe = make_env(env_options, {**shield_options, "enabled": True})
-    for policy in policies:  # fail here, not in a worker
+    for policy in [*policies, video_policy] if args.video else policies:  # fail here, not later
         make_controller(policy, probe)
     probe.close()
     settings = {"shielded": (True,), "unshielded": (False,), None: (True, False)}[args.only]
@@ -112,7 +161,7 @@ def _evaluate_cli(args: argparse.Namespace) -> int:
     for row in rows:
         row["policy"] = _short(row["policy"])
     grouped = {(_short(p), s): v for (p, s), v in grouped.items()}
-    table = markdown_table(rows)
+    table = markdown_table(rows, COLUMNS if args.wide else COMPACT_COLUMNS)
     print(table)
     print(
         f"({time.perf_counter() - start:.0f} s, seeds {args.seed}…{args.seed + args.episodes - 1})"
@@ -123,21 +172,28 @@ def _evaluate_cli(args: argparse.Namespace) -> int:
         payload = {"env": env_options, "shield": shield_options, "results": rows}
         args.json.write_text(json.dumps(payload, indent=2, default=_jsonable))
         print(f"wrote {args.json}")
-    args.plots.mkdir(parents=True, exist_ok=True)
-    for policy in dict.fromkeys(p for p, _ in grouped):
-        plot_episode(grouped, policy, args.plots / f"episode_{policy}.png")
-    plot_clearance_histograms(grouped, args.plots / "clearance_histograms.png")
-    print(f"wrote plots to {args.plots}/")
+    if args.plots:
+        from safe_invariance_env.evaluation.plots import plot_clearance_histograms, plot_episode
+
+        args.plots.mkdir(parents=True, exist_ok=True)
+        for policy in dict.fromkeys(p for p, _ in grouped):
+            plot_episode(grouped, policy, args.plots / f"episode_{policy}.png")
+        plot_clearance_histograms(grouped, args.plots / "clearance_histograms.png")
+        print(f"wrote plots to {args.plots}/")
     if args.video:
+        from safe_invariance_env.evaluation.video import write_video
+
         job = Job(
-            policies[0],
+            video_policy,
             settings[0],
-            env_options_for(policies[0], env_options),
+            env_options_for(video_policy, env_options),
             shield_options,
             (args.seed,),
         )
         write_video(job, args.video)
-        print(f"wrote {args.video}")
+        print(
+            f"wrote {args.video} ({_short(video_policy)}, shield {'on' if settings[0] else 'off'})"
+        )
     return 0
 
 

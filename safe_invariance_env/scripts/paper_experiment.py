@@ -6,16 +6,22 @@ The experiment itself (trials, options, figures) is :mod:`safe_invariance_env.ev
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
-from safe_invariance_env.evaluation import markdown_table
+from safe_invariance_env.evaluation import COMPACT_COLUMNS, Column, markdown_table
 from safe_invariance_env.evaluation.paper import run_paper_experiment
 
 
-def run_preset(folder: Path, workers: int, json_path: Path | None) -> int:
+def run_preset(
+    folder: Path,
+    workers: int,
+    json_path: Path | None,
+    columns: Sequence[Column] = COMPACT_COLUMNS,
+) -> int:
     """Run both trials, print the table and the Fig. 8–9 numbers, write figures and JSON."""
     rows = run_paper_experiment(folder, workers)
-    print(markdown_table(rows))
+    print(markdown_table(rows, columns))
     for row in rows:
         if "max_phi" in row:
             print(

@@ -3,22 +3,27 @@
     python train.py                                   # configs/train.yaml's values
     python train.py --config my.yaml --set ppo.learning_rate=1e-4 env.frame_skip=10
     python train.py --no-shield --name ppo_unshielded
+    python train.py --resume runs/ppo_shielded        # after Ctrl-C (or a kill)
 
-Writes ``runs/<name>/`` (see :func:`safe_invariance_env.training.train`) and prints the
-model path and a one-line summary.
+Writes ``runs/<name>/`` (see :mod:`safe_invariance_env.training`) and prints the model
+path and a one-line summary. Ctrl-C (SIGINT) or SIGTERM saves the run and prints one line
+with the command that resumes it; the exit status is then 128 + the signal number.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
+import signal
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from safe_invariance_env.config import ConfigError
+from safe_invariance_env.config import ConfigError, NonNegativeInt, PositiveInt, argument_type
+from safe_invariance_env.core.solvers import SolverNotFoundError
 from safe_invariance_env.core.validation import InvalidInputError
-from safe_invariance_env.training import DEFAULTS, resolve_config, train
+from safe_invariance_env.training import DEFAULTS, resolve_config, resume, train
 
 __all__ = ["DEFAULTS", "main", "parse_args", "summary_line"]
 
@@ -57,30 +62,70 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("--no-shield", action="store_true", help="train without the shield")
     parser.add_argument("--name", help="run name (folder under runs/)")
-    parser.add_argument("--seed", type=int)
-    parser.add_argument("--total-timesteps", type=int)
-    parser.add_argument("--n-envs", type=int)
+    parser.add_argument("--seed", type=argument_type(NonNegativeInt))
+    parser.add_argument(
+        "--total-timesteps",
+        type=argument_type(PositiveInt),
+        help="env steps over all envs (with --resume: the run's new total)",
+    )
+    parser.add_argument("--n-envs", type=argument_type(PositiveInt))
+    parser.add_argument(
+        "--resume",
+        type=Path,
+        metavar="RUN",
+        help="continue runs/<name> from its latest model or checkpoint with its own config",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.resume is not None:
+        given = [
+            flag
+            for flag, value in (
+                ("--config", args.config),
+                ("--set", args.set),
+                ("--no-shield", args.no_shield),
+                ("--name", args.name),
+                ("--seed", args.seed),
+                ("--n-envs", args.n_envs),
+            )
+            if value
+        ]
+        if given:
+            parser.error(f"--resume takes the run's own config; drop {', '.join(given)}")
+    return args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     try:
-        config = resolve_config(
-            args.config,
-            args.set,
-            name=args.name or ("ppo_unshielded" if args.no_shield else None),
-            seed=args.seed,
-            total_timesteps=args.total_timesteps,
-            n_envs=args.n_envs,
-        )
-        if args.no_shield:
-            config["shield"] = {**config["shield"], "enabled": False}
-        run, summary = train(config, progress=not args.quiet)
-    except (ConfigError, InvalidInputError, FileNotFoundError) as error:
+        if args.resume is not None:
+            run, summary = resume(args.resume, not args.quiet, args.total_timesteps)
+        else:
+            config = resolve_config(
+                args.config,
+                args.set,
+                name=args.name or ("ppo_unshielded" if args.no_shield else None),
+                seed=args.seed,
+                total_timesteps=args.total_timesteps,
+                n_envs=args.n_envs,
+            )
+            if args.no_shield:
+                config["shield"] = {**config["shield"], "enabled": False}
+            run, summary = train(config, progress=not args.quiet)
+    except (ConfigError, InvalidInputError, SolverNotFoundError, FileNotFoundError) as error:
         print(f"train.py: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before training started: train() removed the new run folder
+        print("train.py: interrupted before training started; nothing saved", file=sys.stderr)
+        return 128 + signal.SIGINT
+    if summary["interrupted"]:
+        print(
+            f"train.py: interrupted ({summary['signal']}) at {summary['total_timesteps']} steps;"
+            f" saved {run} (model.zip, summary.json, config.yaml); resume with:"
+            f" python train.py --resume {shlex.quote(str(run))}",
+            file=sys.stderr,
+        )
+        return 128 + signal.Signals[summary["signal"]]
     print(f"saved model: {run / 'model.zip'}")
     print(summary_line(summary))
     return 0
