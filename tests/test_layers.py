@@ -75,7 +75,8 @@ def test_imports_point_down_the_layers() -> None:
             theirs = _layer(target)
             if own is not None and theirs is not None and theirs > own:
                 upward.append(f"{module} (layer {own}) imports {target} (layer {theirs})")
-            if own is not None and target == "safe_invariance_env":
+            # the root imports envs; only `python -m safe_invariance_env`, above all, may use it
+            if own is not None and own < LAYERS["__main__"] and target == "safe_invariance_env":
                 upward.append(f"{module} imports the package root")
     assert not upward, "\n".join(upward)
 

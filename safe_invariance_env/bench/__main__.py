@@ -234,7 +234,10 @@ def print_report(report: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m safe_invariance_env.bench",
+        description="What the invariance shield costs, measured on this machine.",
+    )
     parser.add_argument("--json", type=Path, default=Path("bench.json"), help="output file")
     parser.add_argument("--quick", action="store_true", help="tiny smoke run (seconds)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -40,7 +40,10 @@ COLORS = {"nominal": "0.55", "invariance": "tab:red", "theorem3": "tab:blue"}
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m safe_invariance_env.paper",
+        description="Reproduce the paper's Examples 1-3 and draw Fig. 3 and Fig. 5.",
+    )
     parser.add_argument("--out", type=Path, default=Path("figures"), help="folder for the PNGs")
     parser.add_argument("--duration", type=float, default=60.0, help="simulated time in s")
     parser.add_argument("--dt", type=float, default=1e-3, help="sample period in s")
