@@ -284,7 +284,9 @@ def latest_model(run: Path) -> SavedModel:
         if match:
             candidates.append((int(match.group(1)), 0, path))
     if not candidates:
-        raise ConfigError(f"{run}: no model.zip or checkpoint to start from")
+        raise ConfigError(
+            f"{run}: expected model.zip with summary.json, or checkpoints/ppo_<steps>_steps.zip"
+        )
     steps, is_model, path = max(candidates)
     interrupted = summary is not None and bool(summary.get("interrupted", False))
     finished = bool(is_model) and summary is not None and not interrupted
@@ -333,7 +335,7 @@ def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[
     except BaseException:
         shutil.rmtree(run, ignore_errors=True)
         raise
-    return _learn(run, config, model, vec_env, [], 0.0, progress)
+    return _learn(run, config, model, vec_env, progress)
 
 
 def resume(
@@ -362,7 +364,7 @@ def resume(
     records = [json.loads(line) for line in log.read_text().splitlines()] if log.is_file() else []
     dump(config, run / "config.yaml")
     model, vec_env = _setup(run, config, saved.path, start)
-    return _learn(run, config, model, vec_env, records, seconds, progress)
+    return _learn(run, config, model, vec_env, progress, (records, seconds))
 
 
 def _setup(
@@ -407,19 +409,19 @@ def _learn(
     config: Mapping[str, Any],
     model: Any,
     vec_env: Any,
-    previous: Sequence[Mapping[str, Any]],
-    previous_seconds: float,
     progress: bool,
+    resumed: tuple[Sequence[Mapping[str, Any]], float] | None = None,
 ) -> tuple[Path, dict[str, Any]]:
     """Train ``model`` up to the config's total (stopping early on SIGINT/SIGTERM), save it
-    and the summary, and evaluate a finished run. ``previous``: the run's episode records
-    before, ``previous_seconds``: its training time before (both 0 for a new run)."""
+    and the summary, and evaluate a finished run. ``resumed``: the episode records and the
+    training seconds of the run before it was resumed."""
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
     from safe_invariance_env.evaluation import evaluate
 
     per_rollout = model.n_steps * model.n_envs  # PPO collects whole rollouts
     steps = -(-config["total_timesteps"] // per_rollout) * per_rollout
+    previous, previous_seconds = resumed or ([], 0.0)
     monitor = TrainingMonitor(steps, progress, run / "episodes.jsonl", previous)
     monitor.drop_after(model.num_timesteps)  # episodes after a resumed checkpoint did not count
     checkpoints = CheckpointCallback(
@@ -431,7 +433,7 @@ def _learn(
             config["total_timesteps"] - model.num_timesteps,
             callback=CallbackList([monitor, checkpoints]),
             tb_log_name="ppo",
-            reset_num_timesteps=False,
+            reset_num_timesteps=resumed is None,  # a resumed run goes on in its tb/ppo_1
         )
         interrupted = monitor.stopped
         if interrupted:

@@ -3,18 +3,34 @@
 from __future__ import annotations
 
 import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from safe_invariance_env import evaluation
+from safe_invariance_env import evaluation, training
+from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.evaluation import paper
 from safe_invariance_env.scripts import evaluate, train
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT_ENV = {"episode_seconds": 0.4}
+#: A tiny run: one env, rollouts of 64 steps, a checkpoint every 64 steps.
+TINY_RUN = [
+    "n_envs=1",
+    "eval_episodes=0",
+    "checkpoint_every=64",
+    "ppo.n_steps=64",
+    "ppo.batch_size=32",
+    "ppo.n_epochs=1",
+    "env.episode_seconds=0.5",
+]
 
 
 def test_configs_train_yaml_is_the_default_config() -> None:
@@ -62,6 +78,13 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
 
     policy = make_controller(str(run), make_env(config["env"], None))
     assert policy(np.zeros(29)).shape == (7,)
+    assert summary["interrupted"] is False
+    # a finished run is not resumed unless given a larger total
+    assert train.main(["--resume", str(run)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "finished at 128 steps of total_timesteps 128" in err
+    assert "expected --total-timesteps > 128" in err
+    assert "\n" not in err
 
 
 @pytest.mark.parametrize(
@@ -77,6 +100,24 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
         (["--set", "shield.gamma={sphre: -5}"], "gamma: unknown constraint kind(s) ['sphre']"),
         (["--set", "shield.gama=-5"], "shield: unknown option(s) ['gama']"),
         (["--set", "shield.margin=-0.1"], "margin: expected a distance >= 0 m"),
+        (
+            ["--set", "ppo.learning_rate=abc"],
+            "ppo.learning_rate: expected a finite number > 0, got 'abc'",
+        ),
+        (["--set", "seed=abc"], "seed: expected an integer >= 0, got 'abc'"),
+        (
+            ["--set", "ppo.policy_kwargs.net_arch=[64,abc]"],
+            "ppo.policy_kwargs.net_arch[1]: expected an integer >= 1, got 'abc'",
+        ),
+        (["--set", "ppo.batch_size=0"], "ppo.batch_size: expected an integer >= 2, got 0"),
+        (["--set", "shield.enabled=maybe"], "shield.enabled: expected true or false, got 'maybe'"),
+        (["--set", "shield.enabled=yes"], "shield.enabled: expected true or false, got 'yes'"),
+        (["--set", "eval_episodes=-1"], "eval_episodes: expected an integer >= 0, got -1"),
+        (["--set", "n_envs=0"], "n_envs: expected an integer >= 1, got 0"),
+        (["--set", "ppo.gamma=1.5"], "ppo.gamma: expected a finite number in [0, 1], got 1.5"),
+        (["--set", "ppo.n_epochs=2.5"], "ppo.n_epochs: expected an integer >= 1, got 2.5"),
+        (["--set", "ppo.seed=3"], "ppo: ['seed'] cannot be set here"),
+        (["--set", "intervention_penalty=.inf"], "intervention_penalty: expected a finite number"),
     ],
 )
 def test_train_bad_inputs_give_one_clear_line(argv, message, capsys, tmp_path) -> None:
@@ -86,6 +127,175 @@ def test_train_bad_inputs_give_one_clear_line(argv, message, capsys, tmp_path) -
     assert message in err
     assert "\n" not in err
     assert not list(tmp_path.iterdir())  # nothing was started
+
+
+def test_ppo_learning_rate_in_exponent_notation_is_a_number(tmp_path) -> None:
+    config = train.resolve_config(None, ["ppo.learning_rate=1e-4", f"runs_dir={tmp_path}"])
+    assert config["ppo"]["learning_rate"] == pytest.approx(1e-4)
+
+
+def test_a_run_that_fails_to_start_leaves_no_folder(tmp_path, capsys, monkeypatch) -> None:
+    def fail(*_args):
+        raise InvalidInputError("env processes: could not start")
+
+    monkeypatch.setattr(training, "_setup", fail)
+    assert train.main(["--quiet", "--set", f"runs_dir={tmp_path}", *TINY_RUN]) == 2
+    assert "could not start" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.fixture(scope="module")
+def interrupted_run(tmp_path_factory) -> tuple[Path, str]:
+    """``python train.py`` on a tiny config, sent SIGINT after its first checkpoint:
+    (run folder, stderr)."""
+    runs = tmp_path_factory.mktemp("runs")
+    run = runs / "tiny"
+    argv = ["--quiet", "--name", "tiny", "--set", "total_timesteps=100000", f"runs_dir={runs}"]
+    process = subprocess.Popen(
+        [sys.executable, str(ROOT / "train.py"), *argv, *TINY_RUN],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 180
+    while not list(run.glob("checkpoints/*.zip")):
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, "no checkpoint within 180 s"
+        time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 128 + signal.SIGINT, err
+    assert out == ""
+    return run, err
+
+
+def test_sigint_saves_model_and_summary_and_prints_the_resume_command(interrupted_run) -> None:
+    from stable_baselines3 import PPO
+
+    run, err = interrupted_run
+    line = err.strip()
+    assert "\n" not in line  # one line, no traceback
+    assert line.startswith("train.py: interrupted (SIGINT) at ")
+    assert str(run) in line
+    assert line.endswith(f"resume with: python train.py --resume {run}")
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["interrupted"] is True
+    steps = summary["total_timesteps"]
+    assert steps > 0 and steps % 64 == 0  # whole rollouts learned from
+    assert PPO.load(run / "model.zip", device="cpu").num_timesteps == steps
+    assert summary["training_safety"]["violations"] == 0
+    assert yaml.safe_load((run / "config.yaml").read_text())["total_timesteps"] == 100_000
+    records = [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines()]
+    assert records and all(r["step"] <= steps for r in records)
+    assert summary["training_safety"]["episodes"] == sum("safety" in r for r in records)
+
+
+def test_resume_continues_the_step_count_to_the_total(interrupted_run, tmp_path, capsys):
+    from stable_baselines3 import PPO
+
+    run = tmp_path / "tiny"
+    shutil.copytree(interrupted_run[0], run)
+    done = json.loads((run / "summary.json").read_text())["total_timesteps"]
+    total = done + 128
+    code = train.main(["--quiet", "--resume", str(run), "--total-timesteps", str(total)])
+    assert code == 0, capsys.readouterr().err
+    assert f"saved model: {run / 'model.zip'}" in capsys.readouterr().out
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["interrupted"] is False
+    assert summary["total_timesteps"] == total
+    assert PPO.load(run / "model.zip", device="cpu").num_timesteps == total
+    assert yaml.safe_load((run / "config.yaml").read_text())["total_timesteps"] == total
+    steps = [json.loads(line)["step"] for line in (run / "episodes.jsonl").read_text().splitlines()]
+    assert steps == sorted(steps) and steps[-1] <= total and steps[0] <= done
+    assert [p.name for p in (run / "tb").iterdir()] == ["ppo_1"]  # one continued curve
+
+
+def test_resume_refuses_options_that_belong_to_the_run_config(capsys) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        train.parse_args(["--resume", "runs/x", "--set", "seed=1"])
+    assert exit_info.value.code == 2
+    assert "--resume takes the run's own config; drop --set" in capsys.readouterr().err
+
+
+def test_latest_model_of_a_killed_run_is_its_newest_checkpoint(tmp_path) -> None:
+    (tmp_path / "config.yaml").write_text("{}")
+    (tmp_path / "checkpoints").mkdir()
+    for steps in (64, 192, 128):
+        (tmp_path / "checkpoints" / f"ppo_{steps}_steps.zip").write_bytes(b"")
+    saved = training.latest_model(tmp_path)
+    assert (saved.path.name, saved.steps, saved.finished) == ("ppo_192_steps.zip", 192, False)
+    assert training.learned_steps(192, 64) == 128  # taken in rollout 3, before its update
+    assert training.learned_steps(193, 64) == 192
+
+
+def test_evaluate_run_of_an_interrupted_or_checkpoint_only_run(interrupted_run, tmp_path, capsys):
+    run = tmp_path / "tiny"
+    shutil.copytree(interrupted_run[0], run)
+    steps = json.loads((run / "summary.json").read_text())["total_timesteps"]
+    argv = ["--run", str(run), "--policy", "zero", "--episodes", "1", "--workers", "1"]
+    assert evaluate.main([*argv, "--only", "shielded"]) == 0
+    out = capsys.readouterr().out
+    assert f"{run} was interrupted; evaluating {run / 'model.zip'} ({steps} steps)" in out
+    assert "| ppo " in out
+    (run / "model.zip").unlink()
+    (run / "summary.json").unlink()
+    newest = max(run.glob("checkpoints/*.zip"), key=lambda p: int(p.stem.split("_")[1]))
+    assert evaluate.main([*argv, "--only", "shielded"]) == 0
+    line = f"{run} did not finish (no model.zip); evaluating {newest}"
+    assert line in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--seed", "-5"], "argument --seed: expected an integer >= 0, got '-5'"),
+        (["--episodes", "0"], "argument --episodes: expected an integer >= 1, got '0'"),
+        (["--workers", "0"], "argument --workers: expected an integer >= 1, got '0'"),
+        (["--episodes", "two"], "argument --episodes: expected an integer >= 1, got 'two'"),
+    ],
+)
+def test_evaluate_refuses_bad_numbers_while_parsing(argv, message, capsys) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        evaluate.parse_args(argv)
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == f"evaluate.py: error: {message}"
+
+
+def test_default_table_of_the_default_policies_fits_100_columns() -> None:
+    worst = {  # the widest values seen in the README's table, and wider
+        "violations": 13625,
+        "limit_violations": 1_136_150,
+        "violations_without_premise_break": 1_136_150,
+        "min_clearance": -0.39,
+        "success_rate": 1.0,
+        "mean_return": -12345.6,
+    }
+    rows = [
+        {**worst, "policy": policy, "shielded": shielded}
+        for policy in ("impedance", "random", "adversarial", "ppo")
+        for shielded in (True, False)
+    ]
+    lines = evaluation.markdown_table(rows, evaluation.COMPACT_COLUMNS).splitlines()
+    assert max(map(len, lines)) <= 100
+    assert [c.strip() for c in lines[0].strip("|").split("|")] == [
+        "policy",
+        "shield",
+        "violations",
+        "viol. w/o break",
+        "min clear. m",
+        "success",
+        "return",
+    ]
+    assert "| 1149775 " in lines[2]  # human + limit violations
+
+
+def test_evaluate_help_explains_every_column(capsys) -> None:
+    with pytest.raises(SystemExit):
+        evaluate.parse_args(["--help"])
+    help_text = capsys.readouterr().out
+    for column in evaluation.COLUMNS:
+        assert f"  {column.title}  " in help_text
+    assert "the guarantee says 0" in help_text
 
 
 def test_evaluate_two_short_episodes_writes_json_with_the_documented_keys(tmp_path, capsys):
@@ -135,23 +345,33 @@ def test_evaluate_two_short_episodes_writes_json_with_the_documented_keys(tmp_pa
         assert (tmp_path / "plots" / name).stat().st_size > 10_000
 
 
-def test_evaluate_writes_a_gif_and_an_mp4(tmp_path) -> None:
+def test_evaluate_writes_a_gif_and_an_mp4_and_no_plots_unasked(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # where figures/evaluation/ was written by default
     env_config = tmp_path / "env.yaml"
     env_config.write_text(yaml.safe_dump({"episode_seconds": 0.2}))
     video = tmp_path / "episode.gif"
-    options = ["--env-config", str(env_config), "--plots", str(tmp_path), "--video", str(video)]
+    options = ["--env-config", str(env_config), "--video", str(video)]
     code = evaluate.main(
         ["--policy", "random", "--episodes", "1", "--workers", "1", "--only", "shielded", *options]
     )
     assert code == 0
+    out = capsys.readouterr().out
+    assert f"wrote {video} (random, shield on)" in out
+    table = [line for line in out.splitlines() if line.startswith("|")]
+    assert table and max(map(len, table)) <= 100
     from PIL import Image
 
     with Image.open(video) as gif:
         assert gif.n_frames >= 5
     mp4 = tmp_path / "episode.mp4"
     options[-1] = str(mp4)
-    assert evaluate.main(["--policy", "zero", "--episodes", "1", "--workers", "1", *options]) == 0
+    argv = ["--policy", "random", "zero", "--video-policy", "zero", "--episodes", "1"]
+    assert evaluate.main([*argv, "--workers", "1", "--wide", *options]) == 0
+    out = capsys.readouterr().out
+    assert f"wrote {mp4} (zero, shield on)" in out
+    assert "| track. err. m |" in out  # --wide: every column
     assert mp4.stat().st_size > 1000
+    assert not list(tmp_path.rglob("*.png"))
 
 
 def test_evaluate_refuses_a_model_of_another_env(tmp_path, capsys) -> None:
@@ -250,8 +470,39 @@ def test_evaluate_bad_shield_options_of_a_run_give_one_line(tmp_path, capsys) ->
     run = tmp_path / "run"
     run.mkdir()
     (run / "model.zip").write_bytes(b"not used")
+    (run / "summary.json").write_text(json.dumps({"total_timesteps": 0, "interrupted": False}))
     (run / "config.yaml").write_text(yaml.safe_dump({"env": {}, "shield": {"solver": "nope"}}))
     assert evaluate.main(["--run", str(run), "--policy", "zero"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("evaluate.py: error: unknown solver 'nope'; available: active_set")
     assert "\n" not in err
+
+
+def test_python_m_package_names_version_envs_commands_and_docs() -> None:
+    import safe_invariance_env
+
+    done = subprocess.run(
+        [sys.executable, "-m", "safe_invariance_env"], capture_output=True, text=True, cwd=ROOT
+    )
+    assert done.returncode == 0, done.stderr
+    out = done.stdout
+    assert f"safe_invariance_env {safe_invariance_env.__version__}" in out
+    assert "  SafeInvariance/PandaHuman-v0" in out
+    for command in (
+        "python train.py",
+        "python evaluate.py",
+        "python -m safe_invariance_env.paper",
+        "python -m safe_invariance_env.bench",
+    ):
+        assert f"  {command} " in out
+    assert "README.md" in out
+
+
+@pytest.mark.parametrize("package", ["paper", "bench"])
+def test_help_shows_the_real_program_name(package, capsys) -> None:
+    import importlib
+
+    main = importlib.import_module(f"safe_invariance_env.{package}.__main__").main
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert capsys.readouterr().out.startswith(f"usage: python -m safe_invariance_env.{package} ")
