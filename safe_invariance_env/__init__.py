@@ -15,7 +15,8 @@ Layers, each importing only the ones before it (``tests/test_layers.py`` checks 
 10. :mod:`safe_invariance_env.scripts` — the command lines ``train.py``, ``evaluate.py``.
 
 :mod:`safe_invariance_env.paper` reproduces the paper's Examples 1–3 on the core;
-:mod:`safe_invariance_env.bench` measures what the shield costs.
+:mod:`safe_invariance_env.bench` measures what the shield costs;
+``python -m safe_invariance_env`` lists the environments and these commands.
 Importing the package registers the environments.
 """
 
