@@ -17,6 +17,7 @@ from safe_invariance_env.constraints import (
     static_centers,
 )
 from safe_invariance_env.core import InvalidInputError
+from safe_invariance_env.errors import InvalidTypeError
 from safe_invariance_env.robots.model import RobotState
 from safe_invariance_env.robots.panda import PANDA_EE_SITE
 
@@ -125,14 +126,14 @@ def test_numpy_scalar_gamma_takes_effect(value) -> None:
 
 @pytest.mark.parametrize(
     ("value", "got"),
-    [([-3.0], r"\[-3.0\]"), ("fast", "'fast'"), (True, "True"), (None, None)],
+    [([-3.0], r"list \[-3.0\]"), ("fast", "str 'fast'"), (True, "bool True"), (None, None)],
 )
 def test_gamma_that_is_not_a_number_is_refused(value, got) -> None:
     if value is None:  # None means "the constraints' own γ"
         env = InvarianceShield(gym.make(ENV_ID), gamma=None)
         assert (_row_gamma(env, "sphere") == MovingSpheres.default_gamma).all()
         return
-    with pytest.raises(InvalidInputError, match=rf"gamma: expected a real number < 0 .*got {got}"):
+    with pytest.raises(InvalidTypeError, match=rf"gamma: expected a finite number < 0 .*got {got}"):
         InvarianceShield(gym.make(ENV_ID), gamma=value)
 
 

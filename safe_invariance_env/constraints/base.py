@@ -17,7 +17,6 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from numbers import Real
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -26,6 +25,7 @@ from safe_invariance_env.core.validation import (
     InvalidInputError,
     as_vector,
     require_nonnegative_scalar,
+    require_real,
 )
 from safe_invariance_env.robots.model import RobotState
 from safe_invariance_env.type_aliases import FloatArray, IntArray
@@ -68,18 +68,7 @@ class ConstraintRows:
 
 def require_gamma(value: object, name: str) -> float:
     """γ as a float: any real number type (numpy scalars too), finite and < 0 (units y/s^r)."""
-    if isinstance(value, np.ndarray) and value.ndim == 0:
-        value = value[()]
-    if isinstance(value, bool | np.bool_) or not isinstance(value, Real):
-        raise InvalidInputError(
-            f"{name}: expected a real number < 0 (units of y/s^r), got {value!r}"
-        )
-    gamma = float(value)
-    if not (np.isfinite(gamma) and gamma < 0.0):
-        raise InvalidInputError(
-            f"{name}: expected a finite number < 0 (a decelerating corrective input), got {value!r}"
-        )
-    return gamma
+    return require_real(value, name, high=0.0, high_open=True, unit="y/s^r")
 
 
 class Constraint(ABC):
