@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
+from safe_invariance_env.core.validation import FieldCheck
 from safe_invariance_env.errors import InvalidInputError, MissingFileError
 from safe_invariance_env.type_aliases import FloatArray
 
@@ -60,34 +61,20 @@ class HumanConfig:
     keep_out_radius: float = 0.25
 
     def __post_init__(self) -> None:
-        radii = np.asarray(self.radii, dtype=float)
-        if radii.ndim != 1 or radii.size == 0 or (radii <= 0).any() or not np.isfinite(radii).all():
-            raise InvalidInputError(f"human radii: expected radii > 0 m, got {self.radii!r}")
-        if np.shape(self.offsets) != (radii.size, 3):
+        check = FieldCheck(self, "human.")
+        radii = check.vector("radii", low=0.0, low_open=True, unit="m")
+        check.rows("offsets", (len(radii), 3), unit="m")
+        check.real("peak_speed", low=0.0, low_open=True, unit="m/s")
+        check.real("max_acceleration", low=0.0, low_open=True, unit="m/s²")
+        check.real("min_speed_fraction", low=0.0, high=1.0, low_open=True)
+        check.interval("pause", low=0.0, unit="s")
+        low = check.vector("workspace_low", 3, unit="m")
+        high = check.vector("workspace_high", 3, unit="m")
+        if not (np.asarray(low) < np.asarray(high)).all():
             raise InvalidInputError(
-                f"human offsets: expected {radii.size} offsets of 3 numbers, got {self.offsets!r}"
+                f"human.workspace_low/workspace_high: expected low < high, got {low}, {high}"
             )
-        if not (np.isfinite(self.peak_speed) and self.peak_speed > 0):
-            raise InvalidInputError(f"human peak_speed: expected > 0 m/s, got {self.peak_speed!r}")
-        if not (np.isfinite(self.max_acceleration) and self.max_acceleration > 0):
-            raise InvalidInputError(
-                f"human max_acceleration: expected > 0 m/s², got {self.max_acceleration!r}"
-            )
-        if not 0 < self.min_speed_fraction <= 1:
-            raise InvalidInputError(
-                f"human min_speed_fraction: expected in (0, 1], got {self.min_speed_fraction!r}"
-            )
-        if not 0 <= self.pause[0] <= self.pause[1]:
-            raise InvalidInputError(f"human pause: expected 0 <= min <= max, got {self.pause!r}")
-        if not (np.asarray(self.workspace_low) < np.asarray(self.workspace_high)).all():
-            raise InvalidInputError(
-                f"human workspace: expected low < high, got {self.workspace_low} and "
-                f"{self.workspace_high}"
-            )
-        if self.keep_out_radius < 0:
-            raise InvalidInputError(
-                f"human keep_out_radius: expected >= 0 m, got {self.keep_out_radius!r}"
-            )
+        check.real("keep_out_radius", low=0.0, unit="m")
 
 
 class MinimumJerkHuman:

@@ -51,6 +51,7 @@ an active push an orange arrow.
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 from collections.abc import Mapping
 from pathlib import Path
@@ -68,7 +69,11 @@ from safe_invariance_env.constraints import (
     JointVelocityLimits,
     MovingSpheres,
 )
-from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.core.validation import (
+    FieldCheck,
+    InvalidInputError,
+    require_type,
+)
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
 from safe_invariance_env.envs.stepping import JointMotors, TorqueFilter, physics_step
@@ -104,30 +109,32 @@ class PandaHumanConfig:
     weight_success: float = 1.0
     human: HumanConfig = dataclasses.field(default_factory=HumanConfig)
     pushes: PushConfig = dataclasses.field(default_factory=PushConfig)
-    human_csv: str | None = None
+    human_csv: str | os.PathLike[str] | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.frame_skip, int | np.integer) or self.frame_skip < 1:
+        check = FieldCheck(self)
+        check.integer("frame_skip", low=1)
+        check.real("episode_seconds", low=0.0, low_open=True, unit="s")
+        check.boolean("gravity_compensation")
+        goal_low = check.vector("goal_low", 3, unit="m")
+        goal_high = check.vector("goal_high", 3, unit="m")
+        if not (np.asarray(goal_low) < np.asarray(goal_high)).all():
             raise InvalidInputError(
-                f"frame_skip: expected an integer >= 1, got {self.frame_skip!r}"
+                f"goal_low/goal_high: expected low < high, got {goal_low}, {goal_high}"
             )
-        if not self.episode_seconds > 0:
-            raise InvalidInputError(
-                f"episode_seconds: expected > 0 s, got {self.episode_seconds!r}"
-            )
-        if not (np.asarray(self.goal_low) < np.asarray(self.goal_high)).all():
-            raise InvalidInputError(
-                f"goal_low/goal_high: expected low < high, got {self.goal_low}, {self.goal_high}"
-            )
-        if not 0 <= self.conflict_probability <= 1:
-            raise InvalidInputError(
-                f"conflict_probability: expected in [0, 1], got {self.conflict_probability!r}"
-            )
-        for name in ("goal_tolerance", "initial_joint_noise", "initial_clearance"):
-            if not getattr(self, name) >= 0:
-                raise InvalidInputError(f"{name}: expected >= 0, got {getattr(self, name)!r}")
-        if not self.protected_points:
-            raise InvalidInputError("protected_points: expected at least one robot point")
+        check.real("goal_tolerance", low=0.0, unit="m")
+        check.real("conflict_probability", low=0.0, high=1.0)
+        check.real("initial_joint_noise", low=0.0, unit="rad")
+        check.real("initial_clearance", low=0.0, unit="m")
+        check.names("protected_points", "robot points")
+        check.real("table_height", unit="m")
+        for weight in ("weight_distance", "weight_control", "weight_success"):
+            check.real(weight)
+        require_type(self.human, "human", HumanConfig, "a dict of HumanConfig fields")
+        require_type(self.pushes, "pushes", PushConfig, "a dict of PushConfig fields")
+        require_type(
+            self.human_csv, "human_csv", (str, os.PathLike, type(None)), "a CSV path or None"
+        )
 
     @classmethod
     def from_options(cls, options: Mapping[str, Any]) -> PandaHumanConfig:
@@ -142,9 +149,6 @@ class PandaHumanConfig:
         for key, kind in (("human", HumanConfig), ("pushes", PushConfig)):
             if isinstance(values.get(key), Mapping):
                 values[key] = _sub_config(kind, key, values[key])
-        for key, value in values.items():
-            if isinstance(value, list):
-                values[key] = tuple(value)
         return cls(**values)
 
 
@@ -153,13 +157,7 @@ def _sub_config(kind: type, name: str, options: Mapping[str, Any]) -> Any:
     unknown = sorted(set(options) - valid)
     if unknown:
         raise InvalidInputError(f"{name}: unknown option(s) {unknown}; valid: {sorted(valid)}")
-    return kind(
-        **{k: tuple(map(_tuple, v)) if isinstance(v, list) else v for k, v in options.items()}
-    )
-
-
-def _tuple(value: Any) -> Any:
-    return tuple(value) if isinstance(value, list) else value
+    return kind(**options)
 
 
 class PandaHumanEnv(MujocoEnv):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.core.validation import FieldCheck, InvalidInputError, shown
 from safe_invariance_env.type_aliases import FloatArray
 
 
@@ -39,23 +39,19 @@ class PushConfig:
     schedule: tuple[tuple[float, float, float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.rate) and self.rate >= 0):
-            raise InvalidInputError(f"push rate: expected >= 0 pushes/s, got {self.rate!r}")
-        if not 0 <= self.magnitude[0] <= self.magnitude[1]:
+        check = FieldCheck(self, "pushes.")
+        check.real("rate", low=0.0, unit="pushes/s")
+        check.interval("magnitude", low=0.0, unit="N")
+        check.interval("duration", low=0.0, low_open=True, unit="s")
+        check.names("bodies", "link names")
+        check.boolean("measured")
+        if not _valid_schedule(self.schedule):
             raise InvalidInputError(
-                f"push magnitude: expected 0 <= min <= max N, got {self.magnitude!r}"
+                "pushes.schedule: expected rows of (t0, duration > 0, fx, fy, fz) in time "
+                f"order, not overlapping; got {shown(self.schedule)}"
             )
-        if not 0 < self.duration[0] <= self.duration[1]:
-            raise InvalidInputError(
-                f"push duration: expected 0 < min <= max s, got {self.duration!r}"
-            )
-        if not self.bodies:
-            raise InvalidInputError("push bodies: expected at least one link name, got none")
-        if self.schedule and not _valid_schedule(self.schedule):
-            raise InvalidInputError(
-                "push schedule: expected rows of (t0, duration > 0, fx, fy, fz) in time order, "
-                f"not overlapping; got {self.schedule!r}"
-            )
+        if len(self.schedule):
+            check.rows("schedule", (None, 5))
 
 
 def _valid_schedule(schedule: object) -> bool:
@@ -63,6 +59,8 @@ def _valid_schedule(schedule: object) -> bool:
         rows = np.asarray(schedule, dtype=float)
     except (TypeError, ValueError):  # ragged or not numbers
         return False
+    if rows.shape == (0,):  # no scheduled pushes
+        return True
     return bool(
         rows.ndim == 2
         and rows.shape[1] == 5
