@@ -99,6 +99,11 @@ class InvarianceController:
         self.tau_min = tau_min
         self.tau_max = tau_max
         self._bounds: tuple[FloatArray, FloatArray] | None = None
+        #: The input count n if array-valued bounds fix it (a scalar bound fits any n).
+        self._inputs: int | None = next(
+            (int(np.size(b)) for b in (tau_max, tau_min) if b is not None and np.ndim(b) > 0),
+            None,
+        )
         if tau_min is not None or tau_max is not None:
             n = int(np.size(tau_max if tau_max is not None else tau_min))
             self._bounds = torque_bounds(tau_min, tau_max, n)
@@ -162,8 +167,14 @@ class InvarianceController:
         b: FloatArray,
         tau_nominal: FloatArray,
     ) -> None:
-        if tau_nominal.ndim != 1:
-            raise InvalidInputError(f"tau_nominal: expected shape (n,), got {tau_nominal.shape}")
+        # Array bounds fix the input count n, so a wrong τ_no is named rather than blamed
+        # on a; otherwise n is τ_no's length.
+        n = self._inputs
+        if tau_nominal.ndim != 1 or (n is not None and tau_nominal.shape[0] != n):
+            expected = "(n,)" if n is None else f"({n},)"
+            raise InvalidInputError(
+                f"tau_nominal: expected shape {expected}, got {tau_nominal.shape}"
+            )
         m, n = self.m, tau_nominal.shape[0]
         for name, value, shape in (
             ("y", y, (m,)),

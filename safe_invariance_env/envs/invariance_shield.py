@@ -53,6 +53,7 @@ from numpy.typing import ArrayLike
 from safe_invariance_env.constraints.base import Constraint
 from safe_invariance_env.core.invariance import Mode, Plant
 from safe_invariance_env.core.solvers import DEFAULT_SOLVER
+from safe_invariance_env.core.validation import require_real, require_vector
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
 from safe_invariance_env.envs.premises import PremiseMonitor
 from safe_invariance_env.envs.stepping import (
@@ -95,7 +96,8 @@ class InvarianceShield(gym.Wrapper):
             constraints in ``info`` stay without margin).
         disturbance_bound: bound δ on unmeasured external joint torque (N·m).
         drift: bound ρ on the pseudo inputs' change within a physics step.
-        torque_limits: symmetric torque bounds (N·m); default: the env's actuator limits.
+        torque_limits: symmetric torque bounds (N·m, finite, > 0); default: the env's
+            actuator limits (|gear| · ctrlrange), which must then be finite.
         lyapunov: Theorem 3 row from a nominal controller with a Lyapunov function.
         model: robot model for generic MuJoCo envs (PandaHuman supplies its own).
         plant: the discretisation the shield assumes; default ``"semi_implicit_euler"``,
@@ -138,8 +140,7 @@ class InvarianceShield(gym.Wrapper):
                 f"InvarianceShield needs a Gymnasium MujocoEnv with torque actuators, "
                 f"got {type(base).__name__}"
             )
-        if not (isinstance(margin, int | float) and np.isfinite(margin) and margin >= 0):
-            raise InvalidInputError(f"margin: expected a distance >= 0 m, got {margin!r}")
+        margin = require_real(margin, "margin", low=0.0, what="a distance", unit="m")
         panda = isinstance(base, PandaHumanEnv)
         if not panda and (model is None or constraints is None):
             raise InvalidInputError(
@@ -161,11 +162,14 @@ class InvarianceShield(gym.Wrapper):
             extra_constraints
         )
         limits = JointMotors.of(base.model, model.joint_names).torque_limits
-        tau_max = np.asarray(torque_limits if torque_limits is not None else limits, dtype=float)
-        if tau_max.shape != (len(model.joint_names),) or not (tau_max > 0).all():
-            raise InvalidInputError(
-                f"torque_limits: expected {len(model.joint_names)} limits > 0 N·m, got {tau_max!r}"
-            )
+        tau_max = require_vector(
+            limits if torque_limits is None else torque_limits,
+            "torque_limits" if torque_limits is not None else "torque_limits (from ctrlrange)",
+            len(model.joint_names),
+            low=0.0,
+            low_open=True,
+            unit="N·m",
+        )
         self.model = model
         self.shield = TorqueShield(
             model,
