@@ -2,7 +2,11 @@
 
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
 from safe_invariance_env.envs.invariance_shield import ClosedShieldError, InvarianceShield
-from safe_invariance_env.envs.panda_human import PandaHumanConfig, PandaHumanEnv
+from safe_invariance_env.envs.panda_human import (
+    PandaHumanConfig,
+    PandaHumanEnv,
+    ResetNeededError,
+)
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
 from safe_invariance_env.envs.safety_monitor import SafetyMonitor, SafetyTotals
 
@@ -16,6 +20,7 @@ __all__ = [
     "PushConfig",
     "PushProcess",
     "ReplayHuman",
+    "ResetNeededError",
     "SafetyMonitor",
     "SafetyTotals",
 ]

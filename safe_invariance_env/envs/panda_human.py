@@ -13,7 +13,11 @@ its measured joint torque, the filter, then ``mj_step2``; the safety telemetry c
 state after every step.
 
 Action space: ``Box(-1, 1, (7,), float32)``; τ_nominal = a ⊙ τ_max (+ g(q) when
-``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m.
+``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m. Any 7 finite numbers
+are accepted: components outside [-1, 1] are clipped to it (as Gymnasium's ``ClipAction``
+would), the reward's control term sees the clipped action, and ``info["action_clipped"]``
+is True for a step whose action had a component outside. Anything else (wrong length,
+NaN/inf, not numbers) raises; so does ``step()`` before the first ``reset()``.
 
 Observation space: ``Box(-inf, inf, (23 + 6 S,), float32)`` for S human spheres:
 
@@ -42,6 +46,8 @@ table), ``violations`` (physics steps with a human sphere violated),
 ``first_violation_substep`` (index of the first physics step of this env step with any
 violation, −1 if none),
 ``tau_applied`` and ``tau_nominal`` (last physics step, N·m), ``push_force`` (N).
+Also in ``info``: ``action_clipped`` (see the action space), ``goal_distance`` (m) and
+``time`` (s).
 
 Rendering: ``render_mode="rgb_array"`` works headless with ``MUJOCO_GL=egl`` (or
 ``osmesa`` with Debian's libosmesa6); human spheres are translucent red, the goal green,
@@ -61,6 +67,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.constraints import (
@@ -73,10 +80,12 @@ from safe_invariance_env.core.validation import (
     FieldCheck,
     InvalidInputError,
     require_type,
+    require_vector,
 )
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
 from safe_invariance_env.envs.stepping import JointMotors, TorqueFilter, physics_step
+from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_gravity
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
 from safe_invariance_env.type_aliases import FloatArray
@@ -158,6 +167,10 @@ def _sub_config(kind: type, name: str, options: Mapping[str, Any]) -> Any:
     if unknown:
         raise InvalidInputError(f"{name}: unknown option(s) {unknown}; valid: {sorted(valid)}")
     return kind(**options)
+
+
+class ResetNeededError(SafeInvarianceError, ResetNeeded):
+    """:meth:`PandaHumanEnv.step` was called before the first ``reset()``."""
 
 
 class PandaHumanEnv(MujocoEnv):
@@ -349,10 +362,10 @@ class PandaHumanEnv(MujocoEnv):
         )
 
     def step(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (7,) or not np.isfinite(a).all():
-            raise InvalidInputError(f"action: expected 7 finite numbers in [-1, 1], got {action!r}")
-        a = np.clip(a, -1.0, 1.0)
+        if self.human is None:
+            raise ResetNeededError("PandaHuman-v0: step() before reset(); call reset() first")
+        requested = require_vector(action, "action", 7)
+        a = np.clip(requested, -1.0, 1.0)
         self._substeps = _SubstepTelemetry()
         self.do_simulation(a * self.limits.torque, self.frame_skip)
         d, substeps = self.data, self._substeps
@@ -381,6 +394,7 @@ class PandaHumanEnv(MujocoEnv):
             "push_force": self._push_force.copy(),
             "goal_distance": distance,
             "time": float(d.time),
+            "action_clipped": bool((a != requested).any()),
         }
         if self.render_mode == "human":
             self.render()
