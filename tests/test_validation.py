@@ -18,6 +18,12 @@ import pytest
 from gymnasium.error import ResetNeeded
 
 from safe_invariance_env import InvarianceShield
+from safe_invariance_env.constraints import (
+    JointPositionLimits,
+    JointVelocityLimits,
+    MovingSpheres,
+    static_centers,
+)
 from safe_invariance_env.core.validation import (
     FieldCheck,
     require_array,
@@ -543,3 +549,22 @@ def test_action_clipped_is_the_only_new_info_key() -> None:
         "action_clipped",
     }
     assert info["action_clipped"] is False
+
+
+# -- constraint constructors ---------------------------------------------------------------
+
+
+def test_constraint_constructors_name_a_wrong_type() -> None:
+    centers = static_centers([[0.5, 0.0, 0.5]])
+    with raises_one_line(InvalidTypeError, "max_speed: expected None or a bound > 0 m/s, got str"):
+        MovingSpheres(["ee"], centers, 0.1, max_speed="x")
+    with raises_one_line(InvalidTypeError, "lower: expected one or more numbers or ±inf, got str"):
+        JointPositionLimits("a", [1.0])
+    with raises_one_line(
+        InvalidInputError, "upper: expected one or more numbers or ±inf, got [nan]"
+    ):
+        JointPositionLimits([-1.0], [np.nan])
+    with raises_one_line(InvalidTypeError, "limit: expected one or more numbers or ±inf, got str"):
+        JointVelocityLimits("x")
+    unlimited = JointPositionLimits([-np.inf, -1.0], [np.inf, 1.0])  # ±inf: no limit there
+    assert unlimited.labels == ("q_max[1]", "q_min[1]")

@@ -13,16 +13,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.constraints.base import Constraint, KinematicRows
-from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.core.validation import InvalidInputError, require_vector
 from safe_invariance_env.robots.model import RobotState
 from safe_invariance_env.type_aliases import FloatArray
 
 
 def _limits(value: ArrayLike, name: str) -> FloatArray:
-    array = np.asarray(value, dtype=np.float64)
-    if array.ndim != 1 or np.isnan(array).any():
-        raise InvalidInputError(f"{name}: expected a 1-D array of numbers or ±inf, got {value!r}")
-    return array
+    return require_vector(value, name, finite=False)
 
 
 class _SignedJointRows(Constraint):

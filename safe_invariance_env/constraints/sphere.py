@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safe_invariance_env.constraints.base import Constraint, KinematicRows
-from safe_invariance_env.core.validation import InvalidInputError, as_vector
+from safe_invariance_env.core.validation import InvalidInputError, as_vector, require_real
 from safe_invariance_env.robots.model import RobotState
 from safe_invariance_env.type_aliases import FloatArray
 
@@ -41,12 +41,7 @@ def static_centers(centers: ArrayLike) -> SphereCenters:
 def _optional_bound(value: float | None, name: str, unit: str) -> float | None:
     if value is None:
         return None
-    bound = float(value)
-    if not (np.isfinite(bound) and bound > 0.0):
-        raise InvalidInputError(
-            f"{name}: expected a finite bound > 0 {unit} or None, got {value!r}"
-        )
-    return bound
+    return require_real(value, name, low=0.0, low_open=True, what="None or a bound", unit=unit)
 
 
 class MovingSpheres(Constraint):

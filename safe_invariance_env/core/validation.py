@@ -74,21 +74,24 @@ def require_array(
     *,
     low: float | None = None,
     low_open: bool = False,
+    finite: bool = True,
     unit: str = "",
 ) -> FloatArray:
-    """``value`` as a finite float array of ``shape`` (None: any length >= 1), entries >= ``low``.
+    """``value`` as a float array of ``shape`` (None: any length >= 1), entries >= ``low``.
 
     Entries must be numbers; booleans, strings and other objects are a type error. No
-    broadcasting: a scalar where 3 numbers are expected is refused.
+    broadcasting: a scalar where 3 numbers are expected is refused. NaN is always
+    refused, ±inf unless ``finite=False`` (e.g. a joint without a limit).
     """
-    expected = _expected_array(shape, low, low_open, unit)
+    expected = _expected_array(shape, low, low_open, finite, unit)
     array = _numbers(value, name, expected)
     if array.ndim != len(shape) or any(
         size == 0 if want is None else size != want
         for size, want in zip(array.shape, shape, strict=False)
     ):
         raise InvalidInputError(f"{name}: expected {expected}, got {shown(value)}")
-    if not (np.isfinite(array).all() and _within(array, low, None, low_open, False)):
+    allowed = np.isfinite(array) if finite else ~np.isnan(array)
+    if not (allowed.all() and _within(array, low, None, low_open, False)):
         raise InvalidInputError(f"{name}: expected {expected}, got {shown(value)}")
     return array
 
@@ -100,10 +103,11 @@ def require_vector(
     *,
     low: float | None = None,
     low_open: bool = False,
+    finite: bool = True,
     unit: str = "",
 ) -> FloatArray:
     """:func:`require_array` for a 1-D array of ``size`` entries (None: one or more)."""
-    return require_array(value, name, (size,), low=low, low_open=low_open, unit=unit)
+    return require_array(value, name, (size,), low=low, low_open=low_open, finite=finite, unit=unit)
 
 
 def require_interval(
@@ -311,13 +315,14 @@ def _expected_number(
 
 
 def _expected_array(
-    shape: tuple[int | None, ...], low: float | None, low_open: bool, unit: str
+    shape: tuple[int | None, ...], low: float | None, low_open: bool, finite: bool, unit: str
 ) -> str:
+    numbers = "finite numbers" if finite else "numbers or ±inf"
     if len(shape) == 1:
-        what = "one or more finite numbers" if shape[0] is None else f"{shape[0]} finite numbers"
+        what = f"one or more {numbers}" if shape[0] is None else f"{shape[0]} {numbers}"
     else:
         dims = ", ".join("k" if size is None else str(size) for size in shape)
-        what = f"an array of shape ({dims}) of finite numbers"
+        what = f"an array of shape ({dims}) of {numbers}"
     expected = _expected_number(what, low, None, low_open, False, "")
     return f"{expected}, in {unit}" if unit else expected
 
