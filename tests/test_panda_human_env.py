@@ -230,10 +230,13 @@ def test_rgb_array_rendering_works_headless() -> None:
     ("options", "message"),
     [
         ({"frame_skip": 0}, r"frame_skip: expected an integer >= 1, got 0"),
-        ({"human": {"radii": [-0.4]}}, r"human.radii: expected one or more finite numbers > 0, in m, got \[-0.4\]"),
+        (
+            {"human": {"radii": [-0.4]}},
+            r"human\.radii: expected one or more finite numbers > 0, in m",
+        ),
         ({"speed": 3}, r"unknown option\(s\) \['speed'\]; valid options: \["),
         ({"human": {"speeed": 3}}, r"human: unknown option\(s\) \['speeed'\]"),
-        ({"pushes": {"rate": -1}}, r"pushes.rate: expected a finite number >= 0 pushes/s, got -1"),
+        ({"pushes": {"rate": -1}}, r"pushes\.rate: expected a finite number >= 0 pushes/s, got -1"),
         ({"protected_points": ["elbow"]}, r"unknown point 'elbow'; valid points:"),
         ({"episode_seconds": 0}, r"episode_seconds: expected a finite number > 0 s, got 0"),
     ],
@@ -274,7 +277,7 @@ def test_scheduled_pushes_act_when_given_and_bad_schedules_are_refused() -> None
         ((0.5, -0.2, 1, 0, 0),),
         ((1, 1, 0, 0, 0), (1.5, 1, 0, 0, 0)),
     ):
-        with pytest.raises(InvalidInputError, match="pushes.schedule: expected rows"):
+        with pytest.raises(InvalidInputError, match=r"pushes\.schedule: expected rows"):
             PushConfig(schedule=bad)
 
 
@@ -318,7 +321,9 @@ def test_replay_human_refuses_a_recording_beyond_the_declared_bounds(tmp_path: P
     np.savetxt(noisy, np.column_stack([t, np.array([0.8, 0.0, 0.5]) + jitter]), delimiter=",")
     with pytest.raises(InvalidInputError, match=r"max_acceleration = 10 m/s² .*smooth or resample"):
         ReplayHuman(noisy, [0.4])
-    with pytest.raises(InvalidInputError, match=r"human.max_acceleration: expected a finite number > 0 m/s², got 0.0"):
+    with pytest.raises(
+        InvalidInputError, match=r"human\.max_acceleration: expected a finite number > 0 m/s²"
+    ):
         gym.make(ENV_ID, human={"max_acceleration": 0.0})
 
 

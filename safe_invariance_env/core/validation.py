@@ -56,9 +56,9 @@ def require_real(
     return result
 
 
-def require_integer(value: object, name: str, *, low: int | None = None, unit: str = "") -> int:
+def require_integer(value: object, name: str, *, low: int | None = None) -> int:
     """``value`` as an int: an integer type (not a bool, not an integral float), >= ``low``."""
-    expected = _expected_number("an integer", low, None, False, False, unit)
+    expected = _expected_number("an integer", low, None, False, False, "")
     number = _scalar(value)
     if not _is_real(number) or not isinstance(number, Integral | np.integer):
         raise InvalidTypeError(f"{name}: expected {expected}, got {_typed(value)}")
