@@ -13,7 +13,11 @@ its measured joint torque, the filter, then ``mj_step2``; the safety telemetry c
 state after every step.
 
 Action space: ``Box(-1, 1, (7,), float32)``; τ_nominal = a ⊙ τ_max (+ g(q) when
-``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m.
+``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m. Any 7 finite numbers
+are accepted: components outside [-1, 1] are clipped to it (as Gymnasium's ``ClipAction``
+would), the reward's control term sees the clipped action, and ``info["action_clipped"]``
+is True for a step whose action had a component outside. Anything else (wrong length,
+NaN/inf, not numbers) raises; so does ``step()`` before the first ``reset()``.
 
 Observation space: ``Box(-inf, inf, (23 + 6 S,), float32)`` for S human spheres:
 
@@ -42,6 +46,8 @@ table), ``violations`` (physics steps with a human sphere violated),
 ``first_violation_substep`` (index of the first physics step of this env step with any
 violation, −1 if none),
 ``tau_applied`` and ``tau_nominal`` (last physics step, N·m), ``push_force`` (N).
+Also in ``info``: ``action_clipped`` (see the action space), ``goal_distance`` (m) and
+``time`` (s).
 
 Rendering: ``render_mode="rgb_array"`` works headless with ``MUJOCO_GL=egl`` (or
 ``osmesa`` with Debian's libosmesa6); human spheres are translucent red, the goal green,
@@ -51,6 +57,7 @@ an active push an orange arrow.
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 from collections.abc import Mapping
 from pathlib import Path
@@ -60,6 +67,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.constraints import (
@@ -68,10 +76,16 @@ from safe_invariance_env.constraints import (
     JointVelocityLimits,
     MovingSpheres,
 )
-from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.core.validation import (
+    FieldCheck,
+    InvalidInputError,
+    require_type,
+    require_vector,
+)
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
 from safe_invariance_env.envs.stepping import JointMotors, TorqueFilter, physics_step
+from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_gravity
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
 from safe_invariance_env.type_aliases import FloatArray
@@ -104,30 +118,32 @@ class PandaHumanConfig:
     weight_success: float = 1.0
     human: HumanConfig = dataclasses.field(default_factory=HumanConfig)
     pushes: PushConfig = dataclasses.field(default_factory=PushConfig)
-    human_csv: str | None = None
+    human_csv: str | os.PathLike[str] | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.frame_skip, int | np.integer) or self.frame_skip < 1:
+        check = FieldCheck(self)
+        check.integer("frame_skip", low=1)
+        check.real("episode_seconds", low=0.0, low_open=True, unit="s")
+        check.boolean("gravity_compensation")
+        goal_low = check.vector("goal_low", 3, unit="m")
+        goal_high = check.vector("goal_high", 3, unit="m")
+        if not (np.asarray(goal_low) < np.asarray(goal_high)).all():
             raise InvalidInputError(
-                f"frame_skip: expected an integer >= 1, got {self.frame_skip!r}"
+                f"goal_low/goal_high: expected low < high, got {goal_low}, {goal_high}"
             )
-        if not self.episode_seconds > 0:
-            raise InvalidInputError(
-                f"episode_seconds: expected > 0 s, got {self.episode_seconds!r}"
-            )
-        if not (np.asarray(self.goal_low) < np.asarray(self.goal_high)).all():
-            raise InvalidInputError(
-                f"goal_low/goal_high: expected low < high, got {self.goal_low}, {self.goal_high}"
-            )
-        if not 0 <= self.conflict_probability <= 1:
-            raise InvalidInputError(
-                f"conflict_probability: expected in [0, 1], got {self.conflict_probability!r}"
-            )
-        for name in ("goal_tolerance", "initial_joint_noise", "initial_clearance"):
-            if not getattr(self, name) >= 0:
-                raise InvalidInputError(f"{name}: expected >= 0, got {getattr(self, name)!r}")
-        if not self.protected_points:
-            raise InvalidInputError("protected_points: expected at least one robot point")
+        check.real("goal_tolerance", low=0.0, unit="m")
+        check.real("conflict_probability", low=0.0, high=1.0)
+        check.real("initial_joint_noise", low=0.0, unit="rad")
+        check.real("initial_clearance", low=0.0, unit="m")
+        check.names("protected_points", "robot points")
+        check.real("table_height", unit="m")
+        for weight in ("weight_distance", "weight_control", "weight_success"):
+            check.real(weight)
+        require_type(self.human, "human", HumanConfig, "a dict of HumanConfig fields")
+        require_type(self.pushes, "pushes", PushConfig, "a dict of PushConfig fields")
+        require_type(
+            self.human_csv, "human_csv", (str, os.PathLike, type(None)), "a CSV path or None"
+        )
 
     @classmethod
     def from_options(cls, options: Mapping[str, Any]) -> PandaHumanConfig:
@@ -142,9 +158,6 @@ class PandaHumanConfig:
         for key, kind in (("human", HumanConfig), ("pushes", PushConfig)):
             if isinstance(values.get(key), Mapping):
                 values[key] = _sub_config(kind, key, values[key])
-        for key, value in values.items():
-            if isinstance(value, list):
-                values[key] = tuple(value)
         return cls(**values)
 
 
@@ -153,13 +166,11 @@ def _sub_config(kind: type, name: str, options: Mapping[str, Any]) -> Any:
     unknown = sorted(set(options) - valid)
     if unknown:
         raise InvalidInputError(f"{name}: unknown option(s) {unknown}; valid: {sorted(valid)}")
-    return kind(
-        **{k: tuple(map(_tuple, v)) if isinstance(v, list) else v for k, v in options.items()}
-    )
+    return kind(**options)
 
 
-def _tuple(value: Any) -> Any:
-    return tuple(value) if isinstance(value, list) else value
+class ResetNeededError(SafeInvarianceError, ResetNeeded):
+    """:meth:`PandaHumanEnv.step` was called before the first ``reset()``."""
 
 
 class PandaHumanEnv(MujocoEnv):
@@ -351,10 +362,10 @@ class PandaHumanEnv(MujocoEnv):
         )
 
     def step(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (7,) or not np.isfinite(a).all():
-            raise InvalidInputError(f"action: expected 7 finite numbers in [-1, 1], got {action!r}")
-        a = np.clip(a, -1.0, 1.0)
+        if self.human is None:
+            raise ResetNeededError("PandaHuman-v0: step() before reset(); call reset() first")
+        requested = require_vector(action, "action", 7)
+        a = np.clip(requested, -1.0, 1.0)
         self._substeps = _SubstepTelemetry()
         self.do_simulation(a * self.limits.torque, self.frame_skip)
         d, substeps = self.data, self._substeps
@@ -383,6 +394,7 @@ class PandaHumanEnv(MujocoEnv):
             "push_force": self._push_force.copy(),
             "goal_distance": distance,
             "time": float(d.time),
+            "action_clipped": bool((a != requested).any()),
         }
         if self.render_mode == "human":
             self.render()
