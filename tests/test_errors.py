@@ -27,8 +27,8 @@ PACKAGE = Path(safe_invariance_env.__file__).parent
 
 #: Builtin exceptions the package may still raise, as (file under the package, class name).
 #: NotImplementedError marks an abstract method, a programming error rather than a
-#: condition a caller handles. envs/invariance_shield.py still raises two builtins; once it
-#: raises package errors instead, the stale-entry check below asks for its entries to go.
+#: condition a caller handles; the stale-entry check below asks for an entry to go once
+#: its raise is gone.
 ALLOWED_BUILTIN_RAISES = {
     ("agents/controllers.py", "NotImplementedError"),
 }
