@@ -455,14 +455,16 @@ def test_safety_monitor_reports_episode_totals_in_sb3_and_gymnasium_vector_envs(
         assert episode["env_steps"] == 5 and episode["physics_steps"] == 100
         assert episode["violations_before_premise_break"] == 0
         assert 0.0 <= episode["shield_active"] <= 1.0
+        assert episode["clipped_actions"] == 0
     assert [t.env_steps for t in vec.get_attr("episode_totals")] == [0, 0]  # reset after done
     vec.close()
     envs = gym.vector.SyncVectorEnv([factory, factory])
     envs.reset(seed=0)
     for _ in range(5):
-        *_, infos = envs.step(np.zeros((2, 7)))
+        *_, infos = envs.step(np.full((2, 7), 2.0))  # outside [-1, 1]: clipped by the env
     assert infos["_safety_episode"].all()
     assert (infos["safety_episode"]["physics_steps"] == 100).all()
+    assert (infos["safety_episode"]["clipped_actions"] == 5).all()
     envs.close()
 
 
