@@ -6,6 +6,9 @@ Per call: one model evaluation, one stacking of all constraint rows (y, ẏ, a, 
 pseudo-input bounds z_c (sampled or paper law), and one torque problem (36) with the
 torque bounds. Nothing here knows about Gymnasium.
 
+What the result guarantees, under which premises, and which terms are bounds or still
+approximations: ``docs/guarantee.md``.
+
 This module is the readable reference (``backend="numpy"``). The default
 ``backend="compiled"`` runs the same step as numba kernels (``shield/compiled/``), with the
 same answers to round-off; see ``shield/backends.py``.
