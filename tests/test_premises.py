@@ -102,3 +102,29 @@ def test_an_integrator_changed_after_wrapping_is_reported() -> None:
     env.unwrapped.model.opt.integrator = int(mujoco.mjtIntegrator.mjINT_RK4)
     *_, info = env.step(np.zeros(7))
     assert info["premise_broken"] == ["integrator"] and info["first_premise_break_substep"] == 0
+
+
+def test_compiled_human_check_equals_the_reference() -> None:
+    from safe_invariance_env.envs.acceleration import loaded_kernels
+    from safe_invariance_env.envs.premises import humans_within_bounds
+
+    kernels = loaded_kernels()
+    if kernels is None:
+        pytest.skip("numba is not available: only the reference runs")
+    rng = np.random.default_rng(0)
+    dt, outcomes = 1e-3, set()
+    for _ in range(2000):
+        spheres = int(rng.integers(1, 4))
+        c = rng.normal(size=(spheres, 3))
+        c_dot = rng.normal(scale=0.6, size=(spheres, 3))
+        c_ddot = rng.normal(scale=6.0, size=(spheres, 3))
+        c_dot_before = c_dot - dt * rng.normal(scale=6.0, size=(spheres, 3))
+        c_before = c - dt * c_dot_before - 0.5 * dt * dt * rng.normal(scale=6.0, size=(spheres, 3))
+        consecutive = bool(rng.random() < 0.8)
+        v_max = float(rng.choice([-1.0, 1.0, 1.5]))
+        a_max = float(rng.choice([-1.0, 10.0, 15.0]))
+        args = (c, c_dot, c_ddot, c_before, c_dot_before, consecutive, v_max, a_max, dt)
+        expected = humans_within_bounds(*args)
+        assert kernels.humans_within_bounds(*args) == expected
+        outcomes.add(expected)
+    assert outcomes == {True, False}  # both answers were exercised

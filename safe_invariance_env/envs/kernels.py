@@ -7,7 +7,8 @@ results are bitwise those of the numpy code (``tests/test_panda_human_env.py`` c
   largest joint/table constraint value);
 * :func:`gravity_torque` — ``robots.mujoco_model.compute_gravity`` (MuJoCo's own
   kinematics, com and RNE calls, made from compiled code);
-* :func:`minimum_jerk` — ``MinimumJerkHuman._segment_numpy`` (c, ċ, c̈ on one segment).
+* :func:`minimum_jerk` — ``MinimumJerkHuman._segment_numpy`` (c, ċ, c̈ on one segment);
+* :func:`humans_within_bounds` — ``envs.premises.humans_within_bounds`` (the human premise).
 
 Imported only when numba is available (see :mod:`safe_invariance_env.envs.acceleration`);
 the env falls back to its numpy code otherwise.
@@ -81,3 +82,33 @@ def minimum_jerk(t, t0, duration, start, end, offsets, center, velocity, acceler
             center[k, j] = hand + offsets[k, j]
             velocity[k, j] = delta * speed
             acceleration[k, j] = delta * accel
+
+
+@njit(cache=True)
+def _norm_within(x, y, z, bound):
+    return np.sqrt(x * x + y * y + z * z) <= bound * (1.0 + 1e-9) + 1e-12
+
+
+@njit(cache=True)
+def humans_within_bounds(c, c_dot, c_ddot, c_before, c_dot_before, consecutive, v_max, a_max, dt):
+    """See ``envs.premises.humans_within_bounds``; bounds < 0 are not declared."""
+    ok = True
+    for s in range(c.shape[0]):
+        if v_max >= 0.0:
+            ok &= _norm_within(c_dot[s, 0], c_dot[s, 1], c_dot[s, 2], v_max)
+        if a_max >= 0.0:
+            ok &= _norm_within(c_ddot[s, 0], c_ddot[s, 1], c_ddot[s, 2], a_max)
+            if consecutive:
+                ok &= _norm_within(
+                    c_dot[s, 0] - c_dot_before[s, 0],
+                    c_dot[s, 1] - c_dot_before[s, 1],
+                    c_dot[s, 2] - c_dot_before[s, 2],
+                    a_max * dt,
+                )
+                ok &= _norm_within(
+                    c[s, 0] - c_before[s, 0] - dt * c_dot_before[s, 0],
+                    c[s, 1] - c_before[s, 1] - dt * c_dot_before[s, 1],
+                    c[s, 2] - c_before[s, 2] - dt * c_dot_before[s, 2],
+                    0.5 * a_max * dt * dt,
+                )
+    return ok

@@ -33,12 +33,46 @@ import mujoco
 import numpy as np
 
 from safe_invariance_env.constraints.sphere import MovingSpheres
+from safe_invariance_env.envs.acceleration import loaded_kernels, use_env_kernels
 from safe_invariance_env.type_aliases import FloatArray
 
 #: Every reason a premise monitor can report, in ``info["premise_broken"]``.
 PREMISE_REASONS = ("contact", "external_torque", "human_acceleration", "infeasible", "integrator")
 
 _ROUND_OFF = 1e-9
+#: An undeclared bound (MovingSpheres' None) in the array form the checks take.
+_UNDECLARED = -1.0
+
+
+def humans_within_bounds(
+    c: FloatArray,
+    c_dot: FloatArray,
+    c_ddot: FloatArray,
+    c_before: FloatArray,
+    c_dot_before: FloatArray,
+    consecutive: bool,
+    v_max: float,
+    a_max: float,
+    dt: float,
+) -> bool:
+    """Whether every centre (rows of c, ċ, c̈; m, m/s, m/s²) keeps ‖ċ‖ ≤ v_max and
+    ‖c̈‖ ≤ a_max, and — if the previous state (``c_before``, ``c_dot_before``) is Δt = ``dt``
+    earlier (``consecutive``) — ‖ċ − ċ_before‖ ≤ a_max Δt and
+    ‖c − c_before − Δt ċ_before‖ ≤ ½ a_max Δt². A bound < 0 is not declared.
+
+    The reference for ``envs/kernels.py::humans_within_bounds`` (same results).
+    """
+    ok = True
+    if v_max >= 0.0:
+        ok &= _within(float(np.sqrt((c_dot * c_dot).sum(axis=1)).max()), v_max)
+    if a_max >= 0.0:
+        ok &= _within(float(np.sqrt((c_ddot * c_ddot).sum(axis=1)).max()), a_max)
+        if consecutive:
+            change = c_dot - c_dot_before
+            drift = c - c_before - dt * c_dot_before
+            ok &= _within(float(np.sqrt((change * change).sum(axis=1)).max()), a_max * dt)
+            ok &= _within(float(np.sqrt((drift * drift).sum(axis=1)).max()), 0.5 * a_max * dt * dt)
+    return bool(ok)
 
 
 class PremiseMonitor:
@@ -71,6 +105,20 @@ class PremiseMonitor:
         ]
         self._jacobian = np.zeros((3, model.nv))
         self._rotation = np.zeros((3, model.nv))
+        # Slicing is cheaper than fancy indexing on the 1 kHz path.
+        every = self.dofs.size == model.nv and (self.dofs == np.arange(model.nv)).all()
+        self._dof_index: slice | np.ndarray = slice(None) if every else self.dofs
+        self._bounds = [
+            (
+                _UNDECLARED if c.max_speed is None else c.max_speed,
+                _UNDECLARED if c.max_acceleration is None else c.max_acceleration,
+            )
+            for c in self.spheres
+        ]
+        kernels = loaded_kernels() if use_env_kernels() else None
+        self._humans_check = (
+            humans_within_bounds if kernels is None else kernels.humans_within_bounds
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -99,12 +147,19 @@ class PremiseMonitor:
 
     def contact_in_last_step(self, data: mujoco.MjData) -> bool:
         """Whether the physics step that just ran put constraint force on a controlled joint."""
-        force = data.qfrc_constraint[self.dofs]
-        scale = _ROUND_OFF * (1.0 + float(np.abs(data.qfrc_bias[self.dofs]).max(initial=0.0)))
+        force = data.qfrc_constraint[self._dof_index]
+        if not force.any():
+            return False
+        bias = data.qfrc_bias[self._dof_index]
+        scale = _ROUND_OFF * (1.0 + float(np.abs(bias).max(initial=0.0)))
         return bool(np.abs(force).max(initial=0.0) > scale)
 
     def _unmeasured_torque(self, data: mujoco.MjData, measured: FloatArray | None) -> float:
         """‖applied external joint torque − measured τ_ext‖₂ on the controlled joints (N·m)."""
+        if not (data.xfrc_applied.any() or data.qfrc_applied.any()):
+            if measured is None or not measured.any():
+                return 0.0
+            return float(np.linalg.norm(measured))
         applied = data.qfrc_applied[self.dofs].copy()
         for body in np.flatnonzero(np.any(data.xfrc_applied != 0.0, axis=1)):
             mujoco.mj_jac(
@@ -120,20 +175,19 @@ class PremiseMonitor:
         ok = True
         for k, spheres in enumerate(self.spheres):
             c, c_dot, c_ddot = spheres.sphere_states(t)
-            v_max, a_max = spheres.max_speed, spheres.max_acceleration
-            if v_max is not None:
-                ok &= _within(np.linalg.norm(c_dot, axis=1).max(), v_max)
-            if a_max is not None:
-                ok &= _within(np.linalg.norm(c_ddot, axis=1).max(), a_max)
-                previous = self._previous[k]
-                if previous is not None and abs(t - previous[0] - self.dt) <= 1e-9 * self.dt:
-                    _, c_then, c_dot_then = previous
-                    dt = self.dt
-                    speed_change = np.linalg.norm(c_dot - c_dot_then, axis=1).max()
-                    drift = np.linalg.norm(c - c_then - dt * c_dot_then, axis=1).max()
-                    ok &= _within(speed_change, a_max * dt)
-                    ok &= _within(drift, 0.5 * a_max * dt * dt)
-            self._previous[k] = (t, c.copy(), c_dot.copy())
+            previous = self._previous[k]
+            consecutive = previous is not None and abs(t - previous[0] - self.dt) <= 1e-9 * self.dt
+            before = (c, c_dot) if previous is None else previous[1:]
+            v_max, a_max = self._bounds[k]
+            ok &= self._humans_check(
+                c, c_dot, c_ddot, before[0], before[1], consecutive, v_max, a_max, self.dt
+            )
+            # Read-only arrays (the env's humans) cannot change later; others are copied.
+            self._previous[k] = (
+                t,
+                c.copy() if c.flags.writeable else c,
+                c_dot.copy() if c_dot.flags.writeable else c_dot,
+            )
         return bool(ok)
 
 
