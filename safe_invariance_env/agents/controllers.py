@@ -113,12 +113,12 @@ class _PandaKinematics:
         self.tau_max = panda_limits(self.model).torque
 
     def update(self, q: FloatArray, qdot: FloatArray) -> None:
-        m, d = self.model, self.data
-        compute_gravity(m, d, q, out=self.gravity)  # leaves d with the kinematics at q
-        d.qvel[:] = qdot
-        mujoco.mj_comVel(m, d)
-        mujoco.mj_rne(m, d, 0, self.bias)  # C(q, q̇) q̇ + g(q)
-        mujoco.mj_jacSite(m, d, self.jacobian, None, self.site)
+        m, data = self.model, self.data
+        compute_gravity(m, data, q, out=self.gravity)  # leaves data with the kinematics at q
+        data.qvel[:] = qdot
+        mujoco.mj_comVel(m, data)
+        mujoco.mj_rne(m, data, 0, self.bias)  # C(q, q̇) q̇ + g(q)
+        mujoco.mj_jacSite(m, data, self.jacobian, None, self.site)
 
     @property
     def position(self) -> FloatArray:

@@ -189,7 +189,7 @@ def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[s
     env = gym.make(ENV_ID).unwrapped
     env.reset(seed=seed)
     m = env.model
-    d = mujoco.MjData(m)
+    data = mujoco.MjData(m)
     rng = np.random.default_rng(seed)
     qs = env.data.qpos[:7] + rng.normal(scale=0.3, size=(repeats, 7))
     qdots = rng.normal(size=(repeats, 7))
@@ -200,51 +200,51 @@ def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[s
     targets = []
     for name in points:
         if name in sites:
-            targets.append((int(m.site_bodyid[sites[name]]), d.site_xpos[sites[name]]))
+            targets.append((int(m.site_bodyid[sites[name]]), data.site_xpos[sites[name]]))
         else:
             body = m.body(name).id
-            targets.append((body, d.xpos[body]))
+            targets.append((body, data.xpos[body]))
 
     def set_state(i: int) -> None:
-        d.qpos[:7], d.qvel[:7] = qs[i], qdots[i]
+        data.qpos[:7], data.qvel[:7] = qs[i], qdots[i]
 
     def read(i: int) -> None:
-        mujoco.mj_fullM(m, d, mass)
-        np.subtract(d.qfrc_bias, d.qfrc_passive, out=bias)
+        mujoco.mj_fullM(m, data, mass)
+        np.subtract(data.qfrc_bias, data.qfrc_passive, out=bias)
         for body, point in targets:
-            mujoco.mj_jac(m, d, jac, None, point, body)
-            mujoco.mj_jacDot(m, d, jac_dot, None, point, body)
-            jac_dot @ d.qvel
+            mujoco.mj_jac(m, data, jac, None, point, body)
+            mujoco.mj_jacDot(m, data, jac_dot, None, point, body)
+            jac_dot @ data.qvel
 
     def compute(i: int) -> None:
         set_state(i)
-        compute_dynamics(m, d)
+        compute_dynamics(m, data)
         read(i)
 
     def step(i: int) -> None:
-        mujoco.mj_step(m, d)
+        mujoco.mj_step(m, data)
         if i % 20 == 19:  # keep the state bounded: restart from a random one
             set_state(i)
 
     points_tuple = tuple(points)
     set_state(0)
-    mujoco.mj_forward(m, d)
+    mujoco.mj_forward(m, data)
     result = {
         "points": list(points),
         "mj_step": summary_us(time_calls(step, repeats)),
         "backend_compute": summary_us(time_calls(compute, repeats)),
     }
-    mujoco.mj_forward(m, d)
+    mujoco.mj_forward(m, data)
     result["backend_read"] = summary_us(time_calls(read, repeats))
     result["evaluate_data"] = summary_us(
-        time_calls(lambda i: robot.evaluate_data(d, points_tuple), repeats)
+        time_calls(lambda i: robot.evaluate_data(data, points_tuple), repeats)
     )
     motors = JointMotors.of(m, robot.joint_names)
     ctrl = np.zeros(m.nu)
 
     def stepping(torque_filter: Any) -> Any:
         def run(i: int) -> None:
-            physics_step(m, d, ctrl, motors, torque_filter)
+            physics_step(m, data, ctrl, motors, torque_filter)
             if i % 20 == 19:
                 set_state(i)
 

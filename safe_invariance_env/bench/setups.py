@@ -140,8 +140,8 @@ class BareArm:
         The nominal torque is random (a third of the limits), held for 20 steps as a
         50 Hz policy would.
         """
-        m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
+        m, data = self.model, self.data
+        mujoco.mj_resetData(m, data)
         robot, points = self.robot, shield.points
         motors = JointMotors.of(m, robot.joint_names)
 
@@ -162,4 +162,4 @@ class BareArm:
         for k in range(steps):
             if k % 20 == 0:
                 ctrl = rng.uniform(-1.0, 1.0, m.nu) * self.tau_max / 3.0
-            physics_step(m, d, ctrl, motors, timed_shield)
+            physics_step(m, data, ctrl, motors, timed_shield)

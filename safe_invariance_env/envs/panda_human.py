@@ -277,11 +277,11 @@ class PandaHumanEnv(MujocoEnv):
         """(site_xpos, xpos, qpos, qvel) of the live MjData, the scratch data's (qpos, qvel)
         and (mjModel*, scratch mjData*) for the kernels, made again whenever the MjData
         objects are new ones (a copied or unpickled env must not reach the old ones)."""
-        d, g = self.data, self._gravity_data
-        if self._views_of != (d._address, g._address):
+        data, g = self.data, self._gravity_data
+        if self._views_of != (data._address, g._address):
             handles = np.array([self.model._address, g._address], dtype=np.uint64)
-            self._views = (d.site_xpos, d.xpos, d.qpos, d.qvel, g.qpos, g.qvel, handles)
-            self._views_of = (d._address, g._address)
+            self._views = (data.site_xpos, data.xpos, data.qpos, data.qvel, g.qpos, g.qvel, handles)
+            self._views_of = (data._address, g._address)
         return self._views
 
     # -- dynamics pieces used by the loop and by shields ------------------------------------
@@ -402,10 +402,10 @@ class PandaHumanEnv(MujocoEnv):
         a = np.clip(requested, -1.0, 1.0)
         self._substeps = _SubstepTelemetry()
         self.do_simulation(a * self.limits.torque, self.frame_skip)
-        d, substeps = self.data, self._substeps
-        self._place_markers(float(d.time))
+        data, substeps = self.data, self._substeps
+        self._place_markers(float(data.time))
         observation = self._observation()
-        ee = d.site_xpos[self._ee_site]
+        ee = data.site_xpos[self._ee_site]
         distance = float(np.linalg.norm(ee - self.goal))
         terms = {
             "reward_distance": -self.config.weight_distance * distance,
@@ -414,7 +414,7 @@ class PandaHumanEnv(MujocoEnv):
             * float(distance < self.config.goal_tolerance),
         }
         reward = float(sum(terms.values()))
-        truncated = bool(d.time >= self.config.episode_seconds - 1e-9)
+        truncated = bool(data.time >= self.config.episode_seconds - 1e-9)
         info = {
             **terms,
             "cost": float(substeps.violations > 0),
@@ -427,7 +427,7 @@ class PandaHumanEnv(MujocoEnv):
             "tau_nominal": substeps.tau_nominal,
             "push_force": self._push_force.copy(),
             "goal_distance": distance,
-            "time": float(d.time),
+            "time": float(data.time),
             "action_clipped": bool((a != requested).any()),
         }
         if self.render_mode == "human":
@@ -440,15 +440,17 @@ class PandaHumanEnv(MujocoEnv):
         Per step: τ_nominal = ctrl (+ g(q)), :func:`physics_step` with this env's push,
         then the safety telemetry of the state it reached.
         """
-        m, d, substeps = self.model, self.data, self._substeps
+        m, data, substeps = self.model, self.data, self._substeps
         gravity = self.config.gravity_compensation
         for substep in range(n_frames):
             tau_nominal = ctrl + self.gravity_torque() if gravity else ctrl
-            physics_step(m, d, tau_nominal, self.joint_motors, self.torque_filter, self._apply_push)
-            mujoco.mj_kinematics(m, d)  # the state after the step, for the telemetry
-            substeps.add(substep, *self._safety(float(d.time)))
+            physics_step(
+                m, data, tau_nominal, self.joint_motors, self.torque_filter, self._apply_push
+            )
+            mujoco.mj_kinematics(m, data)  # the state after the step, for the telemetry
+            substeps.add(substep, *self._safety(float(data.time)))
             substeps.tau_nominal = tau_nominal
-        substeps.tau_applied = d.actuator_force.copy()
+        substeps.tau_applied = data.actuator_force.copy()
 
     def _apply_push(self) -> FloatArray:
         """Apply this physics step's push; returns the measured joint torque Jᵀf (N·m).
@@ -456,18 +458,18 @@ class PandaHumanEnv(MujocoEnv):
         Runs after ``mj_step1``, whose Jacobians it uses; ``mj_step2`` applies the force.
         """
         assert self.pushes is not None
-        d = self.data
-        d.xfrc_applied[:] = 0.0
-        force = self.pushes.force(float(d.time))
+        data = self.data
+        data.xfrc_applied[:] = 0.0
+        force = self.pushes.force(float(data.time))
         self._tau_ext = np.zeros(7)
         if force is None:
             self._push_force = np.zeros(3)
             return self._tau_ext
         body = self._push_bodies[self.pushes.body]
-        d.xfrc_applied[body, :3] = force
+        data.xfrc_applied[body, :3] = force
         self._push_force = force
         if self.config.pushes.measured:  # F/T sensor → measured external joint torque Jᵀf
-            mujoco.mj_jac(self.model, d, self._jac, None, d.xipos[body], body)
+            mujoco.mj_jac(self.model, data, self._jac, None, data.xipos[body], body)
             self._tau_ext = self._jac.T @ force
         return self._tau_ext
 
@@ -504,32 +506,34 @@ class PandaHumanEnv(MujocoEnv):
         return clearance, h_limits
 
     def _observation(self) -> NDArray[np.float32]:
-        d = self.data
-        ee = d.site_xpos[self._ee_site]
-        centers, velocities, _ = self.human_state(float(d.time))
+        data = self.data
+        ee = data.site_xpos[self._ee_site]
+        centers, velocities, _ = self.human_state(float(data.time))
         force = self._push_force if self.config.pushes.measured else np.zeros(3)
-        parts = [d.qpos, d.qvel, ee, self.goal - ee]
+        parts = [data.qpos, data.qvel, ee, self.goal - ee]
         for center, velocity in zip(centers, velocities, strict=True):
             parts += [center - ee, velocity]
         parts.append(force)
         return np.concatenate(parts).astype(np.float32)
 
     def _place_markers(self, t: float) -> None:
-        d = self.data
+        data = self.data
         centers = self.human_state(t)[0]
         for k, mocap in enumerate(self._human_mocap):
-            d.mocap_pos[mocap] = centers[k]
-        d.mocap_pos[self._goal_mocap] = self.goal
+            data.mocap_pos[mocap] = centers[k]
+        data.mocap_pos[self._goal_mocap] = self.goal
         force = self._push_force
         magnitude = float(np.linalg.norm(force))
         alpha = 0.9 if magnitude > 0 else 0.0
         self.model.geom_rgba[self._arrow_geom, 3] = alpha
         if magnitude > 0 and self.pushes is not None:
             body = self._push_bodies[self.pushes.body]
-            d.mocap_pos[self._arrow_mocap] = d.xipos[body] - 0.15 * force / magnitude  # tip on link
+            data.mocap_pos[self._arrow_mocap] = (
+                data.xipos[body] - 0.15 * force / magnitude
+            )  # tip on link
             quat = np.empty(4)
             mujoco.mju_quatZ2Vec(quat, force / magnitude)
-            d.mocap_quat[self._arrow_mocap] = quat
+            data.mocap_quat[self._arrow_mocap] = quat
 
 
 @dataclasses.dataclass

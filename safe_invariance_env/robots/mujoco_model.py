@@ -160,14 +160,14 @@ class MujocoRobotModel:
     def evaluate(self, q: ArrayLike, qdot: ArrayLike, points: Sequence[str] = ()) -> RobotState:
         q_arr, qdot_arr = check_state(q, qdot, len(self._joint_names))
         check_points(points, self._point_set, self._point_names)
-        m, d = self.model, self._data
+        m, data = self.model, self._data
         if self.live_data is not None:
-            d.qpos[:] = self.live_data.qpos
-            d.qvel[:] = self.live_data.qvel
-        d.qpos[self.qpos_index] = q_arr
-        d.qvel[self.dof_index] = qdot_arr
-        compute_dynamics(m, d)
-        return self._read(d, q_arr, qdot_arr, points)
+            data.qpos[:] = self.live_data.qpos
+            data.qvel[:] = self.live_data.qvel
+        data.qpos[self.qpos_index] = q_arr
+        data.qvel[self.dof_index] = qdot_arr
+        compute_dynamics(m, data)
+        return self._read(data, q_arr, qdot_arr, points)
 
     def evaluate_data(self, data: mujoco.MjData, points: Sequence[str] = ()) -> RobotState:
         """Read the state of a live ``data`` on which ``mj_step1`` or ``mj_forward`` has run.
@@ -206,9 +206,9 @@ class MujocoRobotModel:
         return layout
 
     def _read(
-        self, d: mujoco.MjData, q: FloatArray, qdot: FloatArray, points: Sequence[str]
+        self, data: mujoco.MjData, q: FloatArray, qdot: FloatArray, points: Sequence[str]
     ) -> RobotState:
-        """M, bias (C q̇ + g − passive forces) and point kinematics from computed ``d``.
+        """M, bias (C q̇ + g − passive forces) and point kinematics from computed ``data``.
 
         Every array of the returned state is its own (a later read does not change it).
         """
@@ -216,19 +216,19 @@ class MujocoRobotModel:
         layout = self._layout(points)
         nv = m.nv
         mass = np.empty((nv, nv))
-        mujoco.mj_fullM(m, d, mass)
+        mujoco.mj_fullM(m, data, mass)
         mass[self._diagonal] += self._implicit_damping
-        bias = d.qfrc_bias - d.qfrc_passive
+        bias = data.qfrc_bias - data.qfrc_passive
         k = len(layout.bodies)
         positions = np.empty((k, 3))
-        positions[layout.site_rows] = d.site_xpos[layout.site_ids]
-        positions[layout.body_rows] = d.xpos[layout.body_ids]
+        positions[layout.site_rows] = data.site_xpos[layout.site_ids]
+        positions[layout.body_rows] = data.xpos[layout.body_ids]
         jacobians = np.empty((k, 3, nv))
         jacobian_dots = np.empty((k, 3, nv))
         for row, body in enumerate(layout.bodies):  # MuJoCo has no batched point Jacobian
-            mujoco.mj_jac(m, d, jacobians[row], None, positions[row], body)
-            mujoco.mj_jacDot(m, d, jacobian_dots[row], None, positions[row], body)
-        jdot_qdot = jacobian_dots @ d.qvel
+            mujoco.mj_jac(m, data, jacobians[row], None, positions[row], body)
+            mujoco.mj_jacDot(m, data, jacobian_dots[row], None, positions[row], body)
+        jdot_qdot = jacobian_dots @ data.qvel
         if self._dof_columns is not self._ALL:
             mass = mass[self._dof_block]
             jacobians = jacobians[:, :, self._dof_columns]
