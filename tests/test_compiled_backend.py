@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from controllers import CONTROLLERS
+from test_constraints import below_ceiling
 
 import safe_invariance_env  # noqa: F401  (registers the env)
 from safe_invariance_env import InvarianceShield
@@ -58,16 +59,6 @@ def panda():
     env.close()
 
 
-def _end_effector_ceiling(state, t):
-    ee = state.point("ee")
-    return (
-        [ee.position[2] - 1.2],
-        [ee.jacobian[2] @ state.qdot],
-        ee.jacobian[2:3],
-        [ee.jdot_qdot[2]],
-    )
-
-
 def _every_type(env) -> list:
     """Every built-in constraint type, twice for spheres, with a Python row in between.
 
@@ -81,7 +72,7 @@ def _every_type(env) -> list:
     limits = env.limits
     return [
         MovingSpheres(points, env.human_state, env.human_radii + 1e-3),
-        FunctionConstraint(_end_effector_ceiling, relative_degree=2, points=["ee"]),
+        FunctionConstraint(below_ceiling, relative_degree=2, points=["ee"]),
         HalfSpaces(points[:3], [[0.0, 0.0, -1.0], [1.0, 0.2, 0.0]], [0.0, 0.9]),
         MovingSpheres(["ee", "hand"], static_centers(rng.uniform(-0.8, 0.8, (5, 3))), [0.1] * 5),
         Box(points[-1], [-0.9, -0.9, 0.0], [0.9, 0.9, 1.3]),
