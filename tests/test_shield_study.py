@@ -4,12 +4,13 @@ Prints, per mode, the largest true h and violating physics steps per 10⁶ (the 
 the README's Remark 6 table), and asserts what they show: while every premise holds
 (SafetyMonitor's accounting) the sampled law keeps every true h ≤ 0, while the paper's
 continuous-time law, which switches only once Φ ≥ 0 has happened, lets h go above 0 and
-breaches. ``TARGET_PHYSICS_STEPS`` stays at 10⁶ until the compiled hot path makes 10⁷
-affordable in a test run.
+breaches. 10⁶ physics steps per mode by default (~2 min per mode on the compiled backend);
+``STUDY_PHYSICS_STEPS`` sets another target.
 """
 
 from __future__ import annotations
 
+import os
 from collections import Counter
 
 import gymnasium as gym
@@ -22,7 +23,8 @@ from safe_invariance_env.envs.safety_monitor import SafetyMonitor
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 SCENARIO = {"conflict_probability": 1.0, "pushes": {"rate": 1.0}}
-TARGET_PHYSICS_STEPS = 1_000_000
+#: Physics steps per mode; ``STUDY_PHYSICS_STEPS=10000000`` runs the 10⁷-step study.
+TARGET_PHYSICS_STEPS = int(os.environ.get("STUDY_PHYSICS_STEPS", 1_000_000))
 
 
 def study(mode: str) -> dict[str, object]:
