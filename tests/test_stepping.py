@@ -16,6 +16,7 @@ from safe_invariance_env.core import InvalidInputError
 from safe_invariance_env.envs.invariance_shield import ClosedShieldError
 from safe_invariance_env.envs.pusher import PUSHER_ARM_JOINTS, make_shielded_pusher
 from safe_invariance_env.envs.stepping import install_torque_filter
+from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
@@ -170,6 +171,17 @@ def test_a_robot_model_built_before_the_switch_is_rebuilt_with_euler_damping() -
     damping = m.opt.timestep * m.dof_damping[:2]
     added = env.model.evaluate(q, qdot).mass_matrix - before.evaluate(q, qdot).mass_matrix
     np.testing.assert_allclose(added, np.diag(damping), atol=1e-12)
+
+
+def test_a_refused_wrap_leaves_the_integrator_as_it_was() -> None:
+    base = gym.make("Reacher-v5")
+    model = MujocoRobotModel(base.unwrapped.model, joints=REACHER_JOINTS)
+    refused = pytest.raises(SafeInvarianceError, match="torque_limits: expected 2 finite numbers")
+    with pytest.warns(UserWarning, match="mjINT_RK4 switched"), refused:
+        InvarianceShield(
+            base, model=model, constraints=far_sphere("fingertip"), torque_limits="big"
+        )
+    assert base.unwrapped.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
 
 
 def test_implicitfast_is_switched_to_euler_too() -> None:

@@ -153,45 +153,50 @@ class InvarianceShield(gym.Wrapper):
         refuse_filtered(base)
         self._base = base
         self._closed = False
-        switched = use_euler(base.model, env_name(base))
-        if panda:
-            model = model or base.robot_model()
-            defaults = base.shield_constraints(margin)
-        else:
-            defaults = []
-        if switched and model.model is base.model:
-            model = MujocoRobotModel(base.model, joints=model.joint_names, data=model.live_data)
-        chosen = list(constraints if constraints is not None else defaults) + list(
-            extra_constraints
-        )
-        limits = JointMotors.of(base.model, model.joint_names).torque_limits
-        tau_max = require_vector(
-            limits if torque_limits is None else torque_limits,
-            "torque_limits" if torque_limits is not None else "torque_limits (from ctrlrange)",
-            len(model.joint_names),
-            low=0.0,
-            low_open=True,
-            unit="N·m",
-        )
-        self.model = model
-        self.shield = TorqueShield(
-            model,
-            chosen,
-            tau_min=-tau_max,
-            tau_max=tau_max,
-            gamma=gamma,
-            mode=mode,
-            dt=float(base.model.opt.timestep),
-            solver=solver,
-            disturbance_bound=disturbance_bound,
-            drift=drift,
-            lyapunov=lyapunov,
-            plant=plant or PHYSICS_STEP_PLANT,
-            backend=backend,
-        )
-        self.premises = PremiseMonitor(
-            base.model, model.dof_index, chosen, self.shield.disturbance_bound
-        )
+        integrator = base.model.opt.integrator
+        try:
+            switched = use_euler(base.model, env_name(base))
+            if panda:
+                model = model or base.robot_model()
+                defaults = base.shield_constraints(margin)
+            else:
+                defaults = []
+            if switched and model.model is base.model:
+                model = MujocoRobotModel(base.model, joints=model.joint_names, data=model.live_data)
+            chosen = list(constraints if constraints is not None else defaults) + list(
+                extra_constraints
+            )
+            limits = JointMotors.of(base.model, model.joint_names).torque_limits
+            tau_max = require_vector(
+                limits if torque_limits is None else torque_limits,
+                "torque_limits" if torque_limits is not None else "torque_limits (from ctrlrange)",
+                len(model.joint_names),
+                low=0.0,
+                low_open=True,
+                unit="N·m",
+            )
+            self.model = model
+            self.shield = TorqueShield(
+                model,
+                chosen,
+                tau_min=-tau_max,
+                tau_max=tau_max,
+                gamma=gamma,
+                mode=mode,
+                dt=float(base.model.opt.timestep),
+                solver=solver,
+                disturbance_bound=disturbance_bound,
+                drift=drift,
+                lyapunov=lyapunov,
+                plant=plant or PHYSICS_STEP_PLANT,
+                backend=backend,
+            )
+            self.premises = PremiseMonitor(
+                base.model, model.dof_index, chosen, self.shield.disturbance_bound
+            )
+        except SafeInvarianceError:  # a refused wrap leaves the env's integrator as it was
+            base.model.opt.integrator = integrator
+            raise
         self._reset_telemetry()
         install_torque_filter(base, self._filter, model.joint_names)
 
