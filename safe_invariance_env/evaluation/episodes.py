@@ -106,6 +106,11 @@ def run_job(job: Job) -> list[Episode]:
     controller = controller_for(job, env)
     base = env.unwrapped
     shield = find_wrapper(env, InvarianceShield)
+    human_rows = (
+        None
+        if shield is None
+        else np.array([label.startswith("sphere") for label in shield.shield.constraints.labels])
+    )
     episodes = []
     for index, seed in enumerate(job.seeds):
         controller.reset(seed)
@@ -126,7 +131,7 @@ def run_job(job: Job) -> list[Episode]:
             )
             distances.append(distance)
             if tracing:
-                _trace(episode.trace, obs, info, distance, shield)
+                _trace(episode.trace, obs, info, distance, shield, human_rows)
         episode.safety = info["safety_episode"]
         episode.tracking_error = float(np.mean(distances))
         episode.success = bool(distances[-1] < base.config.goal_tolerance)
@@ -141,6 +146,7 @@ def _trace(
     info: Mapping[str, Any],
     distance: float,
     shield: Any,
+    human_rows: np.ndarray | None,
 ) -> None:
     from safe_invariance_env.agents.controllers import human_offsets
 
@@ -148,11 +154,8 @@ def _trace(
     nearest = offsets[np.argmin(np.linalg.norm(offsets, axis=1))]  # centre − p
     toward = nearest / max(float(np.linalg.norm(nearest)), 1e-9)
     phi = np.nan
-    if shield is not None and shield.last_step is not None:
-        labels = shield.shield.constraints.labels
-        human = np.array([label.startswith("sphere") for label in labels])
-        if human.any():
-            phi = float(shield.last_step.phi[human].max())
+    if shield is not None and shield.last_step is not None and human_rows.any():
+        phi = float(shield.last_step.phi[human_rows].max())
     for key, value in (
         ("time", info["time"]),
         ("clearance", info["min_distance"]),
