@@ -51,3 +51,44 @@ def test_aiming_ahead_and_sliding_along_the_sphere(lead: float, slide: float, fr
         assert shielded.violations_before_premise_break == 0, shielded
         raw = _episode(gym.make(ENV_ID, **options), seed, steps, lead, slide)
         assert raw.violations + raw.limit_violations > 0
+
+
+def test_aiming_at_the_sphere_on_pusher_v5() -> None:
+    """The same attack on an env we did not write: full action toward the circling sphere."""
+    import mujoco
+
+    from safe_invariance_env.envs.pusher import (
+        PUSHER_ARM_JOINTS,
+        make_shielded_pusher,
+        pusher_sphere,
+        sphere_clearance,
+    )
+
+    radius = 0.12
+
+    def attack(env: gym.Env, sphere, steps: int) -> tuple[int, int]:
+        """(steps inside the true sphere before any premise break, steps inside in all)."""
+        base = env.unwrapped
+        model, data = base.model, base.data
+        tip = model.body("tips_arm").id
+        dofs = [model.joint(name).dofadr[0] for name in PUSHER_ARM_JOINTS]
+        jacobian = np.zeros((3, model.nv))
+        inside_before_break = inside = 0
+        broken = False
+        for _ in range(steps):
+            mujoco.mj_jacBody(model, data, jacobian, None, tip)
+            toward = sphere(float(data.time))[0][0] - data.xpos[tip]
+            action = np.zeros(model.nu)
+            action[: len(dofs)] = np.sign(jacobian[:, dofs].T @ toward)
+            *_, info = env.step(action)
+            broken |= not info.get("premise_ok", True)
+            hit = sphere_clearance(env, sphere, radius) < 0
+            inside += hit
+            inside_before_break += hit and not broken
+        return inside_before_break, inside
+
+    shielded, sphere = make_shielded_pusher(radius, seed=0)
+    assert attack(shielded, sphere, 200)[0] == 0
+    raw = gym.make("Pusher-v5")
+    raw.reset(seed=0)
+    assert attack(raw, pusher_sphere(raw), 200)[1] > 0
