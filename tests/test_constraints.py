@@ -233,3 +233,28 @@ def test_bad_constraint_arguments() -> None:
     broken = MovingSpheres(["ee"], lambda t: ([0, 0, np.nan], [0, 0, 0], [0, 0, 0]), 0.4)
     with pytest.raises(InvalidInputError, match=r"expected \(c, ċ, c̈\), each 1 finite 3-vectors"):
         broken.rows(state, 0.0)
+
+
+def test_priority_levels_of_the_built_in_constraints_and_a_custom_one() -> None:
+    """Keep-out rows are given up last, then the workspace, joint positions, speeds."""
+    from safe_invariance_env.constraints.base import PRIORITY_LEVELS, ConstraintSet
+
+    def row(state, t):
+        return 0.0, 0.0, np.zeros(7), 0.0
+
+    custom = FunctionConstraint(row, 2, priority="speed")
+    stack = ConstraintSet(
+        [
+            MovingSpheres(["ee"], lambda t: np.zeros((1, 3)), [0.1]),
+            HalfSpaces(["ee"], [0.0, 0.0, -1.0], 0.0),
+            JointPositionLimits(-np.ones(7), np.ones(7)),
+            JointVelocityLimits(np.ones(7)),
+            custom,
+        ]
+    )
+    expected = [0] + [1] + [2] * 14 + [3] * 14 + [3]
+    assert stack.priorities.tolist() == expected
+    assert PRIORITY_LEVELS[0] == "keep_out"
+    assert FunctionConstraint(row, 2).priority == "keep_out"  # unknown rows: kept longest
+    with pytest.raises(InvalidInputError, match=r"custom: priority: expected one of \['keep_out'"):
+        FunctionConstraint(row, 2, priority="human")

@@ -274,6 +274,49 @@ def test_human_faster_than_the_arm_can_flee_is_reported() -> None:
     assert flagged > 0
 
 
+def test_prioritised_fallback_gives_up_the_joint_rows_before_the_human_rows() -> None:
+    """Broken on purpose, as above (a 15 m/s human): the torque problem turns infeasible.
+
+    Measured on these seeds: with every row alike (one level, the plain least-squares
+    slack) the arm enters the human's true sphere in 35 physics steps; with the default
+    priorities (keep-out first) in none — the joint rows give way instead and MuJoCo's joint
+    stops hold the joints. ``info`` says which level held and which rows were given up.
+    """
+    human = {
+        "peak_speed": 15.0,
+        "max_acceleration": 1000.0,
+        "min_speed_fraction": 1.0,
+        "pause": [0.0, 0.1],
+    }
+    results = {}
+    for ranked in (True, False):
+        env = InvarianceShield(gym.make(ENV_ID, conflict_probability=1.0, human=human))
+        if not ranked:
+            for constraint in env.shield.constraints.constraints:
+                constraint.priority = "keep_out"
+            env.shield.controller.priority = None
+        labels = set(env.shield.constraints.labels)
+        human_violations = 0
+        levels: set[str] = set()
+        for seed in range(3):
+            rng = np.random.default_rng(seed)
+            obs, _ = env.reset(seed=seed)
+            for _ in range(150):
+                obs, _, _, _, info = env.step(CONTROLLERS["zero"](env.unwrapped, obs, rng))
+                human_violations += info["violations"]
+                assert (info["fallback_level"] is None) == info["feasible"]
+                assert bool(info["rows_given_up"]) == (not info["feasible"])
+                assert set(info["rows_given_up"]) <= labels
+                if info["fallback_level"] is not None:
+                    levels.add(info["fallback_level"])
+        results[ranked] = human_violations, levels
+    print(f"human-sphere violations: prioritised {results[True]}, rows alike {results[False]}")
+    assert results[False][0] > 0  # the plain fallback lets the arm into the human
+    assert results[True][0] == 0
+    assert {"keep_out", "workspace", "joint_position"} & results[True][1]
+    assert results[False][1] == {"none"}  # one level: every fallback gave up a keep-out row
+
+
 def test_theorem3_row_from_the_nominal_controller_is_enforced() -> None:
     """A Lyapunov row τ₁ ≤ −1 (as LinearRows) is honoured next to the invariance rows."""
     from safe_invariance_env.core import LinearRows

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from safe_invariance_env.core import (
+    InvalidInputError,
     SolverNotFoundError,
     TorqueProblem,
     available_solvers,
@@ -186,6 +187,76 @@ def test_fallback_is_never_nan_and_within_bounds(seed: int) -> None:
         np.testing.assert_allclose(
             result.shortfall, residual[np.isin(problem.row_ids, result.unmet_rows)]
         )
+
+
+def test_priority_keeps_the_important_row_and_gives_up_the_other() -> None:
+    """τ₁ ≤ −1 (level 0) and τ₁ ≥ 1 (level 1) conflict: level 0 holds exactly, level 1
+    takes the whole shortfall of 2 — without priorities both would be short by 1."""
+    problem = build_torque_problem(
+        [[1.0, 0.0], [-1.0, 0.0]], [0.0, 0.0], [-1.0, -1.0], [3.0, 2.0], -10, 10, priority=[0, 1]
+    )
+    result = solve_torque_problem(problem)
+    assert not result.feasible
+    np.testing.assert_allclose(result.tau, [-1.0, 2.0], atol=1e-6)
+    assert result.unmet_rows.tolist() == [1]
+    np.testing.assert_allclose(result.shortfall, [2.0], atol=1e-6)
+    swapped = build_torque_problem(
+        [[1.0, 0.0], [-1.0, 0.0]], [0.0, 0.0], [-1.0, -1.0], [3.0, 2.0], -10, 10, priority=[1, 0]
+    )
+    assert solve_torque_problem(swapped).unmet_rows.tolist() == [0]
+
+
+def test_a_level_that_the_torque_box_cannot_meet_still_gets_its_least_slack() -> None:
+    """Level 0 asks τ₁ ≥ 20 with |τ| ≤ 12 (short by 8, τ₁ = 12); level 1 asks τ₁ ≤ 0 and
+    gives way entirely rather than pull level 0 further from its bound."""
+    problem = build_torque_problem(
+        [[-1.0], [1.0]], [0.0, 0.0], [-20.0, 0.0], [0.0], -12, 12, priority=[0, 1]
+    )
+    result = solve_torque_problem(problem)
+    np.testing.assert_allclose(result.tau, [12.0], atol=1e-6)
+    np.testing.assert_allclose(result.shortfall, [8.0, 12.0], atol=1e-6)
+
+
+@settings(max_examples=60)
+@given(seed=st.integers(0, 2**31))
+def test_prioritised_fallback_is_lexicographic(seed: int) -> None:
+    """On random infeasible problems with three levels: the most important level's total
+    shortfall is no larger than the plain least-squares fallback gives it, and every level
+    that the rows of earlier levels leave feasible is met exactly."""
+    rng = np.random.default_rng(seed)
+    G = rng.normal(size=(12, N_TORQUES))
+    h = rng.normal(scale=5.0, size=12) - 15.0
+    tau_no = rng.normal(size=N_TORQUES) * 50
+    priority = rng.integers(0, 3, size=12)
+    plain = build_torque_problem(G, np.zeros(12), h, tau_no, -5.0, 5.0)
+    ranked = build_torque_problem(G, np.zeros(12), h, tau_no, -5.0, 5.0, priority=priority)
+    plain_result, ranked_result = solve_torque_problem(plain), solve_torque_problem(ranked)
+    assert np.all(np.abs(ranked_result.tau) <= 5.0 + 1e-9)
+    tol = 1e-6 * (1 + np.abs(h).max())
+
+    def shortfall(result, level: int) -> float:
+        residual = np.maximum(plain.row_residual(result.tau), 0.0)
+        return float(np.linalg.norm(residual[priority == level]))
+
+    assert shortfall(ranked_result, 0) <= shortfall(plain_result, 0) + tol
+    if shortfall(ranked_result, 0) <= tol:  # level 0 met: is level 0 ∪ 1 feasible too?
+        both = build_torque_problem(
+            G[priority <= 1],
+            np.zeros(int((priority <= 1).sum())),
+            h[priority <= 1],
+            tau_no,
+            -5.0,
+            5.0,
+        )
+        if solve_torque_problem(both).feasible:
+            assert shortfall(ranked_result, 1) <= tol
+
+
+def test_priority_must_be_nonnegative_integers_one_per_row() -> None:
+    with pytest.raises(InvalidInputError, match=r"priority: expected \(2,\) non-negative"):
+        build_torque_problem([[1.0], [-1.0]], [0, 0], [1, 1], [0.0], priority=[0.5, 1])
+    with pytest.raises(InvalidInputError, match="priority"):
+        build_torque_problem([[1.0], [-1.0]], [0, 0], [1, 1], [0.0], priority=[0])
 
 
 # --- registry ------------------------------------------------------------------------------

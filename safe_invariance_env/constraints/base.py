@@ -66,6 +66,23 @@ class ConstraintRows:
     b_dot: FloatArray | None = None
 
 
+#: Priority levels of the infeasible fallback, most important first: when no torque meets
+#: every row, the fallback meets the levels in this order and gives up the least important
+#: rows first (``core.solvers.minimum_violation_solution``, ``docs/guarantee.md`` §7).
+PRIORITY_LEVELS: tuple[str, ...] = ("keep_out", "workspace", "joint_position", "speed")
+#: The level of rows added beside the invariance rows (the Theorem 3 boundedness row).
+EXTRA_ROW_PRIORITY = len(PRIORITY_LEVELS)
+
+
+def require_priority(value: object, name: str) -> int:
+    """A priority level's index from its name in :data:`PRIORITY_LEVELS`."""
+    if isinstance(value, str) and value in PRIORITY_LEVELS:
+        return PRIORITY_LEVELS.index(value)
+    raise InvalidInputError(
+        f"{name}: expected one of {list(PRIORITY_LEVELS)} (most important first), got {value!r}"
+    )
+
+
 def require_gamma(value: object, name: str) -> float:
     """γ as a float: any real number type (numpy scalars too), finite and < 0 (units y/s^r)."""
     return require_real(value, name, high=0.0, high_open=True, unit="y/s^r")
@@ -88,6 +105,8 @@ class Constraint(ABC):
     relative_degree: int = 2
     #: γ of this type's rows (units of y/s^r) when the constructor is given none.
     default_gamma: float | None = None
+    #: Which rows an infeasible fallback gives up last (a name in :data:`PRIORITY_LEVELS`).
+    priority: str = "keep_out"
 
     @property
     def gamma(self) -> float:
@@ -139,6 +158,7 @@ class ConstraintSet:
                 )
         self.points = required_points(self.constraints)
         self._labels: tuple[str, ...] | None = None
+        self._priorities: IntArray | None = None
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -146,6 +166,18 @@ class ConstraintSet:
         if self._labels is None:
             self._labels = tuple(label for c in self.constraints for label in c.labels)
         return self._labels
+
+    @property
+    def priorities(self) -> IntArray:
+        """Each row's priority level: its index in :data:`PRIORITY_LEVELS` (0 = given up last)."""
+        if self._priorities is None:
+            self._priorities = np.concatenate(
+                [
+                    np.full(len(c.labels), require_priority(c.priority, f"{c.kind}.priority"))
+                    for c in self.constraints
+                ]
+            ).astype(np.int64)
+        return self._priorities
 
     def rows(
         self,

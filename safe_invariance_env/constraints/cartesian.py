@@ -31,6 +31,7 @@ class HalfSpaces(Constraint):
     """Keep every point in ``points`` on the allowed side of planes nᵢᵀp ≤ oᵢ (m)."""
 
     kind = "half_space"
+    priority = "workspace"
     default_gamma = -6.0  # m/s²
 
     def __init__(
@@ -114,6 +115,7 @@ class CartesianSpeedLimit(Constraint):
     """‖ṗ‖ ≤ v_max (m/s) for each point, relative degree 1."""
 
     kind = "speed"
+    priority = "speed"
     relative_degree = 1
     default_gamma = -10.0  # m/s²
 

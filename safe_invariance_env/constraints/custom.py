@@ -22,7 +22,12 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from safe_invariance_env.constraints.base import Constraint, KinematicRows
+from safe_invariance_env.constraints.base import (
+    PRIORITY_LEVELS,
+    Constraint,
+    KinematicRows,
+    require_priority,
+)
 from safe_invariance_env.core.validation import InvalidInputError, as_matrix, as_vector
 from safe_invariance_env.robots.model import RobotState
 
@@ -33,7 +38,9 @@ class FunctionConstraint(Constraint):
     """Rows (y, ẏ, c, d) from a user function; all rows share one relative degree.
 
     ``labels`` names the rows (default: one row called ``name``); the function must
-    return that many rows every time.
+    return that many rows every time. ``priority`` (a name in ``PRIORITY_LEVELS``) says
+    when an infeasible fallback may give the rows up; by default they are kept as long as
+    a keep-out row is.
     """
 
     kind = "custom"
@@ -48,8 +55,10 @@ class FunctionConstraint(Constraint):
         name: str = "custom",
         *,
         gamma: float | None = None,
+        priority: str = "keep_out",
     ) -> None:
         self.gamma = gamma
+        self.priority = PRIORITY_LEVELS[require_priority(priority, f"{name}: priority")]
         if relative_degree not in (1, 2):
             raise InvalidInputError(f"relative_degree: expected 1 or 2, got {relative_degree!r}")
         if not callable(function):

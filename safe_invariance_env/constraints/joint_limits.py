@@ -75,6 +75,7 @@ class JointPositionLimits(_SignedJointRows):
     """q_min ≤ q ≤ q_max (rad or m), one row per finite bound, relative degree 2."""
 
     kind = "joint_position"
+    priority = "joint_position"
     #: rad/s²; at −8 the Panda's shoulder joints often lack the torque to brake in time.
     default_gamma = -4.0
 
@@ -122,6 +123,7 @@ class JointVelocityLimits(_SignedJointRows):
     """|q̇_i| ≤ v_max,i (rad/s or m/s), two rows per finite limit, relative degree 1."""
 
     kind = "joint_velocity"
+    priority = "speed"
     relative_degree = 1
     #: rad/s² (r = 1: the rate at which an excess speed is removed).
     default_gamma = -20.0

@@ -54,6 +54,7 @@ class MovingSpheres(Constraint):
     """
 
     kind = "sphere"
+    priority = "keep_out"
     #: m/s². The paper uses −18 for its one sphere; the Panda's torque limits cannot produce
     #: that Cartesian deceleration in most poses while a human also accelerates.
     default_gamma = -6.0

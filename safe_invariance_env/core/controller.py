@@ -29,6 +29,7 @@ from safe_invariance_env.core.solvers import (
 )
 from safe_invariance_env.core.torque_problem import (
     LinearRows,
+    as_priority,
     assemble_unchecked,
     torque_bounds,
 )
@@ -72,6 +73,9 @@ class InvarianceController:
         tau_min, tau_max: (n,) torque bounds in N·m (None = unbounded).
         drift: (m,) or scalar bound on |ż_i| while τ is held (sampled mode).
         plant: ``"continuous"`` or ``"semi_implicit_euler"`` (see corrective_pseudo_input).
+        priority: (m,) integer level of each row for an infeasible problem (0 is given up
+            last, see :func:`~safe_invariance_env.core.solvers.minimum_violation_solution`);
+            None: all rows alike.
     """
 
     def __init__(
@@ -86,6 +90,7 @@ class InvarianceController:
         tau_max: ArrayLike | None = None,
         drift: ArrayLike = 0.0,
         plant: Plant = "continuous",
+        priority: ArrayLike | None = None,
     ) -> None:
         self.m = max(int(np.size(gamma)), int(np.size(relative_degree)))
         self.gamma = as_vector(gamma, "gamma", self.m)
@@ -108,6 +113,7 @@ class InvarianceController:
             n = int(np.size(tau_max if tau_max is not None else tau_min))
             self._bounds = torque_bounds(tau_min, tau_max, n)
         self.drift = checked_drift(drift, self.m)
+        self.priority = None if priority is None else as_priority(priority, self.m)
         self._law = PseudoInputLaw(
             self.gamma, self.relative_degree, mode=mode, dt=self.dt, drift=self.drift, plant=plant
         )
@@ -155,7 +161,9 @@ class InvarianceController:
         lower, upper = self._bounds
         z_nominal = a_arr @ tau_no + b_arr
         bound = self._law(y_arr, ydot_arr, z_nominal)
-        problem = assemble_unchecked(a_arr, b_arr, bound.z_max, tau_no, lower, upper, extra_rows)
+        problem = assemble_unchecked(
+            a_arr, b_arr, bound.z_max, tau_no, lower, upper, extra_rows, self.priority
+        )
         solution = solve_torque_problem(problem, self.solver, self._warm_start)
         return InvarianceStep(solution, bound.phi, bound.z_max, z_nominal)
 

@@ -307,6 +307,8 @@ SOLVERS: dict[str, Solver] = _registry()
 DEFAULT_SOLVER = "active_set"
 #: The solver used for the slack QP of the infeasible fallback.
 FALLBACK_SOLVER = "clarabel"
+#: Relative room (· (1 + |h|)) a row that needed slack keeps in later fallback stages.
+SLACK_ROOM = 1e-6
 
 
 def available_solvers() -> tuple[str, ...]:
@@ -382,64 +384,52 @@ _NO_SHORTFALL.flags.writeable = False
 
 
 def minimum_violation_solution(problem: TorqueProblem) -> TorqueSolution:
-    """Fallback for infeasible (36): least-squares slack, then closest to τ_no.
+    """Fallback for infeasible (36): the rows met level by level, then closest to τ_no.
 
-    Stage 1 finds the smallest slack ‖s‖₂ with G τ ≤ h + s, s ≥ 0, torque bounds hard
-    (they are physical). Stage 2 returns the torque closest to τ_no that needs no more
-    slack than stage 1. If stage 1 needs no slack, the problem was feasible after all and
-    the result is marked so.
+    The levels of ``problem.priority`` (one level if None) are taken most important first.
+    Level k needs no slack if its rows and those of earlier levels (relaxed by the slack
+    they needed) can be met within the torque bounds; otherwise a slack QP finds the
+    smallest ‖s_k‖₂ with G_k τ ≤ h_k + s_k, s_k ≥ 0, earlier levels and the torque bounds
+    hard (they are physical), later levels ignored. So a row is never given up while a less
+    important one could be given up instead (lexicographic slack). Last, the torque closest
+    to τ_no that needs no more slack than found. If no level needed slack, the problem was
+    feasible after all and the result is marked so.
     """
-    n, m = problem.n, problem.G.shape[0]
-    lower_rows = np.isfinite(problem.lower)
-    upper_rows = np.isfinite(problem.upper)
-    # Variables x = (τ, s); objective ½‖s‖² + ε/2 ‖τ − τ_no‖² keeps the QP strictly convex.
-    eps = 1e-8
-    P = np.diag(np.concatenate([np.full(n, eps), np.ones(m)]))
-    q = np.concatenate([-eps * problem.tau_nominal, np.zeros(m)])
-    eye_n, eye_m = np.eye(n), np.eye(m)
-    G = np.vstack(
-        [
-            np.hstack([problem.G, -eye_m]),
-            np.hstack([np.zeros((m, n)), -eye_m]),
-            np.hstack([eye_n[upper_rows], np.zeros((int(upper_rows.sum()), m))]),
-            np.hstack([-eye_n[lower_rows], np.zeros((int(lower_rows.sum()), m))]),
-        ]
-    )
-    h = np.concatenate(
-        [problem.h, np.zeros(m), problem.upper[upper_rows], -problem.lower[lower_rows]]
-    )
-    with warnings.catch_warnings():  # the result below reports what was met and what not
-        warnings.simplefilter("ignore", UserWarning)
-        stage1 = qpsolvers.solve_problem(
-            qpsolvers.Problem(P=scipy.sparse.csc_matrix(P), q=q, G=scipy.sparse.csc_matrix(G), h=h),
-            solver=FALLBACK_SOLVER,
-            tol_gap_abs=1e-10,
-            tol_gap_rel=1e-10,
-            tol_feas=1e-10,
-        )
-    if stage1.found and stage1.x is not None and np.all(np.isfinite(stage1.x)):
-        tau = np.clip(stage1.x[:n], problem.lower, problem.upper)
-        slack = np.maximum(problem.row_residual(tau), 0.0)
-    else:  # the slack QP is always feasible; reaching here means a numerical failure
-        tau = np.clip(problem.tau_nominal, problem.lower, problem.upper)
-        slack = np.maximum(problem.row_residual(tau), 0.0)
-    relaxed = TorqueProblem(
-        problem.tau_nominal,
-        problem.G,
-        problem.h + slack + FEASIBILITY_TOL * (1.0 + np.abs(problem.h)),
-        problem.lower,
-        problem.upper,
-        problem.row_ids,
-    )
+    m = problem.G.shape[0]
+    levels = problem.priority if problem.priority is not None else np.zeros(m, dtype=np.int64)
+    tolerance = FEASIBILITY_TOL * (1.0 + np.abs(problem.h))
+    allowed = problem.h.copy()  # h of each decided row, plus the slack its level needed
+    # The same with SLACK_ROOM for rows given up: the later stages' second try.
+    roomy = allowed.copy()
+    decided = np.zeros(m, dtype=bool)
+    tau = np.clip(problem.tau_nominal, problem.lower, problem.upper)
+    for level in np.unique(levels):
+        current = levels == level
+        rows = decided | current
+        meeting = _meeting_torque(_subproblem(problem, rows, roomy))
+        if meeting is not None:
+            tau = meeting
+        else:
+            # Earlier levels exactly as decided; with room if that is a sliver too thin
+            # for the interior-point solver; if both fail, the last stage's τ meets them.
+            staged = _least_slack(problem, current, decided, allowed)
+            if staged is None:
+                staged = _least_slack(problem, current, decided, roomy)
+            tau = tau if staged is None else staged
+            slack = np.maximum(problem.G[current] @ tau - problem.h[current], 0.0)
+            allowed[current] += slack
+            room = np.where(slack > 0.0, SLACK_ROOM * (1.0 + np.abs(problem.h[current])), 0.0)
+            roomy[current] = allowed[current] + room
+        decided = rows
+    relaxed = _subproblem(problem, decided, allowed)
     try:
         closest, _, _ = solve_active_set(stack_rows(relaxed))
         closest = np.clip(closest, problem.lower, problem.upper)
         if np.all(relaxed.row_residual(closest) <= FEASIBILITY_TOL * (1.0 + np.abs(relaxed.h))):
             tau = closest
-    except InfeasibleProblemError:
+    except InfeasibleProblemError:  # numerically at the edge: keep the last stage's τ
         pass
     residual = problem.row_residual(tau)
-    tolerance = FEASIBILITY_TOL * (1.0 + np.abs(problem.h))
     unmet = residual > tolerance
     return TorqueSolution(
         tau=tau,
@@ -450,3 +440,78 @@ def minimum_violation_solution(problem: TorqueProblem) -> TorqueSolution:
         shortfall=residual[unmet],
         iterations=0,
     )
+
+
+def _subproblem(problem: TorqueProblem, rows: np.ndarray, h: FloatArray) -> TorqueProblem:
+    """The rows ``rows`` of ``problem`` with right-hand sides ``h[rows]``."""
+    return TorqueProblem(
+        problem.tau_nominal,
+        problem.G[rows],
+        h[rows],
+        problem.lower,
+        problem.upper,
+        problem.row_ids[rows],
+    )
+
+
+def _meeting_torque(problem: TorqueProblem) -> FloatArray | None:
+    """The torque closest to τ_no that meets every row within the bounds, None if none does."""
+    rows = stack_rows(problem)
+    try:
+        tau, residual, _ = solve_active_set(rows)
+    except InfeasibleProblemError:
+        return None
+    return tau if bool((residual <= rows.tolerance).all()) else None
+
+
+def _least_slack(
+    problem: TorqueProblem,
+    soft: np.ndarray,
+    hard: np.ndarray,
+    allowed: FloatArray,
+) -> FloatArray | None:
+    """τ of min ½‖s‖² + ε/2 ‖τ − τ_no‖² s.t. G_soft τ ≤ h_soft + s, s ≥ 0,
+    G_hard τ ≤ allowed_hard, torque bounds (ε = 1e-8 keeps the QP strictly convex).
+
+    An answer is taken when it meets the hard rows (also when clarabel stops at "almost
+    solved"); None when there is none.
+    """
+    n, k = problem.n, int(soft.sum())
+    lower_rows = np.isfinite(problem.lower)
+    upper_rows = np.isfinite(problem.upper)
+    eps = 1e-8
+    P = np.diag(np.concatenate([np.full(n, eps), np.ones(k)]))
+    q = np.concatenate([-eps * problem.tau_nominal, np.zeros(k)])
+    eye_n, eye_k = np.eye(n), np.eye(k)
+    G = np.vstack(
+        [
+            np.hstack([problem.G[soft], -eye_k]),
+            np.hstack([np.zeros((k, n)), -eye_k]),
+            np.hstack([problem.G[hard], np.zeros((int(hard.sum()), k))]),
+            np.hstack([eye_n[upper_rows], np.zeros((int(upper_rows.sum()), k))]),
+            np.hstack([-eye_n[lower_rows], np.zeros((int(lower_rows.sum()), k))]),
+        ]
+    )
+    h = np.concatenate(
+        [
+            problem.h[soft],
+            np.zeros(k),
+            allowed[hard],
+            problem.upper[upper_rows],
+            -problem.lower[lower_rows],
+        ]
+    )
+    with warnings.catch_warnings():  # the caller reports what was met and what not
+        warnings.simplefilter("ignore", UserWarning)
+        result = qpsolvers.solve_problem(
+            qpsolvers.Problem(P=scipy.sparse.csc_matrix(P), q=q, G=scipy.sparse.csc_matrix(G), h=h),
+            solver=FALLBACK_SOLVER,
+            tol_gap_abs=1e-10,
+            tol_gap_rel=1e-10,
+            tol_feas=1e-10,
+        )
+    if result.x is None or not np.all(np.isfinite(result.x)):
+        return None
+    tau = np.clip(result.x[:n], problem.lower, problem.upper)
+    limit = allowed[hard] + FEASIBILITY_TOL * (1.0 + np.abs(allowed[hard]))
+    return tau if np.all(problem.G[hard] @ tau <= limit) else None

@@ -31,7 +31,8 @@ class TorqueProblem:
 
     ``row_ids[k]`` names the caller's row behind ``G[k]``: the index of the invariance
     row in the arrays given to :func:`build_torque_problem`, or ``-1 - j`` for the j-th
-    extra row. Bounds may be ±inf (unbounded joint).
+    extra row. Bounds may be ±inf (unbounded joint). ``priority[k]`` is the level of
+    ``G[k]`` for an infeasible problem (0 is given up last; None: all rows alike).
     """
 
     tau_nominal: FloatArray
@@ -40,6 +41,7 @@ class TorqueProblem:
     lower: FloatArray
     upper: FloatArray
     row_ids: IntArray
+    priority: IntArray | None = None
 
     @property
     def n(self) -> int:
@@ -59,6 +61,7 @@ def build_torque_problem(
     tau_min: ArrayLike | None = None,
     tau_max: ArrayLike | None = None,
     extra_rows: LinearRows | None = None,
+    priority: ArrayLike | None = None,
 ) -> TorqueProblem:
     """Assemble (36) from the I/O-linearisation rows z_i = a_iᵀ τ + b_i (12).
 
@@ -69,6 +72,8 @@ def build_torque_problem(
         tau_nominal: (n,) nominal torque τ_no in N·m.
         tau_min, tau_max: (n,) torque bounds in N·m (scalars broadcast; None = unbounded).
         extra_rows: further rows G τ ≤ h, e.g. the Lyapunov row of Theorem 3.
+        priority: (m,) integer level of each row for an infeasible problem (0 is given up
+            last); extra rows come after every level. None: all rows alike.
     """
     tau_no = as_vector(tau_nominal, "tau_nominal")
     n = tau_no.shape[0]
@@ -85,7 +90,19 @@ def build_torque_problem(
         extra_G = as_matrix(extra_rows.G, "extra_rows.G", cols=n)
         extra = LinearRows(extra_G, as_vector(extra_rows.h, "extra_rows.h", extra_G.shape[0]))
     lower, upper = torque_bounds(tau_min, tau_max, n)
-    return assemble_unchecked(a_arr, b_arr, z, tau_no, lower, upper, extra)
+    levels = None if priority is None else as_priority(priority, m)
+    return assemble_unchecked(a_arr, b_arr, z, tau_no, lower, upper, extra, levels)
+
+
+def as_priority(priority: ArrayLike, m: int) -> IntArray:
+    """Validated (m,) non-negative integer priority levels."""
+    levels = np.asarray(priority)
+    if levels.shape != (m,) or not np.issubdtype(levels.dtype, np.integer) or np.any(levels < 0):
+        raise InvalidInputError(
+            f"priority: expected ({m},) non-negative integers, got {levels.dtype} "
+            f"array of shape {levels.shape}"
+        )
+    return levels.astype(np.int64)
 
 
 def assemble_unchecked(
@@ -96,6 +113,7 @@ def assemble_unchecked(
     lower: FloatArray,
     upper: FloatArray,
     extra_rows: LinearRows | None = None,
+    priority: IntArray | None = None,
 ) -> TorqueProblem:
     """:func:`build_torque_problem` without input checks, for callers that validated once."""
     finite = np.isfinite(z_max)
@@ -105,12 +123,16 @@ def assemble_unchecked(
     else:
         row_ids = np.flatnonzero(finite)
         G, h = a[row_ids], z_max[row_ids] - b[row_ids]
+    levels = None if priority is None else priority[row_ids]
     if extra_rows is not None:
         k = extra_rows.G.shape[0]
         G = np.vstack([G, extra_rows.G])
         h = np.concatenate([h, extra_rows.h])
         row_ids = np.concatenate([row_ids, -1 - np.arange(k)])
-    return TorqueProblem(tau_nominal, G, h, lower, upper, row_ids)
+        if priority is not None:
+            last = int(priority.max(initial=-1)) + 1
+            levels = np.concatenate([levels, np.full(k, last, dtype=np.int64)])
+    return TorqueProblem(tau_nominal, G, h, lower, upper, row_ids, levels)
 
 
 def torque_bounds(

@@ -26,8 +26,13 @@ Telemetry added to ``info`` for the env step (over its physics steps): ``shield_
 ``phi_max`` (largest Φ), ``active_rows`` (labels of rows binding at any physics step),
 ``feasible`` (False if any physics step needed the slack fallback), ``infeasible_steps``
 (how many physics steps did), ``first_infeasible_substep`` (index of the first, −1 if
-none), ``solve_time_us`` (mean shield time per physics step), ``tau_nominal`` and
-``tau_applied`` (unless the env reports its own).
+none), ``fallback_level`` and ``rows_given_up`` (what the prioritised fallback of those
+steps kept: the least important level of
+:data:`~safe_invariance_env.constraints.base.PRIORITY_LEVELS` — ``"keep_out"``,
+``"workspace"``, ``"joint_position"``, ``"speed"`` — whose rows all held at every one of
+them, ``"none"`` if a keep-out row was given up, None without a fallback; and the labels of
+the rows given up), ``solve_time_us`` (mean shield time per physics step), ``tau_nominal``
+and ``tau_applied`` (unless the env reports its own).
 
 Premises of the guarantee, checked at every physics step
 (:mod:`~safe_invariance_env.envs.premises`, ``docs/guarantee.md``): ``premise_ok`` (False
@@ -50,7 +55,7 @@ from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from gymnasium.error import ClosedEnvironmentError
 from numpy.typing import ArrayLike
 
-from safe_invariance_env.constraints.base import Constraint
+from safe_invariance_env.constraints.base import EXTRA_ROW_PRIORITY, PRIORITY_LEVELS, Constraint
 from safe_invariance_env.core.invariance import Mode, Plant
 from safe_invariance_env.core.solvers import DEFAULT_SOLVER
 from safe_invariance_env.core.validation import require_real, require_vector
@@ -73,7 +78,7 @@ from safe_invariance_env.shield.torque_shield import (
     ShieldStep,
     TorqueShield,
 )
-from safe_invariance_env.type_aliases import FloatArray
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 
 class ClosedShieldError(SafeInvarianceError, ClosedEnvironmentError):
@@ -213,11 +218,28 @@ class InvarianceShield(gym.Wrapper):
             if not self._infeasible:
                 self._first_infeasible = self._steps - 1
             self._infeasible += 1
+            self._record_given_up(step.control.solution.unmet_rows)
         self._time += step.solve_time
         if step.active_rows.size:
             self._binding.update(step.active_rows.tolist())
         self._tau_nominal, self._tau = step.tau_nominal, step.tau
         self.last_step = step
+
+    def _record_given_up(self, unmet_rows: IntArray) -> None:
+        """The rows a prioritised fallback gave up, and the most important level among them."""
+        rows = unmet_rows[unmet_rows >= 0]
+        self._given_up.update(rows.tolist())
+        level = EXTRA_ROW_PRIORITY if rows.size < unmet_rows.size else len(PRIORITY_LEVELS) + 1
+        if rows.size:
+            level = min(level, int(self.shield.constraints.priorities[rows].min()))
+        self._first_given_up_level = min(self._first_given_up_level, level)
+
+    def _fallback_level(self) -> str | None:
+        """The least important level every fallback of the env step kept entirely."""
+        if not self._infeasible:
+            return None
+        held = min(self._first_given_up_level, len(PRIORITY_LEVELS))
+        return PRIORITY_LEVELS[held - 1] if held else "none"
 
     def _record_breaks(self, substep: int, reasons: Sequence[str]) -> None:
         if reasons:
@@ -252,6 +274,8 @@ class InvarianceShield(gym.Wrapper):
         self._broken: set[str] = set()
         self._first_break = -1
         self._binding: set[int] = set()
+        self._given_up: set[int] = set()
+        self._first_given_up_level = len(PRIORITY_LEVELS) + 1
         n = len(self.model.joint_names)
         self._tau_nominal = self._tau = np.zeros(n)
         self.last_step: ShieldStep | None = None
@@ -285,6 +309,8 @@ class InvarianceShield(gym.Wrapper):
             "feasible": self._feasible,
             "infeasible_steps": self._infeasible,
             "first_infeasible_substep": self._first_infeasible,
+            "fallback_level": self._fallback_level(),
+            "rows_given_up": sorted(labels[i] for i in self._given_up),
             "solve_time_us": 1e6 * self._time / max(self._steps, 1),
             "tau_nominal": self._tau_nominal,
             "premise_ok": not self._broken,

@@ -98,6 +98,7 @@ class TorqueShield:
             tau_max=tau_max,
             drift=require_nonnegative_scalar(drift, "drift"),
             plant=plant,
+            priority=self.constraints.priorities,
         )
         self.disturbance_bound = require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
         self.lyapunov = lyapunov

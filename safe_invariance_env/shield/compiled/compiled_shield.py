@@ -365,7 +365,16 @@ class CompiledShield:
         self, rows: ConstraintRows, z_max: FloatArray, tau_no: FloatArray, extra: LinearRows | None
     ) -> TorqueProblem:
         """(36) as the reference assembles it, for the Python fallback and solvers."""
-        return assemble_unchecked(rows.a, rows.b, z_max, tau_no, self._lower, self._upper, extra)
+        return assemble_unchecked(
+            rows.a,
+            rows.b,
+            z_max,
+            tau_no,
+            self._lower,
+            self._upper,
+            extra,
+            self._controller.priority,
+        )
 
     def _reference(
         self,
