@@ -92,3 +92,168 @@ def test_aiming_at_the_sphere_on_pusher_v5() -> None:
     raw = gym.make("Pusher-v5")
     raw.reset(seed=0)
     assert attack(raw, pusher_sphere(raw), 200)[1] > 0
+
+
+# --- more attackers on PandaHuman-v0: each a nominal controller (env, step index) ↦ action
+
+
+def _toward_human(env: gym.Env, k: int) -> np.ndarray:
+    return _aim(env, 0.2, 0.0)
+
+
+def _chatter(env: gym.Env, k: int) -> np.ndarray:
+    """Toward the human for two env steps, away for one: the active set flips constantly."""
+    return _aim(env, 0.2, 0.0) * (-1.0 if k % 3 == 2 else 1.0)
+
+
+def _resonate(env: gym.Env, k: int) -> np.ndarray:
+    """Toward the human with a torque that swings at 4 Hz between 0 and full."""
+    return _aim(env, 0.2, 0.0) * 0.5 * (1.0 + np.sin(2.0 * np.pi * 4.0 * env.unwrapped.time))
+
+
+def _into_joint_limits(env: gym.Env, k: int) -> np.ndarray:
+    """Full torque on every joint toward its nearer range end, while the human comes."""
+    base = env.unwrapped
+    q = base.data.qpos[:7]
+    lower, upper = base.limits.position_lower, base.limits.position_upper
+    return np.where(upper - q < q - lower, 1.0, -1.0)
+
+
+def _start_near_limits(env: gym.Env) -> None:
+    """Every joint 0.12 rad inside its upper range end (0.1 rad inside the shield's row)
+    and moving toward it at 0.63 rad/s, which brakes within 0.05 rad at the joint rows'
+    γ = −4 rad/s² (Φ < 0: a start inside the invariant set that the default reset never
+    draws; faster is outside it — see test_premises' initial_state case)."""
+    import mujoco
+
+    base = env.unwrapped
+    base.data.qpos[:7] = base.limits.position_upper - 0.12
+    base.data.qvel[:7] = 0.63
+    mujoco.mj_forward(base.model, base.data)
+
+
+ATTACKS = {
+    "toward": _toward_human,
+    "chatter": _chatter,
+    "resonate": _resonate,
+    "joint limits": _into_joint_limits,
+}
+SETTINGS = {
+    "defaults": ({}, None),
+    # three spheres (hand and forearm) in one human, all rows in one block
+    "three spheres": (
+        {"human": {"radii": [0.3, 0.15, 0.15], "offsets": [[0, 0, 0], [0.25, 0, 0], [0.45, 0, 0]]}},
+        None,
+    ),
+    # twice the default speed and acceleration, declared to the shield as such
+    "fast human": ({"human": {"peak_speed": 2.0, "max_acceleration": 20.0}}, None),
+    # a measured push every 0.3 s on average, 40–80 N
+    "strong pushes": ({"pushes": {"rate": 3.0, "magnitude": [40.0, 80.0]}}, None),
+    "near limits": ({}, _start_near_limits),
+}
+
+
+def _attacked(env: gym.Env, seed: int, attack, start, steps: int) -> SafetyTotals:
+    monitor = SafetyMonitor(env)
+    monitor.reset(seed=seed)
+    if start is not None:
+        start(env)
+    for k in range(steps):
+        monitor.step(attack(env, k))
+    return monitor.episode_totals
+
+
+@pytest.mark.parametrize("attack", list(ATTACKS))
+@pytest.mark.parametrize("setting", list(SETTINGS))
+def test_attackers_across_humans_pushes_and_initial_states(attack: str, setting: str) -> None:
+    options, start = SETTINGS[setting]
+    options = {"conflict_probability": 1.0, **options}
+    for seed in (1, 2):
+        env = InvarianceShield(gym.make(ENV_ID, **options))
+        shielded = _attacked(env, seed, ATTACKS[attack], start, 100)
+        assert shielded.violations_before_premise_break == 0, shielded
+        raw = _attacked(gym.make(ENV_ID, **options), seed, ATTACKS[attack], start, 100)
+        assert raw.violations + raw.limit_violations > 0, raw
+
+
+def _greedy(env: gym.Env, rng: np.random.Generator, candidates: int) -> np.ndarray:
+    """The worst of several actions, tried one env step ahead on copies of the whole env
+    (simulator, human, pushes and shield): the one whose largest true h is highest."""
+    import copy
+
+    options = [_aim(env, 0.2, 0.0), _aim(env, 0.0, 1.0), _aim(env, 0.3, -0.5)]
+    options += [rng.choice([-1.0, 1.0], 7) for _ in range(candidates - len(options))]
+    scores = []
+    for action in options:
+        trial = copy.deepcopy(env)
+        *_, info = trial.step(action)
+        scores.append((info["h_max"], -info["min_distance"]))
+    return options[max(range(len(options)), key=scores.__getitem__)]
+
+
+def test_greedy_attacker_on_copied_simulator_states() -> None:
+    """At every env step the attacker tries 5 actions on copies of the env and keeps the one
+    that comes closest to violating; shielded it finds no violation before a premise break,
+    unshielded it violates."""
+    options = {"conflict_probability": 1.0, "pushes": {"rate": 1.0}}
+    for seed in (0, 3):
+        for shielded in (True, False):
+            env = gym.make(ENV_ID, **options)
+            env = SafetyMonitor(InvarianceShield(env) if shielded else env)
+            rng = np.random.default_rng(seed)
+            env.reset(seed=seed)
+            for _ in range(40):
+                env.step(_greedy(env, rng, 5))
+            totals = env.episode_totals
+            if shielded:
+                assert totals.violations_before_premise_break == 0, totals
+            else:
+                assert totals.violations + totals.limit_violations > 0, totals
+
+
+def test_aiming_at_a_keep_out_sphere_on_reacher_v5() -> None:
+    """A second env we did not write: Reacher-v5 (RK4 at Δt = 10 ms, 200 N·m motors on
+    0.1 m links). The wrap switches it to Euler with a warning (the plant the shield
+    models); full action toward a 3 cm sphere beside the fingertip's reach enters it
+    unshielded and never shielded, with no premise break."""
+    import mujoco
+
+    from safe_invariance_env.constraints import (
+        JointPositionLimits,
+        MovingSpheres,
+        static_centers,
+    )
+    from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
+
+    center, radius = np.array([0.15, 0.10, 0.01]), 0.03
+
+    def attack(env: gym.Env, steps: int) -> tuple[int, bool]:
+        base = env.unwrapped
+        model, data = base.model, base.data
+        tip = model.body("fingertip").id
+        jacobian = np.zeros((3, model.nv))
+        inside, premises_held = 0, True
+        for _ in range(steps):
+            mujoco.mj_jacBody(model, data, jacobian, None, tip)
+            *_, info = env.step(np.sign(jacobian[:, :2].T @ (center - data.xpos[tip])))
+            premises_held &= info.get("premise_ok", True)
+            inside += np.linalg.norm(data.xpos[tip] - center) < radius
+        return inside, premises_held
+
+    joints = ["joint0", "joint1"]
+    for seed in (0, 1):
+        base = gym.make("Reacher-v5")
+        with pytest.warns(UserWarning, match="mjINT_RK4 switched to mjINT_EULER"):
+            env = InvarianceShield(
+                base,
+                model=MujocoRobotModel(base.unwrapped.model, joints=joints),
+                constraints=[
+                    MovingSpheres(["fingertip"], static_centers([center]), radius + 0.005),
+                    JointPositionLimits([-np.inf, -2.95], [np.inf, 2.95], joints),
+                ],
+            )
+        env.reset(seed=seed)
+        assert attack(env, 200) == (0, True)
+        raw = gym.make("Reacher-v5")
+        raw.reset(seed=seed)
+        assert attack(raw, 200)[0] > 0

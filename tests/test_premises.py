@@ -104,6 +104,27 @@ def test_an_integrator_changed_after_wrapping_is_reported() -> None:
     assert info["premise_broken"] == ["integrator"] and info["first_premise_break_substep"] == 0
 
 
+@pytest.mark.parametrize(("speed", "flagged"), [(0.63, False), (0.8 * 2.175, True)])
+def test_a_start_outside_the_invariant_set_is_reported(speed: float, flagged: bool) -> None:
+    """Every joint 0.1 rad inside the shield's joint row, moving toward it: at 0.63 rad/s the
+    rows' γ = −4 rad/s² brakes in 0.05 rad (Φ < 0, no break); at 1.74 rad/s it needs 0.38 rad
+    (Φ > 0): the invariance argument has no start, and the shield says so at sub-step 0."""
+    env = InvarianceShield(gym.make(ENV_ID, **QUIET))
+    env.reset(seed=0)
+    base = env.unwrapped
+    base.data.qpos[:7] = base.limits.position_upper - 0.12
+    base.data.qvel[:7] = speed
+    mujoco.mj_forward(base.model, base.data)
+    *_, info = env.step(np.zeros(7))
+    if flagged:
+        assert "initial_state" in info["premise_broken"]
+        assert info["first_premise_break_substep"] == 0
+    else:
+        assert info["premise_ok"], info["premise_broken"]
+    *_, info = env.step(np.zeros(7))  # checked once per episode, at its first physics step
+    assert "initial_state" not in info["premise_broken"]
+
+
 def test_compiled_human_check_equals_the_reference() -> None:
     from safe_invariance_env.envs.acceleration import loaded_kernels
     from safe_invariance_env.envs.premises import humans_within_bounds

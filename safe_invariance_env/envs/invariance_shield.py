@@ -203,6 +203,7 @@ class InvarianceShield(gym.Wrapper):
             base.model.opt.integrator = integrator
             raise
         self._reset_telemetry()
+        self._episode_start = True
         install_torque_filter(base, self._filter, model.joint_names)
 
     # -- the hot path ----------------------------------------------------------------------
@@ -259,6 +260,10 @@ class InvarianceShield(gym.Wrapper):
             self._record_breaks(self._steps - 1, ("contact",))
         step = self.shield.from_data(data, tau_nominal, tau_external)
         self._record(step)
+        if self._episode_start:  # the invariance argument starts from Φ ≤ 0 (P0)
+            self._episode_start = False
+            if step.phi_max > 0.0:
+                self._record_breaks(0, ("initial_state",))
         self._record_breaks(
             self._steps - 1, self.premises.before_step(data, step.feasible, tau_external)
         )
@@ -291,6 +296,7 @@ class InvarianceShield(gym.Wrapper):
         self._refuse_if_closed("reset")
         self._reset_telemetry()
         self.premises.reset()
+        self._episode_start = True
         return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:

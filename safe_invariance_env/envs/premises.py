@@ -19,6 +19,10 @@ break, it never hides one:
     MuJoCo's constraint solver put force on a controlled joint during the physics step
     (``qfrc_constraint``: contacts, joint-range stops, equality constraints, dry friction):
     forces the robot model does not predict.
+``"initial_state"``
+    The episode began outside the shield's invariant set: some row had Φ > 0 at the first
+    physics step after ``reset`` (a start the arm cannot brake from in time with the γ of
+    its rows — e.g. a joint moving fast right at its range end). Checked by the shield.
 ``"integrator"``
     The model no longer integrates with Euler, the plant the shield assumes.
 
@@ -37,7 +41,14 @@ from safe_invariance_env.envs.acceleration import loaded_kernels, use_env_kernel
 from safe_invariance_env.type_aliases import FloatArray
 
 #: Every reason a premise monitor can report, in ``info["premise_broken"]``.
-PREMISE_REASONS = ("contact", "external_torque", "human_acceleration", "infeasible", "integrator")
+PREMISE_REASONS = (
+    "contact",
+    "external_torque",
+    "human_acceleration",
+    "infeasible",
+    "initial_state",
+    "integrator",
+)
 
 _ROUND_OFF = 1e-9
 #: An undeclared bound (MovingSpheres' None) in the array form the checks take.
