@@ -252,6 +252,19 @@ def test_prioritised_fallback_is_lexicographic(seed: int) -> None:
             assert shortfall(ranked_result, 1) <= tol
 
 
+def test_irreducible_infeasible_rows_name_the_rows_that_conflict() -> None:
+    """τ₁ ≤ −1 and τ₁ ≥ 1 conflict; τ₂ ≤ 5 and τ₁ + τ₂ ≤ 100 are bystanders."""
+    from safe_invariance_env.core.solvers import irreducible_infeasible_rows
+
+    G = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [1.0, 1.0]]
+    problem = build_torque_problem(G, np.zeros(4), [-1.0, 5.0, -1.0, 100.0], [0.0, 0.0], -10, 10)
+    assert irreducible_infeasible_rows(problem).tolist() == [0, 2]
+    box = build_torque_problem([[-1.0]], [0.0], [-20.0], [0.0], -12.0, 12.0)
+    assert irreducible_infeasible_rows(box).tolist() == [0]  # one row against the box
+    feasible = build_torque_problem([[1.0]], [0.0], [1.0], [0.0], -12.0, 12.0)
+    assert irreducible_infeasible_rows(feasible).size == 0
+
+
 def test_priority_must_be_nonnegative_integers_one_per_row() -> None:
     with pytest.raises(InvalidInputError, match=r"priority: expected \(2,\) non-negative"):
         build_torque_problem([[1.0], [-1.0]], [0, 0], [1, 1], [0.0], priority=[0.5, 1])

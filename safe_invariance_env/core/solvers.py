@@ -442,6 +442,23 @@ def minimum_violation_solution(problem: TorqueProblem) -> TorqueSolution:
     )
 
 
+def irreducible_infeasible_rows(problem: TorqueProblem) -> IntArray:
+    """``row_ids`` of an irreducible infeasible subset of the rows (within the torque box).
+
+    No torque in the box meets all of them, but one does as soon as any one is removed: the
+    rows that together ask more than the robot can do (a deletion filter, one feasibility
+    check per row). Empty if the problem is feasible.
+    """
+    keep = np.ones(problem.G.shape[0], dtype=bool)
+    if _meeting_torque(problem) is not None:
+        return problem.row_ids[~keep]
+    for row in range(keep.shape[0]):
+        keep[row] = False
+        if _meeting_torque(_subproblem(problem, keep, problem.h)) is not None:
+            keep[row] = True
+    return problem.row_ids[keep]
+
+
 def _subproblem(problem: TorqueProblem, rows: np.ndarray, h: FloatArray) -> TorqueProblem:
     """The rows ``rows`` of ``problem`` with right-hand sides ``h[rows]``."""
     return TorqueProblem(
