@@ -355,3 +355,38 @@ def test_braking_while_the_curvature_term_falls_does_not_enter_the_sphere() -> N
     totals = env.episode_totals
     assert not totals.premise_break_seen  # Assumption 6 held: the shield had no excuse
     assert totals.violations == 0
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_exact_chain_keeps_lemma_2s_invariant_where_the_approximate_chain_does_not(
+    backend: str,
+) -> None:
+    """docs/guarantee.md §4: with ``exact_chain=True`` every accepted τ_c keeps the exact
+    discrete chain of every row invariant (Φ(y_{k+1}, w_{k+1}) ≤ 0, so y ≤ 0 by Lemma 2);
+    on the same rollout the default approximate chain leaves the invariant set."""
+    from chain_check import ExactChainCheck
+
+    phi_breaks = {}
+    for exact_chain in (True, False):
+        shield = InvarianceShield(
+            gym.make(ENV_ID, **SCENARIO), backend=backend, exact_chain=exact_chain
+        )
+        env = SafetyMonitor(shield)
+        check = ExactChainCheck(shield.shield)
+        for seed in (0, 1):
+            rng = np.random.default_rng(seed)
+            obs, _ = env.reset(seed=seed)
+            check.episode()
+            for _ in range(60):
+                obs, *_ = env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
+            assert env.episode_totals.violations_before_premise_break == 0
+        assert check.counts["steps"] > 2000
+        phi_breaks[exact_chain] = check.counts["phi > 0"], check.counts["y > 0"]
+    print(f"physics steps with Φ > 0 / y > 0 on the exact chain: {phi_breaks}")
+    assert phi_breaks[True] == (0, 0)
+    assert phi_breaks[False][0] > 0
+
+
+def test_exact_chain_needs_the_sampled_law() -> None:
+    with pytest.raises(InvalidInputError, match=r"exact_chain: .*got mode='paper'"):
+        InvarianceShield(gym.make(ENV_ID), mode="paper", exact_chain=True)

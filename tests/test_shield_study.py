@@ -16,6 +16,7 @@ from collections import Counter
 import gymnasium as gym
 import numpy as np
 import pytest
+from chain_check import ExactChainCheck
 from controllers import CONTROLLERS, untrained_ppo
 
 from safe_invariance_env import InvarianceShield
@@ -82,48 +83,33 @@ def test_remark6_million_physics_steps(mode: str) -> None:
 
 
 @pytest.mark.slow
-def test_exact_chain_invariant_along_rollouts() -> None:
-    """How often the exact chain leaves the invariant set (docs/guarantee.md §3, measured).
+@pytest.mark.parametrize("exact_chain", [False, True])
+def test_exact_chain_invariant_along_rollouts(exact_chain: bool) -> None:
+    """How often the exact chain leaves the invariant set (docs/guarantee.md §3–4).
 
-    For every shield row of relative degree 2 the exact chain velocity
-    w_{k+1} = (y_{k+1} − y_k)/Δt is compared with Φ(y_{k+1}, w_{k+1}) ≤ 0 (Lemma 2's
-    invariant) after each feasible physics step. Prints the rates; asserts only what the
-    guarantee claims today: the true constraints hold while the premises do.
+    For every shield row the exact chain velocity w_{k+1} = (y_{k+1} − y_k)/Δt is compared
+    with Lemma 2's invariant Φ(y_{k+1}, w_{k+1}) ≤ 0 after each feasible physics step.
+    Prints the rates. The default shield's approximate chain leaves it (and only the margin
+    keeps the true constraints); with ``exact_chain=True`` it never does.
     """
-    env = SafetyMonitor(InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="numpy"))
-    shield = env.env.shield
-    g = np.abs(shield.gamma)
-    second_order = shield.controller.relative_degree == 2
-    dt = shield.dt
-    state = {"y": None, "t": None, "feasible": True}
-    counts = Counter()
-    worst = {"phi": -np.inf, "y": -np.inf}
-    solve = shield.from_data
-
-    def checked(data, tau_nominal, tau_external=None):
-        step = solve(data, tau_nominal, tau_external)
-        y, t = step.rows.y.copy(), float(data.time)
-        if state["y"] is not None and abs(t - dt - state["t"]) < 1e-12 and state["feasible"]:
-            w = (y - state["y"]) / dt
-            phi = np.where(second_order & (w > 0), y + w * w / (2 * g), y)
-            counts["steps"] += 1
-            counts["phi > 0"] += bool((phi > 1e-12).any())
-            counts["y > 0"] += bool((y > 1e-12).any())
-            worst["phi"], worst["y"] = max(worst["phi"], phi.max()), max(worst["y"], y.max())
-        state.update(y=y, t=t, feasible=step.feasible)
-        return step
-
-    shield.from_data = checked
+    shield = InvarianceShield(
+        gym.make(ENV_ID, **SCENARIO), backend="numpy", exact_chain=exact_chain
+    )
+    env = SafetyMonitor(shield)
+    check = ExactChainCheck(shield.shield)
     for controller in CONTROLLERS.values():
         for seed in range(2):
             rng = np.random.default_rng(seed)
             obs, _ = env.reset(seed=seed)
-            state["y"] = None
+            check.episode()
             for _ in range(250):
                 obs, *_ = env.step(controller(env.unwrapped, obs, rng))
             assert env.episode_totals.violations_before_premise_break == 0
+    counts, worst = check.counts, check.worst
     print(
         f"exact chain: Φ > 0 after {counts['phi > 0']} of {counts['steps']} feasible physics "
         f"steps (max {worst['phi']:.2e}), a shield row y > 0 after {counts['y > 0']} "
-        f"(max {worst['y']:.2e} m or rad)"
+        f"(max {worst['y']:.2e} m or rad), exact_chain={exact_chain}"
     )
+    if exact_chain:
+        assert counts["phi > 0"] == 0 and counts["y > 0"] == 0

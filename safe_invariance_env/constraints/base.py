@@ -179,6 +179,10 @@ class ConstraintSet:
             ).astype(np.int64)
         return self._priorities
 
+    def values(self, state: RobotState, t: float) -> FloatArray:
+        """y = h(x, η(t)) of every stacked row at ``state`` and time ``t`` (s)."""
+        return np.concatenate([constraint.rows(state, t).y for constraint in self.constraints])
+
     def rows(
         self,
         state: RobotState,

@@ -107,6 +107,9 @@ class InvarianceShield(gym.Wrapper):
         model: robot model for generic MuJoCo envs (PandaHuman supplies its own).
         plant: the discretisation the shield assumes; default ``"semi_implicit_euler"``,
             the one every shielded physics step integrates with.
+        exact_chain: check every τ_c against the exact one-step chain of each row and
+            re-solve if needed (``docs/guarantee.md`` §4; one extra model evaluation per
+            physics step, in Python).
         backend: ``"compiled"`` (numba kernels, the default) or ``"numpy"`` (the
             reference); None: ``$SAFE_INVARIANCE_BACKEND``, else ``"compiled"``.
 
@@ -139,6 +142,7 @@ class InvarianceShield(gym.Wrapper):
         lyapunov: LyapunovRow | None = None,
         model: MujocoRobotModel | None = None,
         plant: Plant | None = None,
+        exact_chain: bool = False,
         backend: str | None = None,
     ) -> None:
         super().__init__(env)
@@ -194,6 +198,7 @@ class InvarianceShield(gym.Wrapper):
                 drift=drift,
                 lyapunov=lyapunov,
                 plant=plant or PHYSICS_STEP_PLANT,
+                exact_chain=exact_chain,
                 backend=backend,
             )
             self.premises = PremiseMonitor(

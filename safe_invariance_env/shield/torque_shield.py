@@ -16,6 +16,7 @@ same answers to round-off; see ``shield/backends.py``.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
@@ -29,10 +30,15 @@ from safe_invariance_env.constraints.base import (
     ConstraintSet,
     require_gamma,
 )
-from safe_invariance_env.core.controller import InvarianceController
-from safe_invariance_env.core.invariance import Mode, Plant
-from safe_invariance_env.core.solvers import DEFAULT_SOLVER
-from safe_invariance_env.core.validation import InvalidInputError, require_nonnegative_scalar
+from safe_invariance_env.core.controller import InvarianceController, InvarianceStep
+from safe_invariance_env.core.invariance import Mode, Plant, euler_pseudo_input
+from safe_invariance_env.core.solvers import DEFAULT_SOLVER, solve_torque_problem
+from safe_invariance_env.core.torque_problem import assemble_unchecked
+from safe_invariance_env.core.validation import (
+    InvalidInputError,
+    require_bool,
+    require_nonnegative_scalar,
+)
 from safe_invariance_env.robots.model import RobotModel, RobotState
 from safe_invariance_env.shield.backends import resolve_backend
 from safe_invariance_env.shield.step import LyapunovRow, ShieldStep
@@ -60,6 +66,9 @@ class TorqueShield:
         drift: bound ρ ≥ 0 on how fast each row's pseudo input changes during a step.
         lyapunov: optional Theorem 3 row from the nominal controller.
         plant: ``"continuous"`` (real robot) or ``"semi_implicit_euler"`` (MuJoCo's Euler).
+        exact_chain: accept τ_c only after checking the exact discrete chain of every row
+            one step ahead (``docs/guarantee.md`` §4; sampled law on the Euler plant only):
+            one extra model evaluation per physics step, in Python on either backend.
         backend: ``"compiled"`` or ``"numpy"``; None: ``$SAFE_INVARIANCE_BACKEND``, else
             ``"compiled"`` (``"numpy"`` with a warning when numba is missing).
     """
@@ -79,6 +88,7 @@ class TorqueShield:
         drift: float = 0.0,
         lyapunov: LyapunovRow | None = None,
         plant: Plant = "continuous",
+        exact_chain: bool = False,
         backend: str | None = None,
     ) -> None:
         self.backend = resolve_backend(backend)
@@ -112,6 +122,13 @@ class TorqueShield:
         self._tau_reach = np.maximum(
             np.abs(np.asarray(tau_min, dtype=float)), np.abs(np.asarray(tau_max, dtype=float))
         )
+        self.exact_chain = require_bool(exact_chain, "exact_chain")
+        if self.exact_chain and not self._euler:
+            raise InvalidInputError(
+                "exact_chain: the exact discrete chain is that of the sampled law on the "
+                f"semi-implicit Euler plant; got mode={mode!r}, plant={plant!r}"
+            )
+        self._chain_history: tuple[float, FloatArray] | None = None
         self._compiled = None
         if self.backend == "compiled":
             from safe_invariance_env.shield.compiled.compiled_shield import CompiledShield
@@ -206,8 +223,10 @@ class TorqueShield:
     ) -> ShieldStep:
         """As :meth:`__call__`, for a state the caller has already evaluated."""
         if self._compiled is not None:
-            return self._compiled.from_state(state, t, tau_nominal, tau_external)
-        return self._reference_step(state, t, tau_nominal, tau_external)
+            step = self._compiled.from_state(state, t, tau_nominal, tau_external)
+        else:
+            step = self._reference_step(state, t, tau_nominal, tau_external)
+        return self._exact_chain_step(state, t, tau_external, step) if self.exact_chain else step
 
     def from_data(
         self,
@@ -219,10 +238,10 @@ class TorqueShield:
         (or ``mj_forward``) at time ``data.time``: the 1 kHz path of a simulation. Needs a
         ``MujocoRobotModel``; the compiled backend reads MuJoCo from compiled code.
         """
-        if self._compiled is not None:
+        if self._compiled is not None and not self.exact_chain:
             return self._compiled.from_data(data, tau_nominal, tau_external)
         state = self.model.evaluate_data(data, self.points)  # type: ignore[attr-defined]
-        return self._reference_step(state, float(data.time), tau_nominal, tau_external)
+        return self.from_state(state, float(data.time), tau_nominal, tau_external)
 
     def _reference_step(
         self,
@@ -241,3 +260,97 @@ class TorqueShield:
         y, ydot = self._euler_chain(rows) if self._euler else (rows.y, rows.ydot)
         control = self.controller(y, ydot, rows.a, rows.b, tau_no, extra)
         return ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)
+
+    # -- the exact chain (docs/guarantee.md §4) ----------------------------------------------
+
+    #: Re-solves with the measured one-step model error before a step counts as infeasible.
+    EXACT_CHAIN_ITERATIONS = 4
+
+    def _exact_chain_step(
+        self,
+        state: RobotState,
+        t: float,
+        tau_external: ArrayLike | None,
+        step: ShieldStep,
+    ) -> ShieldStep:
+        """τ_c checked against the exact discrete chain of every row, re-solved if needed.
+
+        With w_k = (y_k − y_{k−1})/Δt (ẏ at an episode's first step), the Euler plant's next
+        state for τ is predicted exactly — q̈ = M̃⁻¹(τ + τ_ext − n), v⁺ = v + Δt q̈,
+        q⁺ = q + Δt v⁺ — and y_{k+1} evaluated there at t + Δt. Its chain input
+        z_k = (w_{k+1} − w_k)/Δt (degree 2; (y_{k+1} − y_k)/Δt for degree 1) must satisfy
+        z_k + ‖a‖₂ δ ≤ z_c(y_k, w_k) (``euler_pseudo_input``), which is Lemma 2's condition
+        itself. If a row fails, its bound in (36) is lowered by the measured model error
+        e = z_k − (a τ + b − ‖a‖₂ δ) and the problem solved again; after
+        :data:`EXACT_CHAIN_ITERATIONS` tries the step is reported infeasible.
+        """
+        rows = step.rows
+        y, dt = rows.y, self.dt
+        second = self._second_order
+        history = self._chain_history
+        if history is not None and abs(t - dt - history[0]) <= 1e-9 * max(1.0, abs(t)):
+            w = np.where(second, (y - history[1]) / dt, rows.ydot)
+        else:
+            w = rows.ydot
+        self._chain_history = (t, y.copy())
+        degree = self.controller.relative_degree
+        z_c = euler_pseudo_input(y, w, self.gamma, degree, dt)
+        robust = np.linalg.norm(rows.a, axis=1) * self.disturbance_bound
+        tau_ext = np.zeros(state.n) if tau_external is None else np.asarray(tau_external, float)
+        control, tau = step.control, step.tau
+        lower, upper = self.controller._bounds
+        extra = None if self.lyapunov is None else self.lyapunov(state, t, step.tau_nominal)
+        bound = z_c
+        tolerance = 1e-9 * (1.0 + np.abs(z_c))
+        for attempt in range(self.EXACT_CHAIN_ITERATIONS + 1):
+            z = self._chain_input(state, t, tau, tau_ext, y, w)
+            failing = z + robust > z_c + tolerance
+            if not failing.any() or not control.solution.feasible:
+                break
+            if attempt == self.EXACT_CHAIN_ITERATIONS:  # the model error did not settle
+                unmet = dataclasses.replace(
+                    control.solution,
+                    feasible=False,
+                    unmet_rows=np.flatnonzero(failing),
+                    shortfall=(z + robust - z_c)[failing],
+                )
+                control = dataclasses.replace(control, solution=unmet)
+                break
+            # Lowered by the model error, and by the check's own tolerance so that the next
+            # τ lands inside rather than on the edge the nonlinearity moves.
+            error = z - (rows.a @ tau + rows.b - robust)
+            bound = np.minimum(bound, z_c - error - tolerance)
+            problem = assemble_unchecked(
+                rows.a,
+                rows.b,
+                bound,
+                step.tau_nominal,
+                lower,
+                upper,
+                extra,
+                self.controller.priority,
+            )
+            solution = solve_torque_problem(problem, self.controller.solver)
+            control = InvarianceStep(solution, control.phi, bound, control.z_nominal)
+            tau = solution.tau
+        if control is step.control:
+            return step
+        return ShieldStep(control.tau, step.tau_nominal, control, rows, step.solve_time)
+
+    def _chain_input(
+        self,
+        state: RobotState,
+        t: float,
+        tau: FloatArray,
+        tau_ext: FloatArray,
+        y: FloatArray,
+        w: FloatArray,
+    ) -> FloatArray:
+        """z_k of every row's exact chain if τ is applied over the next Euler step."""
+        dt = self.dt
+        qddot = np.linalg.solve(state.mass_matrix, tau + tau_ext - state.bias)
+        v_next = state.qdot + dt * qddot
+        q_next = state.q + dt * v_next
+        after = self.model.evaluate(q_next, v_next, self.points)
+        y_next = self.constraints.values(after, t + dt)
+        return np.where(self._second_order, ((y_next - y) / dt - w) / dt, (y_next - y) / dt)
