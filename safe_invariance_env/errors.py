@@ -15,6 +15,7 @@ __all__ = [
     "InfeasibleProblemError",
     "InvalidInputError",
     "InvalidTypeError",
+    "JobsFailedError",
     "MissingFileError",
     "SafeInvarianceError",
     "SolverNotFoundError",
@@ -61,3 +62,16 @@ class MissingFileError(SafeInvarianceError, FileNotFoundError):
 
 class ConfigError(SafeInvarianceError, ValueError):
     """A config file or override that cannot be used; the message says why."""
+
+
+class JobsFailedError(SafeInvarianceError, RuntimeError):
+    """Jobs of a batch raised; the message names each failed job and its error.
+
+    Every other job of the batch ran to its end: ``results`` holds the results in job
+    order (None where a job failed), ``failures`` (job description, error text) pairs.
+    """
+
+    def __init__(self, message: str, results: list, failures: list[tuple[str, str]]) -> None:
+        super().__init__(message)
+        self.results = results
+        self.failures = failures

@@ -23,6 +23,7 @@ LAYERS = {
     "agents": 6,
     "config": 7,
     "evaluation": 8,
+    "execution": 8,
     "training": 9,
     "bench": 10,
     "scripts": 10,

@@ -13,15 +13,14 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from typing import Any
 
 import numpy as np
 
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.envs.safety_monitor import safety_rates
+from safe_invariance_env.execution import Backend, run_jobs
 
 #: Keys of each result row (:func:`summarize`), in table and JSON order.
 RESULT_KEYS = (
@@ -91,6 +90,15 @@ def env_options_for(policy: str, env_options: Mapping[str, Any]) -> dict[str, An
     if kind is not None and kind.frame_skip is not None:
         options["frame_skip"] = kind.frame_skip
     return options
+
+
+def describe_job(job: Job) -> str:
+    """The job's seeds and settings, as a failure report names them."""
+    seeds = f"{job.seeds[0]}…{job.seeds[-1]}" if len(job.seeds) > 1 else f"{job.seeds[0]}"
+    return (
+        f"policy {job.policy}, shield {'on' if job.shielded else 'off'}, seeds {seeds}, "
+        f"env options {dict(job.env_options)}, shield options {dict(job.shield_options)}"
+    )
 
 
 def run_job(job: Job) -> list[Episode]:
@@ -194,18 +202,21 @@ def evaluate(
     trace: bool = True,
     p_des: Sequence[float] | None = None,
     progress: bool = True,
+    backend: str = "local",
+    address: str | None = None,
 ) -> tuple[list[dict], dict[tuple[str, bool], list[Episode]]]:
     """Result rows and the episodes of every (policy, shielded) pair.
 
-    Episodes are split into chunks over ``workers`` processes (1: run here, no pool). The
-    processes are spawned, so a script calling this with ``workers > 1`` needs the usual
-    ``if __name__ == "__main__":`` guard.
+    Episodes are split into ``workers`` chunks per pair, run as jobs on ``backend``
+    (:mod:`~safe_invariance_env.execution`: ``local`` processes, 1 worker: run here, or
+    ``ray`` tasks, ``address``: an existing cluster); every backend gives the same results.
+    Local processes are spawned, so a script calling this with ``workers > 1`` needs the
+    usual ``if __name__ == "__main__":`` guard.
     """
-    from tqdm import tqdm
-
     if episodes < 1:
         raise InvalidInputError(f"episodes: expected >= 1, got {episodes}")
-    chunk = max(1, math.ceil(episodes / 2)) if workers > 1 else episodes
+    where = Backend(backend, workers, address)
+    chunk = max(1, math.ceil(episodes / workers))
     seeds = [seed + k for k in range(episodes)]
     jobs = []
     for policy in policies:
@@ -223,18 +234,7 @@ def evaluate(
                         p_des=None if p_des is None else tuple(map(float, p_des)),
                     )
                 )
-    bar = tqdm(total=len(jobs), desc="evaluating", unit="job", disable=not progress)
-    results: list[list[Episode]] = []
-    if workers <= 1:
-        for job in jobs:
-            results.append(run_job(job))
-            bar.update()
-    else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            for done in pool.map(run_job, jobs):
-                results.append(done)
-                bar.update()
-    bar.close()
+    results = run_jobs(run_job, jobs, where, describe_job, progress, "evaluation jobs")
     grouped: dict[tuple[str, bool], list[Episode]] = {}
     for job, done in zip(jobs, results, strict=True):
         grouped.setdefault((job.policy, job.shielded), []).extend(done)

@@ -39,6 +39,7 @@ from safe_invariance_env.evaluation import (
     evaluate,
     markdown_table,
 )
+from safe_invariance_env.execution import BACKENDS
 
 #: Where ``--preset paper-experiment`` writes its figures unless ``--plots`` is given.
 PAPER_FIGURES = Path("figures/evaluation")
@@ -92,6 +93,17 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--workers", type=argument_type(PositiveInt), default=2, help="parallel processes"
+    )
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="where the episodes run: local processes, or Ray tasks (pip install -e '.[ray]')",
+    )
+    parser.add_argument(
+        "--address",
+        help="with --backend ray: an existing Ray cluster (auto, HOST:PORT, ray://HOST:PORT;"
+        " default: start a local Ray with --workers CPUs)",
     )
     parser.add_argument("--env-config", type=Path, help="YAML of PandaHuman-v0 options")
     parser.add_argument(
@@ -154,20 +166,38 @@ def _evaluate_cli(args: argparse.Namespace) -> int:
     settings = {"shielded": (True,), "unshielded": (False,), None: (True, False)}[args.only]
     start = time.perf_counter()
     rows, grouped = evaluate(
-        policies, env_options, shield_options, args.episodes, args.seed, settings, args.workers
+        policies,
+        env_options,
+        shield_options,
+        args.episodes,
+        args.seed,
+        settings,
+        args.workers,
+        backend=args.backend,
+        address=args.address,
     )
+    seconds = time.perf_counter() - start
     for row in rows:
         row["policy"] = _short(row["policy"])
     grouped = {(_short(p), s): v for (p, s), v in grouped.items()}
     table = markdown_table(rows, COLUMNS if args.wide else COMPACT_COLUMNS)
     print(table)
-    print(
-        f"({time.perf_counter() - start:.0f} s, seeds {args.seed}…{args.seed + args.episodes - 1})"
-    )
+    print(f"({seconds:.0f} s, seeds {args.seed}…{args.seed + args.episodes - 1})")
     if args.markdown:
         args.markdown.write_text(table + "\n")
     if args.json:
-        payload = {"env": env_options, "shield": shield_options, "results": rows}
+        payload = {
+            "env": env_options,
+            "shield": shield_options,
+            "results": rows,
+            # what differs between runs of the same evaluation
+            "run_dependent": {
+                "backend": args.backend,
+                "address": args.address,
+                "workers": args.workers,
+                "seconds": seconds,
+            },
+        }
         args.json.write_text(json.dumps(payload, indent=2, default=_jsonable))
         print(f"wrote {args.json}")
     if args.plots:
