@@ -27,6 +27,7 @@ LAYERS = {
     "training": 9,
     "bench": 10,
     "scripts": 10,
+    "study": 10,
     "__main__": 11,
 }
 

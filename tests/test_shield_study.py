@@ -1,81 +1,37 @@
 """Long Remark 6 study (``pytest -m slow``): ≥ 10⁶ shielded physics steps per mode.
 
-Prints, per mode, the largest true h and violating physics steps per 10⁶ (the numbers in
-the README's Remark 6 table), and asserts what they show: while every premise holds
-(SafetyMonitor's accounting) the sampled law keeps every true h ≤ 0, while the paper's
-continuous-time law, which switches only once Φ ≥ 0 has happened, lets h go above 0 and
-breaches. 10⁶ physics steps per mode by default (~2 min per mode on the compiled backend);
-``STUDY_PHYSICS_STEPS`` sets another target.
+The same library function as ``python -m safe_invariance_env.study``
+(:func:`~safe_invariance_env.evaluation.study.run_study`). Prints, per mode, the report's
+line (the numbers of the README's Remark 6 table) and asserts what they show: while every
+premise holds (SafetyMonitor's accounting) the sampled law keeps every true h ≤ 0, while
+the paper's continuous-time law, which switches only once Φ ≥ 0 has happened, lets h go
+above 0 and breaches. 10⁶ physics steps per mode by default (~2 min per mode on the
+compiled backend, 2 local workers); ``STUDY_PHYSICS_STEPS`` sets another target.
 """
 
 from __future__ import annotations
 
 import os
-from collections import Counter
 
-import gymnasium as gym
-import numpy as np
 import pytest
-from controllers import CONTROLLERS, untrained_ppo
 
-from safe_invariance_env import InvarianceShield
-from safe_invariance_env.envs.safety_monitor import SafetyMonitor
+from safe_invariance_env.evaluation.study import run_study
+from safe_invariance_env.study import summary_line
 
-ENV_ID = "SafeInvariance/PandaHuman-v0"
-SCENARIO = {"conflict_probability": 1.0, "pushes": {"rate": 1.0}}
 #: Physics steps per mode; ``STUDY_PHYSICS_STEPS=10000000`` runs the 10⁷-step study.
 TARGET_PHYSICS_STEPS = int(os.environ.get("STUDY_PHYSICS_STEPS", 1_000_000))
-
-
-def study(mode: str) -> dict[str, object]:
-    """Whole 10 s episodes of every controller until ≥ TARGET_PHYSICS_STEPS physics steps
-    with no premise break; each episode counts up to its first premise break
-    (SafetyMonitor's totals)."""
-    controllers = dict(CONTROLLERS)
-    controllers["untrained PPO"] = untrained_ppo(gym.make(ENV_ID))
-    env = SafetyMonitor(InvarianceShield(gym.make(ENV_ID, **SCENARIO), mode=mode))
-    frame_skip = env.unwrapped.frame_skip
-    totals: dict[str, object] = {
-        "physics_steps": 0,
-        "violations": 0,
-        "h_max": -np.inf,
-        "episodes": 0,
-        "cut": Counter(),
-    }
-    seed = 0
-    while totals["physics_steps"] < TARGET_PHYSICS_STEPS:
-        for controller in controllers.values():
-            rng = np.random.default_rng(seed)
-            obs, _ = env.reset(seed=seed)
-            for _ in range(500):  # a whole 10 s episode
-                obs, *_ = env.step(controller(env.unwrapped, obs, rng))
-                if env.episode_totals.premise_break_seen:
-                    break  # premises broken: the rest of the episode is not counted
-            episode = env.episode_totals
-            kept = episode.first_premise_break_step if episode.premise_break_seen else 500
-            totals["episodes"] += 1
-            totals["physics_steps"] += kept * frame_skip
-            totals["violations"] += episode.violations_before_premise_break
-            totals["h_max"] = max(totals["h_max"], episode.h_max_before_premise_break)
-            totals["cut"].update(episode.premise_broken)
-            seed += 1
-    return totals
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["sampled", "paper"])
 def test_remark6_million_physics_steps(mode: str) -> None:
-    totals = study(mode)
-    per_million = 1e6 / totals["physics_steps"]
-    print(
-        f"{mode}: {totals['physics_steps']} physics steps with no premise break in "
-        f"{totals['episodes']} episodes, max true h {totals['h_max']:+.3e}, violating "
-        f"physics steps (human and limits) {totals['violations'] * per_million:.1f} per 10⁶, "
-        f"episodes cut by premise breaks: {dict(totals['cut'])}"
-    )
+    report = run_study(TARGET_PHYSICS_STEPS, mode, progress=False)
+    print(summary_line(report))
+    assert report["physics_steps"] >= TARGET_PHYSICS_STEPS
+    worst, violations = report["worst_h"], report["violations_without_premise_break"]
     if mode == "sampled":
-        assert totals["h_max"] <= 0.0, f"sampled law let a true h reach {totals['h_max']:+.3e}"
-        assert totals["violations"] == 0
+        assert worst <= 0.0, f"sampled law let a true h reach {worst:+.3e}"
+        assert violations == 0
     else:
-        assert totals["h_max"] > 0.0, "paper law kept every true h <= 0 (no overshoot after Φ ≥ 0)"
-        assert totals["violations"] > 0
+        assert worst > 0.0, "paper law kept every true h <= 0 (no overshoot after Φ ≥ 0)"
+        assert violations > 0
