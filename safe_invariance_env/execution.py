@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Any, TypeVar
 
 from safe_invariance_env.errors import ConfigError, JobsFailedError, UnknownNameError
@@ -77,12 +78,11 @@ def connect_ray(backend: Backend) -> Any:
     if backend.address is None:
         ray.init(num_cpus=backend.workers, include_dashboard=False, logging_level="WARNING")
         return ray
-    import safe_invariance_env
-
+    package = Path(__file__).resolve().parent  # this package's source, for the workers
     try:
         ray.init(
             address=backend.address,
-            runtime_env={"py_modules": [safe_invariance_env]},
+            runtime_env={"py_modules": [str(package)]},
             logging_level="WARNING",
         )
     except (ConnectionError, RuntimeError, ValueError) as error:

@@ -166,7 +166,8 @@ def run_study_job(job: StudyJob) -> list[StudyEpisode]:
 
 def describe_study_job(job: StudyJob) -> str:
     """The job's mode and seeds, as a failure report names them."""
-    return f"study mode {job.mode}, seeds {job.seeds[0]}…{job.seeds[-1]}"
+    seeds = f"{job.seeds[0]}…{job.seeds[-1]}" if len(job.seeds) > 1 else f"{job.seeds[0]}"
+    return f"study mode {job.mode}, seeds {seeds}"
 
 
 def run_study(
