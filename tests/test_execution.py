@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import pytest
 
 from safe_invariance_env.errors import ConfigError, JobsFailedError, UnknownNameError
@@ -95,3 +97,9 @@ def test_the_study_runs_whole_rounds_to_the_target_whatever_the_job_size(
 def test_study_command_refuses_a_local_backend_with_an_address(capsys) -> None:
     assert study_main(["--address", "auto", "--physics-steps", "1"]) == 2
     assert "study: error: address: only the 'ray' backend" in capsys.readouterr().err
+
+
+def test_the_ray_backend_without_ray_installed_says_how_to_get_it(monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    with pytest.raises(ConfigError, match=r"Ray is not installed; expected it from pip install"):
+        run_jobs(square_unless_three, [1], Backend("ray", 1))
