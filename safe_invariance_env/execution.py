@@ -20,6 +20,7 @@ Backends (:data:`BACKENDS`):
 from __future__ import annotations
 
 import re
+import socket
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -78,6 +79,7 @@ def connect_ray(backend: Backend) -> Any:
     if backend.address is None:
         ray.init(num_cpus=backend.workers, include_dashboard=False, logging_level="WARNING")
         return ray
+    _check_reachable(backend.address)
     package = Path(__file__).resolve().parent  # this package's source, for the workers
     try:
         ray.init(
@@ -90,6 +92,20 @@ def connect_ray(backend: Backend) -> Any:
             f"address: could not join a Ray cluster at {backend.address!r}: {error}"
         ) from None
     return ray
+
+
+def _check_reachable(address: str, seconds: float = 5.0) -> None:
+    """Refuse a HOST:PORT nothing listens on in one line (Ray itself retries for minutes)."""
+    if address == "auto":
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        socket.create_connection((host, int(port)), timeout=seconds).close()
+    except OSError as error:
+        raise ConfigError(
+            f"address: no Ray cluster answers at {address!r} ({error}); expected the head "
+            "node's HOST:PORT of `ray start --head` (6379; ray://HOST:10001 for Ray Client)"
+        ) from None
 
 
 def run_jobs(

@@ -103,3 +103,12 @@ def test_the_ray_backend_without_ray_installed_says_how_to_get_it(monkeypatch) -
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
     with pytest.raises(ConfigError, match=r"Ray is not installed; expected it from pip install"):
         run_jobs(square_unless_three, [1], Backend("ray", 1))
+
+
+def test_a_cluster_address_nothing_answers_at_is_refused_in_seconds() -> None:
+    from safe_invariance_env.execution import _check_reachable
+
+    with pytest.raises(ConfigError, match=r"address: no Ray cluster answers at '127.0.0.1:1'"):
+        _check_reachable("127.0.0.1:1")
+    with pytest.raises(ConfigError, match=r"at 'ray://127.0.0.1:1'"):
+        _check_reachable("ray://127.0.0.1:1")

@@ -18,7 +18,9 @@ Every trial trains one run (:func:`~safe_invariance_env.training.train`), evalua
 model on the same seeds (10000, 10001, …) and reports one record (:data:`RECORD_KEYS`).
 On the ``ray`` backend Ray Tune runs the trials (its variant generator, one trial per
 ``n_envs`` CPUs, its result storage under ``runs/<name>/tune/``); on ``local`` they run
-one after another in this process. :func:`write_comparison` writes the records as CSV,
+one after another in this process. A grid gives the same trials on both; a random search
+draws with Tune's generator on one and numpy's on the other (each repeatable with
+``search_seed``), so their draws differ. :func:`write_comparison` writes the records as CSV,
 Markdown and a plot.
 """
 
