@@ -23,9 +23,12 @@ LAYERS = {
     "agents": 6,
     "config": 7,
     "evaluation": 8,
+    "execution": 8,
     "training": 9,
     "bench": 10,
     "scripts": 10,
+    "study": 10,
+    "sweep": 10,
     "__main__": 11,
 }
 
