@@ -102,6 +102,15 @@ class MinimumJerkHuman:
         self._cached_time = np.nan
         self._cached: tuple[FloatArray, FloatArray, FloatArray] = (first, first, first)
         self._compiled = use_env_kernels()
+        self._table = np.zeros((0, 8))
+
+    def segment_table(self) -> FloatArray:
+        """The segments so far as rows (t₀ s, T s, A m (3), B m (3)); a new array whenever
+        segments were added (the compiled env step reads it; do not modify)."""
+        if self._table.shape[0] != len(self._segments):
+            table = np.array([(t0, duration, *a, *b) for t0, duration, a, b in self._segments])
+            self._table = table.reshape(-1, 8)
+        return self._table
 
     def head_for(self, target: ArrayLike) -> None:
         """Make the next segment go to ``target`` (clipped to the allowed waypoints)."""

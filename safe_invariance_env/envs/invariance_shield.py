@@ -40,7 +40,9 @@ below it had no earlier premise break).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
+from types import ModuleType
 from typing import Any
 
 import gymnasium as gym
@@ -54,11 +56,13 @@ from safe_invariance_env.constraints.base import Constraint
 from safe_invariance_env.core.invariance import Mode, Plant
 from safe_invariance_env.core.solvers import DEFAULT_SOLVER
 from safe_invariance_env.core.validation import require_real, require_vector
+from safe_invariance_env.envs.acceleration import loaded_kernels
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
 from safe_invariance_env.envs.premises import PremiseMonitor
 from safe_invariance_env.envs.stepping import (
     PHYSICS_STEP_PLANT,
     JointMotors,
+    checked_torque,
     env_name,
     install_torque_filter,
     refuse_filtered,
@@ -197,8 +201,12 @@ class InvarianceShield(gym.Wrapper):
         except SafeInvarianceError:  # a refused wrap leaves the env's integrator as it was
             base.model.opt.integrator = integrator
             raise
+        self._loop = _CompiledShieldLoop.of(self, base)
         self._reset_telemetry()
-        install_torque_filter(base, self._filter, model.joint_names)
+        motors = install_torque_filter(base, self._filter, model.joint_names)
+        if self._loop is not None:
+            self._loop.motors = motors
+            base.shield_loop = self._loop
 
     # -- the hot path ----------------------------------------------------------------------
 
@@ -255,6 +263,8 @@ class InvarianceShield(gym.Wrapper):
         n = len(self.model.joint_names)
         self._tau_nominal = self._tau = np.zeros(n)
         self.last_step: ShieldStep | None = None
+        if self._loop is not None:
+            self._loop.ran = False
 
     def _refuse_if_closed(self, call: str) -> None:
         if self._closed:
@@ -273,7 +283,9 @@ class InvarianceShield(gym.Wrapper):
         self._refuse_if_closed("step")
         self._reset_telemetry()
         observation, reward, terminated, truncated, info = self.env.step(action)
-        if self._steps and self.premises.contact_in_last_step(self._base.data):
+        if self._loop is not None and self._loop.ran:
+            self._take_loop_telemetry(self._loop)
+        elif self._steps and self.premises.contact_in_last_step(self._base.data):
             self._record_breaks(self._steps - 1, ("contact",))
         labels = self.shield.constraints.labels
         info = {
@@ -294,9 +306,147 @@ class InvarianceShield(gym.Wrapper):
         info.setdefault("tau_applied", self._tau)
         return observation, reward, terminated, truncated, info
 
+    def _take_loop_telemetry(self, loop: _CompiledShieldLoop) -> None:
+        """What :meth:`_record` and :meth:`_record_breaks` would have kept, from the
+        compiled env step's telemetry."""
+        k, ints, reals = loop.kernels, loop.ints, loop.reals
+        self._steps, self._active = int(ints[k.SI_STEPS]), int(ints[k.SI_ACTIVE])
+        self._infeasible = int(ints[k.SI_INFEASIBLE])
+        self._first_infeasible = int(ints[k.SI_FIRST_INFEASIBLE])
+        self._feasible = self._infeasible == 0
+        self._correction, self._phi_max = float(reals[k.SR_CORRECTION]), float(reals[k.SR_PHI_MAX])
+        self._time = float(reals[k.SR_SOLVE_TIME])
+        self._binding = set(np.flatnonzero(loop.binding_mask).tolist())
+        bits = int(ints[k.SI_BROKEN])
+        self._broken = {reason for bit, reason in loop.breaks if bits & bit}
+        self._first_break = int(ints[k.SI_FIRST_BREAK])
+        compiled = loop.compiled
+        self._tau_nominal, self._tau = compiled._tau_no.copy(), compiled._tau.copy()
+        self.last_step = loop.last_step()
+
     def close(self) -> None:
         """Remove the torque filter from the env, then close the env; idempotent."""
         if not self._closed:
+            if getattr(self._base, "shield_loop", None) is self._loop:
+                self._base.shield_loop = None
             remove_torque_filter(self._base, self._filter)
             self._closed = True
         super().close()
+
+
+class _CompiledShieldLoop:
+    """The shield's part of PandaHuman-v0's compiled env step (a
+    :class:`~safe_invariance_env.envs.stepping.ShieldLoop`): the compiled shield's
+    workspace, the premise monitor's state and the telemetry the loop accumulates for
+    :meth:`InvarianceShield.step`."""
+
+    def __init__(self, wrapper: InvarianceShield, base: PandaHumanEnv, kernels: ModuleType) -> None:
+        compiled, premises = wrapper.shield._compiled, wrapper.premises
+        assert compiled is not None
+        k = kernels
+        self.compiled, self.torque_filter = compiled, wrapper._filter
+        self.motors: JointMotors = base.joint_motors
+        nv = base.model.nv
+        self.ints = np.zeros(k.SHIELD_INTS, dtype=np.int64)
+        self.reals = np.zeros(k.SHIELD_REALS)
+        self.binding_mask = np.zeros(compiled.ws.rows, dtype=np.int64)
+        spheres = np.array([span.start for _, span, _ in compiled._sphere_blocks], dtype=np.int64)
+        self.arrays = (
+            compiled.spec, compiled.consts, compiled.work, compiled.iwork, spheres,
+            self.binding_mask, premises.dofs.astype(np.int64), premises.bounds,
+            premises.previous_time, premises.previous, np.zeros(2, dtype=np.int64),
+            np.zeros((3, nv)), np.zeros((3, nv)), self.ints, self.reals,
+        )  # fmt: skip
+        self.disturbance_bound = premises.disturbance_bound
+        self.breaks = (
+            (k.BREAK_CONTACT, "contact"),
+            (k.BREAK_EXTERNAL_TORQUE, "external_torque"),
+            (k.BREAK_HUMAN_ACCELERATION, "human_acceleration"),
+            (k.BREAK_INFEASIBLE, "infeasible"),
+        )
+        self.ran = False
+        self._fallback: tuple[int, ShieldStep] | None = None
+
+    @property
+    def kernels(self) -> ModuleType:
+        """``envs.kernels`` (looked up, not kept: a module cannot be copied or pickled)."""
+        kernels = loaded_kernels()
+        assert kernels is not None
+        return kernels
+
+    @classmethod
+    def of(cls, wrapper: InvarianceShield, base: gym.Env) -> _CompiledShieldLoop | None:
+        """The loop part for ``wrapper`` on ``base``, or None if its physics steps must run
+        in Python: not PandaHuman-v0, the numpy backend, rows computed in Python
+        (``FunctionConstraint``) or a Theorem 3 row, spheres (shielded or monitored) that
+        are not the env's human, or no POSIX clock for the solve time."""
+        kernels = loaded_kernels()
+        compiled = wrapper.shield._compiled
+        if (
+            kernels is None
+            or not isinstance(base, PandaHumanEnv)
+            or not base._compiled
+            or compiled is None
+            or not compiled._one_call
+            or compiled._mujoco is None
+            or compiled._mujoco.model is not base.model
+            or not hasattr(time, "clock_gettime")
+        ):
+            return None
+        human = (len(base.human_radii), 3)
+        shielded = all(
+            c.centers == base.human_state and shape == human
+            for c, _, shape in compiled._sphere_blocks
+        )
+        monitored = all(
+            c.centers == base.human_state and c.radii.shape == human[:1]
+            for c in wrapper.premises.spheres
+        )
+        return cls(wrapper, base, kernels) if shielded and monitored else None
+
+    def begin(self) -> tuple[np.ndarray, ...]:
+        """The arrays for ``env_substeps``, telemetry zeroed (an env step starts)."""
+        k, ints, reals = self.kernels, self.ints, self.reals
+        ints[:] = 0
+        ints[k.SI_FIRST_INFEASIBLE] = ints[k.SI_FIRST_BREAK] = -1
+        ints[k.SI_CLOCK] = time.CLOCK_MONOTONIC
+        reals[:] = 0.0
+        reals[k.SR_PHI_MAX] = -np.inf
+        reals[k.SR_DISTURBANCE] = self.disturbance_bound
+        self.binding_mask[:] = 0
+        self._fallback = None
+        self.ran = True
+        return self.arrays
+
+    def fallback(self, substep: int, t: float) -> None:
+        """The shield step the kernel left to Python (``CompiledShield._finish``: slack-QP
+        fallback, a Python solver or the reference), written back where the loop reads
+        τ_c, ‖τ_c − τ_no‖, max Φ, the binding rows and the feasibility."""
+        k, compiled = self.kernels, self.compiled
+        status = int(self.ints[k.SI_STATUS])
+        start = time.perf_counter()
+        step = compiled._finish(
+            status, None, t, compiled._tau_no.copy(), compiled._tau_ext.copy(), None, start
+        )
+        compiled._tau[:] = checked_torque(step.tau, self.motors)
+        compiled._telemetry[:] = (step.correction_norm, step.phi_max)
+        rows = step.active_rows
+        compiled._active_rows[: rows.size] = rows
+        compiled._status[4] = rows.size
+        self.ints[k.SI_FEASIBLE] = step.feasible
+        elapsed = time.clock_gettime(time.CLOCK_MONOTONIC) - self.reals[k.SR_STEP_START]
+        self.reals[k.SR_SOLVE_TIME] += elapsed
+        self.reals[k.SR_LAST_TIME] = elapsed
+        self._fallback = (substep, step)
+
+    def last_step(self) -> ShieldStep:
+        """The ShieldStep of the env step's last physics step."""
+        k, compiled = self.kernels, self.compiled
+        frames = int(self.ints[k.SI_STEPS])
+        if self._fallback is not None and self._fallback[0] == frames - 1:
+            return self._fallback[1]
+        status = int(self.ints[k.SI_STATUS])
+        tau_no, tau_ext = compiled._tau_no.copy(), compiled._tau_ext.copy()
+        step = compiled._finish(status, None, np.nan, tau_no, tau_ext, None, 0.0)
+        step.solve_time = float(self.reals[k.SR_LAST_TIME])
+        return step

@@ -10,7 +10,9 @@ Physics: Δt = 1 ms, the policy acts every ``frame_skip`` steps (default 20, i.e
 Each physics step is :func:`~safe_invariance_env.envs.stepping.physics_step`:
 ``mj_step1`` (kinematics and dynamics at the current state), the push of that step and
 its measured joint torque, the filter, then ``mj_step2``; the safety telemetry checks the
-state after every step.
+state after every step. When everything in it is compiled, an env step runs all its
+physics steps in one compiled call (see ``PandaHumanEnv._step_mujoco_simulation``), with
+bitwise the same results.
 
 Action space: ``Box(-1, 1, (7,), float32)``; τ_nominal = a ⊙ τ_max (+ g(q) when
 ``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m. Any 7 finite numbers
@@ -61,7 +63,8 @@ import os
 import re
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, ClassVar
+from types import ModuleType
+from typing import Any, ClassVar, Literal
 
 import mujoco
 import numpy as np
@@ -85,12 +88,13 @@ from safe_invariance_env.core.validation import (
 from safe_invariance_env.envs.acceleration import loaded_kernels, use_env_kernels
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
-from safe_invariance_env.envs.stepping import JointMotors, TorqueFilter, physics_step
+from safe_invariance_env.envs.stepping import JointMotors, ShieldLoop, TorqueFilter, physics_step
 from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_gravity
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
 from safe_invariance_env.type_aliases import FloatArray
 
+_EULER = int(mujoco.mjtIntegrator.mjINT_EULER)
 #: Robot points kept out of the human spheres and above the table, by default.
 PROTECTED_POINTS = ("link3", "link4", "link5", "link6", "link7", "hand", "ee")
 
@@ -217,6 +221,8 @@ class PandaHumanEnv(MujocoEnv):
         self._compiled = use_env_kernels()
         self._setup_kernel_inputs()
         self._views_of = (0, 0)
+        self._loop_views_of = (0, 0, 0)
+        self.shield_loop: ShieldLoop | None = None
         self.human: MinimumJerkHuman | ReplayHuman | None = None
         self.pushes: PushProcess | None = None
         self.goal = np.zeros(3)
@@ -272,6 +278,37 @@ class PandaHumanEnv(MujocoEnv):
         self._limit_table = np.stack(
             [limits.position_lower, limits.position_upper, limits.velocity]
         ).astype(np.float64)
+        if self._compiled:
+            self._setup_loop()
+
+    def _setup_loop(self) -> None:
+        """The buffers of the compiled env step (``envs.kernels.env_substeps``)."""
+        k = loaded_kernels()
+        m, spheres = self.model, self._radii.shape[0]
+        self._loop_ints = np.zeros(k.LOOP_INTS, dtype=np.int64)
+        self._loop_reals = np.zeros(k.LOOP_REALS)
+        self._loop_ints[k.L_GRAVITY] = self.config.gravity_compensation
+        self._loop_ints[k.L_MEASURED] = self.config.pushes.measured
+        self._loop_reals[k.R_DT] = m.opt.timestep
+        self._loop_reals[k.R_TABLE] = self.config.table_height
+        self._loop_action = np.zeros(m.nu)
+        self._loop_tau_nominal = np.zeros(m.nu)
+        self._loop_tau_external = np.zeros(m.nv)
+        self._loop_push_force = np.zeros(3)
+        self._loop_human = np.zeros((3, spheres, 3))
+        self._loop_segments = np.zeros((0, 8))
+        self._loop_env = self._loop_env_arrays()
+        self._no_shield = k.no_shield_arrays(m.nv, spheres)
+
+    def _loop_env_arrays(self) -> tuple[np.ndarray, ...]:
+        offsets = np.asarray(self.config.human.offsets, dtype=np.float64)
+        motors = self.joint_motors
+        return (
+            self._loop_action, self._loop_tau_nominal, self._loop_tau_external,
+            self._loop_push_force, self._jac, self._loop_segments, offsets, self._radii,
+            self._loop_human, self._point_site, self._point_id, self._limit_table,
+            motors.actuators.astype(np.int64), motors.gear,
+        )  # fmt: skip
 
     def _kernel_views(self) -> tuple[np.ndarray, ...]:
         """(site_xpos, xpos, qpos, qvel) of the live MjData, the scratch data's (qpos, qvel)
@@ -283,6 +320,21 @@ class PandaHumanEnv(MujocoEnv):
             self._views = (data.site_xpos, data.xpos, data.qpos, data.qvel, g.qpos, g.qvel, handles)
             self._views_of = (data._address, g._address)
         return self._views
+
+    def _loop_views(self) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """(mjModel*, mjData*, scratch mjData*) and the MjData arrays ``env_substeps`` reads,
+        made again whenever the MjData objects are new ones (as :meth:`_kernel_views`)."""
+        m, data, g = self.model, self.data, self._gravity_data
+        key = (m._address, data._address, g._address)
+        if self._loop_views_of != key:
+            self._loop_handles = np.array(key, dtype=np.uint64)
+            self._loop_mj = (
+                data.qpos, data.qvel, data.ctrl, data.xfrc_applied, data.xipos, data.site_xpos,
+                data.xpos, data.qfrc_bias, data.qfrc_passive, data.qfrc_constraint,
+                data.qfrc_applied, g.qpos, g.qvel,
+            )  # fmt: skip
+            self._loop_views_of = key
+        return self._loop_handles, self._loop_mj
 
     # -- dynamics pieces used by the loop and by shields ------------------------------------
 
@@ -438,8 +490,25 @@ class PandaHumanEnv(MujocoEnv):
         """``n_frames`` physics steps from the action torque ``ctrl`` = a ⊙ τ_max (N·m).
 
         Per step: τ_nominal = ctrl (+ g(q)), :func:`physics_step` with this env's push,
-        then the safety telemetry of the state it reached.
+        then the safety telemetry of the state it reached. Two implementations of that
+        loop, chosen per env step:
+
+        * compiled (``envs.kernels.env_substeps``, Python once per env step) when
+          everything in it is compiled: the env's kernels (numba, not
+          ``SAFE_INVARIANCE_BACKEND=numpy``), a :class:`MinimumJerkHuman`, an Euler model,
+          and either no torque filter or the one whose :class:`ShieldLoop` is
+          ``shield_loop`` (an ``InvarianceShield`` on the compiled backend with only
+          compiled constraints on this env's human); the push process, the human's new
+          segments and an infeasible shield step still run in Python, when they occur;
+        * otherwise the Python loop below (the numpy reference, ``ReplayHuman``, another
+          torque filter, a ``FunctionConstraint``, ...).
+
+        Both give bitwise the same physics and telemetry (``tests/test_compiled_loop.py``).
         """
+        shield_loop = self._compiled_loop_shield()
+        if shield_loop is not False:
+            self._run_compiled(ctrl, n_frames, shield_loop)
+            return
         m, data, substeps = self.model, self.data, self._substeps
         gravity = self.config.gravity_compensation
         for substep in range(n_frames):
@@ -451,6 +520,83 @@ class PandaHumanEnv(MujocoEnv):
             substeps.add(substep, *self._safety(float(data.time)))
             substeps.tau_nominal = tau_nominal
         substeps.tau_applied = data.actuator_force.copy()
+
+    def _compiled_loop_shield(self) -> ShieldLoop | Literal[False] | None:
+        """The shield part of the compiled loop (None: unshielded), or False if this env
+        step must run the Python loop (see :meth:`_step_mujoco_simulation`)."""
+        if not (
+            self._compiled
+            and type(self.human) is MinimumJerkHuman
+            and self.model.opt.integrator == _EULER
+        ):
+            return False
+        if self.torque_filter is None:
+            return None
+        loop = self.shield_loop
+        if loop is None or loop.torque_filter != self.torque_filter:
+            return False
+        return loop
+
+    def _run_compiled(
+        self, ctrl: FloatArray, n_frames: int, shield_loop: ShieldLoop | None
+    ) -> None:
+        """The env step's physics steps in ``envs.kernels.env_substeps``."""
+        k = loaded_kernels()
+        ints, reals = self._loop_ints, self._loop_reals
+        ints[k.L_SUBSTEP], ints[k.L_PHASE], ints[k.L_FRAMES] = 0, k.P_BEGIN, n_frames
+        ints[k.L_SHIELDED] = shield_loop is not None
+        ints[k.L_VIOLATIONS] = ints[k.L_LIMIT_VIOLATIONS] = 0
+        ints[k.L_FIRST_VIOLATION] = -1
+        reals[k.R_TIME] = self.data.time
+        reals[k.R_MIN_DISTANCE], reals[k.R_H_MAX], reals[k.R_HUMAN_TIME] = np.inf, -np.inf, np.nan
+        self._loop_action[:] = ctrl
+        self._sync_push(k)
+        self._sync_human(k)
+        handles, mj = self._loop_views()
+        shield = self._no_shield if shield_loop is None else shield_loop.begin()
+        while (
+            code := k.env_substeps(handles, mj, ints, reals, self._loop_env, shield)
+        ) != k.Y_DONE:
+            t = float(reals[k.R_TIME])
+            if code == k.Y_PUSH:
+                self.pushes.force(t)  # draws the next push, as the Python loop would now
+                self._sync_push(k)
+            elif code == k.Y_HUMAN:
+                self.human(t)  # extends the motion past t, as the Python loop would now
+                self._sync_human(k)
+            else:
+                assert shield_loop is not None
+                shield_loop.fallback(int(ints[k.L_SUBSTEP]), t)
+        substeps = self._substeps
+        substeps.min_distance = float(reals[k.R_MIN_DISTANCE])
+        substeps.h_max = float(reals[k.R_H_MAX])
+        substeps.violations = int(ints[k.L_VIOLATIONS])
+        substeps.limit_violations = int(ints[k.L_LIMIT_VIOLATIONS])
+        substeps.first_violation = int(ints[k.L_FIRST_VIOLATION])
+        substeps.tau_nominal = self._loop_tau_nominal.copy()
+        substeps.tau_applied = self.data.actuator_force.copy()
+        self._push_force = self._loop_push_force.copy()
+        self._tau_ext = self._loop_tau_external.copy()
+
+    def _sync_push(self, k: ModuleType) -> None:
+        """The push process's current push into the loop's buffers."""
+        pushes = self.pushes
+        assert pushes is not None
+        reals = self._loop_reals
+        # PushProcess keeps its current push in these (envs/pushes.py).
+        reals[k.R_PUSH_START], reals[k.R_PUSH_END] = pushes._start, pushes._end
+        reals[k.R_PUSH_PEAK : k.R_PUSH_PEAK + 3] = pushes._peak
+        self._loop_ints[k.L_PUSH_BODY] = self._push_bodies[pushes.body]
+
+    def _sync_human(self, k: ModuleType) -> None:
+        """The human's segments into the loop's buffers (a new table: new env arrays)."""
+        assert isinstance(self.human, MinimumJerkHuman)
+        table = self.human.segment_table()
+        if table is not self._loop_segments:
+            self._loop_segments = table
+            self._loop_env = self._loop_env_arrays()
+            self._loop_ints[k.L_SEGMENT] = 0
+        self._loop_ints[k.L_SEGMENTS] = table.shape[0]
 
     def _apply_push(self) -> FloatArray:
         """Apply this physics step's push; returns the measured joint torque Jᵀf (N·m).
@@ -470,7 +616,10 @@ class PandaHumanEnv(MujocoEnv):
         self._push_force = force
         if self.config.pushes.measured:  # F/T sensor → measured external joint torque Jᵀf
             mujoco.mj_jac(self.model, data, self._jac, None, data.xipos[body], body)
-            self._tau_ext = self._jac.T @ force
+            if self._compiled:  # the compiled loop's sum, so both loops agree bitwise
+                loaded_kernels().joint_torque_of_force(self._jac, force, self._tau_ext)
+            else:
+                self._tau_ext = self._jac.T @ force
         return self._tau_ext
 
     def _safety(self, t: float) -> tuple[float, float]:

@@ -115,6 +115,13 @@ class PremiseMonitor:
             )
             for c in self.spheres
         ]
+        self.bounds = np.array(self._bounds, dtype=np.float64).reshape(-1, 2)
+        """(v_max, a_max) of each monitored constraint (m/s, m/s²; < 0: not declared)."""
+        # The previous physics step's time and (c, ċ) of each monitored constraint (NaN: none),
+        # in arrays that PandaHuman-v0's compiled env step continues.
+        self.previous_time = np.full(len(self.spheres), np.nan)
+        spheres = max((c.radii.shape[0] for c in self.spheres), default=1)
+        self.previous = np.full((len(self.spheres), 2, spheres, 3), np.nan)
         kernels = loaded_kernels() if use_env_kernels() else None
         self._humans_check = (
             humans_within_bounds if kernels is None else kernels.humans_within_bounds
@@ -123,9 +130,8 @@ class PremiseMonitor:
 
     def reset(self) -> None:
         """Forget the previous physics step (a new episode starts)."""
-        self._previous: list[tuple[float, FloatArray, FloatArray] | None] = [None] * len(
-            self.spheres
-        )
+        self.previous_time.fill(np.nan)
+        self.previous.fill(np.nan)
 
     def before_step(
         self, data: mujoco.MjData, feasible: bool, tau_external: FloatArray | None
@@ -175,19 +181,14 @@ class PremiseMonitor:
         ok = True
         for k, spheres in enumerate(self.spheres):
             c, c_dot, c_ddot = spheres.sphere_states(t)
-            previous = self._previous[k]
-            consecutive = previous is not None and abs(t - previous[0] - self.dt) <= 1e-9 * self.dt
-            before = (c, c_dot) if previous is None else previous[1:]
+            before = self.previous[k, :, : c.shape[0]]
+            consecutive = abs(t - self.previous_time[k] - self.dt) <= 1e-9 * self.dt
             v_max, a_max = self._bounds[k]
             ok &= self._humans_check(
                 c, c_dot, c_ddot, before[0], before[1], consecutive, v_max, a_max, self.dt
             )
-            # Read-only arrays (the env's humans) cannot change later; others are copied.
-            self._previous[k] = (
-                t,
-                c.copy() if c.flags.writeable else c,
-                c_dot.copy() if c_dot.flags.writeable else c_dot,
-            )
+            self.previous_time[k] = t
+            before[0], before[1] = c, c_dot
         return bool(ok)
 
 

@@ -2,10 +2,20 @@
 
 A :class:`TorqueFilter` sees every physics step between MuJoCo's two halves: ``data`` then
 holds the kinematics, M and bias of the current state, and the filter returns the torque
-to apply on the controlled joints (N·m). :func:`physics_step` is the only place that
-calls ``mj_step2``; ``SafeInvariance/PandaHuman-v0`` calls it from its
-``_step_mujoco_simulation`` (Gymnasium's override point of ``do_simulation``), and
-:func:`install_torque_filter` gives any other Gymnasium ``MujocoEnv`` the same stepping.
+to apply on the controlled joints (N·m). :func:`physics_step` is that step in Python;
+``SafeInvariance/PandaHuman-v0`` calls it from its ``_step_mujoco_simulation`` (Gymnasium's
+override point of ``do_simulation``), and :func:`install_torque_filter` gives any other
+Gymnasium ``MujocoEnv`` the same stepping.
+
+The same step has one compiled implementation: PandaHuman-v0's env step
+``envs.kernels.env_substeps`` runs its ``frame_skip`` physics steps in numba (MuJoCo's
+``mj_step1``/``mj_step2`` called from compiled code), when everything in the step is
+compiled and the filter, if any, offers a :class:`ShieldLoop`. So ``mj_step2`` has two
+call sites outside tests and benchmarks, one per implementation: :func:`physics_step`
+(Python; it must run without numba) and ``env_substeps`` (compiled). They are kept
+identical by ``tests/test_compiled_loop.py``, which requires bitwise equal observations
+and telemetry from both over rollouts with pushes, human motion, infeasible steps and
+premise breaks.
 
 ``mj_step2`` integrates with semi-implicit Euler (joint damping D implicit: M + Δt D)
 unless the model asks for ``implicit``/``implicitfast``, and never with RK4 (only
@@ -51,6 +61,23 @@ class TorqueFilter(Protocol):
         ``tau_external`` the measured external joint torque (None if the env measures
         none); the filter must not modify either.
         """
+        ...
+
+
+class ShieldLoop(Protocol):
+    """A torque filter's part of PandaHuman-v0's compiled env step
+    (``envs.kernels.env_substeps``, see ``PandaHumanEnv._step_mujoco_simulation``)."""
+
+    torque_filter: TorqueFilter
+    """The filter whose physics steps the compiled loop runs in its place."""
+
+    def begin(self) -> tuple[np.ndarray, ...]:
+        """The arrays the compiled loop reads and writes this env step, telemetry zeroed."""
+        ...
+
+    def fallback(self, substep: int, t: float) -> None:
+        """Finish in Python the shield step the compiled loop could not (physics step
+        ``substep`` at time t, s), leaving its τ and summary where the loop reads them."""
         ...
 
 
@@ -129,13 +156,19 @@ def physics_step(
     if torque_filter is not None:
         actuators, gear = motors.actuators, motors.gear
         tau_nominal = ctrl[actuators] * gear
-        tau = np.asarray(torque_filter(model, data, tau_nominal, tau_external), dtype=np.float64)
-        if tau.shape != gear.shape or not np.isfinite(tau).all():
-            raise InvalidInputError(
-                f"torque filter: expected {gear.size} finite torques (N·m), got {tau!r}"
-            )
+        tau = checked_torque(torque_filter(model, data, tau_nominal, tau_external), motors)
         data.ctrl[actuators] = np.where(tau == tau_nominal, ctrl[actuators], tau / gear)
     mujoco.mj_step2(model, data)
+
+
+def checked_torque(tau: FloatArray, motors: JointMotors) -> FloatArray:
+    """A filter's τ as float64, one finite torque (N·m) per motor; else InvalidInputError."""
+    torque = np.asarray(tau, dtype=np.float64)
+    if torque.shape != motors.gear.shape or not np.isfinite(torque).all():
+        raise InvalidInputError(
+            f"torque filter: expected {motors.gear.size} finite torques (N·m), got {torque!r}"
+        )
+    return torque
 
 
 def use_euler(model: mujoco.MjModel, owner: str) -> bool:

@@ -51,3 +51,7 @@ mj_comPos = types.ExternalFunction("mj_comPos", types.void(_POINTER, _POINTER))
 mj_comVel = types.ExternalFunction("mj_comVel", types.void(_POINTER, _POINTER))
 #: void mj_rne(const mjModel* m, mjData* d, int flg_acc, mjtNum* result).
 mj_rne = types.ExternalFunction("mj_rne", types.void(_POINTER, _POINTER, types.int32, _POINTER))
+#: void mj_step1(const mjModel* m, mjData* d): position and velocity stages, before the control.
+mj_step1 = types.ExternalFunction("mj_step1", types.void(_POINTER, _POINTER))
+#: void mj_step2(const mjModel* m, mjData* d): actuation, acceleration, integration.
+mj_step2 = types.ExternalFunction("mj_step2", types.void(_POINTER, _POINTER))
