@@ -56,6 +56,8 @@ def test_quick_bench_writes_every_documented_key(tmp_path, capsys) -> None:
         "physics_step",
         "physics_step_shielded_compiled",
         "physics_step_shielded_numpy",
+        "env_physics_step_unshielded",
+        "env_physics_step_shielded",
     }
     for entry in report["peer"]:
         peers = [key for key in entry if key.startswith("cvxpy_")]

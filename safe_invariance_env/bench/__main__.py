@@ -156,7 +156,7 @@ def targets(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
         "shielded_throughput_ratio": report["throughput"]["compiled:active_set"][
             "ratio_to_unshielded"
         ],
-        "shielded_physics_step_over_mj_step": limit["physics_step_shielded_compiled"]["median_us"]
+        "shielded_physics_step_over_mj_step": limit["env_physics_step_shielded"]["median_us"]
         / limit["mj_step"]["median_us"],
         "compiled_call_over_model_10_rows": _cell(report, 10, "active_set")["total"]["median_us"]
         / limit["backend_compute"]["median_us"],
@@ -214,7 +214,13 @@ def print_report(report: dict[str, Any]) -> None:
     for key in ("mj_step", "backend_compute", "backend_read", "evaluate_data"):
         ratio = analytic10 / limit[key]["median_us"]
         print(f"   {key:<16} {_us(limit[key])}   compiled 10-row call / this = {ratio:5.1f}×")
-    for key in ("physics_step", "physics_step_shielded_compiled", "physics_step_shielded_numpy"):
+    for key in (
+        "physics_step",
+        "physics_step_shielded_compiled",
+        "physics_step_shielded_numpy",
+        "env_physics_step_unshielded",
+        "env_physics_step_shielded",
+    ):
         ratio = limit[key]["median_us"] / limit["mj_step"]["median_us"]
         print(f"   {key:<31} {_us(limit[key])}   / mj_step = {ratio:5.1f}×")
     print("\n3. Peer: cvxpy CBF-QP on the same problems (µs median; ratio = peer / ours)")

@@ -184,7 +184,11 @@ def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[s
       the least a shield inside a simulator must do;
     * ``evaluate_data``: our :meth:`MujocoRobotModel.evaluate_data` for the same points;
     * ``physics_step``: :func:`physics_step` unfiltered (``mj_step1`` + ``mj_step2``), and
-      ``physics_step_shielded_<backend>``: with the env's default 42-row shield as filter.
+      ``physics_step_shielded_<backend>``: with the env's default 42-row shield as filter;
+    * ``env_physics_step_unshielded`` and ``env_physics_step_shielded``: one
+      PandaHuman-v0 env step (random action) / its 20 physics steps, unshielded and in the
+      default InvarianceShield, alternating: a physics step with everything the env and
+      the shield do around it (the compiled env step when available).
     """
     env = gym.make(ENV_ID).unwrapped
     env.reset(seed=seed)
@@ -265,7 +269,31 @@ def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[s
         )
         result[f"physics_step_shielded_{backend}"] = summary_us(time_calls(filtered, repeats))
     env.close()
+    unshielded, shielded = _env_physics_steps(max(repeats // 20, 1), seed)
+    result["env_physics_step_unshielded"] = summary_us(unshielded)
+    result["env_physics_step_shielded"] = summary_us(shielded)
     return result
+
+
+def _env_physics_steps(env_steps: int, seed: int) -> tuple[FloatArray, FloatArray]:
+    """Per-physics-step wall time (s) of env steps, unshielded and shielded, alternating."""
+    envs = [gym.make(ENV_ID), InvarianceShield(gym.make(ENV_ID))]
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1.0, 1.0, (env_steps + 1, 7))
+    times = np.empty((2, env_steps))
+    for env in envs:
+        env.reset(seed=seed)
+        env.step(actions[-1])  # warm-up
+    for i, action in enumerate(actions[:-1]):
+        for j, env in enumerate(envs):
+            start = clock()
+            _, _, terminated, truncated, _ = env.step(action)
+            times[j, i] = (clock() - start) / env.unwrapped.frame_skip
+            if terminated or truncated:
+                env.reset()
+    for env in envs:
+        env.close()
+    return times[0], times[1]
 
 
 def peer_comparison(
