@@ -10,6 +10,10 @@ results are bitwise those of the numpy code (``tests/test_panda_human_env.py`` c
 * :func:`minimum_jerk` — ``MinimumJerkHuman._segment_numpy`` (c, ċ, c̈ on one segment);
 * :func:`humans_within_bounds` — ``envs.premises.humans_within_bounds`` (the human premise).
 
+:func:`env_substeps` runs a whole env step on them and the shield kernels. numba's cache
+keys each kernel on its own file, not on the files of the kernels it calls: after editing
+``shield/compiled/kernels.py``, delete ``envs/__pycache__/kernels.*.nb*`` too.
+
 Imported only when numba is available (see :mod:`safe_invariance_env.envs.acceleration`);
 the env falls back to its numpy code otherwise.
 """

@@ -283,7 +283,11 @@ class PandaHumanEnv(MujocoEnv):
 
     def _setup_loop(self) -> None:
         """The buffers of the compiled env step (``envs.kernels.env_substeps``)."""
+        from safe_invariance_env.shield.compiled.compiled_shield import announce_compile
+
         k = loaded_kernels()
+        # It holds the shield kernels too: measured 46 s on a fresh cache at load ≈ 6 here.
+        announce_compile(k.env_substeps, "the env step kernel", 45)
         m, spheres = self.model, self._radii.shape[0]
         self._loop_ints = np.zeros(k.LOOP_INTS, dtype=np.int64)
         self._loop_reals = np.zeros(k.LOOP_REALS)

@@ -48,6 +48,7 @@ from safe_invariance_env.type_aliases import FloatArray
 
 if TYPE_CHECKING:
     import mujoco
+    from numba.core.dispatcher import Dispatcher
 
 ReferenceStep = Callable[[RobotState, float, FloatArray, "FloatArray | None"], ShieldStep]
 """The numpy backend's step (state, t, τ_no, τ_ext) ↦ ShieldStep."""
@@ -66,33 +67,32 @@ _LAWS = {
 }
 #: Measured on a shared 2-core machine: the first call compiles every kernel once.
 _COMPILE_SECONDS = 30
-_announced = False
+_announced: set[str] = set()
 
 
-def kernel_cache_index() -> Path | None:
-    """numba's on-disk index of the entry kernel (None if numba's cache layout is unknown).
+def kernel_cache_index(kernel: Dispatcher | None = None) -> Path | None:
+    """numba's on-disk index of ``kernel`` (default: the shield's entry kernel), or None if
+    numba's cache layout is unknown.
 
     numba caches next to the module (``shield/compiled/__pycache__``), or in
     ``$NUMBA_CACHE_DIR``, or, when the package folder is read-only, in the user's cache
-    folder; the index exists once the kernels have been compiled on this machine.
+    folder; the index exists once the kernel has been compiled on this machine.
     """
     try:
-        return Path(k.shield_data._cache._cache_file._index_path)
+        return Path((kernel or k.shield_data)._cache._cache_file._index_path)
     except AttributeError:
         return None
 
 
-def _announce_compile() -> None:
-    """One log line, once per process, when the kernels are about to be compiled."""
-    global _announced
-    index = kernel_cache_index()
-    if not _announced and index is not None and not index.exists():
+def announce_compile(kernel: Dispatcher, what: str, seconds: int) -> None:
+    """One log line, once per process for each ``what``, when ``kernel`` is about to be
+    compiled (it takes about ``seconds`` s)."""
+    index = kernel_cache_index(kernel)
+    if what not in _announced and index is not None and not index.exists():
         logger.warning(
-            "compiling the shield kernel (once per machine, ~%d s; cached in %s)",
-            _COMPILE_SECONDS,
-            index.parent,
+            "compiling %s (once per machine, ~%d s; cached in %s)", what, seconds, index.parent
         )
-    _announced = True
+    _announced.add(what)
 
 
 class CompiledShield:
@@ -119,7 +119,7 @@ class CompiledShield:
         lyapunov: LyapunovRow | None,
         reference_step: ReferenceStep,
     ) -> None:
-        _announce_compile()
+        announce_compile(k.shield_data, "the shield kernel", _COMPILE_SECONDS)
         self._model, self._controller = model, controller
         self._lyapunov, self._reference_step = lyapunov, reference_step
         self._mujoco = model if isinstance(model, MujocoRobotModel) else None
