@@ -73,6 +73,12 @@ def _run(shield: Shield, controller: str, steps: int, seed: int, **options) -> l
     for envs, (compiled, python) in _rollouts(shield, controller, steps, seed, **options):
         _assert_same(compiled, python)
         assert envs[0].unwrapped.time == envs[1].unwrapped.time
+        if shield is not None:  # the last physics step's ShieldStep, built from the buffers
+            ours, theirs = (env.last_step for env in envs)
+            np.testing.assert_array_equal(ours.tau, theirs.tau)
+            np.testing.assert_array_equal(ours.phi, theirs.phi)
+            np.testing.assert_array_equal(ours.control.z_max, theirs.control.z_max)
+            assert ours.feasible == theirs.feasible
         infos.append(compiled[4])
     return infos
 

@@ -225,7 +225,7 @@ class InvarianceShield(gym.Wrapper):
         if step.active_rows.size:
             self._binding.update(step.active_rows.tolist())
         self._tau_nominal, self._tau = step.tau_nominal, step.tau
-        self.last_step = step
+        self._last_step = step
 
     def _record_breaks(self, substep: int, reasons: Sequence[str]) -> None:
         if reasons:
@@ -262,7 +262,7 @@ class InvarianceShield(gym.Wrapper):
         self._binding: set[int] = set()
         n = len(self.model.joint_names)
         self._tau_nominal = self._tau = np.zeros(n)
-        self.last_step: ShieldStep | None = None
+        self._last_step: ShieldStep | None = None
         if self._loop is not None:
             self._loop.ran = False
 
@@ -306,23 +306,33 @@ class InvarianceShield(gym.Wrapper):
         info.setdefault("tau_applied", self._tau)
         return observation, reward, terminated, truncated, info
 
+    @property
+    def last_step(self) -> ShieldStep | None:
+        """The ShieldStep of the latest physics step (None before the first). After a
+        compiled env step it is built on first read, from the shield's buffers, which hold
+        that physics step until the shield runs again."""
+        if self._last_step is None and self._loop is not None and self._loop.ran:
+            self._last_step = self._loop.last_step()
+        return self._last_step
+
     def _take_loop_telemetry(self, loop: _CompiledShieldLoop) -> None:
         """What :meth:`_record` and :meth:`_record_breaks` would have kept, from the
         compiled env step's telemetry."""
-        k, ints, reals = loop.kernels, loop.ints, loop.reals
-        self._steps, self._active = int(ints[k.SI_STEPS]), int(ints[k.SI_ACTIVE])
-        self._infeasible = int(ints[k.SI_INFEASIBLE])
-        self._first_infeasible = int(ints[k.SI_FIRST_INFEASIBLE])
+        k, (ints, reals) = loop.kernels, (loop.ints.tolist(), loop.reals.tolist())
+        self._steps, self._active = ints[k.SI_STEPS], ints[k.SI_ACTIVE]
+        self._infeasible, self._first_infeasible = (
+            ints[k.SI_INFEASIBLE],
+            ints[k.SI_FIRST_INFEASIBLE],
+        )
         self._feasible = self._infeasible == 0
-        self._correction, self._phi_max = float(reals[k.SR_CORRECTION]), float(reals[k.SR_PHI_MAX])
-        self._time = float(reals[k.SR_SOLVE_TIME])
+        self._correction, self._phi_max = reals[k.SR_CORRECTION], reals[k.SR_PHI_MAX]
+        self._time = reals[k.SR_SOLVE_TIME]
         self._binding = set(np.flatnonzero(loop.binding_mask).tolist())
-        bits = int(ints[k.SI_BROKEN])
-        self._broken = {reason for bit, reason in loop.breaks if bits & bit}
-        self._first_break = int(ints[k.SI_FIRST_BREAK])
+        bits = ints[k.SI_BROKEN]
+        self._broken = {reason for bit, reason in loop.breaks if bits & bit} if bits else set()
+        self._first_break = ints[k.SI_FIRST_BREAK]
         compiled = loop.compiled
         self._tau_nominal, self._tau = compiled._tau_no.copy(), compiled._tau.copy()
-        self.last_step = loop.last_step()
 
     def close(self) -> None:
         """Remove the torque filter from the env, then close the env; idempotent."""

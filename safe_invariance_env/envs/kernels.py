@@ -279,16 +279,19 @@ def _contact(mj, dofs):
 
 
 @njit(cache=True)
-def _unmeasured_torque(handles, mj, dofs, measured, jac, jac_rotation):
-    """``PremiseMonitor._unmeasured_torque``: ‖applied external joint torque − τ_ext‖₂ (N·m)."""
+def _unmeasured_torque(handles, mj, dofs, measured, jac, jac_rotation, applied):
+    """``PremiseMonitor._unmeasured_torque``: ‖applied external joint torque − τ_ext‖₂ (N·m);
+    ``applied`` is scratch (n,)."""
     xfrc_applied, xipos, qfrc_applied = mj[3], mj[4], mj[10]
-    applied = np.zeros(dofs.shape[0])
     for j in range(dofs.shape[0]):
         applied[j] = qfrc_applied[dofs[j]]
     for body in range(xfrc_applied.shape[0]):
-        if not (xfrc_applied[body] != 0.0).any():
-            continue
         wrench = xfrc_applied[body]
+        pushed = False
+        for r in range(6):
+            pushed |= wrench[r] != 0.0
+        if not pushed:
+            continue
         mj_jac(handles[0], handles[1], jac.ctypes.data, jac_rotation.ctypes.data,
                xipos[body].ctypes.data, body)  # fmt: skip
         for j in range(dofs.shape[0]):
@@ -308,9 +311,10 @@ def _break(shield_ints, substep, bit):
 
 
 @njit(cache=True)
-def _record_shield_step(substep, t, dt, handles, mj, shield, tau_external, human):
+def _record_shield_step(substep, t, dt, handles, mj, shield, tau_external, human, applied):
     """``InvarianceShield._record`` and ``PremiseMonitor.before_step`` of this physics step
-    (its shield summary in the workspace: τ_c, ‖τ_c − τ_no‖, max Φ, binding rows)."""
+    (its shield summary in the workspace: τ_c, ‖τ_c − τ_no‖, max Φ, binding rows);
+    ``applied`` is scratch (n,)."""
     spec, work, iwork, binding_mask = shield[0], shield[2], shield[3], shield[5]
     dofs, bounds, previous_time, previous = shield[6], shield[7], shield[8], shield[9]
     jac, jac_rotation, shield_ints, shield_reals = shield[11], shield[12], shield[13], shield[14]
@@ -329,7 +333,7 @@ def _record_shield_step(substep, t, dt, handles, mj, shield, tau_external, human
         if row >= 0:
             binding_mask[row] = 1
     bound = shield_reals[SR_DISTURBANCE]
-    unmeasured = _unmeasured_torque(handles, mj, dofs, tau_external, jac, jac_rotation)
+    unmeasured = _unmeasured_torque(handles, mj, dofs, tau_external, jac, jac_rotation, applied)
     if unmeasured > bound * (1.0 + _ROUND_OFF) + _ROUND_OFF:
         _break(shield_ints, substep, BREAK_EXTERNAL_TORQUE)
     within = True
@@ -388,7 +392,7 @@ def env_substeps(handles, mj, ints, reals, env, shield):
     shielded = ints[L_SHIELDED] == 1
     dt = reals[R_DT]
     n = actuators.shape[0]
-    tau_motor = np.empty(n)
+    tau_motor, applied = np.empty(n), np.empty(dofs.shape[0])
     while ints[L_SUBSTEP] < ints[L_FRAMES]:
         substep, t, phase = ints[L_SUBSTEP], reals[R_TIME], ints[L_PHASE]
         if phase == P_BEGIN:
@@ -430,7 +434,8 @@ def env_substeps(handles, mj, ints, reals, env, shield):
         if phase == P_APPLY:
             ctrl[:] = tau_nominal
             if shielded:
-                _record_shield_step(substep, t, dt, handles, mj, shield, tau_external, human)
+                _record_shield_step(substep, t, dt, handles, mj, shield, tau_external, human,
+                                    applied)  # fmt: skip
                 tau = _vector(work, spec, W_TAU, n)
                 for i in range(n):
                     if tau[i] != tau_motor[i]:
