@@ -9,6 +9,12 @@ push torque::
 
     env = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v0"))
 
+There, on the compiled backend with only compiled constraints whose spheres are the env's
+human, the shield also hands the env its part of the compiled env step (a
+:class:`~safe_invariance_env.envs.stepping.ShieldLoop`): all physics steps of an env step
+then run in one compiled call, with the same torques and telemetry as the filter gives
+(see ``PandaHumanEnv._step_mujoco_simulation``).
+
 Any other Gymnasium ``MujocoEnv`` whose actions drive joint motors gets the same stepping
 (then ``mj_rnePostConstraint`` per env step, as Gymnasium does). Give it the joints and
 constraints::

@@ -108,14 +108,14 @@ class PremiseMonitor:
         # Slicing is cheaper than fancy indexing on the 1 kHz path.
         every = self.dofs.size == model.nv and (self.dofs == np.arange(model.nv)).all()
         self._dof_index: slice | np.ndarray = slice(None) if every else self.dofs
-        self._bounds = [
+        declared = [
             (
                 _UNDECLARED if c.max_speed is None else c.max_speed,
                 _UNDECLARED if c.max_acceleration is None else c.max_acceleration,
             )
             for c in self.spheres
         ]
-        self.bounds = np.array(self._bounds, dtype=np.float64).reshape(-1, 2)
+        self.bounds = np.array(declared, dtype=np.float64).reshape(-1, 2)
         """(v_max, a_max) of each monitored constraint (m/s, m/s²; < 0: not declared)."""
         # The previous physics step's time and (c, ċ) of each monitored constraint (NaN: none),
         # in arrays that PandaHuman-v0's compiled env step continues.
@@ -183,7 +183,7 @@ class PremiseMonitor:
             c, c_dot, c_ddot = spheres.sphere_states(t)
             before = self.previous[k, :, : c.shape[0]]
             consecutive = abs(t - self.previous_time[k] - self.dt) <= 1e-9 * self.dt
-            v_max, a_max = self._bounds[k]
+            v_max, a_max = self.bounds[k]
             ok &= self._humans_check(
                 c, c_dot, c_ddot, before[0], before[1], consecutive, v_max, a_max, self.dt
             )
