@@ -278,32 +278,22 @@ def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[s
 def _env_physics_steps(env_steps: int, seed: int) -> tuple[FloatArray, FloatArray]:
     """Per-physics-step wall time (s) of env steps, unshielded and shielded, alternating."""
     envs = [gym.make(ENV_ID), InvarianceShield(gym.make(ENV_ID))]
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1.0, 1.0, (env_steps + 1, 7))
+    times = np.empty((2, env_steps))
     for env in envs:
         env.reset(seed=seed)
-        env.step(np.zeros(7))  # warm-up
-    times = _alternating_steps(envs, env_steps, np.random.default_rng(seed))
-    for env in envs:
-        env.close()
-    frames = envs[0].unwrapped.frame_skip
-    return times[0] / frames, times[1] / frames
-
-
-def _alternating_steps(
-    envs: Sequence[gym.Env], env_steps: int, rng: np.random.Generator
-) -> FloatArray:
-    """Wall time (s) of ``env_steps`` env steps of every env, (envs, env_steps): the envs
-    take turns env step by env step with the same random actions, so that the machine's
-    load bursts hit all of them alike; an env whose episode ends is reset untimed."""
-    times = np.empty((len(envs), env_steps))
-    for i in range(env_steps):
-        action = rng.uniform(-1.0, 1.0, 7)
+        env.step(actions[-1])  # warm-up
+    for i, action in enumerate(actions[:-1]):
         for j, env in enumerate(envs):
             start = clock()
             _, _, terminated, truncated, _ = env.step(action)
-            times[j, i] = clock() - start
+            times[j, i] = (clock() - start) / env.unwrapped.frame_skip
             if terminated or truncated:
                 env.reset()
-    return times
+    for env in envs:
+        env.close()
+    return times[0], times[1]
 
 
 def peer_comparison(
@@ -371,9 +361,8 @@ def env_throughput(
     """Section 4a: PandaHuman-v0 env steps/s, unshielded and shielded per (backend, solver),
     interleaved (keys ``"unshielded"`` and ``"<backend>:<solver>"``).
 
-    Each round runs ``env_steps`` env steps (20 physics steps each) of every variant, the
-    variants taking turns env step by env step (the machine's load bursts hit all alike);
-    steps/s per round, medians over rounds.
+    Each round runs every variant for ``env_steps`` env steps (20 physics steps each) back
+    to back, so load on the machine affects all alike; medians over rounds.
     """
     variants: dict[str, gym.Env] = {"unshielded": gym.make(ENV_ID)}
     for backend, solver in shield_cells(solvers):
@@ -384,12 +373,8 @@ def env_throughput(
     for env in variants.values():  # warm-up
         _run_env(env, 2, seed, per_physics=False)
     for k in range(rounds):
-        for env in variants.values():
-            env.reset(seed=seed + k)
-        rng = np.random.default_rng(seed + k)
-        times = _alternating_steps(list(variants.values()), env_steps, rng)
-        for name, round_times in zip(variants, times, strict=True):
-            rates[name].append(env_steps / float(round_times.sum()))
+        for name, env in variants.items():
+            rates[name].append(_run_env(env, env_steps, seed + k, per_physics=False))
     raw = float(np.median(rates["unshielded"]))
     result: dict[str, Any] = {"env_steps_per_round": env_steps, "rounds": rounds}
     for name, values in rates.items():
