@@ -61,6 +61,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from types import ModuleType
@@ -95,6 +96,8 @@ from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XM
 from safe_invariance_env.type_aliases import FloatArray
 
 _EULER = int(mujoco.mjtIntegrator.mjINT_EULER)
+#: The compiled env step links the C library's clock_gettime (POSIX) for the solve time.
+_POSIX_CLOCK = hasattr(time, "clock_gettime")
 #: Robot points kept out of the human spheres and above the table, by default.
 PROTECTED_POINTS = ("link3", "link4", "link5", "link6", "link7", "hand", "ee")
 
@@ -499,11 +502,12 @@ class PandaHumanEnv(MujocoEnv):
 
         * compiled (``envs.kernels.env_substeps``, Python once per env step) when
           everything in it is compiled: the env's kernels (numba, not
-          ``SAFE_INVARIANCE_BACKEND=numpy``), a :class:`MinimumJerkHuman`, an Euler model,
-          and either no torque filter or the one whose :class:`ShieldLoop` is
-          ``shield_loop`` (an ``InvarianceShield`` on the compiled backend with only
-          compiled constraints on this env's human); the push process, the human's new
-          segments and an infeasible shield step still run in Python, when they occur;
+          ``SAFE_INVARIANCE_BACKEND=numpy``, a POSIX C library for the solve-time clock), a
+          :class:`MinimumJerkHuman`, an Euler model, and either no torque filter or the
+          one whose :class:`ShieldLoop` is ``shield_loop`` (an ``InvarianceShield`` on
+          the compiled backend with only compiled constraints on this env's human); the
+          push process, the human's new segments and an infeasible shield step still run
+          in Python, when they occur;
         * otherwise the Python loop below (the numpy reference, ``ReplayHuman``, another
           torque filter, a ``FunctionConstraint``, ...).
 
@@ -530,6 +534,7 @@ class PandaHumanEnv(MujocoEnv):
         step must run the Python loop (see :meth:`_step_mujoco_simulation`)."""
         if not (
             self._compiled
+            and _POSIX_CLOCK
             and type(self.human) is MinimumJerkHuman
             and self.model.opt.integrator == _EULER
         ):
