@@ -368,8 +368,12 @@ def test_exact_chain_keeps_lemma_2s_invariant_where_the_approximate_chain_does_n
 
     phi_breaks = {}
     for exact_chain in (True, False):
+        # the check reads every physics step's rows: the compiled env step (no exact_chain)
+        # has no Python call per physics step to read them from, so the default runs on numpy
         shield = InvarianceShield(
-            gym.make(ENV_ID, **SCENARIO), backend=backend, exact_chain=exact_chain
+            gym.make(ENV_ID, **SCENARIO),
+            backend=backend if exact_chain else "numpy",
+            exact_chain=exact_chain,
         )
         env = SafetyMonitor(shield)
         check = ExactChainCheck(shield.shield)

@@ -219,7 +219,7 @@ class InvarianceShield(gym.Wrapper):
             raise
         self._loop = _CompiledShieldLoop.of(self, base)
         self._reset_telemetry()
-        self._start_outside = False
+        self._episode_begins = True
         motors = install_torque_filter(base, self._filter, model.joint_names)
         if self._loop is not None:
             self._loop.motors = motors
@@ -313,23 +313,20 @@ class InvarianceShield(gym.Wrapper):
         self._refuse_if_closed("reset")
         self._reset_telemetry()
         self.premises.reset()
-        observation, info = self.env.reset(**kwargs)
-        # P0: the invariance argument starts from Φ ≤ 0; the rows at the reset state decide
-        # (τ plays no part in Φ), reported at the first step's sub-step 0.
-        start = self.shield.from_data(self._base.data, np.zeros(len(self.model.joint_names)))
-        self._start_outside = start.phi_max > 0.0
-        return observation, info
+        self._episode_begins = True
+        return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         self._refuse_if_closed("step")
         self._reset_telemetry()
+        start_outside = self._episode_begins and self._starts_outside()
+        self._episode_begins = False
         observation, reward, terminated, truncated, info = self.env.step(action)
         if self._loop is not None and self._loop.ran:
             self._take_loop_telemetry(self._loop)
         elif self._steps and self.premises.contact_in_last_step(self._base.data):
             self._record_breaks(self._steps - 1, ("contact",))
-        if self._start_outside:
-            self._start_outside = False
+        if start_outside:
             self._broken.add("initial_state")
             self._first_break = 0
         labels = self.shield.constraints.labels
@@ -361,6 +358,14 @@ class InvarianceShield(gym.Wrapper):
         if self._last_step is None and self._loop is not None and self._loop.ran:
             self._last_step = self._loop.last_step()
         return self._last_step
+
+    def _starts_outside(self) -> bool:
+        """P0: whether some row has Φ > 0 at the state the episode's first physics step
+        starts from (after ``reset`` and anything a caller set since; τ plays no part in Φ)."""
+        base = self._base
+        mujoco.mj_forward(base.model, base.data)
+        start = self.shield.from_data(base.data, np.zeros(len(self.model.joint_names)))
+        return start.phi_max > 0.0
 
     def _take_loop_telemetry(self, loop: _CompiledShieldLoop) -> None:
         """What :meth:`_record` and :meth:`_record_breaks` would have kept, from the
