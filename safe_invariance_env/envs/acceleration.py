@@ -21,9 +21,13 @@ def loaded_kernels() -> ModuleType | None:
     if compiled_unavailable() is not None:
         return None
     try:
-        return importlib.import_module("safe_invariance_env.envs.kernels")
+        kernels = importlib.import_module("safe_invariance_env.envs.kernels")
     except (ImportError, OSError):
         return None
+    from safe_invariance_env.shield.compiled.cache import drop_stale_cache
+
+    drop_stale_cache(kernels, "env_substeps")
+    return kernels
 
 
 def use_env_kernels() -> bool:

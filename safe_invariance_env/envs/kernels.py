@@ -11,8 +11,9 @@ results are bitwise those of the numpy code (``tests/test_panda_human_env.py`` c
 * :func:`humans_within_bounds` — ``envs.premises.humans_within_bounds`` (the human premise).
 
 :func:`env_substeps` runs a whole env step on them and the shield kernels. numba's cache
-keys each kernel on its own file, not on the files of the kernels it calls: after editing
-``shield/compiled/kernels.py``, delete ``envs/__pycache__/kernels.*.nb*`` too.
+keys each kernel on its own file, not on the files of the kernels it calls, so the
+module's caches are dropped when any kernel source changed
+(:mod:`safe_invariance_env.shield.compiled.cache`).
 
 Imported only when numba is available (see :mod:`safe_invariance_env.envs.acceleration`);
 the env falls back to its numpy code otherwise.

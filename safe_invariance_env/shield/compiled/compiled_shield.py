@@ -42,6 +42,7 @@ from safe_invariance_env.core.torque_problem import LinearRows, TorqueProblem, a
 from safe_invariance_env.robots.model import RobotModel, RobotState
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.shield.compiled import kernels as k
+from safe_invariance_env.shield.compiled.cache import drop_stale_cache
 from safe_invariance_env.shield.compiled.workspace import ShieldConstants, Workspace
 from safe_invariance_env.shield.step import LyapunovRow, ShieldStep, StepSummary
 from safe_invariance_env.type_aliases import FloatArray
@@ -66,8 +67,9 @@ _LAWS = {
     ("paper", "semi_implicit_euler"): k.LAW_PAPER,
 }
 #: Measured on a shared 2-core machine: the first call compiles every kernel once.
-_COMPILE_SECONDS = 30
+_COMPILE_SECONDS = 45
 _announced: set[str] = set()
+drop_stale_cache(k, "shield_data")
 
 
 def kernel_cache_index(kernel: Dispatcher | None = None) -> Path | None:
