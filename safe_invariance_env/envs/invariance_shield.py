@@ -219,7 +219,7 @@ class InvarianceShield(gym.Wrapper):
             raise
         self._loop = _CompiledShieldLoop.of(self, base)
         self._reset_telemetry()
-        self._episode_begins = True
+        self._episode_begins = False  # set by reset(): P0 is checked at an episode's start
         motors = install_torque_filter(base, self._filter, model.joint_names)
         if self._loop is not None:
             self._loop.motors = motors
