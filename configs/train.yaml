@@ -12,7 +12,9 @@ shield:                     # InvarianceShield options; `--no-shield` sets enabl
   margin: 0.001             # m added to the human spheres and the table
 intervention_penalty: 0.1   # reward -= 0.1 * shield_active (fraction of corrected physics steps)
 checkpoint_every: 20000     # env steps
-eval_episodes: 4            # after training: trained vs random policy on the same seeds
+eval_episodes: 20           # after training: trained vs random policy, seeds 10000-10019
+compare_unshielded: false   # true (--compare-unshielded): also train unshielded, same budget
+vec_normalize: true         # VecNormalize observations and rewards (saved as vecnormalize.pkl)
 runs_dir: runs
 env: {}                     # PandaHuman-v0 options (see configs/panda_human.yaml); {} = defaults
 ppo:                        # stable_baselines3.PPO keywords

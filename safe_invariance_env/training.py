@@ -61,7 +61,9 @@ DEFAULTS: dict[str, Any] = {
     "shield": {"enabled": True, "solver": "active_set", "mode": "sampled", "margin": 0.001},
     "intervention_penalty": 0.1,
     "checkpoint_every": 20_000,
-    "eval_episodes": 4,
+    "eval_episodes": 20,
+    "compare_unshielded": False,
+    "vec_normalize": True,
     "runs_dir": "runs",
     "env": {},
     "ppo": {
@@ -89,6 +91,8 @@ SCHEMA: dict[str, Any] = {
     "intervention_penalty": NonNegativeFloat,
     "checkpoint_every": PositiveInt,
     "eval_episodes": NonNegativeInt,
+    "compare_unshielded": bool,
+    "vec_normalize": bool,
     "runs_dir": str,
     "env": dict[str, Any],
     "ppo": dict[str, Any],
@@ -143,10 +147,13 @@ class TrainingMonitor(BaseCallback):
         progress: bool = True,
         log: Path | None = None,
         previous: Sequence[Mapping[str, Any]] = (),
+        goal_tolerance: float = 0.05,
     ) -> None:
         super().__init__()
         self.total, self.progress, self.log = total, progress, log
+        self.goal_tolerance = goal_tolerance
         self.records = list(previous)
+        self.rollout_start = len(self.records)
         self.stop_signal: int | None = None
         self.stopped = False  # training ended by request, not by reaching the total
         self.bar: Any = None
@@ -188,6 +195,7 @@ class TrainingMonitor(BaseCallback):
             record: dict[str, Any] = {}
             if "safety_episode" in info:
                 record["safety"] = info["safety_episode"]
+                record["success"] = bool(info["goal_distance"] < self.goal_tolerance)
             if "episode" in info:
                 record["return"] = float(info["episode"]["r"])
             if record:
@@ -202,9 +210,14 @@ class TrainingMonitor(BaseCallback):
         self.stopped = self.stop_signal is not None
         return not self.stopped
 
+    def _on_rollout_start(self) -> None:
+        self.rollout_start = len(self.records)
+
     def _on_rollout_end(self) -> None:
         for key, value in self.safety().items():
             self.logger.record(f"safety/{key}", value)
+        for key, value in episode_means(self.records[self.rollout_start :]).items():
+            self.logger.record(f"episodes/{key}", value)
 
     def _on_training_end(self) -> None:
         self.bar.set_postfix(self.postfix())
@@ -227,6 +240,39 @@ class TrainingMonitor(BaseCallback):
             if running and totals.env_steps
         ]
         return safety_rates([*self.finished, *current])
+
+
+#: What :func:`episode_means` averages over episodes (and ``curves.png`` plots).
+CURVES = {
+    "return": "return",
+    "success_rate": "success rate",
+    "shield_active": "shield activity",
+    "violations": "violating physics steps",
+    "violations_without_premise_break": "violations w/o premise break",
+    "premise_breaks": "episodes with a premise break",
+}
+
+
+def episode_values(record: Mapping[str, Any]) -> dict[str, float]:
+    """The :data:`CURVES` quantities of one finished episode's ``episodes.jsonl`` record."""
+    safety = record["safety"]
+    return {
+        "return": float(record["return"]),
+        "success_rate": float(record.get("success", False)),
+        "shield_active": float(safety["shield_active"]),
+        "violations": float(safety["violations"] + safety["limit_violations"]),
+        "violations_without_premise_break": float(safety["violations_before_premise_break"]),
+        "premise_breaks": float(safety["first_premise_break_step"] >= 0),
+    }
+
+
+def episode_means(records: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """Means of the :data:`CURVES` quantities over the finished episodes in ``records``
+    (empty if none finished)."""
+    values = [episode_values(r) for r in records if "safety" in r and "return" in r]
+    if not values:
+        return {}
+    return {key: float(np.mean([v[key] for v in values])) for key in CURVES}
 
 
 @contextmanager
@@ -359,8 +405,7 @@ def resume(
             f"to train on, expected --total-timesteps > {start}"
         )
     seconds = (read_summary(run) or {}).get("train_seconds", 0.0) if from_model else 0.0
-    log = run / "episodes.jsonl"
-    records = [json.loads(line) for line in log.read_text().splitlines()] if log.is_file() else []
+    records = read_records(run)
     dump(config, run / "config.yaml")
     model, vec_env = _setup(run, config, saved.path, start)
     return _learn(run, config, model, vec_env, progress, (records, seconds))
@@ -369,11 +414,14 @@ def resume(
 def _setup(
     run: Path, config: Mapping[str, Any], model_path: Path | None, start: int
 ) -> tuple[Any, Any]:
-    """The env processes and the PPO model: new, or loaded from ``model_path`` and set to
-    ``start`` learned steps."""
+    """The env processes (under ``VecNormalize`` when the config asks) and the PPO model:
+    new, or loaded from ``model_path`` with its saved statistics and set to ``start``
+    learned steps."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    from safe_invariance_env.agents.policies import normalization_path
 
     torch.set_num_threads(1)  # the env processes have the cores; the MLP is small
     n_envs = config["n_envs"]
@@ -383,6 +431,12 @@ def _setup(
     )
     try:
         vec_env.seed(config["seed"] + start)  # a resumed run does not replay its first episodes
+        if config["vec_normalize"]:
+            statistics = None if model_path is None else normalization_path(model_path)
+            if statistics is not None and statistics.is_file():
+                vec_env = VecNormalize.load(str(statistics), vec_env)
+            else:  # returns are discounted with PPO's gamma, as rl-zoo3 does
+                vec_env = VecNormalize(vec_env, gamma=config["ppo"].get("gamma", 0.99))
         if model_path is None:
             model = PPO(
                 "MlpPolicy",
@@ -411,20 +465,25 @@ def _learn(
     progress: bool,
     resumed: tuple[Sequence[Mapping[str, Any]], float] | None = None,
 ) -> tuple[Path, dict[str, Any]]:
-    """Train ``model`` up to the config's total (stopping early on SIGINT/SIGTERM), save it
-    and the summary, and evaluate a finished run. ``resumed``: the episode records and the
-    training seconds of the run before it was resumed."""
+    """Train ``model`` up to the config's total (stopping early on SIGINT/SIGTERM), save it,
+    its ``VecNormalize`` statistics and the summary; a finished run is then evaluated, its
+    unshielded twin trained if the config asks, and ``curves.png`` drawn. ``resumed``: the
+    episode records and the training seconds of the run before it was resumed."""
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
-    from safe_invariance_env.evaluation import evaluate
+    from safe_invariance_env.envs.panda_human import PandaHumanConfig
 
     per_rollout = model.n_steps * model.n_envs  # PPO collects whole rollouts
     steps = -(-config["total_timesteps"] // per_rollout) * per_rollout
     previous, previous_seconds = resumed or ([], 0.0)
-    monitor = TrainingMonitor(steps, progress, run / "episodes.jsonl", previous)
+    tolerance = PandaHumanConfig.from_options(config["env"]).goal_tolerance
+    monitor = TrainingMonitor(steps, progress, run / "episodes.jsonl", previous, tolerance)
     monitor.drop_after(model.num_timesteps)  # episodes after a resumed checkpoint did not count
     checkpoints = CheckpointCallback(
-        max(config["checkpoint_every"] // config["n_envs"], 1), str(run / "checkpoints"), "ppo"
+        max(config["checkpoint_every"] // config["n_envs"], 1),
+        str(run / "checkpoints"),
+        "ppo",
+        save_vecnormalize=True,
     )
     start = time.perf_counter()
     with stop_on_signals(monitor.request_stop):
@@ -439,8 +498,11 @@ def _learn(
             model.num_timesteps = learned_steps(model.num_timesteps, per_rollout)
             monitor.drop_after(model.num_timesteps)
         model.save(run / "model.zip")
+        if model.get_vec_normalize_env() is not None:
+            model.get_vec_normalize_env().save(str(run / "vecnormalize.pkl"))
         training_safety = monitor.safety(running=not interrupted)
         vec_env.close()
+    tenth = max(len(monitor.records) // 10, 1)
     summary: dict[str, Any] = {
         "run": str(run),
         "interrupted": interrupted,
@@ -448,31 +510,108 @@ def _learn(
         "total_timesteps": int(model.num_timesteps),
         "train_seconds": previous_seconds + time.perf_counter() - start,
         "training_safety": training_safety,
-        "training_return_last_20": (
-            float(np.mean(monitor.returns[-20:])) if monitor.returns else None
-        ),
-        "training_return_first_20": (
-            float(np.mean(monitor.returns[:20])) if monitor.returns else None
-        ),
+        "training_first_10pct": episode_means(monitor.records[:tenth]),
+        "training_last_10pct": episode_means(monitor.records[-tenth:]),
     }
     if interrupted:
         summary["signal"] = signal.Signals(monitor.stop_signal).name
     (run / "summary.json").write_text(json.dumps(summary, indent=2))
-    if config["eval_episodes"] and monitor.stop_signal is None:
-        shield = config["shield"]
-        rows, _ = evaluate(
-            [str(run / "model.zip"), "random"],
-            config["env"],
-            {k: v for k, v in shield.items() if k != "enabled"},
-            config["eval_episodes"],
-            seed=10_000,
-            settings=(bool(shield.get("enabled", True)),),
-            workers=min(2, config["n_envs"]),
-            trace=False,
-            progress=progress,
-        )
-        summary["eval_return_trained"] = rows[0]["mean_return"]
-        summary["eval_return_random"] = rows[1]["mean_return"]
-        summary["eval_episodes"] = config["eval_episodes"]
+    if monitor.stop_signal is not None:
+        return run, summary
+    if config["eval_episodes"]:
+        evaluate_start = time.perf_counter()
+        summary.update(evaluate_run(run, config, progress))
+        summary["eval_seconds"] = time.perf_counter() - evaluate_start
         (run / "summary.json").write_text(json.dumps(summary, indent=2))
+    curves = {"shielded" if summary["shielded"] else "unshielded": monitor.records}
+    if config["compare_unshielded"] and summary["shielded"]:
+        twin = {**config, "name": "unshielded", "runs_dir": str(run), "compare_unshielded": False}
+        twin["shield"] = {**config["shield"], "enabled": False}
+        twin_run, twin_summary = train(twin, progress)
+        summary["unshielded"] = {key: twin_summary[key] for key in COMPARED if key in twin_summary}
+        (run / "summary.json").write_text(json.dumps(summary, indent=2))
+        curves["unshielded"] = read_records(twin_run)
+    from safe_invariance_env.evaluation.plots import plot_learning_curves
+
+    plot_learning_curves(curves, run / "curves.png")
     return run, summary
+
+
+#: The keys of an unshielded twin's summary copied into its shielded run's (``unshielded``).
+COMPARED = (
+    "run",
+    "interrupted",
+    "total_timesteps",
+    "train_seconds",
+    "training_safety",
+    "training_first_10pct",
+    "training_last_10pct",
+    "eval_episodes",
+    "eval_success_rate",
+    "eval_return_trained",
+    "eval_return_random",
+    "eval_violations",
+    "eval_violations_without_premise_break",
+    "eval_shield_active",
+    "eval_deployed_shielded",
+)
+
+
+def read_records(run: Path) -> list[dict[str, Any]]:
+    """The episode records of a run folder's ``episodes.jsonl`` (none if it has none)."""
+    log = run / "episodes.jsonl"
+    return [json.loads(line) for line in log.read_text().splitlines()] if log.is_file() else []
+
+
+def _eval_keys(row: Mapping[str, Any]) -> dict[str, Any]:
+    return {
+        "success_rate": row["success_rate"],
+        "return": row["mean_return"],
+        "violations": row["violations"] + row["limit_violations"],
+        "violations_without_premise_break": row["violations_without_premise_break"],
+        "episodes_violated_without_premise_break": row["episodes_violated_without_premise_break"],
+        "shield_active": row["mean_shield_active"],
+    }
+
+
+def evaluate_run(run: Path, config: Mapping[str, Any], progress: bool) -> dict[str, Any]:
+    """The trained policy and a random one on ``eval_episodes`` held-out seeds (10 000 on;
+    training episodes are seeded from ``seed``), in the run's setting: ``eval_*`` keys. An
+    unshielded run is also deployed behind the shield (``eval_deployed_shielded``)."""
+    from safe_invariance_env.evaluation import evaluate
+
+    shielded = bool(config["shield"].get("enabled", True))
+    model = str(run / "model.zip")
+    rows, _ = evaluate(
+        [model, "random"],
+        config["env"],
+        {k: v for k, v in config["shield"].items() if k != "enabled"},
+        config["eval_episodes"],
+        seed=EVAL_SEED,
+        settings=(shielded,) if shielded else (False, True),
+        workers=min(2, config["n_envs"]),
+        trace=False,
+        progress=progress,
+    )
+    by_setting = {(row["policy"], row["shielded"]): row for row in rows}
+    trained = _eval_keys(by_setting[(model, shielded)])
+    out: dict[str, Any] = {
+        "eval_episodes": config["eval_episodes"],
+        "eval_seeds": [EVAL_SEED, EVAL_SEED + config["eval_episodes"] - 1],
+        "eval_success_rate": trained["success_rate"],
+        "eval_return_trained": trained["return"],
+        "eval_return_random": by_setting[("random", shielded)]["mean_return"],
+        "eval_violations": trained["violations"],
+        "eval_violations_without_premise_break": trained["violations_without_premise_break"],
+        "eval_episodes_violated_without_premise_break": trained[
+            "episodes_violated_without_premise_break"
+        ],
+        "eval_shield_active": trained["shield_active"],
+    }
+    if not shielded:
+        out["eval_deployed_shielded"] = _eval_keys(by_setting[(model, True)])
+    return out
+
+
+#: The first seed of the evaluation after training.
+EVAL_SEED = 10_000

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 import shutil
 import signal
 import subprocess
@@ -85,6 +86,97 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
     assert "finished at 128 steps of total_timesteps 128" in err
     assert "expected --total-timesteps > 128" in err
     assert "\n" not in err
+
+
+@pytest.fixture(scope="module")
+def compared_run(tmp_path_factory) -> tuple[Path, dict]:
+    """A tiny shielded run with its unshielded twin and a 1-episode evaluation:
+    (run folder, summary)."""
+    runs = tmp_path_factory.mktemp("runs")
+    tiny = [item for item in TINY_RUN if not item.startswith("eval_episodes")]
+    argv = ["--quiet", "--name", "tiny", "--compare-unshielded", "--set", f"runs_dir={runs}"]
+    assert train.main([*argv, "total_timesteps=128", "eval_episodes=1", *tiny]) == 0
+    run = runs / "tiny"
+    return run, json.loads((run / "summary.json").read_text())
+
+
+def test_summary_has_the_evaluation_and_the_unshielded_twin(compared_run, capsys) -> None:
+    run, summary = compared_run
+    twin = summary["unshielded"]
+    assert twin["run"] == str(run / "unshielded")
+    assert json.loads((run / "unshielded" / "summary.json").read_text())["shielded"] is False
+    for result in (summary, twin):
+        assert result["total_timesteps"] == 128
+        assert result["eval_episodes"] == 1
+        assert 0.0 <= result["eval_success_rate"] <= 1.0
+        assert isinstance(result["eval_violations"], int)
+        assert isinstance(result["eval_violations_without_premise_break"], int)
+        assert 0.0 <= result["eval_shield_active"] <= 1.0
+        assert isinstance(result["training_safety"]["episodes_violated_without_premise_break"], int)
+        for window in ("training_first_10pct", "training_last_10pct"):
+            assert set(result[window]) == set(training.CURVES)
+    assert summary["eval_violations_without_premise_break"] == 0
+    assert twin["eval_shield_active"] == 0.0  # evaluated in its own (unshielded) setting
+    deployed = twin["eval_deployed_shielded"]
+    assert deployed["violations_without_premise_break"] == 0
+    assert 0.0 <= deployed["shield_active"] <= 1.0
+    assert "eval_deployed_shielded" not in summary
+    assert (run / "curves.png").stat().st_size > 20_000
+    assert (run / "unshielded" / "curves.png").is_file()
+
+
+def test_vecnormalize_statistics_are_saved_and_used_by_evaluation(compared_run) -> None:
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from safe_invariance_env.agents import make_controller
+    from safe_invariance_env.agents.policies import normalization_path
+    from safe_invariance_env.envs.factory import make_env
+
+    run, _ = compared_run
+    for checkpoint in (run / "checkpoints").glob("ppo_*_steps.zip"):
+        assert normalization_path(checkpoint).is_file(), checkpoint
+    env = make_env({"episode_seconds": 0.5}, None)
+    policy = make_controller(str(run), env)
+    with (run / "vecnormalize.pkl").open("rb") as file:
+        statistics = pickle.load(file)
+    assert isinstance(statistics, VecNormalize)
+    assert statistics.obs_rms.count > 64  # updated in training
+    obs, _ = env.reset(seed=3)
+    expected = np.clip(
+        (obs - statistics.obs_rms.mean) / np.sqrt(statistics.obs_rms.var + statistics.epsilon),
+        -statistics.clip_obs,
+        statistics.clip_obs,
+    )
+    np.testing.assert_allclose(policy.normalize(obs), expected, rtol=1e-5, atol=1e-5)
+    assert not np.allclose(policy.normalize(obs), obs)
+    action, _ = policy.model.predict(expected.astype(np.float32), deterministic=True)
+    np.testing.assert_allclose(policy(obs), np.clip(action, -1, 1), atol=1e-6)
+    env.close()
+
+
+def test_episode_means_average_the_curves_over_finished_episodes() -> None:
+    def record(active: float, violations: int, broke: bool, success: bool) -> dict:
+        safety = {
+            "shield_active": active,
+            "violations": violations,
+            "limit_violations": 1,
+            "violations_before_premise_break": 0 if broke else violations,
+            "first_premise_break_step": 3 if broke else -1,
+        }
+        return {"step": 1, "return": -2.0, "success": success, "safety": safety}
+
+    means = training.episode_means(
+        [record(0.2, 4, True, True), record(0.6, 0, False, False), {"step": 2, "return": 1.0}]
+    )
+    assert means == {
+        "return": -2.0,
+        "success_rate": 0.5,
+        "shield_active": pytest.approx(0.4),
+        "violations": 3.0,
+        "violations_without_premise_break": 0.0,
+        "premise_breaks": 0.5,
+    }
+    assert training.episode_means([]) == {}
 
 
 @pytest.mark.parametrize(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -28,10 +29,30 @@ CONTROLLERS: dict[str, type[NominalController]] = {
 }
 
 
+def normalization_path(model_path: str | Path) -> Path:
+    """Where training saved the ``VecNormalize`` statistics of a model file:
+    ``vecnormalize.pkl`` beside ``model.zip``, ``ppo_vecnormalize_<N>_steps.pkl`` beside the
+    checkpoint ``ppo_<N>_steps.zip`` (SB3's ``CheckpointCallback`` names)."""
+    file = Path(model_path)
+    match = re.fullmatch(r"(.+)_(\d+_steps)\.zip", file.name)
+    if match:
+        return file.with_name(f"{match.group(1)}_vecnormalize_{match.group(2)}.pkl")
+    return file.with_name("vecnormalize.pkl")
+
+
+class _Spaces(gym.Env):
+    """An env that only has spaces: what ``VecNormalize.load`` needs to wrap."""
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space) -> None:
+        self.observation_space, self.action_space = observation_space, action_space
+
+
 class SB3Policy(NominalController):
     """A trained SB3 model (``model.zip``) behind the controller interface.
 
-    ``policy(obs)`` is the deterministic action; ``predict`` is the model's own.
+    ``policy(obs)`` is the deterministic action; ``predict`` is the model's own. If training
+    saved ``VecNormalize`` statistics beside the model (:func:`normalization_path`), both
+    normalise the observation with them first, frozen (as SB3 evaluates such a model).
     """
 
     def __init__(self, path: str | Path, env: gym.Env | None = None) -> None:
@@ -51,9 +72,17 @@ class SB3Policy(NominalController):
         self.path = file
         if env is not None:
             check_spaces(self.model, env, file)
+        self.normalization = _load_normalization(self.model, normalization_path(file))
+
+    def normalize(self, observation: ArrayLike) -> NDArray[np.float32]:
+        """The observation as the policy saw it in training (unchanged without statistics)."""
+        obs = np.asarray(observation, dtype=np.float32)
+        if self.normalization is None:
+            return obs
+        return self.normalization.normalize_obs(obs).astype(np.float32)
 
     def act(self, obs: FloatArray) -> FloatArray:
-        action, _ = self.model.predict(obs.astype(np.float32), deterministic=True)
+        action, _ = self.model.predict(self.normalize(obs), deterministic=True)
         return np.asarray(action, dtype=np.float64)
 
     def predict(
@@ -63,12 +92,23 @@ class SB3Policy(NominalController):
         episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[NDArray[np.float32], Any]:
-        return self.model.predict(
-            np.asarray(observation, dtype=np.float32), state, episode_start, deterministic
-        )
+        return self.model.predict(self.normalize(observation), state, episode_start, deterministic)
 
     def __repr__(self) -> str:
         return f"SB3Policy({str(self.path)!r})"
+
+
+def _load_normalization(model: Any, path: Path) -> Any:
+    """The frozen ``VecNormalize`` saved at ``path`` (no updates, no reward scaling), or None."""
+    if not path.is_file():
+        return None
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    spaces = DummyVecEnv([lambda: _Spaces(model.observation_space, model.action_space)])
+    normalization = VecNormalize.load(str(path), spaces)
+    normalization.training = False
+    normalization.norm_reward = False
+    return normalization
 
 
 def check_spaces(model: Any, env: gym.Env, file: Path) -> None:

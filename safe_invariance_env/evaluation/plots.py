@@ -1,9 +1,11 @@
-"""Figures of evaluated episodes: one traced episode over time, clearance histograms."""
+"""Figures of evaluated episodes (one traced episode over time, clearance histograms) and
+of training runs (learning curves)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -68,4 +70,38 @@ def plot_clearance_histograms(grouped: Mapping[tuple[str, bool], list[Episode]],
     axes[0][0].legend()
     figure.tight_layout()
     figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def plot_learning_curves(runs: Mapping[str, Sequence[Mapping[str, Any]]], path: Path) -> None:
+    """Return, success rate, shield activity, violations and premise breaks per training
+    episode vs env steps, one line per run (its ``episodes.jsonl`` records) on shared axes;
+    each point is the mean over a window of 5 % of the run's episodes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from safe_invariance_env.training import CURVES, episode_values
+
+    figure, axes = plt.subplots(len(CURVES), 1, figsize=(8, 2.0 * len(CURVES)), sharex=True)
+    for label, records in runs.items():
+        finished = [r for r in records if "safety" in r and "return" in r]
+        if not finished:
+            continue
+        steps = np.array([r["step"] for r in finished])
+        values = [episode_values(r) for r in finished]
+        window = max(len(finished) // 20, 1)
+        kernel = np.ones(window) / window
+        for axis, key in zip(axes, CURVES, strict=True):
+            smooth = np.convolve([v[key] for v in values], kernel, mode="valid")
+            axis.plot(steps[window - 1 :], smooth, label=label)
+    for axis, title in zip(axes, CURVES.values(), strict=True):
+        axis.set_ylabel(title, fontsize=8)
+        axis.grid(alpha=0.3)
+    axes[0].legend()
+    axes[0].set_title("training episodes (moving mean over 5 % of each run's episodes)")
+    axes[-1].set_xlabel("env steps")
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
     plt.close(figure)

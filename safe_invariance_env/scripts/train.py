@@ -3,6 +3,7 @@
     python train.py                                   # configs/train.yaml's values
     python train.py --config my.yaml --set ppo.learning_rate=1e-4 env.frame_skip=10
     python train.py --no-shield --name ppo_unshielded
+    python train.py --compare-unshielded              # and its unshielded twin, same budget
     python train.py --resume runs/ppo_shielded        # after Ctrl-C (or a kill)
 
 Writes ``runs/<name>/`` (see :mod:`safe_invariance_env.training`) and prints the model
@@ -40,8 +41,18 @@ def summary_line(summary: Mapping[str, Any]) -> str:
     )
     if "eval_return_trained" in summary:
         text += (
-            f"; eval return over {summary['eval_episodes']} episodes: trained "
-            f"{summary['eval_return_trained']:.1f} vs random {summary['eval_return_random']:.1f}"
+            f"; eval over {summary['eval_episodes']} held-out episodes: success "
+            f"{summary['eval_success_rate']:.2f}, shield active {summary['eval_shield_active']:.2f}"
+            f", {summary['eval_violations']} violations"
+            f" ({summary['eval_violations_without_premise_break']} with no earlier premise break),"
+            f" return trained {summary['eval_return_trained']:.1f}"
+            f" vs random {summary['eval_return_random']:.1f}"
+        )
+    if "eval_deployed_shielded" in summary:
+        deployed = summary["eval_deployed_shielded"]
+        text += (
+            f"; deployed behind the shield: success {deployed['success_rate']:.2f},"
+            f" {deployed['violations']} violations, return {deployed['return']:.1f}"
         )
     return text
 
@@ -60,6 +71,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="override config keys, e.g. ppo.learning_rate=1e-4 env.frame_skip=10",
     )
     parser.add_argument("--no-shield", action="store_true", help="train without the shield")
+    parser.add_argument(
+        "--compare-unshielded",
+        action="store_true",
+        help="then train the same config unshielded in runs/<name>/unshielded (same budget)",
+    )
     parser.add_argument("--name", help="run name (folder under runs/)")
     parser.add_argument("--seed", type=argument_type(NonNegativeInt))
     parser.add_argument(
@@ -83,6 +99,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                 ("--config", args.config),
                 ("--set", args.set),
                 ("--no-shield", args.no_shield),
+                ("--compare-unshielded", args.compare_unshielded),
                 ("--name", args.name),
                 ("--seed", args.seed),
                 ("--n-envs", args.n_envs),
@@ -107,6 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 seed=args.seed,
                 total_timesteps=args.total_timesteps,
                 n_envs=args.n_envs,
+                compare_unshielded=args.compare_unshielded or None,
             )
             if args.no_shield:
                 config["shield"] = {**config["shield"], "enabled": False}
@@ -127,4 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 128 + signal.Signals[summary["signal"]]
     print(f"saved model: {run / 'model.zip'}")
     print(summary_line(summary))
+    if "unshielded" in summary:
+        print(f"unshielded twin ({summary['unshielded']['run']}): ", end="")
+        print(summary_line({**summary["unshielded"], "shielded": False}))
     return 0
