@@ -5,6 +5,8 @@
 frame_skip: 20              # physics steps (1 ms) per policy step -> 50 Hz policy
 episode_seconds: 10.0
 gravity_compensation: true  # nominal torque = action * tau_max + g(q)
+action: torque              # or joint_velocity: action * joint_speed_fraction * qdot_max
+joint_speed_fraction: 0.5   # of the joint speed limits, for action: joint_velocity
 goal_low: [0.3, -0.5, 0.15]
 goal_high: [0.7, 0.5, 0.7]
 goal_tolerance: 0.05

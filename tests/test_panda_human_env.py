@@ -360,3 +360,20 @@ def test_a_recording_that_starts_mid_motion_next_to_the_arm_is_no_silent_breach(
         totals[shielded] = env.episode_totals
     assert totals[True].violations_before_premise_break == 0
     assert totals[False].violations > 100  # the replayed hand does sweep through the arm
+
+
+def test_joint_velocity_action_reaches_the_commanded_speed_and_holds_still() -> None:
+    from safe_invariance_env.robots.panda import panda_limits
+
+    env = gym.make(ENV_ID, action="joint_velocity", pushes={"rate": 0.0})
+    env.reset(seed=1)
+    command = np.array([0.4, -0.3, 0.2, 0.3, -0.5, 0.5, 0.6])
+    for _ in range(8):  # the error halves every env step
+        obs, *_ = env.step(command)
+    speed = 0.5 * panda_limits().velocity  # the default joint_speed_fraction
+    np.testing.assert_allclose(obs[7:14], command * speed, atol=0.01 * speed.max())
+    for _ in range(8):
+        obs, *_ = env.step(np.zeros(7))
+    np.testing.assert_allclose(obs[7:14], 0.0, atol=0.01 * speed.max())
+    with pytest.raises(InvalidInputError, match="action: expected one of"):
+        gym.make(ENV_ID, action="position")

@@ -13,7 +13,12 @@ its measured joint torque, the filter, then ``mj_step2``; the safety telemetry c
 state after every step.
 
 Action space: ``Box(-1, 1, (7,), float32)``; τ_nominal = a ⊙ τ_max (+ g(q) when
-``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m. Any 7 finite numbers
+``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m. With
+``action="joint_velocity"`` the action is a joint-velocity command instead,
+q̇_des = a ⊙ ``joint_speed_fraction`` · q̇_max, and the env turns it into the torque held
+over the env step, τ = M(q) (q̇_des − q̇) / (2 Δt_env) + C(q, q̇) q̇ (clipped to ±τ_max;
++ g(q) as above): half the velocity error closes per env step. Either way the torque
+filter (the shield) sees a torque at every physics step. Any 7 finite numbers
 are accepted: components outside [-1, 1] are clipped to it (as Gymnasium's ``ClipAction``
 would), the reward's control term sees the clipped action, and ``info["action_clipped"]``
 is True for a step whose action had a component outside. Anything else (wrong length,
@@ -91,6 +96,9 @@ from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_gr
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
 from safe_invariance_env.type_aliases import FloatArray
 
+#: What an action means: a torque (÷ τ_max) or a joint-velocity command (÷ q̇_max).
+ACTIONS = ("torque", "joint_velocity")
+
 #: Robot points kept out of the human spheres and above the table, by default.
 PROTECTED_POINTS = ("link3", "link4", "link5", "link6", "link7", "hand", "ee")
 
@@ -106,6 +114,8 @@ class PandaHumanConfig:
     frame_skip: int = 20
     episode_seconds: float = 10.0
     gravity_compensation: bool = True
+    action: str = "torque"
+    joint_speed_fraction: float = 0.5
     goal_low: tuple[float, float, float] = (0.3, -0.5, 0.15)
     goal_high: tuple[float, float, float] = (0.7, 0.5, 0.7)
     goal_tolerance: float = 0.05
@@ -126,6 +136,9 @@ class PandaHumanConfig:
         check.integer("frame_skip", low=1)
         check.real("episode_seconds", low=0.0, low_open=True, unit="s")
         check.boolean("gravity_compensation")
+        if self.action not in ACTIONS:
+            raise InvalidInputError(f"action: expected one of {ACTIONS}, got {self.action!r}")
+        check.real("joint_speed_fraction", low=0.0, low_open=True, high=1.0)
         goal_low = check.vector("goal_low", 3, unit="m")
         goal_high = check.vector("goal_high", 3, unit="m")
         if not (np.asarray(goal_low) < np.asarray(goal_high)).all():
@@ -213,6 +226,8 @@ class PandaHumanEnv(MujocoEnv):
         self.joint_motors = JointMotors.of(self.model, self.limits.names)
         self._substeps = _SubstepTelemetry()
         self._gravity_data = mujoco.MjData(self.model)
+        self._action_data = mujoco.MjData(self.model)
+        self._inertia = np.zeros((self.model.nv, self.model.nv))
         self._jac = np.zeros((3, self.model.nv))
         self._compiled = use_env_kernels()
         self._setup_kernel_inputs()
@@ -401,7 +416,7 @@ class PandaHumanEnv(MujocoEnv):
         requested = require_vector(action, "action", 7)
         a = np.clip(requested, -1.0, 1.0)
         self._substeps = _SubstepTelemetry()
-        self.do_simulation(a * self.limits.torque, self.frame_skip)
+        self.do_simulation(self._action_torque(a), self.frame_skip)
         data, substeps = self.data, self._substeps
         self._place_markers(float(data.time))
         observation = self._observation()
@@ -433,6 +448,24 @@ class PandaHumanEnv(MujocoEnv):
         if self.render_mode == "human":
             self.render()
         return observation, reward, False, truncated, info
+
+    def _action_torque(self, a: FloatArray) -> FloatArray:
+        """The torque (N·m, without g(q) when the env adds it) an action in [−1, 1]⁷ asks
+        for: a ⊙ τ_max, or the joint-velocity command's (see the module docstring)."""
+        torque = self.limits.torque
+        if self.config.action == "torque":
+            return a * torque
+        data = self._action_data  # a scratch MjData: M(q) and the bias at the current state
+        data.qpos[:], data.qvel[:] = self.data.qpos, self.data.qvel
+        mujoco.mj_forward(self.model, data)
+        mujoco.mj_fullM(self.model, data, self._inertia)
+        qdot_des = a * self.config.joint_speed_fraction * self.limits.velocity
+        time_constant = 2e-3 * self.frame_skip  # two env steps
+        gravity = self.gravity_torque()
+        tau = self._inertia @ (qdot_des - data.qvel) / time_constant + data.qfrc_bias - gravity
+        if not self.config.gravity_compensation:
+            tau += gravity
+        return np.clip(tau, -torque, torque)
 
     def _step_mujoco_simulation(self, ctrl: FloatArray, n_frames: int) -> None:
         """``n_frames`` physics steps from the action torque ``ctrl`` = a ⊙ τ_max (N·m).

@@ -83,13 +83,17 @@ def controller_for(job: Job, env: Any) -> Any:
 
 
 def env_options_for(policy: str, env_options: Mapping[str, Any]) -> dict[str, Any]:
-    """The env options a policy runs with: its own control rate if it has one."""
+    """The env options a policy runs with: a named controller's torque action and its
+    own control rate if it has one (a trained model runs with the options it was trained
+    with)."""
     from safe_invariance_env.agents import CONTROLLERS
 
     options = dict(env_options)
     kind = CONTROLLERS.get(policy)
-    if kind is not None and kind.frame_skip is not None:
-        options["frame_skip"] = kind.frame_skip
+    if kind is not None:
+        options["action"] = "torque"  # the named controllers compute torques
+        if kind.frame_skip is not None:
+            options["frame_skip"] = kind.frame_skip
     return options
 
 
