@@ -3,7 +3,7 @@
 # line: `python train.py --set total_timesteps=200000 ppo.learning_rate=1e-4 env.frame_skip=10`.
 name: ppo_shielded          # run folder: runs/<name>/ (-2, -3, ... if it exists)
 seed: 0
-total_timesteps: 80000      # env steps over all envs (1 env step = 20 physics steps of 1 ms)
+total_timesteps: 150000     # env steps over all envs (1 env step = 20 physics steps of 1 ms)
 n_envs: 2                   # parallel env processes (one per core)
 shield:                     # InvarianceShield options; `--no-shield` sets enabled: false
   enabled: true
@@ -16,16 +16,17 @@ eval_episodes: 20           # after training: trained vs random policy, seeds 10
 compare_unshielded: false   # true (--compare-unshielded): also train unshielded, same budget
 vec_normalize: true         # VecNormalize observations and rewards (saved as vecnormalize.pkl)
 runs_dir: runs
-env: {}                     # PandaHuman-v0 options (see configs/panda_human.yaml); {} = defaults
+env:                        # PandaHuman-v0 options (see configs/panda_human.yaml)
+  action: joint_velocity    # actions command joint speeds (the env computes the torque)
 ppo:                        # stable_baselines3.PPO keywords
   learning_rate: 0.0003
-  n_steps: 1024             # per env: 2048 samples per update with 2 envs
-  batch_size: 256
+  n_steps: 512              # per env: 1024 samples per update with 2 envs
+  batch_size: 64
   n_epochs: 10
-  gamma: 0.98
+  gamma: 0.95
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
   policy_kwargs:
     net_arch: [128, 128]
-    log_std_init: -1.0      # initial action std 0.37 (actions are torques / tau_max)
+    log_std_init: -1.0      # initial action std 0.37 (of joint_speed_fraction * qdot_max)
