@@ -2,11 +2,18 @@
 
 :func:`resolve_config` checks a whole config (defaults ← YAML ← overrides) before anything
 starts; :func:`train` trains, saves and evaluates one run and writes ``runs/<name>/``:
-``config.yaml`` (the resolved config), ``model.zip``, ``checkpoints/``, ``tb/``
-(TensorBoard, with ``safety/*`` scalars), ``episodes.jsonl`` (each finished training
-episode: env step, return, :class:`SafetyMonitor` totals) and ``summary.json`` (training
-time, the training-time safety totals, returns of the trained policy vs a random one on
-the same evaluation episodes). ``train.py`` is the command line over this.
+``config.yaml`` (the resolved config), ``model.zip`` with ``vecnormalize.pkl`` (the
+``VecNormalize`` statistics, which :class:`~safe_invariance_env.agents.SB3Policy` loads
+beside the model), ``checkpoints/`` (models and statistics), ``tb/`` (TensorBoard:
+``safety/*`` running totals, ``episodes/*`` means over each rollout's finished episodes),
+``episodes.jsonl`` (each finished training episode: env step, return, success,
+:class:`SafetyMonitor` totals), ``curves.png`` (learning curves) and ``summary.json``
+(training time, the training-time safety totals, the first and last 10 % of the episodes,
+success, violations, shield activity and return of the trained policy vs a random one on
+held-out evaluation episodes). With ``compare_unshielded`` the same config is then trained
+without the shield in ``runs/<name>/unshielded/`` (evaluated unshielded and deployed
+behind the shield) and summarised under ``"unshielded"``; ``curves.png`` shows both.
+``train.py`` is the command line over this.
 
 **Interruption.** SIGINT or SIGTERM stops training at the next env step; the model,
 ``summary.json`` (``"interrupted": true``, with what was measured so far) and the config
