@@ -66,7 +66,7 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
     assert any((run / "tb").rglob("events.out.tfevents.*"))
     config = yaml.safe_load((run / "config.yaml").read_text())
     assert config["total_timesteps"] == 128
-    assert config["env"] == {"episode_seconds": 0.5}
+    assert config["env"] == {"action": "joint_velocity", "episode_seconds": 0.5}
     assert config["shield"]["enabled"] is True
     summary = json.loads((run / "summary.json").read_text())
     safety = summary["training_safety"]
