@@ -17,7 +17,7 @@ import yaml
 
 from safe_invariance_env import evaluation, training
 from safe_invariance_env.core.validation import InvalidInputError
-from safe_invariance_env.evaluation import paper
+from safe_invariance_env.evaluation import curves, paper
 from safe_invariance_env.scripts import evaluate, train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,7 +114,7 @@ def test_summary_has_the_evaluation_and_the_unshielded_twin(compared_run, capsys
         assert 0.0 <= result["eval_shield_active"] <= 1.0
         assert isinstance(result["training_safety"]["episodes_violated_without_premise_break"], int)
         for window in ("training_first_10pct", "training_last_10pct"):
-            assert set(result[window]) == set(training.CURVES)
+            assert set(result[window]) == set(curves.CURVES)
     assert summary["eval_violations_without_premise_break"] == 0
     assert twin["eval_shield_active"] == 0.0  # evaluated in its own (unshielded) setting
     deployed = twin["eval_deployed_shielded"]
@@ -165,7 +165,7 @@ def test_episode_means_average_the_curves_over_finished_episodes() -> None:
         }
         return {"step": 1, "return": -2.0, "success": success, "safety": safety}
 
-    means = training.episode_means(
+    means = curves.episode_means(
         [record(0.2, 4, True, True), record(0.6, 0, False, False), {"step": 2, "return": 1.0}]
     )
     assert means == {
@@ -176,7 +176,7 @@ def test_episode_means_average_the_curves_over_finished_episodes() -> None:
         "violations_without_premise_break": 0.0,
         "premise_breaks": 0.5,
     }
-    assert training.episode_means([]) == {}
+    assert curves.episode_means([]) == {}
 
 
 @pytest.mark.parametrize(

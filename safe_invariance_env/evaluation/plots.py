@@ -82,7 +82,7 @@ def plot_learning_curves(runs: Mapping[str, Sequence[Mapping[str, Any]]], path: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from safe_invariance_env.training import CURVES, episode_values
+    from safe_invariance_env.evaluation.curves import CURVES, episode_values
 
     figure, axes = plt.subplots(len(CURVES), 1, figsize=(8, 2.0 * len(CURVES)), sharex=True)
     for label, records in runs.items():
