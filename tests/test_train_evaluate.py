@@ -309,6 +309,13 @@ def test_resume_refuses_options_that_belong_to_the_run_config(capsys) -> None:
     assert "--resume takes the run's own config; drop --set" in capsys.readouterr().err
 
 
+def test_compare_unshielded_needs_a_shielded_run(capsys) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        train.parse_args(["--no-shield", "--compare-unshielded"])
+    assert exit_info.value.code == 2
+    assert "--compare-unshielded trains the unshielded twin" in capsys.readouterr().err
+
+
 def test_latest_model_of_a_killed_run_is_its_newest_checkpoint(tmp_path) -> None:
     (tmp_path / "config.yaml").write_text("{}")
     (tmp_path / "checkpoints").mkdir()

@@ -92,6 +92,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
+    if args.no_shield and args.compare_unshielded:
+        parser.error("--compare-unshielded trains the unshielded twin of a shielded run; drop one")
     if args.resume is not None:
         given = [
             flag
