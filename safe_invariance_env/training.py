@@ -422,8 +422,9 @@ def _setup(
                 verbose=0,
                 **config["ppo"],
             )
-        else:  # the zip holds the PPO options and the TensorBoard folder of the run
+        else:  # the zip holds the PPO options (and the TensorBoard folder it was saved from)
             model = PPO.load(model_path, env=vec_env, device="cpu")
+            model.tensorboard_log = str(run / "tb")  # a moved or copied run logs in its own
             model.set_random_seed(config["seed"] + start)
             model.num_timesteps = start
     except BaseException:

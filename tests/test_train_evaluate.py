@@ -287,6 +287,8 @@ def test_resume_continues_the_step_count_to_the_total(interrupted_run, tmp_path,
 
     run = tmp_path / "tiny"
     shutil.copytree(interrupted_run[0], run)
+    original_logs = {p: p.stat().st_size for p in (interrupted_run[0] / "tb").rglob("*")}
+    copied_logs = sum(p.stat().st_size for p in (run / "tb").rglob("*"))
     done = json.loads((run / "summary.json").read_text())["total_timesteps"]
     total = done + 128
     code = train.main(["--quiet", "--resume", str(run), "--total-timesteps", str(total)])
@@ -300,6 +302,8 @@ def test_resume_continues_the_step_count_to_the_total(interrupted_run, tmp_path,
     steps = [json.loads(line)["step"] for line in (run / "episodes.jsonl").read_text().splitlines()]
     assert steps == sorted(steps) and steps[-1] <= total and steps[0] <= done
     assert [p.name for p in (run / "tb").iterdir()] == ["ppo_1"]  # one continued curve
+    assert sum(p.stat().st_size for p in (run / "tb").rglob("*")) > copied_logs
+    assert {p: p.stat().st_size for p in (interrupted_run[0] / "tb").rglob("*")} == original_logs
 
 
 def test_resume_refuses_options_that_belong_to_the_run_config(capsys) -> None:
