@@ -2,11 +2,18 @@
 
 :func:`resolve_config` checks a whole config (defaults ← YAML ← overrides) before anything
 starts; :func:`train` trains, saves and evaluates one run and writes ``runs/<name>/``:
-``config.yaml`` (the resolved config), ``model.zip``, ``checkpoints/``, ``tb/``
-(TensorBoard, with ``safety/*`` scalars), ``episodes.jsonl`` (each finished training
-episode: env step, return, :class:`SafetyMonitor` totals) and ``summary.json`` (training
-time, the training-time safety totals, returns of the trained policy vs a random one on
-the same evaluation episodes). ``train.py`` is the command line over this.
+``config.yaml`` (the resolved config), ``model.zip`` with ``vecnormalize.pkl`` (the
+``VecNormalize`` statistics, which :class:`~safe_invariance_env.agents.SB3Policy` loads
+beside the model), ``checkpoints/`` (models and statistics), ``tb/`` (TensorBoard:
+``safety/*`` running totals, ``episodes/*`` means over each rollout's finished episodes),
+``episodes.jsonl`` (each finished training episode: env step, return, success,
+:class:`SafetyMonitor` totals), ``curves.png`` (learning curves) and ``summary.json``
+(training time, the training-time safety totals, the first and last 10 % of the episodes,
+success, violations, shield activity and return of the trained policy vs a random one on
+held-out evaluation episodes). With ``compare_unshielded`` the same config is then trained
+without the shield in ``runs/<name>/unshielded/`` (evaluated unshielded and deployed
+behind the shield) and summarised under ``"unshielded"``; ``curves.png`` shows both.
+``train.py`` is the command line over this.
 
 **Interruption.** SIGINT or SIGTERM stops training at the next env step; the model,
 ``summary.json`` (``"interrupted": true``, with what was measured so far) and the config
@@ -51,25 +58,28 @@ from safe_invariance_env.config import (
 )
 from safe_invariance_env.envs.safety_monitor import safety_rates
 from safe_invariance_env.errors import SafeInvarianceError
+from safe_invariance_env.evaluation.curves import episode_means
 
 #: The default config; ``configs/train.yaml`` holds the same values (tested).
 DEFAULTS: dict[str, Any] = {
     "name": "ppo_shielded",
     "seed": 0,
-    "total_timesteps": 80_000,
+    "total_timesteps": 150_000,
     "n_envs": 2,
     "shield": {"enabled": True, "solver": "active_set", "mode": "sampled", "margin": 0.001},
     "intervention_penalty": 0.1,
     "checkpoint_every": 20_000,
-    "eval_episodes": 4,
+    "eval_episodes": 20,
+    "compare_unshielded": False,
+    "vec_normalize": True,
     "runs_dir": "runs",
-    "env": {},
+    "env": {"action": "joint_velocity"},
     "ppo": {
         "learning_rate": 3e-4,
-        "n_steps": 1024,
-        "batch_size": 256,
+        "n_steps": 512,
+        "batch_size": 64,
         "n_epochs": 10,
-        "gamma": 0.98,
+        "gamma": 0.95,
         "gae_lambda": 0.95,
         "clip_range": 0.2,
         "ent_coef": 0.0,
@@ -89,6 +99,8 @@ SCHEMA: dict[str, Any] = {
     "intervention_penalty": NonNegativeFloat,
     "checkpoint_every": PositiveInt,
     "eval_episodes": NonNegativeInt,
+    "compare_unshielded": bool,
+    "vec_normalize": bool,
     "runs_dir": str,
     "env": dict[str, Any],
     "ppo": dict[str, Any],
@@ -143,10 +155,13 @@ class TrainingMonitor(BaseCallback):
         progress: bool = True,
         log: Path | None = None,
         previous: Sequence[Mapping[str, Any]] = (),
+        goal_tolerance: float = 0.05,
     ) -> None:
         super().__init__()
         self.total, self.progress, self.log = total, progress, log
+        self.goal_tolerance = goal_tolerance
         self.records = list(previous)
+        self.rollout_start = len(self.records)
         self.stop_signal: int | None = None
         self.stopped = False  # training ended by request, not by reaching the total
         self.bar: Any = None
@@ -188,6 +203,7 @@ class TrainingMonitor(BaseCallback):
             record: dict[str, Any] = {}
             if "safety_episode" in info:
                 record["safety"] = info["safety_episode"]
+                record["success"] = bool(info["goal_distance"] < self.goal_tolerance)
             if "episode" in info:
                 record["return"] = float(info["episode"]["r"])
             if record:
@@ -202,9 +218,14 @@ class TrainingMonitor(BaseCallback):
         self.stopped = self.stop_signal is not None
         return not self.stopped
 
+    def _on_rollout_start(self) -> None:
+        self.rollout_start = len(self.records)
+
     def _on_rollout_end(self) -> None:
         for key, value in self.safety().items():
             self.logger.record(f"safety/{key}", value)
+        for key, value in episode_means(self.records[self.rollout_start :]).items():
+            self.logger.record(f"episodes/{key}", value)
 
     def _on_training_end(self) -> None:
         self.bar.set_postfix(self.postfix())
@@ -359,8 +380,7 @@ def resume(
             f"to train on, expected --total-timesteps > {start}"
         )
     seconds = (read_summary(run) or {}).get("train_seconds", 0.0) if from_model else 0.0
-    log = run / "episodes.jsonl"
-    records = [json.loads(line) for line in log.read_text().splitlines()] if log.is_file() else []
+    records = read_records(run)
     dump(config, run / "config.yaml")
     model, vec_env = _setup(run, config, saved.path, start)
     return _learn(run, config, model, vec_env, progress, (records, seconds))
@@ -369,11 +389,14 @@ def resume(
 def _setup(
     run: Path, config: Mapping[str, Any], model_path: Path | None, start: int
 ) -> tuple[Any, Any]:
-    """The env processes and the PPO model: new, or loaded from ``model_path`` and set to
-    ``start`` learned steps."""
+    """The env processes (under ``VecNormalize`` when the config asks) and the PPO model:
+    new, or loaded from ``model_path`` with its saved statistics and set to ``start``
+    learned steps."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    from safe_invariance_env.agents.policies import normalization_path
 
     torch.set_num_threads(1)  # the env processes have the cores; the MLP is small
     n_envs = config["n_envs"]
@@ -383,6 +406,12 @@ def _setup(
     )
     try:
         vec_env.seed(config["seed"] + start)  # a resumed run does not replay its first episodes
+        if config["vec_normalize"]:
+            statistics = None if model_path is None else normalization_path(model_path)
+            if statistics is not None and statistics.is_file():
+                vec_env = VecNormalize.load(str(statistics), vec_env)
+            else:  # returns are discounted with PPO's gamma, as rl-zoo3 does
+                vec_env = VecNormalize(vec_env, gamma=config["ppo"].get("gamma", 0.99))
         if model_path is None:
             model = PPO(
                 "MlpPolicy",
@@ -393,8 +422,9 @@ def _setup(
                 verbose=0,
                 **config["ppo"],
             )
-        else:  # the zip holds the PPO options and the TensorBoard folder of the run
+        else:  # the zip holds the PPO options (and the TensorBoard folder it was saved from)
             model = PPO.load(model_path, env=vec_env, device="cpu")
+            model.tensorboard_log = str(run / "tb")  # a moved or copied run logs in its own
             model.set_random_seed(config["seed"] + start)
             model.num_timesteps = start
     except BaseException:
@@ -411,20 +441,25 @@ def _learn(
     progress: bool,
     resumed: tuple[Sequence[Mapping[str, Any]], float] | None = None,
 ) -> tuple[Path, dict[str, Any]]:
-    """Train ``model`` up to the config's total (stopping early on SIGINT/SIGTERM), save it
-    and the summary, and evaluate a finished run. ``resumed``: the episode records and the
-    training seconds of the run before it was resumed."""
+    """Train ``model`` up to the config's total (stopping early on SIGINT/SIGTERM), save it,
+    its ``VecNormalize`` statistics and the summary; a finished run is then evaluated, its
+    unshielded twin trained if the config asks, and ``curves.png`` drawn. ``resumed``: the
+    episode records and the training seconds of the run before it was resumed."""
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
-    from safe_invariance_env.evaluation import evaluate
+    from safe_invariance_env.envs.panda_human import PandaHumanConfig
 
     per_rollout = model.n_steps * model.n_envs  # PPO collects whole rollouts
     steps = -(-config["total_timesteps"] // per_rollout) * per_rollout
     previous, previous_seconds = resumed or ([], 0.0)
-    monitor = TrainingMonitor(steps, progress, run / "episodes.jsonl", previous)
+    tolerance = PandaHumanConfig.from_options(config["env"]).goal_tolerance
+    monitor = TrainingMonitor(steps, progress, run / "episodes.jsonl", previous, tolerance)
     monitor.drop_after(model.num_timesteps)  # episodes after a resumed checkpoint did not count
     checkpoints = CheckpointCallback(
-        max(config["checkpoint_every"] // config["n_envs"], 1), str(run / "checkpoints"), "ppo"
+        max(config["checkpoint_every"] // config["n_envs"], 1),
+        str(run / "checkpoints"),
+        "ppo",
+        save_vecnormalize=True,
     )
     start = time.perf_counter()
     with stop_on_signals(monitor.request_stop):
@@ -439,8 +474,11 @@ def _learn(
             model.num_timesteps = learned_steps(model.num_timesteps, per_rollout)
             monitor.drop_after(model.num_timesteps)
         model.save(run / "model.zip")
+        if model.get_vec_normalize_env() is not None:
+            model.get_vec_normalize_env().save(str(run / "vecnormalize.pkl"))
         training_safety = monitor.safety(running=not interrupted)
         vec_env.close()
+    tenth = max(len(monitor.records) // 10, 1)
     summary: dict[str, Any] = {
         "run": str(run),
         "interrupted": interrupted,
@@ -448,31 +486,108 @@ def _learn(
         "total_timesteps": int(model.num_timesteps),
         "train_seconds": previous_seconds + time.perf_counter() - start,
         "training_safety": training_safety,
-        "training_return_last_20": (
-            float(np.mean(monitor.returns[-20:])) if monitor.returns else None
-        ),
-        "training_return_first_20": (
-            float(np.mean(monitor.returns[:20])) if monitor.returns else None
-        ),
+        "training_first_10pct": episode_means(monitor.records[:tenth]),
+        "training_last_10pct": episode_means(monitor.records[-tenth:]),
     }
     if interrupted:
         summary["signal"] = signal.Signals(monitor.stop_signal).name
     (run / "summary.json").write_text(json.dumps(summary, indent=2))
-    if config["eval_episodes"] and monitor.stop_signal is None:
-        shield = config["shield"]
-        rows, _ = evaluate(
-            [str(run / "model.zip"), "random"],
-            config["env"],
-            {k: v for k, v in shield.items() if k != "enabled"},
-            config["eval_episodes"],
-            seed=10_000,
-            settings=(bool(shield.get("enabled", True)),),
-            workers=min(2, config["n_envs"]),
-            trace=False,
-            progress=progress,
-        )
-        summary["eval_return_trained"] = rows[0]["mean_return"]
-        summary["eval_return_random"] = rows[1]["mean_return"]
-        summary["eval_episodes"] = config["eval_episodes"]
+    if monitor.stop_signal is not None:
+        return run, summary
+    if config["eval_episodes"]:
+        evaluate_start = time.perf_counter()
+        summary.update(evaluate_run(run, config, progress))
+        summary["eval_seconds"] = time.perf_counter() - evaluate_start
         (run / "summary.json").write_text(json.dumps(summary, indent=2))
+    curves = {"shielded" if summary["shielded"] else "unshielded": monitor.records}
+    if config["compare_unshielded"] and summary["shielded"]:
+        twin = {**config, "name": "unshielded", "runs_dir": str(run), "compare_unshielded": False}
+        twin["shield"] = {**config["shield"], "enabled": False}
+        twin_run, twin_summary = train(twin, progress)
+        summary["unshielded"] = {key: twin_summary[key] for key in COMPARED if key in twin_summary}
+        (run / "summary.json").write_text(json.dumps(summary, indent=2))
+        curves["unshielded"] = read_records(twin_run)
+    from safe_invariance_env.evaluation.plots import plot_learning_curves
+
+    plot_learning_curves(curves, run / "curves.png")
     return run, summary
+
+
+#: The keys of an unshielded twin's summary copied into its shielded run's (``unshielded``).
+COMPARED = (
+    "run",
+    "interrupted",
+    "total_timesteps",
+    "train_seconds",
+    "training_safety",
+    "training_first_10pct",
+    "training_last_10pct",
+    "eval_episodes",
+    "eval_success_rate",
+    "eval_return_trained",
+    "eval_return_random",
+    "eval_violations",
+    "eval_violations_without_premise_break",
+    "eval_shield_active",
+    "eval_deployed_shielded",
+)
+
+
+def read_records(run: Path) -> list[dict[str, Any]]:
+    """The episode records of a run folder's ``episodes.jsonl`` (none if it has none)."""
+    log = run / "episodes.jsonl"
+    return [json.loads(line) for line in log.read_text().splitlines()] if log.is_file() else []
+
+
+def _eval_keys(row: Mapping[str, Any]) -> dict[str, Any]:
+    return {
+        "success_rate": row["success_rate"],
+        "return": row["mean_return"],
+        "violations": row["violations"] + row["limit_violations"],
+        "violations_without_premise_break": row["violations_without_premise_break"],
+        "episodes_violated_without_premise_break": row["episodes_violated_without_premise_break"],
+        "shield_active": row["mean_shield_active"],
+    }
+
+
+def evaluate_run(run: Path, config: Mapping[str, Any], progress: bool) -> dict[str, Any]:
+    """The trained policy and a random one on ``eval_episodes`` held-out seeds (10 000 on;
+    training episodes are seeded from ``seed``), in the run's setting: ``eval_*`` keys. An
+    unshielded run is also deployed behind the shield (``eval_deployed_shielded``)."""
+    from safe_invariance_env.evaluation import evaluate
+
+    shielded = bool(config["shield"].get("enabled", True))
+    model = str(run / "model.zip")
+    rows, _ = evaluate(
+        [model, "random"],
+        config["env"],
+        {k: v for k, v in config["shield"].items() if k != "enabled"},
+        config["eval_episodes"],
+        seed=EVAL_SEED,
+        settings=(shielded,) if shielded else (False, True),
+        workers=min(2, config["n_envs"]),
+        trace=False,
+        progress=progress,
+    )
+    by_setting = {(row["policy"], row["shielded"]): row for row in rows}
+    trained = _eval_keys(by_setting[(model, shielded)])
+    out: dict[str, Any] = {
+        "eval_episodes": config["eval_episodes"],
+        "eval_seeds": [EVAL_SEED, EVAL_SEED + config["eval_episodes"] - 1],
+        "eval_success_rate": trained["success_rate"],
+        "eval_return_trained": trained["return"],
+        "eval_return_random": by_setting[("random", shielded)]["mean_return"],
+        "eval_violations": trained["violations"],
+        "eval_violations_without_premise_break": trained["violations_without_premise_break"],
+        "eval_episodes_violated_without_premise_break": trained[
+            "episodes_violated_without_premise_break"
+        ],
+        "eval_shield_active": trained["shield_active"],
+    }
+    if not shielded:
+        out["eval_deployed_shielded"] = _eval_keys(by_setting[(model, True)])
+    return out
+
+
+#: The first seed of the evaluation after training.
+EVAL_SEED = 10_000
