@@ -281,8 +281,9 @@ class TorqueShield:
         z_k = (w_{k+1} − w_k)/Δt (degree 2; (y_{k+1} − y_k)/Δt for degree 1) must satisfy
         z_k + ‖a‖₂ δ ≤ z_c(y_k, w_k) (``euler_pseudo_input``), which is Lemma 2's condition
         itself. If a row fails, its bound in (36) is lowered by the measured model error
-        e = z_k − (a τ + b − ‖a‖₂ δ) and the problem solved again; after
-        :data:`EXACT_CHAIN_ITERATIONS` tries the step is reported infeasible.
+        e = z_k − (a τ + b − ‖a‖₂ δ) and the problem solved again; if the check still fails
+        after :data:`EXACT_CHAIN_ITERATIONS` re-solves, the step is reported infeasible (P4)
+        with the failing rows. An infeasible first solve is reported as it is.
         """
         rows = step.rows
         y, dt = rows.y, self.dt
