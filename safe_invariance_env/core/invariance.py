@@ -259,6 +259,13 @@ def _sampled_bound(
     return np.maximum(gamma, np.where(degree == 1, z_first, z_second))
 
 
+#: Re-solves of (36) with the measured one-step model error before a step of the exact
+#: chain counts as infeasible (docs/guarantee.md §4).
+EXACT_CHAIN_ITERATIONS = 4
+#: The exact chain's check z_k + ‖a‖₂ δ ≤ z_c + EXACT_CHAIN_TOLERANCE (1 + |z_c|).
+EXACT_CHAIN_TOLERANCE = 1e-9
+
+
 def euler_pseudo_input(
     y: ArrayLike, ydot: ArrayLike, gamma: ArrayLike, relative_degree: ArrayLike, dt: float
 ) -> FloatArray:

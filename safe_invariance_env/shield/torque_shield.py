@@ -31,7 +31,13 @@ from safe_invariance_env.constraints.base import (
     require_gamma,
 )
 from safe_invariance_env.core.controller import InvarianceController, InvarianceStep
-from safe_invariance_env.core.invariance import Mode, Plant, euler_pseudo_input
+from safe_invariance_env.core.invariance import (
+    EXACT_CHAIN_ITERATIONS,
+    EXACT_CHAIN_TOLERANCE,
+    Mode,
+    Plant,
+    euler_pseudo_input,
+)
 from safe_invariance_env.core.solvers import DEFAULT_SOLVER, solve_torque_problem
 from safe_invariance_env.core.torque_problem import assemble_unchecked
 from safe_invariance_env.core.validation import (
@@ -68,7 +74,9 @@ class TorqueShield:
         plant: ``"continuous"`` (real robot) or ``"semi_implicit_euler"`` (MuJoCo's Euler).
         exact_chain: accept τ_c only after checking the exact discrete chain of every row
             one step ahead (``docs/guarantee.md`` §4; sampled law on the Euler plant only):
-            one extra model evaluation per physics step, in Python on either backend.
+            one forward kinematics at the predicted next state per check, compiled on the
+            compiled backend (in Python with rows computed in Python, a Theorem 3 row, a
+            solver other than ``active_set`` or a model other than ``MujocoRobotModel``).
         backend: ``"compiled"`` or ``"numpy"``; None: ``$SAFE_INVARIANCE_BACKEND``, else
             ``"compiled"`` (``"numpy"`` with a warning when numba is missing).
     """
@@ -128,7 +136,7 @@ class TorqueShield:
                 "exact_chain: the exact discrete chain is that of the sampled law on the "
                 f"semi-implicit Euler plant; got mode={mode!r}, plant={plant!r}"
             )
-        self._chain_history: tuple[float, FloatArray] | None = None
+        self._python_chain_history: tuple[float, FloatArray] | None = None
         self._compiled = None
         if self.backend == "compiled":
             from safe_invariance_env.shield.compiled.compiled_shield import CompiledShield
@@ -143,6 +151,8 @@ class TorqueShield:
                 disturbance_bound=self.disturbance_bound,
                 lyapunov=lyapunov,
                 reference_step=self._reference_step,
+                exact_chain=self.exact_chain,
+                chain_step=self._exact_chain_step,
             )
 
     def _row_gammas(self, gamma: GammaOverride) -> FloatArray:
@@ -224,6 +234,8 @@ class TorqueShield:
         """As :meth:`__call__`, for a state the caller has already evaluated."""
         if self._compiled is not None:
             step = self._compiled.from_state(state, t, tau_nominal, tau_external)
+            if self._compiled.checks_exact_chain:
+                return step
         else:
             step = self._reference_step(state, t, tau_nominal, tau_external)
         return self._exact_chain_step(state, t, tau_external, step) if self.exact_chain else step
@@ -238,7 +250,9 @@ class TorqueShield:
         (or ``mj_forward``) at time ``data.time``: the 1 kHz path of a simulation. Needs a
         ``MujocoRobotModel``; the compiled backend reads MuJoCo from compiled code.
         """
-        if self._compiled is not None and not self.exact_chain:
+        if self._compiled is not None and (
+            not self.exact_chain or self._compiled.checks_exact_chain
+        ):
             return self._compiled.from_data(data, tau_nominal, tau_external)
         state = self.model.evaluate_data(data, self.points)  # type: ignore[attr-defined]
         return self.from_state(state, float(data.time), tau_nominal, tau_external)
@@ -263,8 +277,20 @@ class TorqueShield:
 
     # -- the exact chain (docs/guarantee.md §4) ----------------------------------------------
 
-    #: Re-solves with the measured one-step model error before a step counts as infeasible.
-    EXACT_CHAIN_ITERATIONS = 4
+    @property
+    def _chain_history(self) -> tuple[float, FloatArray] | None:
+        """(t_{k−1}, y_{k−1}) of the last checked step: the compiled kernels' when they check
+        the chain (a step they hand to the reference is checked here, on the same history)."""
+        if self._compiled is not None and self._compiled.checks_exact_chain:
+            return self._compiled.chain_history
+        return self._python_chain_history
+
+    @_chain_history.setter
+    def _chain_history(self, history: tuple[float, FloatArray]) -> None:
+        if self._compiled is not None and self._compiled.checks_exact_chain:
+            self._compiled.chain_history = history
+        else:
+            self._python_chain_history = history
 
     def _exact_chain_step(
         self,
@@ -282,7 +308,8 @@ class TorqueShield:
         z_k + ‖a‖₂ δ ≤ z_c(y_k, w_k) (``euler_pseudo_input``), which is Lemma 2's condition
         itself. If a row fails, its bound in (36) is lowered by the measured model error
         e = z_k − (a τ + b − ‖a‖₂ δ) and the problem solved again; after
-        :data:`EXACT_CHAIN_ITERATIONS` tries the step is reported infeasible.
+        ``EXACT_CHAIN_ITERATIONS`` (``core/invariance.py``) tries the step is reported
+        infeasible.
         """
         rows = step.rows
         y, dt = rows.y, self.dt
@@ -301,13 +328,13 @@ class TorqueShield:
         lower, upper = self.controller._bounds
         extra = None if self.lyapunov is None else self.lyapunov(state, t, step.tau_nominal)
         bound = z_c
-        tolerance = 1e-9 * (1.0 + np.abs(z_c))
-        for attempt in range(self.EXACT_CHAIN_ITERATIONS + 1):
+        tolerance = EXACT_CHAIN_TOLERANCE * (1.0 + np.abs(z_c))
+        for attempt in range(EXACT_CHAIN_ITERATIONS + 1):
             z = self._chain_input(state, t, tau, tau_ext, y, w)
             failing = z + robust > z_c + tolerance
             if not failing.any() or not control.solution.feasible:
                 break
-            if attempt == self.EXACT_CHAIN_ITERATIONS:  # the model error did not settle
+            if attempt == EXACT_CHAIN_ITERATIONS:  # the model error did not settle
                 unmet = dataclasses.replace(
                     control.solution,
                     feasible=False,

@@ -11,7 +11,14 @@ runs a step in as few kernel calls as possible:
   RobotState), the Python rows are computed from a RobotState and written into the row
   buffers in their place in the stack, then the compiled rows and the rest run compiled.
 
-Human sphere centres (c, ċ, c̈) come from each MovingSpheres' callable, read once per step.
+Human sphere centres (c, ċ, c̈) come from each MovingSpheres' callable, read once per step
+(and, with ``exact_chain``, once more at t + Δt: premise P5′ of ``docs/guarantee.md``).
+
+With ``exact_chain`` and every block compiled, no Theorem 3 row, the ``active_set`` solver
+and a ``MujocoRobotModel``, the exact-chain check of §4 runs compiled too
+(:func:`~.kernels.exact_chain`: ``mj_kinematics`` at the predicted q⁺ on a scratch MjData,
+the rows' y there, the check and up to four re-solves), in the same call on a live MjData;
+otherwise the TorqueShield checks in Python.
 What the kernels leave to Python: the slack-QP fallback of an infeasible problem
 (:func:`~safe_invariance_env.core.solvers.minimum_violation_solution`), solvers other than
 ``active_set``, and the reference step itself when M has no Cholesky factor or an input is
@@ -28,6 +35,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import mujoco
 import numpy as np
 
 from safe_invariance_env.constraints.base import ConstraintRows, ConstraintSet
@@ -47,11 +55,12 @@ from safe_invariance_env.shield.step import LyapunovRow, ShieldStep, StepSummary
 from safe_invariance_env.type_aliases import FloatArray
 
 if TYPE_CHECKING:
-    import mujoco
     from numba.core.dispatcher import Dispatcher
 
 ReferenceStep = Callable[[RobotState, float, FloatArray, "FloatArray | None"], ShieldStep]
 """The numpy backend's step (state, t, τ_no, τ_ext) ↦ ShieldStep."""
+ChainStep = Callable[[RobotState, float, "FloatArray | None", ShieldStep], ShieldStep]
+"""The numpy backend's exact-chain check (state, t, τ_ext, step) ↦ checked ShieldStep."""
 
 logger = logging.getLogger(__name__)
 
@@ -104,6 +113,8 @@ class CompiledShield:
         tau_reach: max(|τ_min|, |τ_max|) (N·m); disturbance_bound: δ (N·m).
         lyapunov: the Theorem 3 row, or None.
         reference_step: the numpy backend's step, for what the kernels leave to it.
+        exact_chain: check the exact chain (compiled where the kernels can, see the module).
+        chain_step: the numpy backend's check, for a step handed to ``reference_step``.
     """
 
     def __init__(
@@ -118,10 +129,14 @@ class CompiledShield:
         disturbance_bound: float,
         lyapunov: LyapunovRow | None,
         reference_step: ReferenceStep,
+        exact_chain: bool = False,
+        chain_step: ChainStep | None = None,
     ) -> None:
         announce_compile(k.shield_data, "the shield kernel", _COMPILE_SECONDS)
         self._model, self._controller = model, controller
         self._lyapunov, self._reference_step = lyapunov, reference_step
+        self._exact_chain, self._chain_step = exact_chain, chain_step
+        self._dt = dt
         self._mujoco = model if isinstance(model, MujocoRobotModel) else None
         lower, upper = controller._bounds if controller._bounds is not None else (None, None)
         assert lower is not None and upper is not None, "a TorqueShield always has bounds"
@@ -176,6 +191,9 @@ class CompiledShield:
         self._data: mujoco.MjData | None = None
         self._handles = np.zeros(2, dtype=np.uint64)
         self._mj: tuple[np.ndarray, ...] = ()
+        self._scratch: mujoco.MjData | None = None
+        self._scratch_handles = np.zeros(2, dtype=np.uint64)
+        self._scratch_arrays: tuple[np.ndarray, ...] = ()
 
     def _layout(self, ws: Workspace) -> None:
         """Adopt ``ws`` and its views (also after growing the extra-row capacity)."""
@@ -208,13 +226,21 @@ class CompiledShield:
         self._one_call = (
             not self._python_blocks and self._lyapunov is None and self._mujoco is not None
         )
+        self.checks_exact_chain = (
+            self._exact_chain and self._one_call and self._euler and self._constants.compiled_qp
+        )
+        self._next_centers, self._history = v(k.W_NEXT_CENTERS), v(k.W_CHAIN_HISTORY)
+        self._chain = tuple(
+            v(s) for s in (k.W_CHAIN_Z, k.W_CHAIN_ROBUST, k.W_CHAIN_BOUND, k.W_CHAIN_TOL)
+        )
 
     #: What :meth:`_layout` derives from the workspace: views into its arrays, which a copy
     #: (deepcopy, pickle) would turn into unrelated arrays, so they are made anew instead.
     _VIEWS = frozenset(
         ("_tau_no", "_tau_ext", "_centers", "_extra_g", "_extra_h", "_state", "_y", "_ydot",
          "_c", "_c_dot", "_d", "_a", "_b", "_a_dot", "_b_dot", "_phi", "_z_max", "_z_nominal",
-         "_tau", "_status", "_telemetry", "_active_rows", "_warm", "_mj", "_data")
+         "_tau", "_status", "_telemetry", "_active_rows", "_warm", "_mj", "_data",
+         "_next_centers", "_history", "_chain", "_scratch", "_scratch_arrays")
     )  # fmt: skip
 
     def __getstate__(self) -> dict[str, object]:
@@ -224,6 +250,7 @@ class CompiledShield:
         vars(self).update(state)
         self._layout(self.ws)
         self._data, self._mj = None, ()
+        self._scratch, self._scratch_arrays = None, ()
 
     # -- steps -----------------------------------------------------------------------------
 
@@ -237,8 +264,13 @@ class CompiledShield:
         if self._mujoco is None or not self._set_inputs(tau_no, tau_external):
             state = self._model.evaluate_data(data, self.points)
             return self._reference(state, t, tau_no, tau_external)
-        self._set_centers(t)
+        self._set_centers(t, self._centers)
         handles, mj = self._mujoco_views(data)
+        if self.checks_exact_chain:
+            scratch_handles, scratch = self._chain_inputs(t)
+            status = k.shield_data_exact(handles, mj, scratch_handles, scratch, self.spec,
+                                         self.consts, self.work, self.iwork, t)  # fmt: skip
+            return self._finish(status, None, t, tau_no, tau_external, None, start)
         if self._one_call:
             status = k.shield_data(handles, mj, self.spec, self.consts, self.work, self.iwork)
             return self._finish(status, None, t, tau_no, tau_external, None, start)
@@ -257,7 +289,7 @@ class CompiledShield:
         tau_no = np.asarray(tau_nominal, dtype=np.float64)
         if not (self._set_inputs(tau_no, tau_external) and self._set_state(state)):
             return self._reference(state, t, tau_no, tau_external)
-        self._set_centers(t)
+        self._set_centers(t, self._centers)
         return self._solve(state, t, tau_no, tau_external, start)
 
     def _solve(
@@ -290,6 +322,10 @@ class CompiledShield:
                 return self._reference(state, t, tau_no, tau_external)
         k.constraint_rows(self.spec, self.consts, self.work)
         status = k.solve_rows(self.spec, self.consts, self.work, self.iwork)
+        if self.checks_exact_chain:
+            scratch_handles, scratch = self._chain_inputs(t)
+            status = k.exact_chain(scratch_handles, scratch, self.spec, self.consts, self.work,
+                                   self.iwork, t, status)  # fmt: skip
         return self._finish(status, state, t, tau_no, tau_external, extra, start, degree)
 
     def _finish(
@@ -323,6 +359,21 @@ class CompiledShield:
                 return self._control_and_rows(results, solution, degree)
 
             return ShieldStep.deferred(tau, tau_no, time.perf_counter() - start, summary, build)
+        if status == k.STATUS_CHAIN_UNMET:
+            z, robust, bound, tolerance = (view.copy() for view in self._chain)
+            failing = z + robust > bound + tolerance
+            binding = int(self._status[4])
+            solution = TorqueSolution(
+                self._tau.copy(),
+                False,
+                "active_set",
+                self._active_rows[:binding].copy(),
+                np.flatnonzero(failing),
+                (z + robust - bound)[failing],
+                int(self._status[1]),
+            )
+            control, rows = self._control_and_rows(results, solution, degree)
+            return ShieldStep(solution.tau, tau_no, control, rows, time.perf_counter() - start)
         rows = self._rows_of(results, degree)
         problem = self._problem(rows, self._view_of(results, k.W_Z_MAX), tau_no, extra)
         if status == k.STATUS_INFEASIBLE:
@@ -388,6 +439,9 @@ class CompiledShield:
         size, count = int(self._warm[0]), int(self._warm[1])
         warm.size, warm.active = size, self._warm[2 : 2 + max(count, 0)].copy()
         step = self._reference_step(state, t, tau_no, tau_external)
+        if self.checks_exact_chain:
+            assert self._chain_step is not None, "a shield with exact_chain passes its check"
+            step = self._chain_step(state, t, tau_external, step)
         self._warm[0], self._warm[1] = warm.size, warm.active.size
         self._warm[2 : 2 + warm.active.size] = warm.active
         return step
@@ -411,9 +465,9 @@ class CompiledShield:
         self._tau_ext[:] = external
         return True
 
-    def _set_centers(self, t: float) -> None:
-        """(c, ċ, c̈) of every sphere block at time t, checked by MovingSpheres."""
-        centers = self._centers
+    def _set_centers(self, t: float, centers: np.ndarray) -> None:
+        """(c, ċ, c̈) of every sphere block at time t into ``centers`` (3, spheres, 3),
+        checked by MovingSpheres."""
         for constraint, span, shape in self._sphere_blocks:
             states = constraint.centers(t)
             if type(states) is tuple and len(states) == 3:  # the kernel checks finiteness
@@ -475,6 +529,34 @@ class CompiledShield:
                         data.xpos)  # fmt: skip
             self._data = data
         return self._handles, self._mj
+
+    @property
+    def chain_history(self) -> tuple[float, FloatArray] | None:
+        """(t_{k−1}, y_{k−1}) the exact chain's next w_k is taken from, or None (no step yet)."""
+        if self._history[0] != 1.0:
+            return None
+        return float(self._history[1]), self._history[2:].copy()
+
+    @chain_history.setter
+    def chain_history(self, history: tuple[float, FloatArray]) -> None:
+        self._history[0], self._history[1] = 1.0, history[0]
+        self._history[2:] = history[1]
+
+    def _chain_inputs(self, t: float) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """The exact chain's inputs from Python: the sphere centres at t + Δt, and the
+        scratch MjData (made once) whose other degrees of freedom are those the model
+        evaluates with (``live_data``'s if it has one), as ``MujocoRobotModel.evaluate``."""
+        assert self._mujoco is not None
+        self._set_centers(t + self._dt, self._next_centers)
+        model = self._mujoco.model
+        if self._scratch is None or self._scratch_handles[0] != model._address:
+            self._scratch = mujoco.MjData(model)
+            self._scratch_handles[:] = (model._address, self._scratch._address)
+            scratch = self._scratch
+            self._scratch_arrays = (scratch.qpos, scratch.site_xpos, scratch.xpos)
+        if self._mujoco.live_data is not None:
+            self._scratch.qpos[:] = self._mujoco.live_data.qpos
+        return self._scratch_handles, self._scratch_arrays
 
     def _state_from_work(self) -> RobotState:
         """The model state in the buffers as a RobotState (copies), for Python rows."""

@@ -30,7 +30,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from safe_invariance_env.shield.compiled.mujoco_api import mj_fullM, mj_jac, mj_jacDot
+from safe_invariance_env.core.invariance import EXACT_CHAIN_ITERATIONS, EXACT_CHAIN_TOLERANCE
+from safe_invariance_env.shield.compiled.mujoco_api import (
+    mj_comPos,
+    mj_fullM,
+    mj_jac,
+    mj_jacDot,
+    mj_kinematics,
+)
 
 # ---- the layout shared with workspace.py -----------------------------------------------------
 
@@ -103,14 +110,27 @@ HEADER = 11
     W_TAU,  # work: (n,) τ_c
     W_QP_SCRATCH,  # work: 3 (n + 1)² + 5 (n + 1)
     W_TELEMETRY,  # work: ‖τ_c − τ_no‖, max Φ
+    W_NEXT_CENTERS,  # work: (3, spheres, 3) c, ċ, c̈ of every sphere at t + Δt (exact chain)
+    W_NEXT_Q,  # work: (n,) q⁺ of the predicted Euler step
+    W_NEXT_QDOT,  # work: (n,) v⁺ of the predicted Euler step
+    W_NEXT_POSITIONS,  # work: (k, 3) p(q⁺)
+    W_NEXT_JACOBIANS,  # work: (k, 3, n) J(q⁺) (speed rows)
+    W_NEXT_Y,  # work: (m,) y_{k+1} = h(q⁺, t + Δt)
+    W_CHAIN_HISTORY,  # work: (2 + m,) 1 if set, t_{k−1}, y_{k−1}
+    W_CHAIN_W,  # work: (m,) w_k = (y_k − y_{k−1})/Δt (ẏ without a previous sample)
+    W_CHAIN_BOUND,  # work: (m,) z_c(y_k, w_k) of the exact chain
+    W_CHAIN_Z,  # work: (m,) z_k of the exact chain for τ_c
+    W_CHAIN_ROBUST,  # work: (m,) ‖a‖₂ δ
+    W_CHAIN_TOL,  # work: (m,) the check's tolerance 1e-9 (1 + |z_c|)
     I_STATUS,  # iwork: status, iterations, G rows, stacked rows, binding rows
     I_WARM,  # iwork: stacked size (−1: none), count, binding rows
     I_ROW_IDS,  # iwork: row id of each G row (invariance row, or −1 − j for extra row j)
     I_ACTIVE_ROWS,  # iwork: row ids of the G rows holding with equality
     I_SET,  # iwork: (n + 2) the working active set
     I_VIOLATED,  # iwork: rows τ_no violates
-) = range(60)
-SECTIONS = 60
+    I_WARM_KEPT,  # iwork: (2 + stacked) the warm start, kept over the exact chain's re-solves
+) = range(73)
+SECTIONS = 73
 
 # Block kinds (spec[S_BLOCKS] rows).
 BLOCK_PYTHON = 0  # rows written by Python (FunctionConstraint, other classes)
@@ -132,6 +152,7 @@ STATUS_INFEASIBLE = 2  # no τ meets every row: run the slack-QP fallback
 STATUS_NOT_POSITIVE_DEFINITE = 3  # M has no Cholesky factor: the reference solves with LU
 STATUS_NOT_FINITE = 4  # an input or row is not finite: the reference raises the error
 STATUS_PYTHON_SOLVER = 5  # rows and z_c done; a Python solver solves (36)
+STATUS_CHAIN_UNMET = 6  # the exact chain still fails after its re-solves: infeasible (P4)
 
 _COINCIDENT = 1e-9  # m, as constraints/sphere.py
 _AT_REST = 1e-9  # m/s, as constraints/cartesian.py
@@ -912,15 +933,24 @@ def solve_rows(spec, consts, work, iwork):
     if spec[H_COMPILED_QP] == 0:
         status[0] = STATUS_PYTHON_SOLVER
         return STATUS_PYTHON_SOLVER
+    return _solve_and_record(spec, work, iwork, rows, total_rows)
+
+
+@njit(cache=True)
+def _solve_and_record(spec, work, iwork, rows, total_rows):
+    """:func:`_solve` on the assembled system, then ‖τ_c − τ_no‖ and the binding row ids;
+    the status (also in iwork[I_STATUS])."""
+    n = spec[H_JOINTS]
+    status = _vector(iwork, spec, I_STATUS, 6)
     result = _solve(spec, work, iwork, total_rows)
     status[0] = result
     if result == STATUS_INFEASIBLE:
         return result
-    tau = _vector(work, spec, W_TAU, n)
+    tau, tau_no = _vector(work, spec, W_TAU, n), _vector(work, spec, W_TAU_NOMINAL, n)
     correction = 0.0
     for i in range(n):
         correction += (tau[i] - tau_no[i]) * (tau[i] - tau_no[i])
-    telemetry[0] = np.sqrt(correction)
+    _vector(work, spec, W_TELEMETRY, 2)[0] = np.sqrt(correction)
     residual = _vector(work, spec, W_QP_RESIDUAL, total_rows)
     tolerance = _vector(work, spec, W_QP_TOL, total_rows)
     row_ids = _vector(iwork, spec, I_ROW_IDS, total_rows)
@@ -943,3 +973,202 @@ def shield_data(handles, mj, spec, consts, work, iwork):
     read_mujoco(handles, mj, spec, consts, work)
     constraint_rows(spec, consts, work)
     return solve_rows(spec, consts, work, iwork)
+
+
+# ---- the exact chain (docs/guarantee.md §4) ---------------------------------------------------
+
+
+@njit(cache=True)
+def _next_outputs(handles, scratch, spec, consts, work):
+    """TorqueShield._chain_input's prediction: y_{k+1} = h(q⁺, t + Δt) of every row for τ_c.
+
+    q̈ = M̃⁻¹(τ_c + τ_ext − n), v⁺ = v + Δt q̈, q⁺ = q + Δt v⁺ (the Euler step of P1); the
+    points at q⁺ from ``mj_kinematics`` (and J(q⁺) from ``mj_comPos`` + ``mj_jac`` when a
+    speed row needs it) on the scratch MjData ``handles`` = (mjModel*, mjData*), whose
+    other degrees of freedom the caller has set; ``scratch`` = (qpos, site_xpos, xpos) of
+    it. The sphere centres at t + Δt must be in W_NEXT_CENTERS.
+    """
+    qpos, site_xpos, xpos = scratch
+    n, nv, k, m = spec[H_JOINTS], spec[H_DOFS], spec[H_POINTS], spec[H_ROWS]
+    model, data = handles[0], handles[1]
+    dt = consts[spec[HEADER + C_SCALARS]]
+    q, qdot = _vector(work, spec, W_Q, n), _vector(work, spec, W_QDOT, n)
+    inverse = _matrix(work, spec, W_MASS_INVERSE, n, n)
+    bias, tau_ext = _vector(work, spec, W_BIAS, n), _vector(work, spec, W_TAU_EXTERNAL, n)
+    tau = _vector(work, spec, W_TAU, n)
+    q_next, qdot_next = _vector(work, spec, W_NEXT_Q, n), _vector(work, spec, W_NEXT_QDOT, n)
+    qpos_index = _vector(spec, spec, S_QPOS_INDEX, n)
+    for j in range(n):
+        acceleration = 0.0
+        for i in range(n):
+            acceleration += inverse[j, i] * (tau[i] + tau_ext[i] - bias[i])
+        qdot_next[j] = qdot[j] + dt * acceleration
+        q_next[j] = q[j] + dt * qdot_next[j]
+        qpos[qpos_index[j]] = q_next[j]
+    mj_kinematics(model, data)
+    body = _vector(spec, spec, S_POINT_BODY, k)
+    is_site = _vector(spec, spec, S_POINT_SITE, k)
+    ids = _vector(spec, spec, S_POINT_ID, k)
+    positions = _matrix(work, spec, W_NEXT_POSITIONS, k, 3)
+    for r in range(k):
+        source = site_xpos if is_site[r] else xpos
+        for j in range(3):
+            positions[r, j] = source[ids[r], j]
+    blocks = _matrix(spec, spec, S_BLOCKS, spec[H_BLOCKS], 4)
+    jacobians = _tensor(work, spec, W_NEXT_JACOBIANS, k, 3, n)
+    speed_rows = False
+    for b in range(blocks.shape[0]):
+        speed_rows = speed_rows or blocks[b, 0] == BLOCK_SPEED
+    if speed_rows:
+        mj_comPos(model, data)
+        jac = _matrix(work, spec, W_FULL_JAC, 3, nv)
+        dof = _vector(spec, spec, S_DOF_INDEX, n)
+        for r in range(k):
+            mj_jac(model, data, jac.ctypes.data, 0, positions.ctypes.data + 24 * r, body[r])
+            for j in range(3):
+                for i in range(n):
+                    jacobians[r, j, i] = jac[j, dof[i]]
+    centers = _tensor(work, spec, W_NEXT_CENTERS, 3, spec[H_SPHERES], 3)
+    y = _vector(work, spec, W_NEXT_Y, m)
+    p_dot = np.empty(3)
+    for b in range(blocks.shape[0]):
+        kind, row = blocks[b, 0], blocks[b, 1]
+        indices, values = spec[blocks[b, 2] :], consts[blocks[b, 3] :]
+        if kind == BLOCK_SPHERES:  # y = c_r − ‖p − c_m‖
+            for pp in range(indices[0]):
+                point = indices[3 + pp]
+                for s in range(indices[1]):
+                    sphere = indices[2] + s
+                    delta0 = positions[point, 0] - centers[0, sphere, 0]
+                    delta1 = positions[point, 1] - centers[0, sphere, 1]
+                    delta2 = positions[point, 2] - centers[0, sphere, 2]
+                    y[row] = values[s] - np.sqrt(
+                        delta0 * delta0 + delta1 * delta1 + delta2 * delta2
+                    )
+                    row += 1
+        elif kind == BLOCK_HALF_SPACES:  # y = nᵀp − o
+            planes = indices[1]
+            for pp in range(indices[0]):
+                point = indices[2 + pp]
+                for plane in range(planes):
+                    height = (
+                        positions[point, 0] * values[3 * plane]
+                        + positions[point, 1] * values[3 * plane + 1]
+                        + positions[point, 2] * values[3 * plane + 2]
+                    )
+                    y[row] = height - values[3 * planes + plane]
+                    row += 1
+        elif kind in (BLOCK_JOINT_POSITION, BLOCK_JOINT_VELOCITY):  # y = s q_j − bound, s q̇_j − …
+            source = q_next if kind == BLOCK_JOINT_POSITION else qdot_next
+            count = indices[0]
+            for r in range(count):
+                y[row] = values[r] * source[indices[1 + r]] - values[count + r]
+                row += 1
+        elif kind == BLOCK_SPEED:  # y = ‖J(q⁺) v⁺‖ − v_max
+            for pp in range(indices[0]):
+                _point_velocity(jacobians, indices[1 + pp], qdot_next, p_dot)
+                speed = np.sqrt(p_dot[0] * p_dot[0] + p_dot[1] * p_dot[1] + p_dot[2] * p_dot[2])
+                y[row] = speed - values[0]
+                row += 1
+
+
+@njit(cache=True)
+def _chain_inputs(spec, consts, work):
+    """z_k of every row's exact chain for τ_c (W_CHAIN_Z); True if some row fails
+    z_k + ‖a‖₂ δ ≤ z_c(y_k, w_k) (beyond the check's tolerance)."""
+    m = spec[H_ROWS]
+    dt = consts[spec[HEADER + C_SCALARS]]
+    degree = _vector(spec, spec, S_DEGREE, m)
+    y, y_next = _vector(work, spec, W_Y, m), _vector(work, spec, W_NEXT_Y, m)
+    w, z = _vector(work, spec, W_CHAIN_W, m), _vector(work, spec, W_CHAIN_Z, m)
+    bound, robust = _vector(work, spec, W_CHAIN_BOUND, m), _vector(work, spec, W_CHAIN_ROBUST, m)
+    tolerance = _vector(work, spec, W_CHAIN_TOL, m)
+    failing = False
+    for r in range(m):
+        rate = (y_next[r] - y[r]) / dt
+        z[r] = (rate - w[r]) / dt if degree[r] == 2 else rate
+        failing = failing or z[r] + robust[r] > bound[r] + tolerance[r]
+    return failing
+
+
+@njit(cache=True)
+def exact_chain(handles, scratch, spec, consts, work, iwork, t, result):
+    """TorqueShield._exact_chain_step after :func:`solve_rows` returned ``result``: τ_c is
+    accepted only if every row's exact chain input meets Lemma 2's condition, else (36) is
+    solved again with the bounds lowered by the measured model error; the status.
+
+    w_k = (y_k − y_{k−1})/Δt if the previous sample is from t − Δt, else ẏ (degree 1: ẏ);
+    z_c(y_k, w_k) is ``euler_pseudo_input`` (no drift). The re-solves start cold and leave
+    the warm start as the first solve set it, as the reference's do. After
+    EXACT_CHAIN_ITERATIONS re-solves that still fail: STATUS_CHAIN_UNMET (τ_c of the last).
+    ``handles``, ``scratch``: the scratch MjData of :func:`_next_outputs`.
+    """
+    n, m = spec[H_JOINTS], spec[H_ROWS]
+    dt = consts[spec[HEADER + C_SCALARS]]
+    delta = consts[spec[HEADER + C_SCALARS] + 2]
+    degree = _vector(spec, spec, S_DEGREE, m)
+    gamma = _vector(consts, spec, C_GAMMA, m)
+    y, ydot = _vector(work, spec, W_Y, m), _vector(work, spec, W_YDOT, m)
+    history, w = _vector(work, spec, W_CHAIN_HISTORY, 2 + m), _vector(work, spec, W_CHAIN_W, m)
+    if result in (STATUS_NOT_POSITIVE_DEFINITE, STATUS_NOT_FINITE):
+        return result  # the reference runs the step, and its check keeps the history
+    consecutive = history[0] == 1.0 and abs(t - dt - history[1]) <= 1e-9 * max(1.0, abs(t))
+    for r in range(m):
+        w[r] = (y[r] - history[2 + r]) / dt if consecutive and degree[r] == 2 else ydot[r]
+        history[2 + r] = y[r]
+    history[0], history[1] = 1.0, t
+    if result != STATUS_NOMINAL and result != STATUS_SOLVED:
+        return result
+    a, b = _matrix(work, spec, W_A, m, n), _vector(work, spec, W_B, m)
+    bound, robust = _vector(work, spec, W_CHAIN_BOUND, m), _vector(work, spec, W_CHAIN_ROBUST, m)
+    tolerance = _vector(work, spec, W_CHAIN_TOL, m)
+    for r in range(m):  # euler_pseudo_input(y, w, γ, r, Δt)
+        g = -gamma[r]
+        root = np.sqrt(g * g * dt * dt - 2.0 * g * min(y[r], 0.0))
+        first_order = -y[r] / dt
+        w_next = -2.0 * g * y[r] / (g * dt + root) if y[r] <= 0.0 else first_order
+        bound[r] = max(gamma[r], first_order if degree[r] == 1 else (w_next - w[r]) / dt)
+        norm = 0.0
+        for i in range(n):
+            norm += a[r, i] * a[r, i]
+        robust[r] = np.sqrt(norm) * delta
+        tolerance[r] = EXACT_CHAIN_TOLERANCE * (1.0 + abs(bound[r]))
+    z_max, z = _vector(work, spec, W_Z_MAX, m), _vector(work, spec, W_CHAIN_Z, m)
+    tau = _vector(work, spec, W_TAU, n)
+    capacity = m + spec[H_EXTRA] + spec[H_BOUND_ROWS]
+    warm, kept = (
+        _vector(iwork, spec, I_WARM, 2 + capacity),
+        _vector(iwork, spec, I_WARM_KEPT, 2 + capacity),
+    )
+    for attempt in range(EXACT_CHAIN_ITERATIONS + 1):
+        _next_outputs(handles, scratch, spec, consts, work)
+        if not _chain_inputs(spec, consts, work):
+            return result
+        if attempt == EXACT_CHAIN_ITERATIONS:  # the model error did not settle
+            break
+        for r in range(m):  # lowered by the model error and by the check's own tolerance
+            predicted = b[r] - robust[r]
+            for i in range(n):
+                predicted += a[r, i] * tau[i]
+            lowered = bound[r] - (z[r] - predicted) - tolerance[r]
+            z_max[r] = min(bound[r] if attempt == 0 else z_max[r], lowered)
+        for i in range(2 + capacity):
+            kept[i] = warm[i]
+        warm[0] = -1
+        rows, total_rows = _assemble(spec, consts, work, iwork)
+        status = _vector(iwork, spec, I_STATUS, 6)
+        status[2], status[3] = rows, total_rows
+        result = _solve_and_record(spec, work, iwork, rows, total_rows)
+        for i in range(2 + capacity):
+            warm[i] = kept[i]
+        if result == STATUS_INFEASIBLE:
+            return result
+    _vector(iwork, spec, I_STATUS, 6)[0] = STATUS_CHAIN_UNMET
+    return STATUS_CHAIN_UNMET
+
+
+@njit(cache=True)
+def shield_data_exact(handles, mj, scratch_handles, scratch, spec, consts, work, iwork, t):
+    """:func:`shield_data`, then :func:`exact_chain` at time ``t`` (s) on the scratch MjData."""
+    result = shield_data(handles, mj, spec, consts, work, iwork)
+    return exact_chain(scratch_handles, scratch, spec, consts, work, iwork, t, result)

@@ -172,12 +172,25 @@ class Workspace:
             k.W_TAU: ("work", n),
             k.W_QP_SCRATCH: ("work", 3 * (n + 1) ** 2 + 5 * (n + 1)),
             k.W_TELEMETRY: ("work", 2),
+            k.W_NEXT_CENTERS: ("work", 9 * spheres),
+            k.W_NEXT_Q: ("work", n),
+            k.W_NEXT_QDOT: ("work", n),
+            k.W_NEXT_POSITIONS: ("work", 3 * kp),
+            k.W_NEXT_JACOBIANS: ("work", 3 * kp * n),
+            k.W_NEXT_Y: ("work", m),
+            k.W_CHAIN_HISTORY: ("work", 2 + m),
+            k.W_CHAIN_W: ("work", m),
+            k.W_CHAIN_BOUND: ("work", m),
+            k.W_CHAIN_Z: ("work", m),
+            k.W_CHAIN_ROBUST: ("work", m),
+            k.W_CHAIN_TOL: ("work", m),
             k.I_STATUS: ("iwork", 6),
             k.I_WARM: ("iwork", 2 + stacked),
             k.I_ROW_IDS: ("iwork", stacked),
             k.I_ACTIVE_ROWS: ("iwork", stacked),
             k.I_SET: ("iwork", n + 2),
             k.I_VIOLATED: ("iwork", stacked),
+            k.I_WARM_KEPT: ("iwork", 2 + stacked),
         }
         assert len(sizes) == k.SECTIONS
         block_ints_size = sum(len(ints) for ints in block_ints)
@@ -190,6 +203,7 @@ class Workspace:
         self.sizes = sizes
         self.shapes = {
             k.W_CENTERS: (3, spheres, 3),
+            k.W_NEXT_CENTERS: (3, spheres, 3),
             k.W_EXTRA_G: (extra, n),
             k.W_MASS: (n, n),
             k.W_POSITIONS: (kp, 3),
