@@ -151,6 +151,82 @@ def test_every_constraint_type_matches_the_reference_on_random_states(panda, opt
     assert corrected > 10  # the problems exercised the solver, not only τ_no
 
 
+@pytest.mark.parametrize("python_row", [False, True], ids=["compiled-check", "python-check"])
+def test_exact_chain_on_every_constraint_type_matches_the_reference(panda, python_row) -> None:
+    """docs/guarantee.md §4 on both backends, on every constraint type: runs of physics
+    steps that follow the Euler step of the reference's τ_c (so that w_k is the chain's),
+    with a velocity kick now and then (a model error the check must catch and re-solve
+    for). With a Python row the compiled backend checks the chain in Python."""
+    constraints = [
+        c for c in _every_type(panda) if python_row or not isinstance(c, FunctionConstraint)
+    ]
+    reference, compiled = _pair(panda, constraints, plant="semi_implicit_euler", exact_chain=True)
+    approximate, _ = _pair(panda, constraints, plant="semi_implicit_euler")
+    assert compiled._compiled.checks_exact_chain is not python_row
+    rng = np.random.default_rng(4)
+    resolved = corrected = 0
+    for k in range(120):
+        if k % 30 == 0:  # a new run (not one physics step after the last: w_k = ẏ)
+            state = _random_state(panda, reference, rng)
+        tau_no = rng.uniform(-1.0, 1.0, 7) * panda.limits.torque
+        tau_ext = rng.normal(0.0, 3.0, 7) if k % 2 else None
+        t = 1e-3 * k + 0.1 * (k // 30)
+        theirs = reference.from_state(state, t, tau_no, tau_ext)
+        ours = compiled.from_state(state, t, tau_no, tau_ext)
+        assert ours.feasible == theirs.feasible
+        assert np.abs(ours.tau - theirs.tau).max() <= TORQUE_TOL
+        if theirs.feasible:
+            _assert_steps_agree(theirs, ours)
+        law = approximate.from_state(state, t, tau_no, tau_ext).control.z_max
+        resolved += not np.array_equal(law, theirs.control.z_max)
+        corrected += theirs.corrected
+        drive = theirs.tau + (0.0 if tau_ext is None else tau_ext) - state.bias
+        qdot = state.qdot + 1e-3 * np.linalg.solve(state.mass_matrix, drive)
+        if k % 3 == 0:
+            qdot = qdot + rng.normal(0.0, 0.05, 7)
+        state = reference.model.evaluate(state.q + 1e-3 * qdot, qdot, reference.points)
+    assert corrected > 10 and resolved > 5, (corrected, resolved)
+
+
+def test_exact_chain_matches_the_reference_along_a_rollout() -> None:
+    """A numpy-shielded rollout with ``exact_chain``; at every physics step a compiled
+    shield with it, and one without, see the same MjData: the compiled check gives the
+    reference's τ_c, and it changes τ_c where the approximate chain alone would not."""
+    env = InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="numpy", exact_chain=True)
+    reference = env.shield
+    controller = reference.controller
+    make = lambda exact_chain: TorqueShield(  # noqa: E731
+        reference.model, reference.constraints.constraints, tau_min=controller.tau_min,
+        tau_max=controller.tau_max, dt=reference.dt, plant=controller.plant,
+        backend="compiled", exact_chain=exact_chain,
+    )  # fmt: skip
+    exact, approximate = make(True), make(False)
+    assert exact._compiled.checks_exact_chain
+    differences, steps, changed = [], [], 0
+    shielded_filter = env._filter
+
+    def all_three(model, data, tau_nominal, tau_external):
+        nonlocal changed
+        tau = shielded_filter(model, data, tau_nominal, tau_external)
+        ours = exact.from_data(data, tau_nominal, tau_external)
+        plain = approximate.from_data(data, tau_nominal, tau_external)
+        differences.append(float(np.abs(ours.tau - tau).max()))
+        changed += float(np.abs(ours.tau - plain.tau).max()) > 1e-6
+        steps.append((env.last_step, ours))
+        return tau
+
+    env.unwrapped.torque_filter = all_three
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        obs, *_ = env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
+    env.close()
+    assert len(steps) > 700 and changed > 10, (len(steps), changed)
+    assert max(differences) <= TORQUE_TOL
+    for theirs, ours in steps[::5]:
+        _assert_steps_agree(theirs, ours)
+
+
 def test_the_theorem3_row_joins_the_compiled_rows(panda) -> None:
     def lyapunov(state, t, tau_no):
         error = np.concatenate([0.3 - state.q, -state.qdot])
