@@ -7,6 +7,7 @@ problem passes that on, amplified by its conditioning.
 
 from __future__ import annotations
 
+import collections
 import copy
 import dataclasses
 import os
@@ -449,6 +450,53 @@ def test_lockstep_rollouts_give_the_same_observations() -> None:
         assert ours["infeasible_steps"] == theirs["infeasible_steps"]
         assert ours["cost"] == theirs["cost"]
     assert worst <= 1e-5
+
+
+def test_exact_chain_in_the_compiled_env_step_is_the_python_loops(monkeypatch) -> None:
+    """PandaHuman-v0 with ``exact_chain``: the compiled env step (the check in the kernel,
+    the human at t + Δt from the kernel's minimum-jerk motion) gives bitwise the rollout of
+    the Python physics loop calling the compiled shield's from_data, which the shadowed
+    rollout above matches to the reference step by step (and on which tests/test_shield.py
+    checks Lemma 2's invariant). Not against a numpy-driven env in lockstep: the chain input
+    (y⁺ − 2y + y⁻)/Δt² turns the envs' 1e-10 round-off apart into 1e-4 m/s², enough to
+    decide an edge case differently after a few thousand physics steps."""
+    env_kernels = pytest.importorskip("safe_invariance_env.envs.kernels")
+    yields = collections.Counter()
+    substeps = env_kernels.env_substeps
+
+    def counted(*arrays):
+        code = substeps(*arrays)
+        yields[int(code)] += 1
+        return code
+
+    monkeypatch.setattr(env_kernels, "env_substeps", counted)
+    envs = [
+        InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="compiled", exact_chain=True)
+        for _ in range(2)
+    ]
+    envs[1].unwrapped.shield_loop = None  # its physics steps in Python: from_data per step
+    assert envs[0].unwrapped.shield_loop is not None  # the exact chain runs in the env step
+    corrected = 0
+    for seed, controller, env_steps in (
+        (2, "adversarial", 100),
+        (3, "adversarial", 100),
+        (5, "random", 500),
+    ):
+        observations = [env.reset(seed=seed)[0] for env in envs]
+        rngs = [np.random.default_rng(seed) for _ in envs]
+        for _ in range(env_steps):  # seed 5: a whole episode, the human's motion extended
+            results = [
+                env.step(CONTROLLERS[controller](env.unwrapped, obs, rng))
+                for env, obs, rng in zip(envs, observations, rngs, strict=True)
+            ]
+            observations = [result[0] for result in results]
+            np.testing.assert_array_equal(observations[0], observations[1])
+            ours, theirs = results[0][4], results[1][4]
+            for key in ("active_rows", "infeasible_steps", "premise_ok", "phi_max", "cost"):
+                assert ours[key] == theirs[key], key
+            corrected += ours["shield_active"] > 0
+    assert corrected > 20
+    assert yields[env_kernels.Y_HUMAN_NEXT] > 0 and yields[env_kernels.Y_FALLBACK] > 0, yields
 
 
 def test_a_generic_mujoco_env_with_more_dofs_than_the_robot_matches() -> None:

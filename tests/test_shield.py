@@ -368,13 +368,16 @@ def test_exact_chain_keeps_lemma_2s_invariant_where_the_approximate_chain_does_n
 
     phi_breaks = {}
     for exact_chain in (True, False):
-        # the check reads every physics step's rows: the compiled env step (no exact_chain)
-        # has no Python call per physics step to read them from, so the default runs on numpy
+        # the check reads every physics step's rows: the compiled env step has no Python
+        # call per physics step to read them from, so the physics steps run in Python (the
+        # compiled backend's from_data; tests/test_compiled_backend.py checks that the
+        # compiled env step gives the same rollout), and the default runs on numpy
         shield = InvarianceShield(
             gym.make(ENV_ID, **SCENARIO),
             backend=backend if exact_chain else "numpy",
             exact_chain=exact_chain,
         )
+        shield.unwrapped.shield_loop = None
         env = SafetyMonitor(shield)
         check = ExactChainCheck(shield.shield)
         for seed in (0, 1):

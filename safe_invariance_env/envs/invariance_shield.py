@@ -429,6 +429,8 @@ class _CompiledShieldLoop:
         )
         self.ran = False
         self._fallback: tuple[int, ShieldStep] | None = None
+        self._human_next = np.zeros((3, len(base.human_radii), 3))
+        self._no_chain = k.no_chain_arrays(len(base.human_radii))
 
     @property
     def kernels(self) -> ModuleType:
@@ -441,9 +443,10 @@ class _CompiledShieldLoop:
     def of(cls, wrapper: InvarianceShield, base: gym.Env) -> _CompiledShieldLoop | None:
         """The loop part for ``wrapper`` on ``base``, or None if its physics steps must run
         in Python: not PandaHuman-v0, the numpy backend, rows computed in Python
-        (``FunctionConstraint``) or a Theorem 3 row, ``exact_chain`` (checked in Python),
-        spheres (shielded or monitored) that are not the env's human, or no POSIX clock
-        for the solve time."""
+        (``FunctionConstraint``) or a Theorem 3 row, ``exact_chain`` where the compiled
+        backend checks it in Python (or with a Δt not the env's, or a model with
+        ``live_data``), spheres (shielded or monitored) that are not the env's human, or no
+        POSIX clock for the solve time."""
         kernels = loaded_kernels()
         compiled = wrapper.shield._compiled
         if (
@@ -451,11 +454,16 @@ class _CompiledShieldLoop:
             or not isinstance(base, PandaHumanEnv)
             or not base._compiled
             or compiled is None
-            or wrapper.shield.exact_chain
             or not compiled._one_call
             or compiled._mujoco is None
             or compiled._mujoco.model is not base.model
             or not hasattr(time, "clock_gettime")
+        ):
+            return None
+        if wrapper.shield.exact_chain and not (
+            compiled.checks_exact_chain
+            and compiled._dt == base.model.opt.timestep
+            and compiled._mujoco.live_data is None
         ):
             return None
         human = (len(base.human_radii), 3)
@@ -481,7 +489,11 @@ class _CompiledShieldLoop:
         self.binding_mask[:] = 0
         self._fallback = None
         self.ran = True
-        return self.arrays
+        compiled = self.compiled
+        if not compiled.checks_exact_chain:
+            return self.arrays + self._no_chain
+        handles, scratch = compiled.chain_scratch()  # made again for a copied shield
+        return (*self.arrays, handles, *scratch, self._human_next)
 
     def fallback(self, substep: int, t: float) -> None:
         """The shield step the kernel left to Python (``CompiledShield._finish``: slack-QP

@@ -31,12 +31,14 @@ from safe_invariance_env.shield.compiled.kernels import (
     STATUS_NOMINAL,
     STATUS_SOLVED,
     W_CENTERS,
+    W_NEXT_CENTERS,
     W_TAU,
     W_TAU_EXTERNAL,
     W_TAU_NOMINAL,
     W_TELEMETRY,
     _vector,
     shield_data,
+    shield_data_exact,
 )
 from safe_invariance_env.shield.compiled.mujoco_api import (
     mj_comPos,
@@ -206,6 +208,7 @@ Y_DONE = 0
 Y_PUSH = 1  # the push process draws its next push (PushProcess.force)
 Y_HUMAN = 2  # the human extends its motion (MinimumJerkHuman.__call__)
 Y_FALLBACK = 3  # the shield step needs Python (slack-QP fallback, the reference)
+Y_HUMAN_NEXT = 4  # the human extends its motion past t + Δt (the exact chain's centres)
 
 # Premise-break bits, one per reason of envs/premises.py that the loop checks.
 BREAK_CONTACT = 1
@@ -361,6 +364,15 @@ def _shield_inputs(spec, work, sphere_first, tau_motor, tau_external, human):
 
 
 @njit(cache=True)
+def _next_centers(spec, work, sphere_first, human_next):
+    """Every sphere block's (c, ċ, c̈) at t + Δt into the shield's W_NEXT_CENTERS."""
+    spheres = spec[H_SPHERES]
+    centers = _vector(work, spec, W_NEXT_CENTERS, 9 * spheres).reshape((3, spheres, 3))
+    for first in sphere_first:
+        centers[:, first : first + human_next.shape[1], :] = human_next
+
+
+@njit(cache=True)
 def env_substeps(handles, mj, ints, reals, env, shield):
     """Run (or resume) the physics steps of one PandaHuman-v0 env step; returns a ``Y_*``.
 
@@ -380,7 +392,9 @@ def env_substeps(handles, mj, ints, reals, env, shield):
     point_id, limits (3, n), actuators, gear. ``shield``: spec, consts, work, iwork, first
     sphere of each sphere block, binding-row mask, dofs, monitor bounds (K, 2: v_max,
     a_max), monitor previous time (K,) and (c, ċ) (K, 2, S, 3), timespec, two Jacobian
-    scratches (3, nv), shield_ints, shield_reals.
+    scratches (3, nv), shield_ints, shield_reals, and for the exact chain
+    (``kernels.exact_chain``; none: an empty first array) (mjModel*, scratch mjData*), the
+    scratch's qpos, site_xpos, xpos and the human at t + Δt (3, S, 3).
     """
     qpos, qvel, ctrl, site_xpos, xpos = mj[0], mj[1], mj[2], mj[5], mj[6]
     model, data, scratch = handles[0], handles[1], handles[2]
@@ -389,6 +403,8 @@ def env_substeps(handles, mj, ints, reals, env, shield):
     point_site, point_id, limits, actuators, gear = env[9], env[10], env[11], env[12], env[13]
     spec, consts, work, iwork, sphere_first = shield[0], shield[1], shield[2], shield[3], shield[4]
     dofs, timespec, shield_ints, shield_reals = shield[6], shield[10], shield[13], shield[14]
+    chain_handles, chain_scratch, human_next = shield[15], shield[16:19], shield[19]
+    exact = chain_handles.shape[0] > 0
     shielded = ints[L_SHIELDED] == 1
     dt = reals[R_DT]
     n = actuators.shape[0]
@@ -420,8 +436,17 @@ def env_substeps(handles, mj, ints, reals, env, shield):
                                                               human):  # fmt: skip
                     return Y_HUMAN
                 _shield_inputs(spec, work, sphere_first, tau_motor, tau_external, human)
-                status = shield_data(handles[:2], (qpos, qvel, mj[7], mj[8], site_xpos, xpos),
-                                     spec, consts, work, iwork)  # fmt: skip
+                live = (qpos, qvel, mj[7], mj[8], site_xpos, xpos)
+                if exact:
+                    found = _human_at(t + dt, ints, reals, segments, offsets, human_next)
+                    reals[R_HUMAN_TIME] = t  # ``human`` still holds the human at t
+                    if not found:
+                        return Y_HUMAN_NEXT
+                    _next_centers(spec, work, sphere_first, human_next)
+                    status = shield_data_exact(handles[:2], live, chain_handles, chain_scratch,
+                                               spec, consts, work, iwork, t)  # fmt: skip
+                else:
+                    status = shield_data(handles[:2], live, spec, consts, work, iwork)
                 shield_ints[SI_STATUS] = status
                 phase = ints[L_PHASE] = P_APPLY
                 if status != STATUS_NOMINAL and status != STATUS_SOLVED:
@@ -472,5 +497,13 @@ def no_shield_arrays(dofs: int, spheres: int) -> tuple[np.ndarray, ...]:
         np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
         np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2, spheres, 3)),
         np.zeros(2, dtype=np.int64), np.zeros((3, dofs)), np.zeros((3, dofs)), ints,
-        np.zeros(SHIELD_REALS),
+        np.zeros(SHIELD_REALS), *no_chain_arrays(spheres),
+    )  # fmt: skip
+
+
+def no_chain_arrays(spheres: int) -> tuple[np.ndarray, ...]:
+    """``env_substeps``' exact-chain arrays for a shield without the compiled exact chain."""
+    return (
+        np.zeros(0, dtype=np.uint64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)),
+        np.zeros((3, spheres, 3)),
     )  # fmt: skip

@@ -573,6 +573,9 @@ class PandaHumanEnv(MujocoEnv):
             elif code == k.Y_HUMAN:
                 self.human(t)  # extends the motion past t, as the Python loop would now
                 self._sync_human(k)
+            elif code == k.Y_HUMAN_NEXT:  # the exact chain's centres at t + Δt, likewise
+                self.human(t + float(reals[k.R_DT]))
+                self._sync_human(k)
             else:
                 assert shield_loop is not None
                 shield_loop.fallback(int(ints[k.L_SUBSTEP]), t)

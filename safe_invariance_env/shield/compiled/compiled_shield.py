@@ -543,11 +543,17 @@ class CompiledShield:
         self._history[2:] = history[1]
 
     def _chain_inputs(self, t: float) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
-        """The exact chain's inputs from Python: the sphere centres at t + Δt, and the
-        scratch MjData (made once) whose other degrees of freedom are those the model
-        evaluates with (``live_data``'s if it has one), as ``MujocoRobotModel.evaluate``."""
-        assert self._mujoco is not None
+        """The exact chain's inputs from Python: the sphere centres at t + Δt into the
+        workspace, and :meth:`chain_scratch`."""
         self._set_centers(t + self._dt, self._next_centers)
+        return self.chain_scratch()
+
+    def chain_scratch(self) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """(mjModel*, scratch mjData*) and the scratch's (qpos, site_xpos, xpos) for
+        ``kernels.exact_chain``: a MjData made once per model, whose other degrees of freedom
+        are those the model evaluates with (``live_data``'s if it has one), as
+        ``MujocoRobotModel.evaluate``."""
+        assert self._mujoco is not None
         model = self._mujoco.model
         if self._scratch is None or self._scratch_handles[0] != model._address:
             self._scratch = mujoco.MjData(model)
