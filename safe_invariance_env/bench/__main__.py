@@ -8,7 +8,8 @@ Measures in one run, on this machine, and prints a table (see the README, "Bench
    physics step unshielded and shielded per backend, and the shield's ratio to them;
 3. a peer: the same torque problems as a cvxpy CBF-QP (parameters reused, and rebuilt),
    checked to agree with ours;
-4. PandaHuman-v0 env steps/s unshielded vs shielded per backend and solver (interleaved),
+4. PandaHuman-v0 env steps/s unshielded vs shielded per backend and solver, and with the
+   exact chain (interleaved),
    and SB3 PPO training frames/s with and without the shield;
 5. scaling: shield time vs rows, and on a 2-DOF arm vs the 7-DOF Panda.
 
@@ -242,7 +243,7 @@ def print_report(report: dict[str, Any]) -> None:
     for name, value in throughput.items():
         if isinstance(value, dict):
             print(
-                f"   {name:<11} {value['steps_per_s']:7.0f} env steps/s "
+                f"   {name:<20} {value['steps_per_s']:7.0f} env steps/s "
                 f"({value['us_per_physics_step']:6.1f} µs per physics step), "
                 f"ratio {value['ratio_to_unshielded']:.2f}"
             )

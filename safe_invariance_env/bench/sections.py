@@ -359,7 +359,8 @@ def env_throughput(
     solvers: Sequence[str], rounds: int, env_steps: int, seed: int = 0
 ) -> dict[str, Any]:
     """Section 4a: PandaHuman-v0 env steps/s, unshielded and shielded per (backend, solver),
-    interleaved (keys ``"unshielded"`` and ``"<backend>:<solver>"``).
+    and with the exact chain on the default backend (docs/guarantee.md §4), interleaved
+    (keys ``"unshielded"``, ``"<backend>:<solver>"`` and ``"compiled:exact_chain"``).
 
     Each round runs every variant for ``env_steps`` env steps (20 physics steps each) back
     to back, so load on the machine affects all alike; medians over rounds.
@@ -369,6 +370,9 @@ def env_throughput(
         variants[f"{backend}:{solver}"] = InvarianceShield(
             gym.make(ENV_ID), solver=solver, backend=backend
         )
+    variants["compiled:exact_chain"] = InvarianceShield(
+        gym.make(ENV_ID), backend="compiled", exact_chain=True
+    )
     rates: dict[str, list[float]] = {name: [] for name in variants}
     for env in variants.values():  # warm-up
         _run_env(env, 2, seed, per_physics=False)
