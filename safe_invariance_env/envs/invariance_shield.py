@@ -118,8 +118,9 @@ class InvarianceShield(gym.Wrapper):
         plant: the discretisation the shield assumes; default ``"semi_implicit_euler"``,
             the one every shielded physics step integrates with.
         exact_chain: check every τ_c against the exact one-step chain of each row and
-            re-solve if needed (``docs/guarantee.md`` §4; one extra model evaluation per
-            physics step, in Python).
+            re-solve if needed (``docs/guarantee.md`` §4; one forward kinematics at the
+            predicted next state per check, compiled on the compiled backend, in
+            PandaHuman-v0's compiled env step too).
         backend: ``"compiled"`` (numba kernels, the default) or ``"numpy"`` (the
             reference); None: ``$SAFE_INVARIANCE_BACKEND``, else ``"compiled"``.
 
