@@ -15,6 +15,9 @@ kernel                       reference
                              z_c), ``assemble_unchecked``, ``stack_rows`` and
                              ``solve_torque_problem`` with ``solve_active_set`` (analytic
                              (42) on guessed sets, then Goldfarb–Idnani), with warm start
+:func:`exact_chain`          ``TorqueShield._exact_chain_step`` and ``_chain_input`` (the
+                             exact chain of docs/guarantee.md §4: y at the predicted q⁺,
+                             Lemma 2's check, re-solves of (36))
 ===========================  ===============================================================
 
 Data travel in four flat arrays whose sections a Python ``Workspace`` lays out once:
