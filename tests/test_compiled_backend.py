@@ -33,6 +33,7 @@ from safe_invariance_env.constraints import (
     static_centers,
 )
 from safe_invariance_env.core.boundedness import lyapunov_row
+from safe_invariance_env.core.invariance import EXACT_CHAIN_TOLERANCE
 from safe_invariance_env.core.solvers import (
     InfeasibleProblemError,
     WarmStart,
@@ -157,7 +158,8 @@ def test_exact_chain_on_every_constraint_type_matches_the_reference(panda, pytho
     """docs/guarantee.md §4 on both backends, on every constraint type: runs of physics
     steps that follow the Euler step of the reference's τ_c (so that w_k is the chain's),
     with a velocity kick now and then (a model error the check must catch and re-solve
-    for). With a Python row the compiled backend checks the chain in Python."""
+    for, and on some steps cannot settle in its re-solves: infeasible, P4). With a Python
+    row the compiled backend checks the chain in Python."""
     constraints = [
         c for c in _every_type(panda) if python_row or not isinstance(c, FunctionConstraint)
     ]
@@ -165,7 +167,7 @@ def test_exact_chain_on_every_constraint_type_matches_the_reference(panda, pytho
     approximate, _ = _pair(panda, constraints, plant="semi_implicit_euler")
     assert compiled._compiled.checks_exact_chain is not python_row
     rng = np.random.default_rng(4)
-    resolved = corrected = 0
+    resolved = corrected = unmet = 0
     for k in range(120):
         if k % 30 == 0:  # a new run (not one physics step after the last: w_k = ẏ)
             state = _random_state(panda, reference, rng)
@@ -178,15 +180,21 @@ def test_exact_chain_on_every_constraint_type_matches_the_reference(panda, pytho
         assert np.abs(ours.tau - theirs.tau).max() <= TORQUE_TOL
         if theirs.feasible:
             _assert_steps_agree(theirs, ours)
+        else:
+            solution, reference_solution = ours.control.solution, theirs.control.solution
+            np.testing.assert_array_equal(solution.unmet_rows, reference_solution.unmet_rows)
+            shortfall = np.abs(solution.shortfall - reference_solution.shortfall)
+            assert shortfall.max() <= EXACT_CHAIN_TOLERANCE  # m/s², the check's own tolerance
         law = approximate.from_state(state, t, tau_no, tau_ext).control.z_max
         resolved += not np.array_equal(law, theirs.control.z_max)
         corrected += theirs.corrected
+        unmet += not theirs.feasible
         drive = theirs.tau + (0.0 if tau_ext is None else tau_ext) - state.bias
         qdot = state.qdot + 1e-3 * np.linalg.solve(state.mass_matrix, drive)
         if k % 3 == 0:
             qdot = qdot + rng.normal(0.0, 0.05, 7)
         state = reference.model.evaluate(state.q + 1e-3 * qdot, qdot, reference.points)
-    assert corrected > 10 and resolved > 5, (corrected, resolved)
+    assert corrected > 10 and resolved > 5 and unmet > 0, (corrected, resolved, unmet)
 
 
 def test_exact_chain_matches_the_reference_along_a_rollout() -> None:
