@@ -541,10 +541,13 @@ def test_backend_names_are_checked(panda, monkeypatch) -> None:
     )
 
 
-def test_a_copied_shielded_env_steps_like_the_original() -> None:
+@pytest.mark.parametrize("exact_chain", [False, True])
+def test_a_copied_shielded_env_steps_like_the_original(exact_chain: bool) -> None:
     """deepcopy (as vector-env tools and checkpointing do) keeps the kernels' buffers and
-    MuJoCo pointers its own."""
-    env = InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="compiled")
+    MuJoCo pointers its own (with the exact chain: its scratch MjData and history too)."""
+    env = InvarianceShield(
+        gym.make(ENV_ID, **SCENARIO), backend="compiled", exact_chain=exact_chain
+    )
     obs, _ = env.reset(seed=6)
     rng = np.random.default_rng(6)
     for _ in range(5):
