@@ -7,6 +7,7 @@ problem passes that on, amplified by its conditioning.
 
 from __future__ import annotations
 
+import collections
 import copy
 import dataclasses
 import os
@@ -32,6 +33,7 @@ from safe_invariance_env.constraints import (
     static_centers,
 )
 from safe_invariance_env.core.boundedness import lyapunov_row
+from safe_invariance_env.core.invariance import EXACT_CHAIN_TOLERANCE
 from safe_invariance_env.core.solvers import (
     InfeasibleProblemError,
     WarmStart,
@@ -149,6 +151,89 @@ def test_every_constraint_type_matches_the_reference_on_random_states(panda, opt
         _assert_steps_agree(theirs, ours)
         corrected += theirs.corrected
     assert corrected > 10  # the problems exercised the solver, not only τ_no
+
+
+@pytest.mark.parametrize("python_row", [False, True], ids=["compiled-check", "python-check"])
+def test_exact_chain_on_every_constraint_type_matches_the_reference(panda, python_row) -> None:
+    """docs/guarantee.md §4 on both backends, on every constraint type: runs of physics
+    steps that follow the Euler step of the reference's τ_c (so that w_k is the chain's),
+    with a velocity kick now and then (a model error the check must catch and re-solve
+    for, and on some steps cannot settle in its re-solves: infeasible, P4). With a Python
+    row the compiled backend checks the chain in Python."""
+    constraints = [
+        c for c in _every_type(panda) if python_row or not isinstance(c, FunctionConstraint)
+    ]
+    reference, compiled = _pair(panda, constraints, plant="semi_implicit_euler", exact_chain=True)
+    approximate, _ = _pair(panda, constraints, plant="semi_implicit_euler")
+    assert compiled._compiled.checks_exact_chain is not python_row
+    rng = np.random.default_rng(4)
+    resolved = corrected = unmet = 0
+    for k in range(120):
+        if k % 30 == 0:  # a new run (not one physics step after the last: w_k = ẏ)
+            state = _random_state(panda, reference, rng)
+        tau_no = rng.uniform(-1.0, 1.0, 7) * panda.limits.torque
+        tau_ext = rng.normal(0.0, 3.0, 7) if k % 2 else None
+        t = 1e-3 * k + 0.1 * (k // 30)
+        theirs = reference.from_state(state, t, tau_no, tau_ext)
+        ours = compiled.from_state(state, t, tau_no, tau_ext)
+        assert ours.feasible == theirs.feasible
+        assert np.abs(ours.tau - theirs.tau).max() <= TORQUE_TOL
+        if theirs.feasible:
+            _assert_steps_agree(theirs, ours)
+        else:
+            solution, reference_solution = ours.control.solution, theirs.control.solution
+            np.testing.assert_array_equal(solution.unmet_rows, reference_solution.unmet_rows)
+            shortfall = np.abs(solution.shortfall - reference_solution.shortfall)
+            assert shortfall.max() <= EXACT_CHAIN_TOLERANCE  # m/s², the check's own tolerance
+        law = approximate.from_state(state, t, tau_no, tau_ext).control.z_max
+        resolved += not np.array_equal(law, theirs.control.z_max)
+        corrected += theirs.corrected
+        unmet += not theirs.feasible
+        drive = theirs.tau + (0.0 if tau_ext is None else tau_ext) - state.bias
+        qdot = state.qdot + 1e-3 * np.linalg.solve(state.mass_matrix, drive)
+        if k % 3 == 0:
+            qdot = qdot + rng.normal(0.0, 0.05, 7)
+        state = reference.model.evaluate(state.q + 1e-3 * qdot, qdot, reference.points)
+    assert corrected > 10 and resolved > 5 and unmet > 0, (corrected, resolved, unmet)
+
+
+def test_exact_chain_matches_the_reference_along_a_rollout() -> None:
+    """A numpy-shielded rollout with ``exact_chain``; at every physics step a compiled
+    shield with it, and one without, see the same MjData: the compiled check gives the
+    reference's τ_c, and it changes τ_c where the approximate chain alone would not."""
+    env = InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="numpy", exact_chain=True)
+    reference = env.shield
+    controller = reference.controller
+    make = lambda exact_chain: TorqueShield(  # noqa: E731
+        reference.model, reference.constraints.constraints, tau_min=controller.tau_min,
+        tau_max=controller.tau_max, dt=reference.dt, plant=controller.plant,
+        backend="compiled", exact_chain=exact_chain,
+    )  # fmt: skip
+    exact, approximate = make(True), make(False)
+    assert exact._compiled.checks_exact_chain
+    differences, steps, changed = [], [], 0
+    shielded_filter = env._filter
+
+    def all_three(model, data, tau_nominal, tau_external):
+        nonlocal changed
+        tau = shielded_filter(model, data, tau_nominal, tau_external)
+        ours = exact.from_data(data, tau_nominal, tau_external)
+        plain = approximate.from_data(data, tau_nominal, tau_external)
+        differences.append(float(np.abs(ours.tau - tau).max()))
+        changed += float(np.abs(ours.tau - plain.tau).max()) > 1e-6
+        steps.append((env.last_step, ours))
+        return tau
+
+    env.unwrapped.torque_filter = all_three
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        obs, *_ = env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
+    env.close()
+    assert len(steps) > 700 and changed > 10, (len(steps), changed)
+    assert max(differences) <= TORQUE_TOL
+    for theirs, ours in steps[::5]:
+        _assert_steps_agree(theirs, ours)
 
 
 def test_the_theorem3_row_joins_the_compiled_rows(panda) -> None:
@@ -375,6 +460,53 @@ def test_lockstep_rollouts_give_the_same_observations() -> None:
     assert worst <= 1e-5
 
 
+def test_exact_chain_in_the_compiled_env_step_is_the_python_loops(monkeypatch) -> None:
+    """PandaHuman-v0 with ``exact_chain``: the compiled env step (the check in the kernel,
+    the human at t + Δt from the kernel's minimum-jerk motion) gives bitwise the rollout of
+    the Python physics loop calling the compiled shield's from_data, which the shadowed
+    rollout above matches to the reference step by step (and on which tests/test_shield.py
+    checks Lemma 2's invariant). Not against a numpy-driven env in lockstep: the chain input
+    (y⁺ − 2y + y⁻)/Δt² turns the envs' 1e-10 round-off apart into 1e-4 m/s², enough to
+    decide an edge case differently after a few thousand physics steps."""
+    env_kernels = pytest.importorskip("safe_invariance_env.envs.kernels")
+    yields = collections.Counter()
+    substeps = env_kernels.env_substeps
+
+    def counted(*arrays):
+        code = substeps(*arrays)
+        yields[int(code)] += 1
+        return code
+
+    monkeypatch.setattr(env_kernels, "env_substeps", counted)
+    envs = [
+        InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="compiled", exact_chain=True)
+        for _ in range(2)
+    ]
+    envs[1].unwrapped.shield_loop = None  # its physics steps in Python: from_data per step
+    assert envs[0].unwrapped.shield_loop is not None  # the exact chain runs in the env step
+    corrected = 0
+    for seed, controller, env_steps in (
+        (2, "adversarial", 100),
+        (3, "adversarial", 100),
+        (5, "random", 500),
+    ):
+        observations = [env.reset(seed=seed)[0] for env in envs]
+        rngs = [np.random.default_rng(seed) for _ in envs]
+        for _ in range(env_steps):  # seed 5: a whole episode, the human's motion extended
+            results = [
+                env.step(CONTROLLERS[controller](env.unwrapped, obs, rng))
+                for env, obs, rng in zip(envs, observations, rngs, strict=True)
+            ]
+            observations = [result[0] for result in results]
+            np.testing.assert_array_equal(observations[0], observations[1])
+            ours, theirs = results[0][4], results[1][4]
+            for key in ("active_rows", "infeasible_steps", "premise_ok", "phi_max", "cost"):
+                assert ours[key] == theirs[key], key
+            corrected += ours["shield_active"] > 0
+    assert corrected > 20
+    assert yields[env_kernels.Y_HUMAN_NEXT] > 0 and yields[env_kernels.Y_FALLBACK] > 0, yields
+
+
 def test_a_generic_mujoco_env_with_more_dofs_than_the_robot_matches() -> None:
     """Pusher-v5: 7 arm joints of 11 degrees of freedom (the object's are read past)."""
     from safe_invariance_env.envs.pusher import make_shielded_pusher
@@ -409,10 +541,13 @@ def test_backend_names_are_checked(panda, monkeypatch) -> None:
     )
 
 
-def test_a_copied_shielded_env_steps_like_the_original() -> None:
+@pytest.mark.parametrize("exact_chain", [False, True])
+def test_a_copied_shielded_env_steps_like_the_original(exact_chain: bool) -> None:
     """deepcopy (as vector-env tools and checkpointing do) keeps the kernels' buffers and
-    MuJoCo pointers its own."""
-    env = InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="compiled")
+    MuJoCo pointers its own (with the exact chain: its scratch MjData and history too)."""
+    env = InvarianceShield(
+        gym.make(ENV_ID, **SCENARIO), backend="compiled", exact_chain=exact_chain
+    )
     obs, _ = env.reset(seed=6)
     rng = np.random.default_rng(6)
     for _ in range(5):
