@@ -164,7 +164,7 @@ def test_exact_chain_on_every_constraint_type_matches_the_reference(panda, pytho
         c for c in _every_type(panda) if python_row or not isinstance(c, FunctionConstraint)
     ]
     reference, compiled = _pair(panda, constraints, plant="semi_implicit_euler", exact_chain=True)
-    approximate, _ = _pair(panda, constraints, plant="semi_implicit_euler")
+    approximate, _ = _pair(panda, constraints, plant="semi_implicit_euler", exact_chain=False)
     assert compiled._compiled.checks_exact_chain is not python_row
     rng = np.random.default_rng(4)
     resolved = corrected = unmet = 0
