@@ -38,7 +38,11 @@ from safe_invariance_env.core.invariance import (
     Plant,
     euler_pseudo_input,
 )
-from safe_invariance_env.core.solvers import DEFAULT_SOLVER, solve_torque_problem
+from safe_invariance_env.core.solvers import (
+    DEFAULT_SOLVER,
+    FEASIBILITY_TOL,
+    solve_torque_problem,
+)
 from safe_invariance_env.core.torque_problem import assemble_unchecked
 from safe_invariance_env.core.validation import (
     InvalidInputError,
@@ -344,10 +348,12 @@ class TorqueShield:
                 )
                 control = dataclasses.replace(control, solution=unmet)
                 break
-            # Lowered by the model error, and by the check's own tolerance so that the next
-            # τ lands inside rather than on the edge the nonlinearity moves.
+            # Lowered by the model error, by the check's own tolerance (so that the next τ
+            # lands inside rather than on the edge the nonlinearity moves) and by what the
+            # solver of (36) may leave on a row, FEASIBILITY_TOL (1 + |h|) with h = z − b.
             error = z - (rows.a @ tau + rows.b - robust)
-            bound = np.minimum(bound, z_c - error - tolerance)
+            target = z_c - error - tolerance
+            bound = np.minimum(bound, target - FEASIBILITY_TOL * (1.0 + np.abs(target - rows.b)))
             problem = assemble_unchecked(
                 rows.a,
                 rows.b,

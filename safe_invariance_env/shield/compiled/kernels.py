@@ -1149,11 +1149,13 @@ def exact_chain(handles, scratch, spec, consts, work, iwork, t, result):
             return result
         if attempt == EXACT_CHAIN_ITERATIONS:  # the model error did not settle
             break
-        for r in range(m):  # lowered by the model error and by the check's own tolerance
+        feasibility = consts[spec[HEADER + C_SCALARS] + 3]
+        for r in range(m):  # lowered by the model error, the check's and the QP's tolerance
             predicted = b[r] - robust[r]
             for i in range(n):
                 predicted += a[r, i] * tau[i]
-            lowered = bound[r] - (z[r] - predicted) - tolerance[r]
+            target = bound[r] - (z[r] - predicted) - tolerance[r]
+            lowered = target - feasibility * (1.0 + abs(target - b[r]))
             z_max[r] = min(bound[r] if attempt == 0 else z_max[r], lowered)
         for i in range(2 + capacity):
             kept[i] = warm[i]
