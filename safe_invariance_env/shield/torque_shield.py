@@ -77,8 +77,7 @@ class TorqueShield:
         lyapunov: optional Theorem 3 row from the nominal controller.
         plant: ``"continuous"`` (real robot) or ``"semi_implicit_euler"`` (MuJoCo's Euler).
         exact_chain: accept τ_c only after checking the exact discrete chain of every row
-            one step ahead (``docs/guarantee.md`` §4; sampled law on the Euler plant only;
-            None, the default: on exactly there, so the guarantee is Lemma 2's proof):
+            one step ahead (``docs/guarantee.md`` §4; sampled law on the Euler plant only):
             one forward kinematics at the predicted next state per check, compiled on the
             compiled backend (in Python with rows computed in Python, a Theorem 3 row, a
             solver other than ``active_set`` or a model other than ``MujocoRobotModel``).
@@ -101,7 +100,7 @@ class TorqueShield:
         drift: float = 0.0,
         lyapunov: LyapunovRow | None = None,
         plant: Plant = "continuous",
-        exact_chain: bool | None = None,
+        exact_chain: bool = False,
         backend: str | None = None,
     ) -> None:
         self.backend = resolve_backend(backend)
@@ -135,9 +134,7 @@ class TorqueShield:
         self._tau_reach = np.maximum(
             np.abs(np.asarray(tau_min, dtype=float)), np.abs(np.asarray(tau_max, dtype=float))
         )
-        self.exact_chain = (
-            self._euler if exact_chain is None else require_bool(exact_chain, "exact_chain")
-        )
+        self.exact_chain = require_bool(exact_chain, "exact_chain")
         if self.exact_chain and not self._euler:
             raise InvalidInputError(
                 "exact_chain: the exact discrete chain is that of the sampled law on the "
