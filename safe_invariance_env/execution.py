@@ -34,6 +34,11 @@ __all__ = ["BACKENDS", "Backend", "run_jobs"]
 
 #: The execution backends, the default first.
 BACKENDS = ("local", "ray")
+#: ``--address`` of every command that takes ``--backend``.
+ADDRESS_HELP = (
+    "with --backend ray: an existing Ray cluster (auto, HOST:PORT, ray://HOST:PORT;"
+    " default: start a local Ray with --workers CPUs)"
+)
 _ADDRESS = re.compile(r"auto|(ray://)?[A-Za-z0-9][A-Za-z0-9.\-]*:\d{1,5}")
 
 JobT = TypeVar("JobT")

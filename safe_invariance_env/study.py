@@ -21,7 +21,7 @@ from typing import Any
 from safe_invariance_env.config import PositiveInt, argument_type
 from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.evaluation.study import STUDY_MODES, run_study
-from safe_invariance_env.execution import BACKENDS, Backend
+from safe_invariance_env.execution import ADDRESS_HELP, BACKENDS, Backend
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -42,8 +42,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--backend", choices=BACKENDS, default="local", help="where jobs run")
     parser.add_argument(
         "--address",
-        help="with --backend ray: an existing Ray cluster (auto, HOST:PORT, ray://HOST:PORT;"
-        " default: start a local Ray with --workers CPUs)",
+        help=ADDRESS_HELP,
     )
     parser.add_argument(
         "--workers", type=argument_type(PositiveInt), default=2, help="local parallel jobs"

@@ -39,7 +39,7 @@ from safe_invariance_env.evaluation import (
     evaluate,
     markdown_table,
 )
-from safe_invariance_env.execution import BACKENDS
+from safe_invariance_env.execution import ADDRESS_HELP, BACKENDS
 
 #: Where ``--preset paper-experiment`` writes its figures unless ``--plots`` is given.
 PAPER_FIGURES = Path("figures/evaluation")
@@ -102,8 +102,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--address",
-        help="with --backend ray: an existing Ray cluster (auto, HOST:PORT, ray://HOST:PORT;"
-        " default: start a local Ray with --workers CPUs)",
+        help=ADDRESS_HELP,
     )
     parser.add_argument("--env-config", type=Path, help="YAML of PandaHuman-v0 options")
     parser.add_argument(

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from safe_invariance_env.config import PositiveInt, argument_type, parse_overrides
 from safe_invariance_env.errors import JobsFailedError, SafeInvarianceError
-from safe_invariance_env.execution import BACKENDS, Backend
+from safe_invariance_env.execution import ADDRESS_HELP, BACKENDS, Backend
 from safe_invariance_env.sweep import load_sweep, run_sweep, write_comparison
 
 
@@ -45,8 +45,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--address",
-        help="with --backend ray: an existing Ray cluster (auto, HOST:PORT, ray://HOST:PORT;"
-        " default: start a local Ray with --workers CPUs)",
+        help=ADDRESS_HELP,
     )
     parser.add_argument(
         "--workers", type=argument_type(PositiveInt), default=2, help="CPUs of a local Ray"
