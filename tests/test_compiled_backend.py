@@ -391,8 +391,17 @@ def test_the_warm_start_is_the_references() -> None:
 
 
 def _shadowed(backend_under_test: str, mode: str, seed: int, env_steps: int):
-    """A numpy-shielded rollout; at every physics step a compiled shield sees the same data."""
-    env = InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="numpy", mode=mode)
+    """A numpy-shielded rollout; at every physics step a compiled shield sees the same data.
+
+    Both without the exact chain: this is the parity of the rows and of (36)'s solver on
+    recorded problems. The exact chain's re-solves take their bounds from a chain input
+    (y⁺ − 2y + y⁻)/Δt² whose round-off, ulp(q)/Δt² ≈ 4e-10 m/s², is above what 1e-9 N·m
+    allows through some active sets; its parity is the next tests'.
+    """
+    exact_chain = False
+    env = InvarianceShield(
+        gym.make(ENV_ID, **SCENARIO), backend="numpy", mode=mode, exact_chain=exact_chain
+    )
     reference = env.shield
     controller = reference.controller
     other = TorqueShield(
@@ -403,6 +412,7 @@ def _shadowed(backend_under_test: str, mode: str, seed: int, env_steps: int):
         mode=mode,
         dt=reference.dt,
         plant=controller.plant,
+        exact_chain=exact_chain,
         backend=backend_under_test,
     )
     differences, steps = [], []
@@ -478,18 +488,21 @@ def test_exact_chain_in_the_compiled_env_step_is_the_python_loops(monkeypatch) -
         return code
 
     monkeypatch.setattr(env_kernels, "env_substeps", counted)
-    envs = [
-        InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend="compiled", exact_chain=True)
-        for _ in range(2)
-    ]
-    envs[1].unwrapped.shield_loop = None  # its physics steps in Python: from_data per step
-    assert envs[0].unwrapped.shield_loop is not None  # the exact chain runs in the env step
+    # a 15 m/s human (as in tests/test_shield.py) makes steps infeasible: the fallback path
+    too_fast = {"peak_speed": 15.0, "max_acceleration": 1000.0, "pause": [0.0, 0.1]}
     corrected = 0
-    for seed, controller, env_steps in (
-        (2, "adversarial", 100),
-        (3, "adversarial", 100),
-        (5, "random", 500),
+    for scenario, seed, controller, env_steps in (
+        (SCENARIO, 2, "adversarial", 100),
+        (SCENARIO, 3, "adversarial", 100),
+        (SCENARIO, 5, "random", 500),
+        ({"conflict_probability": 1.0, "human": too_fast}, 0, "zero", 100),
     ):
+        envs = [
+            InvarianceShield(gym.make(ENV_ID, **scenario), backend="compiled", exact_chain=True)
+            for _ in range(2)
+        ]
+        envs[1].unwrapped.shield_loop = None  # its physics steps in Python: from_data per step
+        assert envs[0].unwrapped.shield_loop is not None  # the exact chain runs in the env step
         observations = [env.reset(seed=seed)[0] for env in envs]
         rngs = [np.random.default_rng(seed) for _ in envs]
         for _ in range(env_steps):  # seed 5: a whole episode, the human's motion extended
@@ -503,6 +516,8 @@ def test_exact_chain_in_the_compiled_env_step_is_the_python_loops(monkeypatch) -
             for key in ("active_rows", "infeasible_steps", "premise_ok", "phi_max", "cost"):
                 assert ours[key] == theirs[key], key
             corrected += ours["shield_active"] > 0
+        for env in envs:
+            env.close()
     assert corrected > 20
     assert yields[env_kernels.Y_HUMAN_NEXT] > 0 and yields[env_kernels.Y_FALLBACK] > 0, yields
 

@@ -314,7 +314,9 @@ def test_prioritised_fallback_gives_up_the_joint_rows_before_the_human_rows() ->
     assert results[False][0] > 0  # the plain fallback lets the arm into the human
     assert results[True][0] == 0
     assert {"keep_out", "workspace", "joint_position"} & results[True][1]
-    assert results[False][1] == {"none"}  # one level: every fallback gave up a keep-out row
+    # rows alike, the slack gives up keep-out rows; a step whose exact-chain check did not
+    # settle (also reported infeasible) lists only the rows that missed it, any level
+    assert "none" in results[False][1]
 
 
 def test_theorem3_row_from_the_nominal_controller_is_enforced() -> None:

@@ -261,7 +261,7 @@ def _sampled_bound(
 
 #: Re-solves of (36) with the measured one-step model error before a step of the exact
 #: chain counts as infeasible (docs/guarantee.md §4).
-EXACT_CHAIN_ITERATIONS = 4
+EXACT_CHAIN_ITERATIONS = 8
 #: The exact chain's check z_k + ‖a‖₂ δ ≤ z_c + EXACT_CHAIN_TOLERANCE (1 + |z_c|).
 EXACT_CHAIN_TOLERANCE = 1e-9
 

@@ -118,7 +118,8 @@ class InvarianceShield(gym.Wrapper):
         plant: the discretisation the shield assumes; default ``"semi_implicit_euler"``,
             the one every shielded physics step integrates with.
         exact_chain: check every τ_c against the exact one-step chain of each row and
-            re-solve if needed (``docs/guarantee.md`` §4; one forward kinematics at the
+            re-solve if needed (default None: on for the sampled law, off for the paper's;
+            ``docs/guarantee.md`` §4; one forward kinematics at the
             predicted next state per check, compiled on the compiled backend, in
             PandaHuman-v0's compiled env step too).
         backend: ``"compiled"`` (numba kernels, the default) or ``"numpy"`` (the
@@ -153,7 +154,7 @@ class InvarianceShield(gym.Wrapper):
         lyapunov: LyapunovRow | None = None,
         model: MujocoRobotModel | None = None,
         plant: Plant | None = None,
-        exact_chain: bool = False,
+        exact_chain: bool | None = None,
         backend: str | None = None,
     ) -> None:
         super().__init__(env)

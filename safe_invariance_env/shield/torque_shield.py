@@ -77,7 +77,8 @@ class TorqueShield:
         lyapunov: optional Theorem 3 row from the nominal controller.
         plant: ``"continuous"`` (real robot) or ``"semi_implicit_euler"`` (MuJoCo's Euler).
         exact_chain: accept τ_c only after checking the exact discrete chain of every row
-            one step ahead (``docs/guarantee.md`` §4; sampled law on the Euler plant only):
+            one step ahead (``docs/guarantee.md`` §4; sampled law on the Euler plant only;
+            None, the default: on exactly there, so the guarantee is Lemma 2's proof):
             one forward kinematics at the predicted next state per check, compiled on the
             compiled backend (in Python with rows computed in Python, a Theorem 3 row, a
             solver other than ``active_set`` or a model other than ``MujocoRobotModel``).
@@ -100,7 +101,7 @@ class TorqueShield:
         drift: float = 0.0,
         lyapunov: LyapunovRow | None = None,
         plant: Plant = "continuous",
-        exact_chain: bool = False,
+        exact_chain: bool | None = None,
         backend: str | None = None,
     ) -> None:
         self.backend = resolve_backend(backend)
@@ -134,7 +135,9 @@ class TorqueShield:
         self._tau_reach = np.maximum(
             np.abs(np.asarray(tau_min, dtype=float)), np.abs(np.asarray(tau_max, dtype=float))
         )
-        self.exact_chain = require_bool(exact_chain, "exact_chain")
+        self.exact_chain = (
+            self._euler if exact_chain is None else require_bool(exact_chain, "exact_chain")
+        )
         if self.exact_chain and not self._euler:
             raise InvalidInputError(
                 "exact_chain: the exact discrete chain is that of the sampled law on the "
@@ -348,12 +351,16 @@ class TorqueShield:
                 )
                 control = dataclasses.replace(control, solution=unmet)
                 break
-            # Lowered by the model error, by the check's own tolerance (so that the next τ
-            # lands inside rather than on the edge the nonlinearity moves) and by what the
-            # solver of (36) may leave on a row, FEASIBILITY_TOL (1 + |h|) with h = z − b.
+            # A failing row's bound is lowered by its model error e, by the check's own
+            # tolerance (so that the next τ lands inside rather than on the edge the
+            # nonlinearity moves) and by what the solver of (36) may leave on a row,
+            # FEASIBILITY_TOL (1 + |h|) with h = z − b. A row that meets the check keeps its
+            # bound: its e is round-off of the finite differences (ulp(q)/Δt²), which would
+            # only move the solution; the next check covers it at the new τ.
             error = z - (rows.a @ tau + rows.b - robust)
             target = z_c - error - tolerance
-            bound = np.minimum(bound, target - FEASIBILITY_TOL * (1.0 + np.abs(target - rows.b)))
+            lowered = target - FEASIBILITY_TOL * (1.0 + np.abs(target - rows.b))
+            bound = np.where(failing, np.minimum(bound, lowered), bound)
             problem = assemble_unchecked(
                 rows.a,
                 rows.b,

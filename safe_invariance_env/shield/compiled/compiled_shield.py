@@ -17,8 +17,8 @@ Human sphere centres (c, ċ, c̈) come from each MovingSpheres' callable, read o
 With ``exact_chain`` and every block compiled, no Theorem 3 row, the ``active_set`` solver
 and a ``MujocoRobotModel``, the exact-chain check of §4 runs compiled too
 (:func:`~.kernels.exact_chain`: ``mj_kinematics`` at the predicted q⁺ on a scratch MjData,
-the rows' y there, the check and up to four re-solves), in the same call on a live MjData;
-otherwise the TorqueShield checks in Python.
+the rows' y there, the check and up to ``EXACT_CHAIN_ITERATIONS`` re-solves), in the same
+call on a live MjData; otherwise the TorqueShield checks in Python.
 What the kernels leave to Python: the slack-QP fallback of an infeasible problem
 (:func:`~safe_invariance_env.core.solvers.minimum_violation_solution`), solvers other than
 ``active_set``, and the reference step itself when M has no Cholesky factor or an input is

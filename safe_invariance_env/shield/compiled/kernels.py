@@ -1150,13 +1150,17 @@ def exact_chain(handles, scratch, spec, consts, work, iwork, t, result):
         if attempt == EXACT_CHAIN_ITERATIONS:  # the model error did not settle
             break
         feasibility = consts[spec[HEADER + C_SCALARS] + 3]
-        for r in range(m):  # lowered by the model error, the check's and the QP's tolerance
+        for r in range(m):  # a failing row: lowered by the model error, the check's and
+            current = bound[r] if attempt == 0 else z_max[r]  # the QP's tolerance
+            if z[r] + robust[r] <= bound[r] + tolerance[r]:
+                z_max[r] = current
+                continue
             predicted = b[r] - robust[r]
             for i in range(n):
                 predicted += a[r, i] * tau[i]
             target = bound[r] - (z[r] - predicted) - tolerance[r]
             lowered = target - feasibility * (1.0 + abs(target - b[r]))
-            z_max[r] = min(bound[r] if attempt == 0 else z_max[r], lowered)
+            z_max[r] = min(current, lowered)
         for i in range(2 + capacity):
             kept[i] = warm[i]
         warm[0] = -1
