@@ -42,9 +42,9 @@ def _episode(env: gym.Env, seed: int, steps: int, lead: float, slide: float) -> 
 
 
 @pytest.mark.parametrize(("lead", "slide"), [(0.3, 0.0), (0.0, 1.0), (0.3, 0.5)])
-@pytest.mark.parametrize("frame_skip", [20, 1])
+@pytest.mark.parametrize("frame_skip", [20, 1, 50])
 def test_aiming_ahead_and_sliding_along_the_sphere(lead: float, slide: float, frame_skip: int):
-    steps = 150 if frame_skip == 20 else 1500
+    steps = 1500 if frame_skip == 1 else 3000 // frame_skip  # 1.5 s or 3 s of physics
     options = {**SCENARIO, "frame_skip": frame_skip}
     for seed in (0, 4):
         shielded = _episode(InvarianceShield(gym.make(ENV_ID, **options)), seed, steps, lead, slide)
