@@ -52,7 +52,7 @@ below it had no earlier premise break).
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from types import ModuleType
 from typing import Any
 
@@ -90,6 +90,10 @@ from safe_invariance_env.shield.torque_shield import (
 )
 from safe_invariance_env.type_aliases import FloatArray, IntArray
 
+#: ``on_infeasible(t, step, tau_external)``: time (s), the infeasible ShieldStep, the
+#: measured external joint torque (N·m) or None.
+InfeasibleObserver = Callable[[float, ShieldStep, FloatArray | None], None]
+
 
 class ClosedShieldError(SafeInvarianceError, ClosedEnvironmentError):
     """A closed :class:`InvarianceShield` was asked to step or reset."""
@@ -124,6 +128,12 @@ class InvarianceShield(gym.Wrapper):
             PandaHuman-v0's compiled env step too).
         backend: ``"compiled"`` (numba kernels, the default) or ``"numpy"`` (the
             reference); None: ``$SAFE_INVARIANCE_BACKEND``, else ``"compiled"``.
+        on_infeasible: called as ``on_infeasible(t, step, tau_external)`` at every physics
+            step whose torque problem had no solution (or whose exact-chain check did not
+            settle), with the time (s), the :class:`ShieldStep` (rows, bounds, the fallback's
+            τ) and the measured external torque (N·m, or None), before the step is applied
+            and on both physics loops; for analysis (``python -m
+            safe_invariance_env.census``). Settable as the attribute of the same name.
 
     A model whose integrator is not Euler (RK4, implicit, implicitfast) is switched to
     ``mjINT_EULER`` at wrap time, with a warning: ``mj_step2`` integrates RK4 with Euler,
@@ -156,8 +166,15 @@ class InvarianceShield(gym.Wrapper):
         plant: Plant | None = None,
         exact_chain: bool | None = None,
         backend: str | None = None,
+        on_infeasible: InfeasibleObserver | None = None,
     ) -> None:
         super().__init__(env)
+        if on_infeasible is not None and not callable(on_infeasible):
+            raise InvalidTypeError(
+                f"on_infeasible: expected None or a callable (t, step, tau_external), "
+                f"got {on_infeasible!r}"
+            )
+        self.on_infeasible = on_infeasible
         base = env.unwrapped
         if not isinstance(base, MujocoEnv):
             raise InvalidTypeError(
@@ -281,6 +298,8 @@ class InvarianceShield(gym.Wrapper):
             self._record_breaks(self._steps - 1, ("contact",))
         step = self.shield.from_data(data, tau_nominal, tau_external)
         self._record(step)
+        if not step.feasible and self.on_infeasible is not None:
+            self.on_infeasible(float(data.time), step, tau_external)
         self._record_breaks(
             self._steps - 1, self.premises.before_step(data, step.feasible, tau_external)
         )
@@ -409,7 +428,7 @@ class _CompiledShieldLoop:
         assert compiled is not None
         k = kernels
         self.compiled, self.torque_filter = compiled, wrapper._filter
-        self.record_given_up = wrapper._record_given_up
+        self.wrapper = wrapper
         self.motors: JointMotors = base.joint_motors
         nv = base.model.nv
         self.ints = np.zeros(k.SHIELD_INTS, dtype=np.int64)
@@ -514,7 +533,9 @@ class _CompiledShieldLoop:
         compiled._status[4] = rows.size
         self.ints[k.SI_FEASIBLE] = step.feasible
         if not step.feasible:
-            self.record_given_up(step.control.solution.unmet_rows)
+            self.wrapper._record_given_up(step.control.solution.unmet_rows)
+            if self.wrapper.on_infeasible is not None:
+                self.wrapper.on_infeasible(t, step, compiled._tau_ext.copy())
         elapsed = time.clock_gettime(time.CLOCK_MONOTONIC) - self.reals[k.SR_STEP_START]
         self.reals[k.SR_SOLVE_TIME] += elapsed
         self.reals[k.SR_LAST_TIME] = elapsed

@@ -1,0 +1,185 @@
+"""Census of infeasible torque problems: where and why the shield corners itself (P4).
+
+Runs the study's nominal controllers (:data:`~safe_invariance_env.evaluation.study.CONTROLLERS`
+and an untrained PPO policy) for whole episodes and records, for the first physics step of
+each episode whose torque problem had no solution, what asked more than the robot could
+do: an irreducible infeasible subset of the rows (the rows that conflict; no torque in the
+box meets them all, one does as soon as any is removed;
+:func:`~safe_invariance_env.core.solvers.irreducible_infeasible_rows`), the joints at their
+torque and speed limits, the measured push and the human's speed. ``cause`` names the
+priority levels (:data:`~safe_invariance_env.constraints.base.PRIORITY_LEVELS`) among the
+conflicting rows, e.g. ``"joint_position + speed, push"``; ``"check unsettled"`` is a step
+whose problem was feasible but whose exact-chain check did not settle (docs/guarantee.md §4).
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from safe_invariance_env.constraints.base import PRIORITY_LEVELS
+from safe_invariance_env.core.solvers import irreducible_infeasible_rows
+from safe_invariance_env.core.torque_problem import assemble_unchecked
+from safe_invariance_env.envs.invariance_shield import InvarianceShield
+from safe_invariance_env.errors import ConfigError
+from safe_invariance_env.evaluation.study import EPISODE_ENV_STEPS, STUDY_SCENARIO
+
+#: The census scenarios: PandaHuman-v0's defaults, and the study's (a conflict in every
+#: episode, a push per second).
+CENSUS_SCENARIOS: dict[str, dict[str, Any]] = {"default": {}, "study": STUDY_SCENARIO}
+#: A joint counts as at its torque (speed) limit within this fraction of it.
+LIMIT_FRACTION = 1e-3
+
+
+@dataclass(frozen=True)
+class InfeasibleCase:
+    """The first infeasible physics step of one episode."""
+
+    controller: str
+    seed: int
+    time: float  # s
+    conflicting: tuple[str, ...]  # labels of an irreducible infeasible subset of the rows
+    given_up: tuple[str, ...]  # rows the prioritised fallback gave up
+    saturated: tuple[str, ...]  # joints whose applied torque is at its limit
+    at_speed_limit: tuple[str, ...]  # joints within LIMIT_FRACTION of their speed limit
+    push: float  # ‖measured external joint torque‖₂, N·m
+    human_speed: float  # fastest sphere centre, m/s
+    cause: str
+
+
+def cause_of(levels: Sequence[str], push: float) -> str:
+    """The priority levels of the conflicting rows, joined, and ``", push"`` during one."""
+    named = [level for level in PRIORITY_LEVELS if level in levels]
+    others = sorted(set(levels) - set(PRIORITY_LEVELS))
+    cause = " + ".join(named + others) if levels else "check unsettled"
+    return f"{cause}, push" if push > 0.0 else cause
+
+
+def run_census(
+    scenario: Mapping[str, Any],
+    seeds: int,
+    episode_env_steps: int = EPISODE_ENV_STEPS,
+    shield_options: Mapping[str, Any] | None = None,
+    controllers: Sequence[str] | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Episodes ``seed = 0 … seeds − 1`` of every controller in ``scenario`` (PandaHuman-v0
+    options); the JSON-ready report: ``episodes`` and ``infeasible_episodes`` per
+    controller, ``causes`` (episodes by cause) and ``cases`` (one :class:`InfeasibleCase`
+    per episode that had an infeasible step)."""
+    from tqdm import tqdm
+
+    from safe_invariance_env.envs.factory import find_wrapper, make_env
+    from safe_invariance_env.evaluation.study import study_controllers
+
+    if not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError(f"seeds: expected an integer >= 1, got {seeds!r}")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    env = make_env(scenario, {"enabled": True, **(shield_options or {})})
+    shield = find_wrapper(env, InvarianceShield)
+    available = study_controllers(env)
+    names = list(available) if controllers is None else list(controllers)
+    unknown = sorted(set(names) - set(available))
+    if unknown:
+        raise ConfigError(f"controllers: unknown {unknown}; valid: {list(available)}")
+    base = env.unwrapped
+    torque_shield = shield.shield
+    labels, priorities = torque_shield.constraints.labels, torque_shield.constraints.priorities
+    lower, upper = torque_shield.controller.tau_min, torque_shield.controller.tau_max
+    joint_names, speed_limits = base.limits.names, base.limits.velocity
+    first: list[tuple[float, Any, np.ndarray | None, np.ndarray]] = []
+
+    def record(t: float, step: Any, tau_external: np.ndarray | None) -> None:
+        if not first:  # only the episode's first: later ones follow from it
+            first.append((t, step, tau_external, base.data.qvel[:7].copy()))
+
+    shield.on_infeasible = record
+    cases, episodes, infeasible = [], Counter(), Counter()
+    bar = tqdm(total=seeds * len(names), desc="census episodes", disable=not progress)
+    for name in names:
+        controller = available[name]
+        for seed in range(seeds):
+            first.clear()
+            rng = np.random.default_rng(seed)
+            obs, _ = env.reset(seed=seed)
+            for _ in range(episode_env_steps):
+                obs, *_ = env.step(controller(base, obs, rng))
+            episodes[name] += 1
+            bar.update()
+            if not first:
+                continue
+            infeasible[name] += 1
+            t, step, tau_external, qdot = first[0]
+            rows, control = step.rows, step.control
+            problem = assemble_unchecked(
+                rows.a, rows.b, control.z_max, step.tau_nominal, lower, upper
+            )
+            conflicting = [int(i) for i in irreducible_infeasible_rows(problem) if i >= 0]
+            push = 0.0 if tau_external is None else float(np.linalg.norm(tau_external))
+            velocities = base.human_state(t)[1]
+            cases.append(
+                InfeasibleCase(
+                    controller=name,
+                    seed=seed,
+                    time=round(t, 6),
+                    conflicting=tuple(labels[i] for i in conflicting),
+                    given_up=tuple(labels[i] for i in step.control.solution.unmet_rows if i >= 0),
+                    saturated=tuple(
+                        joint_names[j]
+                        for j in np.flatnonzero(
+                            np.abs(step.tau) >= (1.0 - LIMIT_FRACTION) * np.abs(upper)
+                        )
+                    ),
+                    at_speed_limit=tuple(
+                        joint_names[j]
+                        for j in np.flatnonzero(
+                            np.abs(qdot) >= (1.0 - LIMIT_FRACTION) * (speed_limits - 0.01)
+                        )
+                    ),
+                    push=push,
+                    human_speed=float(np.linalg.norm(velocities, axis=1).max()),
+                    cause=cause_of([PRIORITY_LEVELS[priorities[i]] for i in conflicting], push),
+                )
+            )
+    bar.close()
+    env.close()
+    return {
+        "scenario": dict(scenario),
+        "episode_seconds": episode_env_steps * base.dt,
+        "episodes": dict(episodes),
+        "infeasible_episodes": {name: infeasible[name] for name in names},
+        "causes": dict(Counter(case.cause for case in cases).most_common()),
+        "cases": [asdict(case) for case in cases],
+    }
+
+
+def census_markdown(report: Mapping[str, Any]) -> str:
+    """The report's cases as a Markdown table, then the counts by controller and cause."""
+    lines = [
+        "| controller/seed | t (s) | conflicting rows | saturated | at speed limit | push (N·m) "
+        "| human (m/s) | cause |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for case in report["cases"]:
+        lines.append(
+            f"| {case['controller']}/{case['seed']} | {case['time']:.3f} "
+            f"| {', '.join(case['conflicting']) or '—'} | {', '.join(case['saturated']) or '—'} "
+            f"| {', '.join(case['at_speed_limit']) or '—'} | {case['push']:.1f} "
+            f"| {case['human_speed']:.2f} | {case['cause']} |"
+        )
+    total = sum(report["episodes"].values())
+    infeasible = report["infeasible_episodes"]
+    per_controller = ", ".join(f"{name} {count}" for name, count in infeasible.items())
+    causes = ", ".join(f"{cause}: {count}" for cause, count in report["causes"].items())
+    lines += [
+        "",
+        f"Episodes with an infeasible step: {sum(infeasible.values())} of {total} "
+        f"({per_controller}).",
+        f"By cause: {causes or 'none'}.",
+    ]
+    return "\n".join(lines)
