@@ -17,6 +17,7 @@ COMMANDS = (
     ("python -m safe_invariance_env.paper", "the paper's Examples 1-3 (Figs. 3 and 5)"),
     ("python -m safe_invariance_env.bench", "what the shield costs on this machine"),
     ("python -m safe_invariance_env.study", "the long Remark 6 study (--backend ray: a cluster)"),
+    ("python -m safe_invariance_env.census", "which rows conflict in infeasible steps"),
     ("python -m safe_invariance_env.sweep", "train over config keys × seeds, compare the trials"),
 )
 

@@ -28,6 +28,7 @@ LAYERS = {
     "bench": 10,
     "scripts": 10,
     "study": 10,
+    "census": 10,
     "sweep": 10,
     "__main__": 11,
 }
