@@ -136,6 +136,14 @@ class Constraint(ABC):
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         """Rows at the robot state ``state`` and time ``t`` (s)."""
 
+    def next_values(self, state: RobotState, t: float, dt: float) -> FloatArray:
+        """y of every row one physics step ahead, for the exact-chain check
+        (docs/guarantee.md §4): ``state`` is the predicted state at t + dt (s). By default
+        the rows at t + dt; a constraint that cannot know its own future exactly returns an
+        upper bound (e.g. :class:`~safe_invariance_env.constraints.sphere.MovingSpheres`
+        with ``prediction="measured"``)."""
+        return self.rows(state, t + dt).y
+
 
 def required_points(constraints: Sequence[Constraint]) -> tuple[str, ...]:
     """Every point any constraint needs, each once, in first-use order."""
@@ -182,6 +190,10 @@ class ConstraintSet:
     def values(self, state: RobotState, t: float) -> FloatArray:
         """y = h(x, η(t)) of every stacked row at ``state`` and time ``t`` (s)."""
         return np.concatenate([constraint.rows(state, t).y for constraint in self.constraints])
+
+    def next_values(self, state: RobotState, t: float, dt: float) -> FloatArray:
+        """Every stacked row's :meth:`Constraint.next_values` (``state`` predicted at t + dt)."""
+        return np.concatenate([c.next_values(state, t, dt) for c in self.constraints])
 
     def rows(
         self,

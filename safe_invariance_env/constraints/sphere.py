@@ -44,6 +44,10 @@ def _optional_bound(value: float | None, name: str, unit: str) -> float | None:
     return require_real(value, name, low=0.0, low_open=True, what="None or a bound", unit=unit)
 
 
+#: Where the exact-chain check takes a sphere's centres one physics step ahead from.
+PREDICTIONS = ("model", "measured")
+
+
 class MovingSpheres(Constraint):
     """Keep robot ``points`` outside spheres of ``radii`` whose centres follow ``centers``.
 
@@ -51,6 +55,14 @@ class MovingSpheres(Constraint):
     ‖ċ‖ and ‖c̈‖ that the guarantee assumes (docs/guarantee.md); the shield's premise
     monitor reports a centre that exceeds them or jumps between physics steps. None: not
     declared, not monitored.
+
+    ``prediction`` says where the exact-chain check (docs/guarantee.md §4) takes the centres
+    one physics step ahead from: ``"model"`` (default) calls ``centers(t + Δt)``, for a
+    simulated or replayed motion whose future is known (premise P5′); ``"measured"`` never
+    asks ``centers`` for a time ahead — a sensor has only the present — and bounds the next
+    output instead: with ‖c̈‖ ≤ a = ``max_acceleration`` over the step,
+    ‖c(t + Δt) − c − Δt ċ‖ ≤ ½ a Δt², and y = r − ‖p − c‖ is 1-Lipschitz in c, so
+    y(t + Δt) ≤ r − ‖p⁺ − (c + Δt ċ)‖ + ½ a Δt² (it needs ``max_acceleration``).
     """
 
     kind = "sphere"
@@ -68,10 +80,20 @@ class MovingSpheres(Constraint):
         gamma: float | None = None,
         max_speed: float | None = None,
         max_acceleration: float | None = None,
+        prediction: str = "model",
     ) -> None:
         self.gamma = gamma
         self.max_speed = _optional_bound(max_speed, "max_speed", "m/s")
         self.max_acceleration = _optional_bound(max_acceleration, "max_acceleration", "m/s²")
+        if prediction not in PREDICTIONS:
+            raise InvalidInputError(
+                f"prediction: expected one of {PREDICTIONS}, got {prediction!r}"
+            )
+        if prediction == "measured" and self.max_acceleration is None:
+            raise InvalidInputError(
+                "prediction='measured': the next-step bound needs max_acceleration (m/s²), got None"
+            )
+        self.prediction = prediction
         if isinstance(points, str) or not points:
             raise InvalidInputError(f"points: expected a non-empty list of names, got {points!r}")
         self.points = tuple(points)
@@ -118,6 +140,18 @@ class MovingSpheres(Constraint):
             )
         c, c_dot, c_ddot = (v.reshape(count, 3) for v in states)
         return c, c_dot, c_ddot
+
+    def next_values(self, state: RobotState, t: float, dt: float) -> FloatArray:
+        """y at t + dt (s) for the predicted ``state``; with ``prediction="measured"`` the
+        bound r − ‖p⁺ − (c + dt ċ)‖ + ½ a dt² from the centres measured at t (class doc)."""
+        if self.prediction == "model":
+            return self.rows(state, t + dt).y
+        center, center_dot, _ = self.sphere_states(t)
+        ahead = center + dt * center_dot
+        p = state.positions[state.point_rows(self.points)]
+        distance = np.linalg.norm(p[:, None, :] - ahead, axis=2)  # (P, S)
+        assert self.max_acceleration is not None  # required for "measured"
+        return (self.radii - distance).ravel() + 0.5 * self.max_acceleration * dt * dt
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         center, center_dot, center_ddot = self.sphere_states(t)

@@ -393,5 +393,5 @@ class TorqueShield:
         v_next = state.qdot + dt * qddot
         q_next = state.q + dt * v_next
         after = self.model.evaluate(q_next, v_next, self.points)
-        y_next = self.constraints.values(after, t + dt)
+        y_next = self.constraints.next_values(after, t, dt)
         return np.where(self._second_order, ((y_next - y) / dt - w) / dt, (y_next - y) / dt)

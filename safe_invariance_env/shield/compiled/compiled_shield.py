@@ -14,11 +14,11 @@ runs a step in as few kernel calls as possible:
 Human sphere centres (c, ċ, c̈) come from each MovingSpheres' callable, read once per step
 (and, with ``exact_chain``, once more at t + Δt: premise P5′ of ``docs/guarantee.md``).
 
-With ``exact_chain`` and every block compiled, no Theorem 3 row, the ``active_set`` solver
-and a ``MujocoRobotModel``, the exact-chain check of §4 runs compiled too
-(:func:`~.kernels.exact_chain`: ``mj_kinematics`` at the predicted q⁺ on a scratch MjData,
-the rows' y there, the check and up to ``EXACT_CHAIN_ITERATIONS`` re-solves), in the same
-call on a live MjData; otherwise the TorqueShield checks in Python.
+With ``exact_chain`` and every block compiled, no Theorem 3 row, the ``active_set`` solver,
+a ``MujocoRobotModel`` and no sphere with ``prediction="measured"``, the exact-chain check
+of §4 runs compiled too (:func:`~.kernels.exact_chain`: ``mj_kinematics`` at the predicted
+q⁺ on a scratch MjData, the rows' y there, the check and up to ``EXACT_CHAIN_ITERATIONS``
+re-solves), in the same call on a live MjData; otherwise the TorqueShield checks in Python.
 What the kernels leave to Python: the slack-QP fallback of an infeasible problem
 (:func:`~safe_invariance_env.core.solvers.minimum_violation_solution`), solvers other than
 ``active_set``, and the reference step itself when M has no Cholesky factor or an input is
@@ -228,8 +228,14 @@ class CompiledShield:
         self._one_call = (
             not self._python_blocks and self._lyapunov is None and self._mujoco is not None
         )
+        # measured spheres bound their next output in Python (MovingSpheres.next_values)
+        measured = any(c.prediction == "measured" for c, _, _ in self._sphere_blocks)
         self.checks_exact_chain = (
-            self._exact_chain and self._one_call and self._euler and self._constants.compiled_qp
+            self._exact_chain
+            and self._one_call
+            and self._euler
+            and self._constants.compiled_qp
+            and not measured
         )
         self._next_centers, self._history = v(k.W_NEXT_CENTERS), v(k.W_CHAIN_HISTORY)
         self._chain = tuple(
