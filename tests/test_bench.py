@@ -68,7 +68,7 @@ def test_quick_bench_writes_every_documented_key(tmp_path, capsys) -> None:
     assert set(report["throughput"]) >= {
         "unshielded",
         *(f"{b}:{s}" for b, s in shield_cells(solvers)),
-        "compiled:exact_chain",
+        "compiled:approximate_chain",
     }
     assert report["ppo"]["ratio"] > 0.0
     assert {r["dof"] for r in report["scaling"]["dof"]} == {2, 7}

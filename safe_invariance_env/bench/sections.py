@@ -358,9 +358,10 @@ def peer_comparison(
 def env_throughput(
     solvers: Sequence[str], rounds: int, env_steps: int, seed: int = 0
 ) -> dict[str, Any]:
-    """Section 4a: PandaHuman-v0 env steps/s, unshielded and shielded per (backend, solver),
-    and with the exact chain on the default backend (docs/guarantee.md §4), interleaved
-    (keys ``"unshielded"``, ``"<backend>:<solver>"`` and ``"compiled:exact_chain"``).
+    """Section 4a: PandaHuman-v0 env steps/s, unshielded and shielded per (backend, solver)
+    (the default exact chain), and with the approximate chain on the default backend
+    (``exact_chain=False``: what the exact check costs, docs/guarantee.md §4), interleaved
+    (keys ``"unshielded"``, ``"<backend>:<solver>"`` and ``"compiled:approximate_chain"``).
 
     Each round runs every variant for ``env_steps`` env steps (20 physics steps each) back
     to back, so load on the machine affects all alike; medians over rounds.
@@ -370,8 +371,8 @@ def env_throughput(
         variants[f"{backend}:{solver}"] = InvarianceShield(
             gym.make(ENV_ID), solver=solver, backend=backend
         )
-    variants["compiled:exact_chain"] = InvarianceShield(
-        gym.make(ENV_ID), backend="compiled", exact_chain=True
+    variants["compiled:approximate_chain"] = InvarianceShield(
+        gym.make(ENV_ID), backend="compiled", exact_chain=False
     )
     rates: dict[str, list[float]] = {name: [] for name in variants}
     for env in variants.values():  # warm-up
