@@ -123,9 +123,9 @@ class InvarianceShield(gym.Wrapper):
             the one every shielded physics step integrates with.
         exact_chain: check every τ_c against the exact one-step chain of each row and
             re-solve if needed (default None: on for the sampled law, off for the paper's;
-            ``docs/guarantee.md`` §4; one forward kinematics at the
-            predicted next state per check, compiled on the compiled backend, in
-            PandaHuman-v0's compiled env step too).
+            ``docs/guarantee.md`` §4; one forward kinematics at the predicted next state per
+            check, compiled on the compiled backend, in PandaHuman-v0's compiled env step
+            too).
         backend: ``"compiled"`` (numba kernels, the default) or ``"numpy"`` (the
             reference); None: ``$SAFE_INVARIANCE_BACKEND``, else ``"compiled"``.
         on_infeasible: called as ``on_infeasible(t, step, tau_external)`` at every physics
