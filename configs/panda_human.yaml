@@ -6,7 +6,10 @@ frame_skip: 20              # physics steps (1 ms) per policy step -> 50 Hz poli
 episode_seconds: 10.0
 gravity_compensation: true  # nominal torque = action * tau_max + g(q)
 action: torque              # or joint_velocity: action * joint_speed_fraction * qdot_max
-joint_speed_fraction: 0.5   # of the joint speed limits, for action: joint_velocity
+                            # or ee_velocity: 3-D end-effector velocity action * ee_speed
+joint_speed_fraction: 0.5   # of the joint speed limits, for joint_velocity and ee_velocity
+ee_speed: 0.5               # m/s per axis at |action| = 1, for action: ee_velocity
+null_space_gain: 2.0        # 1/s, ee_velocity's pull of the redundant joints to the ready pose
 goal_low: [0.3, -0.5, 0.15]
 goal_high: [0.7, 0.5, 0.7]
 goal_tolerance: 0.05

@@ -377,3 +377,33 @@ def test_joint_velocity_action_reaches_the_commanded_speed_and_holds_still() -> 
     np.testing.assert_allclose(obs[7:14], 0.0, atol=0.01 * speed.max())
     with pytest.raises(InvalidInputError, match="action: expected one of"):
         gym.make(ENV_ID, action="position")
+
+
+def test_ee_velocity_action_moves_the_hand_toward_the_goal_and_stops_there() -> None:
+    env = gym.make(ENV_ID, action="ee_velocity", pushes={"rate": 0.0}, conflict_probability=0.0)
+    assert env.action_space.shape == (3,)
+    obs, _ = env.reset(seed=3)
+    start = float(np.linalg.norm(obs[17:20]))
+    obs, *_ = env.step(np.sign(obs[17:20]))  # toward the goal
+    assert np.linalg.norm(obs[17:20]) < start
+    for _ in range(100):  # 2 s of a proportional command: 8 (goal - p) / ee_speed
+        obs, _, _, _, info = env.step(np.clip(16.0 * obs[17:20], -1.0, 1.0))
+    assert info["goal_distance"] < 0.01
+    for _ in range(10):
+        obs, *_ = env.step(np.zeros(3))
+    np.testing.assert_allclose(obs[7:14], 0.0, atol=0.05)  # a zero command holds the arm
+    with pytest.raises(InvalidInputError, match="action: expected 3"):
+        env.step(np.zeros(7))
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "message"),
+    [
+        ("ee_speed", 0.0, "ee_speed: expected a finite number > 0 m/s, got 0.0"),
+        ("ee_speed", "fast", "ee_speed: expected"),
+        ("null_space_gain", -1.0, "null_space_gain: expected a finite number >= 0"),
+    ],
+)
+def test_ee_velocity_options_are_checked(option: str, value: object, message: str) -> None:
+    with pytest.raises((InvalidInputError, TypeError), match=message):
+        gym.make(ENV_ID, action="ee_velocity", **{option: value})

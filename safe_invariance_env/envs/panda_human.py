@@ -14,17 +14,24 @@ state after every step. When everything in it is compiled, an env step runs all 
 physics steps in one compiled call (see ``PandaHumanEnv._step_mujoco_simulation``), with
 bitwise the same results.
 
-Action space: ``Box(-1, 1, (7,), float32)``; τ_nominal = a ⊙ τ_max (+ g(q) when
-``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m. With
+Action space: ``Box(-1, 1, (7,), float32)`` (3 for ``ee_velocity``); τ_nominal = a ⊙ τ_max
+(+ g(q) when ``gravity_compensation``), τ_max = (87, 87, 87, 87, 12, 12, 12) N·m. With
 ``action="joint_velocity"`` the action is a joint-velocity command instead,
 q̇_des = a ⊙ ``joint_speed_fraction`` · q̇_max, and the env turns it into the torque held
 over the env step, τ = M(q) (q̇_des − q̇) / (2 Δt_env) + C(q, q̇) q̇ (clipped to ±τ_max;
-+ g(q) as above): half the velocity error closes per env step. Either way the torque
-filter (the shield) sees a torque at every physics step. Any 7 finite numbers
-are accepted: components outside [-1, 1] are clipped to it (as Gymnasium's ``ClipAction``
-would), the reward's control term sees the clipped action, and ``info["action_clipped"]``
-is True for a step whose action had a component outside. Anything else (wrong length,
-NaN/inf, not numbers) raises; so does ``step()`` before the first ``reset()``.
++ g(q) as above): half the velocity error closes per env step. With
+``action="ee_velocity"`` the action space is ``Box(-1, 1, (3,))``, an end-effector
+velocity ṗ_des = a · ``ee_speed`` (m/s, world frame); the env turns it into
+q̇_des = J⁺ ṗ_des + (I − J⁺J) k_n (q_home − q) (J⁺ the damped pseudo-inverse of the ``ee``
+site's position Jacobian, k_n = ``null_space_gain`` in 1/s pulling the redundant joints
+toward the ready pose; the whole q̇_des scaled down if a joint would exceed
+``joint_speed_fraction`` · q̇_max) and tracks it as above. Either way the torque
+filter (the shield) sees a torque at every physics step. Any finite numbers of the
+action space's size are accepted: components outside [-1, 1] are clipped to it (as
+Gymnasium's ``ClipAction`` would), the reward's control term sees the clipped action,
+and ``info["action_clipped"]`` is True for a step whose action had a component outside.
+Anything else (wrong length, NaN/inf, not numbers) raises; so does ``step()`` before the
+first ``reset()``.
 
 Observation space: ``Box(-inf, inf, (23 + 6 S,), float32)`` for S human spheres:
 
@@ -41,7 +48,7 @@ last 3                 3        measured push force (0 if none or unmeasured)   
 =====================  =======  ==============================================  =====
 
 Reward: ``reward_distance + reward_control + reward_success`` (each in ``info``):
-−w_d ‖p − goal‖, −w_u ‖a‖²/7, and +w_s while ‖p − goal‖ < ``goal_tolerance``.
+−w_d ‖p − goal‖, −w_u ‖a‖²/n (n the action size), and +w_s while ‖p − goal‖ < ``goal_tolerance``.
 Episodes last ``episode_seconds`` (default 10 s) and end by truncation only.
 
 Safety telemetry in ``info`` after every step (over the physics steps of that env step):
@@ -103,8 +110,11 @@ from safe_invariance_env.type_aliases import FloatArray
 _EULER = int(mujoco.mjtIntegrator.mjINT_EULER)
 #: The compiled env step links the C library's clock_gettime (POSIX) for the solve time.
 _POSIX_CLOCK = hasattr(time, "clock_gettime")
-#: What an action means: a torque (÷ τ_max) or a joint-velocity command (÷ q̇_max).
-ACTIONS = ("torque", "joint_velocity")
+#: What an action means: a torque (÷ τ_max), a joint-velocity command (÷ q̇_max) or an
+#: end-effector velocity command (÷ ``ee_speed``, 3-D).
+ACTIONS = ("torque", "joint_velocity", "ee_velocity")
+#: Damping λ (m) of the ``ee_velocity`` action's pseudo-inverse Jᵀ (J Jᵀ + λ² I)⁻¹.
+EE_DAMPING = 0.05
 
 #: Robot points kept out of the human spheres and above the table, by default.
 PROTECTED_POINTS = ("link3", "link4", "link5", "link6", "link7", "hand", "ee")
@@ -123,6 +133,8 @@ class PandaHumanConfig:
     gravity_compensation: bool = True
     action: str = "torque"
     joint_speed_fraction: float = 0.5
+    ee_speed: float = 0.5
+    null_space_gain: float = 2.0
     goal_low: tuple[float, float, float] = (0.3, -0.5, 0.15)
     goal_high: tuple[float, float, float] = (0.7, 0.5, 0.7)
     goal_tolerance: float = 0.05
@@ -146,6 +158,8 @@ class PandaHumanConfig:
         if self.action not in ACTIONS:
             raise InvalidInputError(f"action: expected one of {ACTIONS}, got {self.action!r}")
         check.real("joint_speed_fraction", low=0.0, low_open=True, high=1.0)
+        check.real("ee_speed", low=0.0, low_open=True, unit="m/s")
+        check.real("null_space_gain", low=0.0, unit="1/s")
         goal_low = check.vector("goal_low", 3, unit="m")
         goal_high = check.vector("goal_high", 3, unit="m")
         if not (np.asarray(goal_low) < np.asarray(goal_high)).all():
@@ -228,7 +242,8 @@ class PandaHumanEnv(MujocoEnv):
                 "lookat": np.array([0.3, 0.0, 0.4]),
             },
         )
-        self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
+        action_size = 3 if self.config.action == "ee_velocity" else 7
+        self.action_space = spaces.Box(-1.0, 1.0, (action_size,), np.float32)
         self._setup_indices()
         self.joint_motors = JointMotors.of(self.model, self.limits.names)
         self._substeps = _SubstepTelemetry()
@@ -236,6 +251,7 @@ class PandaHumanEnv(MujocoEnv):
         self._action_data = mujoco.MjData(self.model)
         self._inertia = np.zeros((self.model.nv, self.model.nv))
         self._jac = np.zeros((3, self.model.nv))
+        self._ee_jac = np.zeros((3, self.model.nv))
         self._compiled = use_env_kernels()
         self._setup_kernel_inputs()
         self._views_of = (0, 0)
@@ -472,7 +488,7 @@ class PandaHumanEnv(MujocoEnv):
     def step(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
         if self.human is None:
             raise ResetNeededError("PandaHuman-v0: step() before reset(); call reset() first")
-        requested = require_vector(action, "action", 7)
+        requested = require_vector(action, "action", self.action_space.shape[0])
         a = np.clip(requested, -1.0, 1.0)
         self._substeps = _SubstepTelemetry()
         self.do_simulation(self._action_torque(a), self.frame_skip)
@@ -483,7 +499,7 @@ class PandaHumanEnv(MujocoEnv):
         distance = float(np.linalg.norm(ee - self.goal))
         terms = {
             "reward_distance": -self.config.weight_distance * distance,
-            "reward_control": -self.config.weight_control * float(a @ a) / 7.0,
+            "reward_control": -self.config.weight_control * float(a @ a) / a.size,
             "reward_success": self.config.weight_success
             * float(distance < self.config.goal_tolerance),
         }
@@ -509,8 +525,9 @@ class PandaHumanEnv(MujocoEnv):
         return observation, reward, False, truncated, info
 
     def _action_torque(self, a: FloatArray) -> FloatArray:
-        """The torque (N·m, without g(q) when the env adds it) an action in [−1, 1]⁷ asks
-        for: a ⊙ τ_max, or the joint-velocity command's (see the module docstring)."""
+        """The torque (N·m, without g(q) when the env adds it) an action in [−1, 1]ⁿ asks
+        for: a ⊙ τ_max, or the joint- or end-effector-velocity command's (see the module
+        docstring)."""
         torque = self.limits.torque
         if self.config.action == "torque":
             return a * torque
@@ -518,13 +535,32 @@ class PandaHumanEnv(MujocoEnv):
         data.qpos[:], data.qvel[:] = self.data.qpos, self.data.qvel
         mujoco.mj_forward(self.model, data)
         mujoco.mj_fullM(self.model, data, self._inertia)
-        qdot_des = a * self.config.joint_speed_fraction * self.limits.velocity
+        speed_limit = self.config.joint_speed_fraction * self.limits.velocity
+        if self.config.action == "ee_velocity":
+            qdot_des = self._ee_velocity_command(a, data, speed_limit)
+        else:
+            qdot_des = a * speed_limit
         time_constant = 2e-3 * self.frame_skip  # two env steps
         gravity = self.gravity_torque()
         tau = self._inertia @ (qdot_des - data.qvel) / time_constant + data.qfrc_bias - gravity
         if not self.config.gravity_compensation:
             tau += gravity
         return np.clip(tau, -torque, torque)
+
+    def _ee_velocity_command(
+        self, a: FloatArray, data: mujoco.MjData, speed_limit: FloatArray
+    ) -> FloatArray:
+        """q̇_des (rad/s) for the end-effector velocity ṗ_des = a · ``ee_speed`` (m/s):
+        J⁺ ṗ_des + (I − J⁺ J) k_n (q_home − q) with the damped pseudo-inverse J⁺ of the
+        ``ee`` site's position Jacobian, scaled down as a whole if a joint would exceed
+        ``speed_limit``. ``data`` holds the kinematics at the current state."""
+        jac = self._ee_jac
+        mujoco.mj_jacSite(self.model, data, jac, None, self._ee_site)
+        pinv = jac.T @ np.linalg.inv(jac @ jac.T + EE_DAMPING**2 * np.eye(3))
+        home = self.config.null_space_gain * (PANDA_HOME - data.qpos)
+        qdot_des = pinv @ (a * self.config.ee_speed) + home - pinv @ (jac @ home)
+        excess = float(np.max(np.abs(qdot_des) / speed_limit))
+        return qdot_des / excess if excess > 1.0 else qdot_des
 
     def _step_mujoco_simulation(self, ctrl: FloatArray, n_frames: int) -> None:
         """``n_frames`` physics steps from the action torque ``ctrl`` = a ⊙ τ_max (N·m).
