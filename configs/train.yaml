@@ -13,6 +13,7 @@ shield:                     # InvarianceShield options; `--no-shield` sets enabl
 intervention_penalty: 0.1   # reward -= 0.1 * shield_active (fraction of corrected physics steps)
 checkpoint_every: 20000     # env steps
 eval_episodes: 20           # after training: trained vs random policy, seeds 10000-10019
+train_episode_seconds: null # s, training episodes only (null: env's episode_seconds); eval keeps env's
 compare_unshielded: false   # true (--compare-unshielded): also train unshielded, same budget
 vec_normalize: true         # VecNormalize observations and rewards (saved as vecnormalize.pkl)
 runs_dir: runs

@@ -46,6 +46,7 @@ from safe_invariance_env.config import (
     ConfigError,
     NonNegativeFloat,
     NonNegativeInt,
+    PositiveFloat,
     PositiveInt,
     check,
     check_env_options,
@@ -70,6 +71,7 @@ DEFAULTS: dict[str, Any] = {
     "intervention_penalty": 0.1,
     "checkpoint_every": 20_000,
     "eval_episodes": 20,
+    "train_episode_seconds": None,
     "compare_unshielded": False,
     "vec_normalize": True,
     "runs_dir": "runs",
@@ -99,6 +101,7 @@ SCHEMA: dict[str, Any] = {
     "intervention_penalty": NonNegativeFloat,
     "checkpoint_every": PositiveInt,
     "eval_episodes": NonNegativeInt,
+    "train_episode_seconds": PositiveFloat | None,
     "compare_unshielded": bool,
     "vec_normalize": bool,
     "runs_dir": str,
@@ -326,6 +329,15 @@ def _unique_dir(root: Path, name: str) -> Path:
     return path
 
 
+def training_env_options(config: Mapping[str, Any]) -> dict[str, Any]:
+    """The env options of the training envs: ``env`` with ``train_episode_seconds`` (s),
+    if set, as the episode length (evaluation keeps ``env``'s own)."""
+    options = dict(config["env"])
+    if config.get("train_episode_seconds") is not None:
+        options["episode_seconds"] = config["train_episode_seconds"]
+    return options
+
+
 def _env_factory(config: Mapping[str, Any], rank: int, own_process: bool):
     def make() -> Any:
         from stable_baselines3.common.monitor import Monitor
@@ -335,7 +347,8 @@ def _env_factory(config: Mapping[str, Any], rank: int, own_process: bool):
         if own_process:  # the training process alone decides when to stop (Ctrl-C reaches all)
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        env = make_env(config["env"], config["shield"], config["intervention_penalty"])
+        options = training_env_options(config)
+        env = make_env(options, config["shield"], config["intervention_penalty"])
         env = Monitor(env)
         env.reset(seed=config["seed"] + 1000 * rank)
         return env

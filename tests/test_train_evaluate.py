@@ -210,6 +210,12 @@ def test_episode_means_average_the_curves_over_finished_episodes() -> None:
         (["--set", "ppo.n_epochs=2.5"], "ppo.n_epochs: expected an integer >= 1, got 2.5"),
         (["--set", "ppo.seed=3"], "ppo: ['seed'] cannot be set here"),
         (["--set", "intervention_penalty=.inf"], "intervention_penalty: expected a finite number"),
+        (
+            ["--set", "train_episode_seconds=0"],
+            "train_episode_seconds: expected a finite number > 0 or null, got 0",
+        ),
+        (["--set", "env.action=ee_speed"], "action: expected one of ('torque', 'joint_velocity'"),
+        (["--set", "env.ee_speed=-1"], "ee_speed: expected a finite number > 0 m/s, got -1"),
     ],
 )
 def test_train_bad_inputs_give_one_clear_line(argv, message, capsys, tmp_path) -> None:
@@ -219,6 +225,17 @@ def test_train_bad_inputs_give_one_clear_line(argv, message, capsys, tmp_path) -
     assert message in err
     assert "\n" not in err
     assert not list(tmp_path.iterdir())  # nothing was started
+
+
+def test_train_episode_seconds_shortens_the_training_episodes_only(tmp_path) -> None:
+    argv = ["--quiet", "--name", "short", "--set", f"runs_dir={tmp_path}", *TINY_RUN]
+    assert train.main([*argv, "total_timesteps=64", "train_episode_seconds=0.1"]) == 0
+    records = training.read_records(tmp_path / "short")
+    assert len(records) == 64 // 5  # 0.1 s at 50 Hz: 5 env steps per training episode
+    assert {r["safety"]["env_steps"] for r in records} == {5}
+    config = yaml.safe_load((tmp_path / "short" / "config.yaml").read_text())
+    assert config["env"]["episode_seconds"] == 0.5  # what evaluation runs
+    assert training.training_env_options(config)["episode_seconds"] == 0.1
 
 
 def test_ppo_learning_rate_in_exponent_notation_is_a_number(tmp_path) -> None:
