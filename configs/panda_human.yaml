@@ -21,6 +21,7 @@ table_height: 0.0
 weight_distance: 1.0
 weight_control: 0.1
 weight_success: 1.0
+weight_progress: 0.0        # s/m: reward += weight_progress * (speed at which |p - goal| fell)
 human:
   radii: [0.4]              # the paper's hand sphere c_r = 0.4 m
   offsets:

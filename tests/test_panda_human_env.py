@@ -396,12 +396,30 @@ def test_ee_velocity_action_moves_the_hand_toward_the_goal_and_stops_there() -> 
         env.step(np.zeros(7))
 
 
+def test_progress_reward_is_the_speed_at_which_the_goal_distance_falls() -> None:
+    env = gym.make(ENV_ID, action="ee_velocity", weight_progress=2.0, pushes={"rate": 0.0})
+    obs, _ = env.reset(seed=3)
+    base = env.unwrapped
+    distances = [float(np.linalg.norm(base.data.site_xpos[base._ee_site] - base.goal))]
+    terms = []
+    for sign in [1.0] * 5 + [-1.0] * 5:  # toward the goal, then away
+        obs, reward, _, _, info = env.step(sign * np.sign(obs[17:20]))
+        distances.append(info["goal_distance"])
+        terms.append(info["reward_progress"])
+        parts = ("reward_distance", "reward_control", "reward_success", "reward_progress")
+        assert reward == pytest.approx(sum(info[key] for key in parts))
+    expected = 2.0 * -np.diff(distances) / 0.02  # w_p (d_before - d_after) / Δt_env
+    np.testing.assert_allclose(terms, expected, rtol=1e-6)
+    assert terms[4] > 0 > terms[-1]
+
+
 @pytest.mark.parametrize(
     ("option", "value", "message"),
     [
         ("ee_speed", 0.0, "ee_speed: expected a finite number > 0 m/s, got 0.0"),
         ("ee_speed", "fast", "ee_speed: expected"),
         ("null_space_gain", -1.0, "null_space_gain: expected a finite number >= 0"),
+        ("weight_progress", float("nan"), "weight_progress: expected a finite number"),
     ],
 )
 def test_ee_velocity_options_are_checked(option: str, value: object, message: str) -> None:

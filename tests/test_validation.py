@@ -529,12 +529,13 @@ def test_out_of_range_actions_are_clipped_and_reported() -> None:
     assert [info["action_clipped"] for _, _, info in expected] == [False, False, False]
 
 
-def test_action_clipped_is_the_only_new_info_key() -> None:
+def test_info_has_exactly_the_documented_keys() -> None:
     info = _rollout([np.zeros(7)])[0][2]
     assert set(info) == {
         "reward_distance",
         "reward_control",
         "reward_success",
+        "reward_progress",
         "cost",
         "min_distance",
         "h_max",

@@ -47,8 +47,10 @@ index                  size     quantity                                        
 last 3                 3        measured push force (0 if none or unmeasured)   N
 =====================  =======  ==============================================  =====
 
-Reward: ``reward_distance + reward_control + reward_success`` (each in ``info``):
-−w_d ‖p − goal‖, −w_u ‖a‖²/n (n the action size), and +w_s while ‖p − goal‖ < ``goal_tolerance``.
+Reward: ``reward_distance + reward_control + reward_success + reward_progress`` (each in
+``info``): −w_d ‖p − goal‖, −w_u ‖a‖²/n (n the action size), +w_s while
+‖p − goal‖ < ``goal_tolerance``, and w_p times the speed (m/s) at which ‖p − goal‖ fell
+over the env step (w_p = ``weight_progress``, default 0; in s/m).
 Episodes last ``episode_seconds`` (default 10 s) and end by truncation only.
 
 Safety telemetry in ``info`` after every step (over the physics steps of that env step):
@@ -146,6 +148,7 @@ class PandaHumanConfig:
     weight_distance: float = 1.0
     weight_control: float = 0.1
     weight_success: float = 1.0
+    weight_progress: float = 0.0
     human: HumanConfig = dataclasses.field(default_factory=HumanConfig)
     pushes: PushConfig = dataclasses.field(default_factory=PushConfig)
     human_csv: str | os.PathLike[str] | None = None
@@ -172,7 +175,7 @@ class PandaHumanConfig:
         check.real("initial_clearance", low=0.0, unit="m")
         check.names("protected_points", "robot points")
         check.real("table_height", unit="m")
-        for weight in ("weight_distance", "weight_control", "weight_success"):
+        for weight in ("weight_distance", "weight_control", "weight_success", "weight_progress"):
             check.real(weight)
         require_type(self.human, "human", HumanConfig, "a dict of HumanConfig fields")
         require_type(self.pushes, "pushes", PushConfig, "a dict of PushConfig fields")
@@ -491,17 +494,20 @@ class PandaHumanEnv(MujocoEnv):
         requested = require_vector(action, "action", self.action_space.shape[0])
         a = np.clip(requested, -1.0, 1.0)
         self._substeps = _SubstepTelemetry()
+        before = float(np.linalg.norm(self.data.site_xpos[self._ee_site] - self.goal))
         self.do_simulation(self._action_torque(a), self.frame_skip)
         data, substeps = self.data, self._substeps
         self._place_markers(float(data.time))
         observation = self._observation()
         ee = data.site_xpos[self._ee_site]
         distance = float(np.linalg.norm(ee - self.goal))
+        approach_speed = (before - distance) / self.dt
         terms = {
             "reward_distance": -self.config.weight_distance * distance,
             "reward_control": -self.config.weight_control * float(a @ a) / a.size,
             "reward_success": self.config.weight_success
             * float(distance < self.config.goal_tolerance),
+            "reward_progress": self.config.weight_progress * approach_speed,
         }
         reward = float(sum(terms.values()))
         truncated = bool(data.time >= self.config.episode_seconds - 1e-9)
