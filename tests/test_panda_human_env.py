@@ -389,9 +389,11 @@ def test_ee_velocity_action_moves_the_hand_toward_the_goal_and_stops_there() -> 
     for _ in range(100):  # 2 s of a proportional command: 8 (goal - p) / ee_speed
         obs, _, _, _, info = env.step(np.clip(16.0 * obs[17:20], -1.0, 1.0))
     assert info["goal_distance"] < 0.01
-    for _ in range(10):
+    held = obs[14:17].copy()
+    for _ in range(100):  # 2 s of a zero command: the posture term must not move the hand
         obs, *_ = env.step(np.zeros(3))
-    np.testing.assert_allclose(obs[7:14], 0.0, atol=0.05)  # a zero command holds the arm
+    np.testing.assert_allclose(obs[14:17], held, atol=1e-3)
+    np.testing.assert_allclose(obs[7:14], 0.0, atol=0.05)
     with pytest.raises(InvalidInputError, match="action: expected 3"):
         env.step(np.zeros(7))
 

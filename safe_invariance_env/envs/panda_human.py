@@ -22,16 +22,16 @@ over the env step, τ = M(q) (q̇_des − q̇) / (2 Δt_env) + C(q, q̇) q̇ (cl
 + g(q) as above): half the velocity error closes per env step. With
 ``action="ee_velocity"`` the action space is ``Box(-1, 1, (3,))``, an end-effector
 velocity ṗ_des = a · ``ee_speed`` (m/s, world frame); the env turns it into
-q̇_des = J⁺ ṗ_des + (I − J⁺J) k_n (q_home − q) (J⁺ the damped pseudo-inverse of the ``ee``
-site's position Jacobian, k_n = ``null_space_gain`` in 1/s pulling the redundant joints
-toward the ready pose; the whole q̇_des scaled down if a joint would exceed
-``joint_speed_fraction`` · q̇_max) and tracks it as above. Either way the torque
-filter (the shield) sees a torque at every physics step. Any finite numbers of the
-action space's size are accepted: components outside [-1, 1] are clipped to it (as
-Gymnasium's ``ClipAction`` would), the reward's control term sees the clipped action,
-and ``info["action_clipped"]`` is True for a step whose action had a component outside.
-Anything else (wrong length, NaN/inf, not numbers) raises; so does ``step()`` before the
-first ``reset()``.
+q̇_des = J⁺ ṗ_des + (I − J†J) k_n (q_home − q) (J⁺ the damped, J† the exact pseudo-inverse
+of the ``ee`` site's position Jacobian, k_n = ``null_space_gain`` in 1/s pulling the
+redundant joints toward the ready pose without moving the hand; the whole q̇_des scaled
+down if a joint would exceed ``joint_speed_fraction`` · q̇_max) and tracks it as above.
+Either way the torque filter (the shield) sees a torque at every physics step. Any
+finite numbers of the action space's size are accepted: components outside [-1, 1] are
+clipped to it (as Gymnasium's ``ClipAction`` would), the reward's control term sees the
+clipped action, and ``info["action_clipped"]`` is True for a step whose action had a
+component outside. Anything else (wrong length, NaN/inf, not numbers) raises; so does
+``step()`` before the first ``reset()``.
 
 Observation space: ``Box(-inf, inf, (23 + 6 S,), float32)`` for S human spheres:
 
@@ -557,14 +557,17 @@ class PandaHumanEnv(MujocoEnv):
         self, a: FloatArray, data: mujoco.MjData, speed_limit: FloatArray
     ) -> FloatArray:
         """q̇_des (rad/s) for the end-effector velocity ṗ_des = a · ``ee_speed`` (m/s):
-        J⁺ ṗ_des + (I − J⁺ J) k_n (q_home − q) with the damped pseudo-inverse J⁺ of the
-        ``ee`` site's position Jacobian, scaled down as a whole if a joint would exceed
-        ``speed_limit``. ``data`` holds the kinematics at the current state."""
+        J⁺ ṗ_des + (I − J†J) k_n (q_home − q), with J⁺ the damped and J† the exact
+        pseudo-inverse of the ``ee`` site's position Jacobian (the posture term then does
+        not move the hand: a damped projector leaks it into ṗ), scaled down as a whole if
+        a joint would exceed ``speed_limit``. ``data`` holds the kinematics at the current
+        state."""
         jac = self._ee_jac
         mujoco.mj_jacSite(self.model, data, jac, None, self._ee_site)
-        pinv = jac.T @ np.linalg.inv(jac @ jac.T + EE_DAMPING**2 * np.eye(3))
+        damped = jac.T @ np.linalg.inv(jac @ jac.T + EE_DAMPING**2 * np.eye(3))
         home = self.config.null_space_gain * (PANDA_HOME - data.qpos)
-        qdot_des = pinv @ (a * self.config.ee_speed) + home - pinv @ (jac @ home)
+        posture = home - np.linalg.pinv(jac) @ (jac @ home)
+        qdot_des = damped @ (a * self.config.ee_speed) + posture
         excess = float(np.max(np.abs(qdot_des) / speed_limit))
         return qdot_des / excess if excess > 1.0 else qdot_des
 
