@@ -3,7 +3,7 @@
 # line: `python train.py --set total_timesteps=200000 ppo.learning_rate=1e-4 env.frame_skip=10`.
 name: ppo_shielded          # run folder: runs/<name>/ (-2, -3, ... if it exists)
 seed: 0
-total_timesteps: 150000     # env steps over all envs (1 env step = 20 physics steps of 1 ms)
+total_timesteps: 300000     # env steps over all envs (1 env step = 20 physics steps of 1 ms)
 n_envs: 2                   # parallel env processes (one per core)
 shield:                     # InvarianceShield options; `--no-shield` sets enabled: false
   enabled: true
@@ -18,16 +18,17 @@ compare_unshielded: false   # true (--compare-unshielded): also train unshielded
 vec_normalize: true         # VecNormalize observations and rewards (saved as vecnormalize.pkl)
 runs_dir: runs
 env:                        # PandaHuman-v0 options (see configs/panda_human.yaml)
-  action: joint_velocity    # actions command joint speeds (the env computes the torque)
+  action: ee_velocity       # 3-D end-effector velocity commands (the env computes the torque)
+  weight_progress: 3.0      # s/m: reward += 3 * the speed at which |p - goal| falls
 ppo:                        # stable_baselines3.PPO keywords
   learning_rate: 0.0003
   n_steps: 512              # per env: 1024 samples per update with 2 envs
   batch_size: 64
   n_epochs: 10
-  gamma: 0.95
+  gamma: 0.98
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
   policy_kwargs:
     net_arch: [128, 128]
-    log_std_init: -1.0      # initial action std 0.37 (of joint_speed_fraction * qdot_max)
+    log_std_init: -1.0      # initial action std 0.37 (of env.ee_speed)

@@ -66,7 +66,11 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
     assert any((run / "tb").rglob("events.out.tfevents.*"))
     config = yaml.safe_load((run / "config.yaml").read_text())
     assert config["total_timesteps"] == 128
-    assert config["env"] == {"action": "joint_velocity", "episode_seconds": 0.5}
+    assert config["env"] == {
+        "action": "ee_velocity",
+        "weight_progress": 3.0,
+        "episode_seconds": 0.5,
+    }
     assert config["shield"]["enabled"] is True
     summary = json.loads((run / "summary.json").read_text())
     safety = summary["training_safety"]
@@ -78,7 +82,7 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
     from safe_invariance_env.envs.factory import make_env
 
     policy = make_controller(str(run), make_env(config["env"], None))
-    assert policy(np.zeros(29)).shape == (7,)
+    assert policy(np.zeros(29)).shape == (3,)
     assert summary["interrupted"] is False
     # a finished run is not resumed unless given a larger total
     assert train.main(["--resume", str(run)]) == 2
