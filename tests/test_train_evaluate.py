@@ -139,7 +139,7 @@ def test_vecnormalize_statistics_are_saved_and_used_by_evaluation(compared_run) 
     run, _ = compared_run
     for checkpoint in (run / "checkpoints").glob("ppo_*_steps.zip"):
         assert normalization_path(checkpoint).is_file(), checkpoint
-    env = make_env({"episode_seconds": 0.5}, None)
+    env = make_env(yaml.safe_load((run / "config.yaml").read_text())["env"], None)
     policy = make_controller(str(run), env)
     with (run / "vecnormalize.pkl").open("rb") as file:
         statistics = pickle.load(file)
