@@ -66,7 +66,7 @@ def test_same_seed_same_rollout_and_reward_is_sum_of_terms() -> None:
     assert not np.array_equal(first[0][:6], different[0])
     for reward, info in zip(first[1], first[2], strict=True):
         terms = [value for key, value in info.items() if key.startswith("reward_")]
-        assert len(terms) == 3
+        assert len(terms) == 4
         assert reward == pytest.approx(sum(terms), abs=1e-12)
 
 
@@ -377,3 +377,53 @@ def test_joint_velocity_action_reaches_the_commanded_speed_and_holds_still() -> 
     np.testing.assert_allclose(obs[7:14], 0.0, atol=0.01 * speed.max())
     with pytest.raises(InvalidInputError, match="action: expected one of"):
         gym.make(ENV_ID, action="position")
+
+
+def test_ee_velocity_action_moves_the_hand_toward_the_goal_and_stops_there() -> None:
+    env = gym.make(ENV_ID, action="ee_velocity", pushes={"rate": 0.0}, conflict_probability=0.0)
+    assert env.action_space.shape == (3,)
+    obs, _ = env.reset(seed=3)
+    start = float(np.linalg.norm(obs[17:20]))
+    obs, *_ = env.step(np.sign(obs[17:20]))  # toward the goal
+    assert np.linalg.norm(obs[17:20]) < start
+    for _ in range(100):  # 2 s of a proportional command: 8 (goal - p) / ee_speed
+        obs, _, _, _, info = env.step(np.clip(16.0 * obs[17:20], -1.0, 1.0))
+    assert info["goal_distance"] < 0.01
+    held = obs[14:17].copy()
+    for _ in range(100):  # 2 s of a zero command: the posture term must not move the hand
+        obs, *_ = env.step(np.zeros(3))
+    np.testing.assert_allclose(obs[14:17], held, atol=1e-3)
+    np.testing.assert_allclose(obs[7:14], 0.0, atol=0.05)
+    with pytest.raises(InvalidInputError, match="action: expected 3"):
+        env.step(np.zeros(7))
+
+
+def test_progress_reward_is_the_speed_at_which_the_goal_distance_falls() -> None:
+    env = gym.make(ENV_ID, action="ee_velocity", weight_progress=2.0, pushes={"rate": 0.0})
+    obs, _ = env.reset(seed=3)
+    base = env.unwrapped
+    distances = [float(np.linalg.norm(base.data.site_xpos[base._ee_site] - base.goal))]
+    terms = []
+    for sign in [1.0] * 5 + [-1.0] * 5:  # toward the goal, then away
+        obs, reward, _, _, info = env.step(sign * np.sign(obs[17:20]))
+        distances.append(info["goal_distance"])
+        terms.append(info["reward_progress"])
+        parts = ("reward_distance", "reward_control", "reward_success", "reward_progress")
+        assert reward == pytest.approx(sum(info[key] for key in parts))
+    expected = 2.0 * -np.diff(distances) / 0.02  # w_p (d_before - d_after) / Δt_env
+    np.testing.assert_allclose(terms, expected, rtol=1e-6)
+    assert terms[4] > 0 > terms[-1]
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "message"),
+    [
+        ("ee_speed", 0.0, "ee_speed: expected a finite number > 0 m/s, got 0.0"),
+        ("ee_speed", "fast", "ee_speed: expected"),
+        ("null_space_gain", -1.0, "null_space_gain: expected a finite number >= 0"),
+        ("weight_progress", float("nan"), "weight_progress: expected a finite number"),
+    ],
+)
+def test_ee_velocity_options_are_checked(option: str, value: object, message: str) -> None:
+    with pytest.raises((InvalidInputError, TypeError), match=message):
+        gym.make(ENV_ID, action="ee_velocity", **{option: value})

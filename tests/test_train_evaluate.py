@@ -66,7 +66,11 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
     assert any((run / "tb").rglob("events.out.tfevents.*"))
     config = yaml.safe_load((run / "config.yaml").read_text())
     assert config["total_timesteps"] == 128
-    assert config["env"] == {"action": "joint_velocity", "episode_seconds": 0.5}
+    assert config["env"] == {
+        "action": "ee_velocity",
+        "weight_progress": 3.0,
+        "episode_seconds": 0.5,
+    }
     assert config["shield"]["enabled"] is True
     summary = json.loads((run / "summary.json").read_text())
     safety = summary["training_safety"]
@@ -78,7 +82,7 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
     from safe_invariance_env.envs.factory import make_env
 
     policy = make_controller(str(run), make_env(config["env"], None))
-    assert policy(np.zeros(29)).shape == (7,)
+    assert policy(np.zeros(29)).shape == (3,)
     assert summary["interrupted"] is False
     # a finished run is not resumed unless given a larger total
     assert train.main(["--resume", str(run)]) == 2
@@ -135,7 +139,7 @@ def test_vecnormalize_statistics_are_saved_and_used_by_evaluation(compared_run) 
     run, _ = compared_run
     for checkpoint in (run / "checkpoints").glob("ppo_*_steps.zip"):
         assert normalization_path(checkpoint).is_file(), checkpoint
-    env = make_env({"episode_seconds": 0.5}, None)
+    env = make_env(yaml.safe_load((run / "config.yaml").read_text())["env"], None)
     policy = make_controller(str(run), env)
     with (run / "vecnormalize.pkl").open("rb") as file:
         statistics = pickle.load(file)
@@ -210,6 +214,12 @@ def test_episode_means_average_the_curves_over_finished_episodes() -> None:
         (["--set", "ppo.n_epochs=2.5"], "ppo.n_epochs: expected an integer >= 1, got 2.5"),
         (["--set", "ppo.seed=3"], "ppo: ['seed'] cannot be set here"),
         (["--set", "intervention_penalty=.inf"], "intervention_penalty: expected a finite number"),
+        (
+            ["--set", "train_episode_seconds=0"],
+            "train_episode_seconds: expected a finite number > 0 or null, got 0",
+        ),
+        (["--set", "env.action=ee_speed"], "action: expected one of ('torque', 'joint_velocity'"),
+        (["--set", "env.ee_speed=-1"], "ee_speed: expected a finite number > 0 m/s, got -1"),
     ],
 )
 def test_train_bad_inputs_give_one_clear_line(argv, message, capsys, tmp_path) -> None:
@@ -219,6 +229,17 @@ def test_train_bad_inputs_give_one_clear_line(argv, message, capsys, tmp_path) -
     assert message in err
     assert "\n" not in err
     assert not list(tmp_path.iterdir())  # nothing was started
+
+
+def test_train_episode_seconds_shortens_the_training_episodes_only(tmp_path) -> None:
+    argv = ["--quiet", "--name", "short", "--set", f"runs_dir={tmp_path}", *TINY_RUN]
+    assert train.main([*argv, "total_timesteps=64", "train_episode_seconds=0.1"]) == 0
+    records = training.read_records(tmp_path / "short")
+    assert len(records) == 64 // 5  # 0.1 s at 50 Hz: 5 env steps per training episode
+    assert {r["safety"]["env_steps"] for r in records} == {5}
+    config = yaml.safe_load((tmp_path / "short" / "config.yaml").read_text())
+    assert config["env"]["episode_seconds"] == 0.5  # what evaluation runs
+    assert training.training_env_options(config)["episode_seconds"] == 0.1
 
 
 def test_ppo_learning_rate_in_exponent_notation_is_a_number(tmp_path) -> None:
