@@ -32,8 +32,11 @@ from safe_invariance_env.evaluation.study import EPISODE_ENV_STEPS, STUDY_SCENAR
 #: The census scenarios: PandaHuman-v0's defaults, and the study's (a conflict in every
 #: episode, a push per second).
 CENSUS_SCENARIOS: dict[str, dict[str, Any]] = {"default": {}, "study": STUDY_SCENARIO}
-#: A joint counts as at its torque (speed) limit within this fraction of it.
-LIMIT_FRACTION = 1e-3
+#: A joint counts as at its torque limit within this fraction of it.
+TORQUE_FRACTION = 1e-3
+#: A joint counts as at its speed limit above this fraction of it (the shield's speed rows
+#: sit 0.01 rad/s inside the true limit, PandaHumanEnv.shield_constraints).
+SPEED_FRACTION = 0.98
 
 
 @dataclass(frozen=True)
@@ -46,7 +49,7 @@ class InfeasibleCase:
     conflicting: tuple[str, ...]  # labels of an irreducible infeasible subset of the rows
     given_up: tuple[str, ...]  # rows the prioritised fallback gave up
     saturated: tuple[str, ...]  # joints whose applied torque is at its limit
-    at_speed_limit: tuple[str, ...]  # joints within LIMIT_FRACTION of their speed limit
+    at_speed_limit: tuple[str, ...]  # joints above SPEED_FRACTION of their speed limit
     push: float  # ‖measured external joint torque‖₂, N·m
     human_speed: float  # fastest sphere centre, m/s
     cause: str
@@ -132,14 +135,12 @@ def run_census(
                     saturated=tuple(
                         joint_names[j]
                         for j in np.flatnonzero(
-                            np.abs(step.tau) >= (1.0 - LIMIT_FRACTION) * np.abs(upper)
+                            np.abs(step.tau) >= (1.0 - TORQUE_FRACTION) * np.abs(upper)
                         )
                     ),
                     at_speed_limit=tuple(
                         joint_names[j]
-                        for j in np.flatnonzero(
-                            np.abs(qdot) >= (1.0 - LIMIT_FRACTION) * (speed_limits - 0.01)
-                        )
+                        for j in np.flatnonzero(np.abs(qdot) >= SPEED_FRACTION * speed_limits)
                     ),
                     push=push,
                     human_speed=float(np.linalg.norm(velocities, axis=1).max()),
