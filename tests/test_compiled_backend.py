@@ -396,7 +396,8 @@ def _shadowed(backend_under_test: str, mode: str, seed: int, env_steps: int):
     Both without the exact chain: this is the parity of the rows and of (36)'s solver on
     recorded problems. The exact chain's re-solves take their bounds from a chain input
     (y⁺ − 2y + y⁻)/Δt² whose round-off, ulp(q)/Δt² ≈ 4e-10 m/s², is above what 1e-9 N·m
-    allows through some active sets; its parity is the next tests'.
+    allows through some active sets; its parity is
+    ``test_exact_chain_matches_the_reference_along_a_rollout``'s.
     """
     exact_chain = False
     env = InvarianceShield(
