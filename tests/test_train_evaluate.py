@@ -632,3 +632,14 @@ def test_help_shows_the_real_program_name(package, capsys) -> None:
     with pytest.raises(SystemExit):
         main(["--help"])
     assert capsys.readouterr().out.startswith(f"usage: python -m safe_invariance_env.{package} ")
+
+
+def test_the_shield_section_chooses_the_chain() -> None:
+    """``shield.exact_chain`` reaches the InvarianceShield (default: the exact chain)."""
+    from safe_invariance_env import InvarianceShield
+    from safe_invariance_env.envs.factory import find_wrapper, make_env
+
+    for options, exact in (({"enabled": True}, True), ({"exact_chain": False}, False)):
+        env = make_env({}, options)
+        assert find_wrapper(env, InvarianceShield).shield.exact_chain is exact
+        env.close()

@@ -13,7 +13,7 @@ from safe_invariance_env.envs.safety_monitor import SafetyMonitor
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 #: Shield options a config may give (InvarianceShield keywords), besides ``enabled``.
-SHIELD_OPTIONS = ("solver", "mode", "margin", "gamma", "disturbance_bound")
+SHIELD_OPTIONS = ("solver", "mode", "margin", "gamma", "disturbance_bound", "exact_chain")
 
 
 class InterventionPenalty(gym.Wrapper):
