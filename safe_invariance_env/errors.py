@@ -75,3 +75,15 @@ class JobsFailedError(SafeInvarianceError, RuntimeError):
         super().__init__(message)
         self.results = results
         self.failures = failures
+
+    @classmethod
+    def of(cls, label: str, results: list, failures: list[tuple[str, str]]) -> JobsFailedError:
+        """The error for ``failures`` among ``results`` (one per job), its message naming
+        each failed job (``label``: what the jobs are, e.g. "sweep trials")."""
+        lines = "\n".join(f"  {job}: {error}" for job, error in failures)
+        return cls(
+            f"{len(failures)} of {len(results)} {label} failed (the other "
+            f"{len(results) - len(failures)} ran to their end):\n{lines}",
+            results,
+            failures,
+        )

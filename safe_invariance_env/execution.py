@@ -154,13 +154,7 @@ def run_jobs(
                     bar.update()
     if failures:
         described = [(describe(jobs[index]), failures[index]) for index in sorted(failures)]
-        lines = "\n".join(f"  {job}: {error}" for job, error in described)
-        raise JobsFailedError(
-            f"{len(failures)} of {len(jobs)} {label} failed (the other "
-            f"{len(jobs) - len(failures)} ran to their end):\n{lines}",
-            results,
-            described,
-        )
+        raise JobsFailedError.of(label, results, described)
     return results
 
 

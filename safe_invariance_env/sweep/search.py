@@ -298,13 +298,7 @@ def _describe(params: Mapping[str, Any], seed: int) -> str:
 
 def _raise_failures(records: list[Any], failures: list[tuple[str, str]]) -> None:
     if failures:
-        lines = "\n".join(f"  {trial}: {error}" for trial, error in failures)
-        raise JobsFailedError(
-            f"{len(failures)} of {len(records)} sweep trials failed (the other "
-            f"{len(records) - len(failures)} ran to their end):\n{lines}",
-            records,
-            failures,
-        )
+        raise JobsFailedError.of("sweep trials", records, failures)
 
 
 def _tune_trainable(tune_config: dict[str, Any], sweep: Sweep) -> None:
