@@ -87,6 +87,11 @@ def test_the_census_names_an_irreducible_conflict() -> None:
     assert any(label.startswith("sphere") for label in case["conflicting"])
     assert case["cause"].startswith("keep_out")
     assert case["human_speed"] > 1.0
+    # A 15 m/s human asks for more than the box, not for contradicting accelerations.
+    assert case["kind"] == "torque"
+    assert 1.0 < case["torque_needed"] < np.inf
+    assert report["kinds"] == {"torque": 1}
+    assert 0.0 < case["gravity_load"] < 1.0  # the Panda holds itself against gravity
 
 
 def test_causes_name_the_levels_of_the_conflicting_rows() -> None:

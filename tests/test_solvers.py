@@ -265,6 +265,33 @@ def test_irreducible_infeasible_rows_name_the_rows_that_conflict() -> None:
     assert irreducible_infeasible_rows(feasible).size == 0
 
 
+def test_torque_scale_needed_is_the_box_fraction_the_rows_ask_for() -> None:
+    """τ₁ ≥ 15 in a ±12 N·m box needs 1.25 of it; τ₁ ≥ 6 needs 0.5; τ₁ ≥ 6 with τ₁ ≤ −1
+    needs any torque at all (inf); an unbounded second joint stays free (the row
+    τ₁ + τ₂ ≥ 30 costs nothing then)."""
+    from safe_invariance_env.core.solvers import torque_scale_needed
+
+    assert torque_scale_needed(
+        build_torque_problem([[-1.0]], [0.0], [-15.0], [0.0], -12.0, 12.0)
+    ) == pytest.approx(1.25)
+    assert torque_scale_needed(
+        build_torque_problem([[-1.0]], [0.0], [-6.0], [0.0], -12.0, 12.0)
+    ) == pytest.approx(0.5)
+    conflict = build_torque_problem([[-1.0], [1.0]], [0.0, 0.0], [-6.0, -1.0], [0.0], -12, 12)
+    assert torque_scale_needed(conflict) == np.inf
+    free = build_torque_problem(
+        [[-1.0, 0.0], [-1.0, -1.0]],
+        [0, 0],
+        [-6.0, -30.0],
+        [0.0, 0.0],
+        [-12, -np.inf],
+        [12, np.inf],
+    )
+    assert torque_scale_needed(free) == pytest.approx(0.5)
+    shifted = build_torque_problem([[-1.0]], [0.0], [-15.0], [0.0], 5.0, 15.0)  # centre 10
+    assert torque_scale_needed(shifted) == pytest.approx(1.0)
+
+
 def test_priority_must_be_nonnegative_integers_one_per_row() -> None:
     with pytest.raises(InvalidInputError, match=r"priority: expected \(2,\) non-negative"):
         build_torque_problem([[1.0], [-1.0]], [0, 0], [1, 1], [0.0], priority=[0.5, 1])

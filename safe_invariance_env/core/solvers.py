@@ -459,6 +459,40 @@ def irreducible_infeasible_rows(problem: TorqueProblem) -> IntArray:
     return problem.row_ids[keep]
 
 
+def torque_scale_needed(problem: TorqueProblem) -> float:
+    """The smallest σ ≥ 0 such that a torque τ = c + u with |u_j| ≤ σ (upper_j − lower_j)/2
+    (c the box's centre) meets every row: σ ≤ 1 iff the problem is feasible, σ − 1 is the
+    fraction of the box that was missing, and ``inf`` means no torque of any size meets the
+    rows (they conflict kinematically: no joint acceleration satisfies them all). Joints
+    with an infinite bound are left free. A linear programme (scipy's HiGHS); for analysis,
+    not for the hot path.
+    """
+    from scipy.optimize import linprog
+
+    n = problem.G.shape[1]
+    bounded = np.isfinite(problem.lower) & np.isfinite(problem.upper)
+    centre = np.where(bounded, 0.5 * (problem.lower + problem.upper), 0.0)
+    half = np.where(bounded, 0.5 * (problem.upper - problem.lower), 0.0)
+    joints = np.flatnonzero(bounded)
+    box = np.zeros((2 * joints.size, n + 1))
+    box[np.arange(joints.size), joints] = 1.0
+    box[joints.size + np.arange(joints.size), joints] = -1.0
+    box[:, n] = -np.concatenate([half[joints], half[joints]])
+    rows = np.hstack([problem.G, np.zeros((problem.G.shape[0], 1))])
+    result = linprog(
+        np.r_[np.zeros(n), 1.0],
+        A_ub=np.vstack([rows, box]),
+        b_ub=np.concatenate([problem.h - problem.G @ centre, np.zeros(2 * joints.size)]),
+        bounds=[(None, None)] * n + [(0.0, None)],
+        method="highs",
+    )
+    if result.status == 2:  # infeasible: the rows alone contradict each other
+        return float("inf")
+    if result.status != 0:
+        raise InfeasibleProblemError(f"torque_scale_needed: linprog failed: {result.message}")
+    return float(result.x[n])
+
+
 def _subproblem(problem: TorqueProblem, rows: np.ndarray, h: FloatArray) -> TorqueProblem:
     """The rows ``rows`` of ``problem`` with right-hand sides ``h[rows]``."""
     return TorqueProblem(

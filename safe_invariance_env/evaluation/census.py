@@ -10,6 +10,12 @@ torque and speed limits, the measured push and the human's speed. ``cause`` name
 priority levels (:data:`~safe_invariance_env.constraints.base.PRIORITY_LEVELS`) among the
 conflicting rows, e.g. ``"joint_position + speed, push"``; ``"check unsettled"`` is a step
 whose problem was feasible but whose exact-chain check did not settle (docs/guarantee.md §4).
+``torque_needed`` is the fraction of the torque box the rows needed
+(:func:`~safe_invariance_env.core.solvers.torque_scale_needed`): ``kind`` is ``"torque"``
+when a larger box would have met them, ``"kinematic"`` when no torque of any size does (the
+rows ask for contradicting accelerations, e.g. a human walking into an arm held at its
+joint limits), ``"unsettled"`` for an unsettled check. ``gravity_load`` is the largest
+share of a joint's torque limit that holding the arm still against gravity takes there.
 """
 
 from __future__ import annotations
@@ -20,10 +26,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from safe_invariance_env.constraints.base import PRIORITY_LEVELS
-from safe_invariance_env.core.solvers import irreducible_infeasible_rows
+from safe_invariance_env.core.solvers import irreducible_infeasible_rows, torque_scale_needed
 from safe_invariance_env.core.torque_problem import assemble_unchecked
 from safe_invariance_env.envs.invariance_shield import InvarianceShield
 from safe_invariance_env.errors import ConfigError
@@ -53,6 +60,9 @@ class InfeasibleCase:
     push: float  # ‖measured external joint torque‖₂, N·m
     human_speed: float  # fastest sphere centre, m/s
     cause: str
+    kind: str  # "torque", "kinematic" or "unsettled"
+    torque_needed: float  # fraction of the torque box the rows needed (inf: kinematic)
+    gravity_load: float  # max_j |g_j(q)| / τ_max,j, the box share gravity takes
 
 
 def cause_of(levels: Sequence[str], push: float) -> str:
@@ -95,11 +105,15 @@ def run_census(
     labels, priorities = torque_shield.constraints.labels, torque_shield.constraints.priorities
     lower, upper = torque_shield.controller.tau_min, torque_shield.controller.tau_max
     joint_names, speed_limits = base.limits.names, base.limits.velocity
-    first: list[tuple[float, Any, np.ndarray | None, np.ndarray]] = []
+    first: list[tuple[float, Any, np.ndarray | None, np.ndarray, np.ndarray]] = []
+    at_rest = mujoco.MjData(base.model)
 
     def record(t: float, step: Any, tau_external: np.ndarray | None) -> None:
         if not first:  # only the episode's first: later ones follow from it
-            first.append((t, step, tau_external, base.data.qvel[:7].copy()))
+            at_rest.qpos[:] = base.data.qpos
+            mujoco.mj_forward(base.model, at_rest)  # qvel = 0: qfrc_bias is gravity alone
+            gravity = at_rest.qfrc_bias[base.robot_model().dof_index].copy()
+            first.append((t, step, tau_external, base.data.qvel[:7].copy(), gravity))
 
     shield.on_infeasible = record
     cases, episodes, infeasible = [], Counter(), Counter()
@@ -117,12 +131,20 @@ def run_census(
             if not first:
                 continue
             infeasible[name] += 1
-            t, step, tau_external, qdot = first[0]
+            t, step, tau_external, qdot, gravity = first[0]
             rows, control = step.rows, step.control
             problem = assemble_unchecked(
                 rows.a, rows.b, control.z_max, step.tau_nominal, lower, upper
             )
             conflicting = [int(i) for i in irreducible_infeasible_rows(problem) if i >= 0]
+            needed = torque_scale_needed(problem)
+            kind = (
+                "kinematic"
+                if not np.isfinite(needed)
+                else "torque"
+                if conflicting
+                else ("unsettled")
+            )
             push = 0.0 if tau_external is None else float(np.linalg.norm(tau_external))
             velocities = base.human_state(t)[1]
             cases.append(
@@ -145,6 +167,9 @@ def run_census(
                     push=push,
                     human_speed=float(np.linalg.norm(velocities, axis=1).max()),
                     cause=cause_of([PRIORITY_LEVELS[priorities[i]] for i in conflicting], push),
+                    kind=kind,
+                    torque_needed=needed,
+                    gravity_load=float(np.max(np.abs(gravity) / upper)),
                 )
             )
     bar.close()
@@ -155,6 +180,7 @@ def run_census(
         "episodes": dict(episodes),
         "infeasible_episodes": {name: infeasible[name] for name in names},
         "causes": dict(Counter(case.cause for case in cases).most_common()),
+        "kinds": dict(Counter(case.kind for case in cases).most_common()),
         "cases": [asdict(case) for case in cases],
     }
 
@@ -163,24 +189,27 @@ def census_markdown(report: Mapping[str, Any]) -> str:
     """The report's cases as a Markdown table, then the counts by controller and cause."""
     lines = [
         "| controller/seed | t (s) | conflicting rows | saturated | at speed limit | push (N·m) "
-        "| human (m/s) | cause |",
-        "|---|---|---|---|---|---|---|---|",
+        "| human (m/s) | cause | kind | box needed | gravity load |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for case in report["cases"]:
         lines.append(
             f"| {case['controller']}/{case['seed']} | {case['time']:.3f} "
             f"| {', '.join(case['conflicting']) or '—'} | {', '.join(case['saturated']) or '—'} "
             f"| {', '.join(case['at_speed_limit']) or '—'} | {case['push']:.1f} "
-            f"| {case['human_speed']:.2f} | {case['cause']} |"
+            f"| {case['human_speed']:.2f} | {case['cause']} | {case['kind']} "
+            f"| {case['torque_needed']:.3f} | {case['gravity_load']:.2f} |"
         )
     total = sum(report["episodes"].values())
     infeasible = report["infeasible_episodes"]
     per_controller = ", ".join(f"{name} {count}" for name, count in infeasible.items())
     causes = ", ".join(f"{cause}: {count}" for cause, count in report["causes"].items())
+    kinds = ", ".join(f"{kind}: {count}" for kind, count in report["kinds"].items())
     lines += [
         "",
         f"Episodes with an infeasible step: {sum(infeasible.values())} of {total} "
         f"({per_controller}).",
         f"By cause: {causes or 'none'}.",
+        f"By kind: {kinds or 'none'}.",
     ]
     return "\n".join(lines)
