@@ -13,6 +13,7 @@ import dataclasses
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -36,6 +37,7 @@ from safe_invariance_env.core.boundedness import lyapunov_row
 from safe_invariance_env.core.invariance import EXACT_CHAIN_TOLERANCE
 from safe_invariance_env.core.solvers import (
     InfeasibleProblemError,
+    StackedRows,
     WarmStart,
     solve_active_set,
     solve_torque_problem,
@@ -610,3 +612,25 @@ def test_without_numba_the_package_runs_numpy_and_says_so_once() -> None:
     backend, second, count, message = done.stdout.strip().split(" ", 3)
     assert (backend, second, count) == ("numpy", "numpy", "1")
     assert "numba" in message and "numpy backend" in message
+
+
+def test_nearly_dependent_active_rows_end_as_infeasible_not_as_a_crash() -> None:
+    """A recorded torque problem (PandaHuman-v0, joints pinned at their ranges with position
+    and speed rows along the same e_j M̃⁻¹, seven rows active): Goldfarb–Idnani's inverse
+    Gram matrix degrades until a step turns negative; τ then grew to 1e40 and the kernel
+    divided by zero. Both backends now stop there and report the problem infeasible (the
+    fallback decides), as they do for a row that cannot be met."""
+    recorded = np.load(Path(__file__).parent / "data" / "degenerate_active_set.npz")
+    C, d, tolerance = recorded["C"], recorded["d"], recorded["tolerance"]
+    tau_no = recorded["tau_nominal"]
+    total, n = C.shape[0], tau_no.shape[0]
+    tau, residual = np.empty(n), np.empty(total)
+    status, _ = kernels.solve_stacked(
+        np.ascontiguousarray(C), d.copy(), tolerance, C @ tau_no - d, total, tau_no,
+        np.full(2 + total, -1), np.empty(n + 2, dtype=np.int64), np.empty(total, dtype=np.int64),
+        np.empty(3 * (n + 1) ** 2 + 5 * (n + 1)), tau, residual,
+    )  # fmt: skip
+    assert status == kernels.STATUS_INFEASIBLE
+    stacked = StackedRows(C, d, tolerance, C @ tau_no - d, tau_no)
+    with pytest.raises(InfeasibleProblemError):
+        solve_active_set(stacked)

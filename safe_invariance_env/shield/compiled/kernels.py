@@ -161,6 +161,7 @@ _COINCIDENT = 1e-9  # m, as constraints/sphere.py
 _AT_REST = 1e-9  # m/s, as constraints/cartesian.py
 _CURVATURE_FLOOR = 1e-12  # as core/solvers.py _goldfarb_idnani
 _BLOCKING = 1e-12
+_BREAKDOWN = 1e-9  # as core/solvers.py _goldfarb_idnani
 
 
 @njit(cache=True)
@@ -788,6 +789,8 @@ def _goldfarb_idnani(C, dvec, tolerance, rows, tau_no, active, scratch, tau, res
                     if k < 0 or ratio < partial_step:
                         k, partial_step = i, ratio
             if full_step == np.inf and partial_step == np.inf:
+                return -1
+            if not min(full_step, partial_step) >= -_BREAKDOWN:  # see core/solvers.py
                 return -1
             if full_step <= partial_step:
                 for j in range(n):
