@@ -17,7 +17,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from safe_invariance_env.config import PositiveInt, argument_type
+from safe_invariance_env.config import NonNegativeInt, PositiveInt, argument_type
 from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.evaluation.census import CENSUS_SCENARIOS, census_markdown, run_census
 
@@ -37,6 +37,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--seeds", type=argument_type(PositiveInt), default=20, help="episodes per controller"
     )
+    parser.add_argument(
+        "--first-seed",
+        type=argument_type(NonNegativeInt),
+        default=0,
+        help="seed of each controller's first episode (e.g. 20 for seeds not used to design)",
+    )
     parser.add_argument("--controllers", nargs="+", help="a subset of the study's controllers")
     parser.add_argument("--json", type=Path, help="write the report here")
     parser.add_argument("--markdown", type=Path, help="write the table here")
@@ -52,6 +58,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.seeds,
             controllers=args.controllers,
             progress=not args.quiet,
+            first_seed=args.first_seed,
         )
     except SafeInvarianceError as error:
         print(f"error: {error}", file=sys.stderr)

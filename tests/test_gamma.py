@@ -167,3 +167,58 @@ def test_constructor_gamma_and_override_precedence() -> None:
     overridden = InvarianceShield(gym.make(ENV_ID), constraints=constraints, gamma={"sphere": -2})
     assert (_row_gamma(overridden, "sphere") == -2.0).all()
     assert (_row_gamma(overridden, "q_") == -4.0).all()
+
+
+def test_joint_gamma_gives_named_joints_their_own_gamma() -> None:
+    limits = gym.make(ENV_ID).unwrapped.limits
+    joints = JointPositionLimits(
+        limits.position_lower, limits.position_upper, limits.names, joint_gamma={"joint2": -1.5}
+    )
+    env = InvarianceShield(gym.make(ENV_ID), constraints=[joints])
+    assert _row_gamma(env, "q_max[joint2]").tolist() == [-1.5]
+    assert _row_gamma(env, "q_min[joint2]").tolist() == [-1.5]
+    others = [i for i, label in enumerate(env.shield.constraints.labels) if "joint2" not in label]
+    assert (env.shield.gamma[others] == -4.0).all()
+    # A kind override replaces every row's γ, the named joints' too.
+    overridden = InvarianceShield(gym.make(ENV_ID), constraints=[joints], gamma=-3.0)
+    assert (overridden.shield.gamma == -3.0).all()
+
+
+def test_a_gentler_joint_gamma_brakes_earlier() -> None:
+    """Φ = y + ẏ²/(2g) > 0 for a joint 0.3 rad from its row at 1.2 rad/s when g = 1.5
+    (braking needs 0.48 rad), not when g = 4 (0.18 rad): under a gravity-compensated zero
+    action the shield corrects only with the gentler γ."""
+    limits = gym.make(ENV_ID).unwrapped.limits
+    corrected = {}
+    for gamma in (None, -1.5):
+        joints = JointPositionLimits(
+            limits.position_lower,
+            limits.position_upper,
+            limits.names,
+            joint_gamma=None if gamma is None else {"joint2": gamma},
+        )
+        env = InvarianceShield(gym.make(ENV_ID, **QUIET), constraints=[joints])
+        env.reset(seed=0)
+        q, v = env.unwrapped.data.qpos[:7].copy(), np.zeros(7)
+        q[1], v[1] = limits.position_upper[1] - 0.3, 1.2
+        env.unwrapped.set_state(q, v)
+        _, _, _, _, info = env.step(np.zeros(7))
+        corrected[gamma] = info["shield_active"] > 0.0
+        env.close()
+    assert corrected == {None: False, -1.5: True}
+
+
+@pytest.mark.parametrize(
+    ("joint_gamma", "match"),
+    [
+        ({"elbow": -1.0}, r"joint_gamma: unknown joint\(s\) \['elbow'\]"),
+        ({"joint2": 1.0}, r"joint_gamma\['joint2'\]"),
+        ([-1.0], "joint_gamma: expected a mapping"),
+    ],
+)
+def test_joint_gamma_input_errors(joint_gamma, match) -> None:
+    limits = gym.make(ENV_ID).unwrapped.limits
+    with pytest.raises(InvalidInputError, match=match):
+        JointPositionLimits(
+            limits.position_lower, limits.position_upper, limits.names, joint_gamma=joint_gamma
+        )

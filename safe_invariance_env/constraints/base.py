@@ -128,6 +128,13 @@ class Constraint(ABC):
         self._gamma = None if value is None else require_gamma(value, "gamma")
 
     @property
+    def row_gammas(self) -> FloatArray:
+        """γ of each row (units of y/s^r): :attr:`gamma` for all, unless a subclass gives
+        some rows their own (:class:`~safe_invariance_env.constraints.JointPositionLimits`'
+        ``joint_gamma``)."""
+        return np.full(len(self.labels), self.gamma)
+
+    @property
     @abstractmethod
     def labels(self) -> tuple[str, ...]:
         """One name per row, fixed for the constraint's lifetime."""

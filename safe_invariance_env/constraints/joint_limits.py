@@ -7,12 +7,12 @@ Rows are made only for finite limits.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from safe_invariance_env.constraints.base import Constraint, KinematicRows
+from safe_invariance_env.constraints.base import Constraint, KinematicRows, require_gamma
 from safe_invariance_env.core.validation import InvalidInputError, require_vector
 from safe_invariance_env.robots.model import RobotState
 from safe_invariance_env.type_aliases import FloatArray, IntArray
@@ -72,7 +72,12 @@ def _frozen(array: NDArray) -> NDArray:
 
 
 class JointPositionLimits(_SignedJointRows):
-    """q_min ≤ q ≤ q_max (rad or m), one row per finite bound, relative degree 2."""
+    """q_min ≤ q ≤ q_max (rad or m), one row per finite bound, relative degree 2.
+
+    ``gamma`` (rad/s² or m/s²) is the braking deceleration every row assumes;
+    ``joint_gamma`` maps joint names to their own, for joints whose torque budget differs
+    (docs/guarantee.md §5: the Panda's shoulder carries the arm's weight).
+    """
 
     kind = "joint_position"
     priority = "joint_position"
@@ -86,6 +91,7 @@ class JointPositionLimits(_SignedJointRows):
         joint_names: Sequence[str] | None = None,
         *,
         gamma: float | None = None,
+        joint_gamma: Mapping[str, float] | None = None,
     ):
         self.gamma = gamma
         low, high = _limits(lower, "lower"), _limits(upper, "upper")
@@ -107,6 +113,27 @@ class JointPositionLimits(_SignedJointRows):
             bounds=np.concatenate([high[up], -low[down]]),
             labels=[f"q_max[{names[j]}]" for j in up] + [f"q_min[{names[j]}]" for j in down],
         )
+        if joint_gamma is not None and not isinstance(joint_gamma, Mapping):
+            raise InvalidInputError(
+                f"joint_gamma: expected a mapping joint name → γ < 0, got {joint_gamma!r}"
+            )
+        unknown = sorted(set(joint_gamma or ()) - set(names))
+        if unknown:
+            raise InvalidInputError(f"joint_gamma: unknown joint(s) {unknown}; joints: {names}")
+        self._joint_gamma = {
+            names.index(name): require_gamma(value, f"joint_gamma[{name!r}]")
+            for name, value in (joint_gamma or {}).items()
+        }
+
+    @property
+    def joint_gamma(self) -> dict[int, float]:
+        """γ of the joints that have their own, by joint index (a copy)."""
+        return dict(self._joint_gamma)
+
+    @property
+    def row_gammas(self) -> FloatArray:
+        gamma = self.gamma
+        return np.array([self._joint_gamma.get(int(j), gamma) for j in self._joints])
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         s, j = self._signs, self._joints

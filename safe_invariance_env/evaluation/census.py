@@ -80,11 +80,13 @@ def run_census(
     shield_options: Mapping[str, Any] | None = None,
     controllers: Sequence[str] | None = None,
     progress: bool = True,
+    first_seed: int = 0,
 ) -> dict[str, Any]:
-    """Episodes ``seed = 0 … seeds − 1`` of every controller in ``scenario`` (PandaHuman-v0
-    options); the JSON-ready report: ``episodes`` and ``infeasible_episodes`` per
-    controller, ``causes`` (episodes by cause) and ``cases`` (one :class:`InfeasibleCase`
-    per episode that had an infeasible step)."""
+    """Episodes ``seed = first_seed … first_seed + seeds − 1`` of every controller in
+    ``scenario`` (PandaHuman-v0 options); the JSON-ready report: ``episodes`` and
+    ``infeasible_episodes`` per controller, ``causes`` and ``kinds`` (episodes by cause and
+    by kind) and ``cases`` (one :class:`InfeasibleCase` per episode that had an infeasible
+    step)."""
     from tqdm import tqdm
 
     from safe_invariance_env.envs.factory import find_wrapper, make_env
@@ -92,6 +94,8 @@ def run_census(
 
     if not isinstance(seeds, int) or seeds < 1:
         raise ConfigError(f"seeds: expected an integer >= 1, got {seeds!r}")
+    if not isinstance(first_seed, int) or first_seed < 0:
+        raise ConfigError(f"first_seed: expected an integer >= 0, got {first_seed!r}")
     os.environ.setdefault("MUJOCO_GL", "egl")
     env = make_env(scenario, {"enabled": True, **(shield_options or {})})
     shield = find_wrapper(env, InvarianceShield)
@@ -120,7 +124,7 @@ def run_census(
     bar = tqdm(total=seeds * len(names), desc="census episodes", disable=not progress)
     for name in names:
         controller = available[name]
-        for seed in range(seeds):
+        for seed in range(first_seed, first_seed + seeds):
             first.clear()
             rng = np.random.default_rng(seed)
             obs, _ = env.reset(seed=seed)

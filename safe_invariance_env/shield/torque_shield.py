@@ -183,8 +183,10 @@ class TorqueShield:
         values = []
         for constraint in constraints:
             value = overrides.get(constraint.kind)
-            values.extend([constraint.gamma if value is None else value] * len(constraint.labels))
-        return np.array(values)
+            values.extend(
+                constraint.row_gammas if value is None else [value] * len(constraint.labels)
+            )
+        return np.array(values, dtype=float)
 
     def _relative_degrees(self) -> IntArray:
         return np.concatenate(
