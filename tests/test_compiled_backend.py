@@ -617,9 +617,9 @@ def test_without_numba_the_package_runs_numpy_and_says_so_once() -> None:
 def test_nearly_dependent_active_rows_end_as_infeasible_not_as_a_crash() -> None:
     """A recorded torque problem (PandaHuman-v0, joints pinned at their ranges with position
     and speed rows along the same e_j M̃⁻¹, seven rows active): Goldfarb–Idnani's inverse
-    Gram matrix degrades until a step turns negative; τ then grew to 1e40 and the kernel
-    divided by zero. Both backends now stop there and report the problem infeasible (the
-    fallback decides), as they do for a row that cannot be met."""
+    Gram matrix degraded, τ grew to 1e40 and the kernel divided by zero. Both backends now
+    stop once |τ| passes TORQUE_DIVERGED and report the problem infeasible (the fallback
+    decides), as they do for a row that cannot be met."""
     recorded = np.load(Path(__file__).parent / "data" / "degenerate_active_set.npz")
     C, d, tolerance = recorded["C"], recorded["d"], recorded["tolerance"]
     tau_no = recorded["tau_nominal"]

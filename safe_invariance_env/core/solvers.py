@@ -34,8 +34,10 @@ from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 #: Rows are satisfied when G τ − h ≤ FEASIBILITY_TOL · (1 + |h|).
 FEASIBILITY_TOL = 1e-9
-#: A dual active-set step below −STEP_BREAKDOWN is numerical breakdown, not a step.
-STEP_BREAKDOWN = 1e-9
+#: N·m. A Goldfarb–Idnani iterate beyond it has diverged: nearly dependent active rows (a
+#: joint's position and speed rows both lie along e_j M̃⁻¹) spoilt (N Nᵀ)⁻¹. The solve then
+#: gives up as for an infeasible problem, and the fallback decides.
+TORQUE_DIVERGED = 1e9
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,6 +191,8 @@ def _goldfarb_idnani(
     iterations = 0
     limit = 4 * (C.shape[0] + C.shape[1]) + 10
     while True:
+        if not np.all(np.abs(tau) <= TORQUE_DIVERGED):
+            raise InfeasibleProblemError(f"active set diverged (|τ| > {TORQUE_DIVERGED:g} N·m)")
         residual = C @ tau - d
         p = int((residual - tolerance).argmax())
         if residual[p] <= tolerance[p]:
@@ -222,15 +226,6 @@ def _goldfarb_idnani(
                     partial_step = float(ratios[k])
             if full_step == np.inf and partial_step == np.inf:
                 raise InfeasibleProblemError(f"row {p} cannot be met together with rows {active}")
-            # Step lengths are ≥ 0 in exact arithmetic; a negative (or NaN) one means nearly
-            # dependent active rows have spoilt (N Nᵀ)⁻¹ (seen with a joint's position and
-            # speed rows, both along e_j M̃⁻¹, among seven active rows): give up, as for an
-            # infeasible problem, so that the fallback decides.
-            if not min(full_step, partial_step) >= -STEP_BREAKDOWN:
-                raise InfeasibleProblemError(
-                    f"active set broke down numerically (step {min(full_step, partial_step):.3g})"
-                    f" adding row {p} to rows {active}"
-                )
             if full_step <= partial_step:
                 tau -= full_step * direction
                 multipliers = np.append(multipliers - full_step * r, lam_p + full_step)

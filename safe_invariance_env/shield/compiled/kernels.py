@@ -161,7 +161,7 @@ _COINCIDENT = 1e-9  # m, as constraints/sphere.py
 _AT_REST = 1e-9  # m/s, as constraints/cartesian.py
 _CURVATURE_FLOOR = 1e-12  # as core/solvers.py _goldfarb_idnani
 _BLOCKING = 1e-12
-_BREAKDOWN = 1e-9  # as core/solvers.py _goldfarb_idnani
+_DIVERGED = 1e9  # N·m, as core/solvers.py TORQUE_DIVERGED
 
 
 @njit(cache=True)
@@ -746,6 +746,9 @@ def _goldfarb_idnani(C, dvec, tolerance, rows, tau_no, active, scratch, tau, res
     iterations = 0
     limit = 4 * (rows + n) + 10
     while True:
+        for j in range(n):
+            if not abs(tau[j]) <= _DIVERGED:  # see core/solvers.py TORQUE_DIVERGED
+                return -1
         _residual(C, dvec, tau, rows, residual)
         p = _most_violated(residual, tolerance, rows)
         if residual[p] <= tolerance[p]:
@@ -789,8 +792,6 @@ def _goldfarb_idnani(C, dvec, tolerance, rows, tau_no, active, scratch, tau, res
                     if k < 0 or ratio < partial_step:
                         k, partial_step = i, ratio
             if full_step == np.inf and partial_step == np.inf:
-                return -1
-            if not min(full_step, partial_step) >= -_BREAKDOWN:  # see core/solvers.py
                 return -1
             if full_step <= partial_step:
                 for j in range(n):
