@@ -11,7 +11,7 @@ from safe_invariance_env.census import main as census_main
 from safe_invariance_env.core.solvers import irreducible_infeasible_rows
 from safe_invariance_env.core.torque_problem import assemble_unchecked
 from safe_invariance_env.errors import ConfigError, InvalidTypeError
-from safe_invariance_env.evaluation.census import cause_of, run_census
+from safe_invariance_env.evaluation.census import cause_of, census_markdown, run_census
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 #: A human faster than the arm can evade (as in tests/test_shield.py): infeasible steps.
@@ -92,6 +92,11 @@ def test_the_census_names_an_irreducible_conflict() -> None:
     assert 1.0 < case["torque_needed"] < np.inf
     assert report["kinds"] == {"torque": 1}
     assert 0.0 < case["gravity_load"] < 1.0  # the Panda holds itself against gravity
+    # The prioritised fallback keeps the human's rows first (tests/test_shield.py), and
+    # the census counts what happened after the break.
+    assert case["human_steps_after"] >= 0 and case["limit_steps_after"] >= 0
+    assert case["speed_ratio_after"] > 0.0
+    assert "After the first infeasible step:" in census_markdown(report)
 
 
 def test_causes_name_the_levels_of_the_conflicting_rows() -> None:

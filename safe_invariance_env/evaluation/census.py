@@ -63,6 +63,10 @@ class InfeasibleCase:
     kind: str  # "torque", "kinematic" or "unsettled"
     torque_needed: float  # fraction of the torque box the rows needed (inf: kinematic)
     gravity_load: float  # max_j |g_j(q)| / τ_max,j, the box share gravity takes
+    # From the env step of the first infeasible physics step to the episode's end:
+    human_steps_after: int  # physics steps with a human sphere violated
+    limit_steps_after: int  # physics steps with a joint or table limit violated
+    speed_ratio_after: float  # max_j |q̇_j| / q̇_max,j at the env steps' ends
 
 
 def cause_of(levels: Sequence[str], push: float) -> str:
@@ -128,8 +132,14 @@ def run_census(
             first.clear()
             rng = np.random.default_rng(seed)
             obs, _ = env.reset(seed=seed)
+            after = np.zeros(3)  # from the first infeasible env step on: see InfeasibleCase
             for _ in range(episode_env_steps):
-                obs, *_ = env.step(controller(base, obs, rng))
+                obs, _, _, _, info = env.step(controller(base, obs, rng))
+                if first:
+                    after[0] += info["violations"]
+                    after[1] += info["limit_violations"]
+                    speed = np.abs(base.data.qvel[:7]) / speed_limits
+                    after[2] = max(after[2], float(speed.max()))
             episodes[name] += 1
             bar.update()
             if not first:
@@ -174,6 +184,9 @@ def run_census(
                     kind=kind,
                     torque_needed=needed,
                     gravity_load=float(np.max(np.abs(gravity) / upper)),
+                    human_steps_after=int(after[0]),
+                    limit_steps_after=int(after[1]),
+                    speed_ratio_after=float(after[2]),
                 )
             )
     bar.close()
@@ -193,8 +206,9 @@ def census_markdown(report: Mapping[str, Any]) -> str:
     """The report's cases as a Markdown table, then the counts by controller and cause."""
     lines = [
         "| controller/seed | t (s) | conflicting rows | saturated | at speed limit | push (N·m) "
-        "| human (m/s) | cause | kind | box needed | gravity load |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| human (m/s) | cause | kind | box needed | gravity load | after: human steps "
+        "| limit steps | max speed / limit |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for case in report["cases"]:
         lines.append(
@@ -202,7 +216,9 @@ def census_markdown(report: Mapping[str, Any]) -> str:
             f"| {', '.join(case['conflicting']) or '—'} | {', '.join(case['saturated']) or '—'} "
             f"| {', '.join(case['at_speed_limit']) or '—'} | {case['push']:.1f} "
             f"| {case['human_speed']:.2f} | {case['cause']} | {case['kind']} "
-            f"| {case['torque_needed']:.3f} | {case['gravity_load']:.2f} |"
+            f"| {case['torque_needed']:.3f} | {case['gravity_load']:.2f} "
+            f"| {case['human_steps_after']} | {case['limit_steps_after']} "
+            f"| {case['speed_ratio_after']:.2f} |"
         )
     total = sum(report["episodes"].values())
     infeasible = report["infeasible_episodes"]
@@ -216,4 +232,12 @@ def census_markdown(report: Mapping[str, Any]) -> str:
         f"By cause: {causes or 'none'}.",
         f"By kind: {kinds or 'none'}.",
     ]
+    if report["cases"]:
+        cases = report["cases"]
+        lines.append(
+            f"After the first infeasible step: {sum(c['human_steps_after'] for c in cases)} "
+            f"physics steps inside a human sphere, {sum(c['limit_steps_after'] for c in cases)}"
+            f" past a joint or table limit; joint speed up to "
+            f"{max(c['speed_ratio_after'] for c in cases):.2f} × its limit."
+        )
     return "\n".join(lines)
