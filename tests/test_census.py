@@ -11,7 +11,7 @@ from safe_invariance_env.census import main as census_main
 from safe_invariance_env.core.solvers import irreducible_infeasible_rows
 from safe_invariance_env.core.torque_problem import assemble_unchecked
 from safe_invariance_env.errors import ConfigError, InvalidTypeError
-from safe_invariance_env.evaluation.census import cause_of, census_markdown, run_census
+from safe_invariance_env.evaluation.census import cause_of, census_markdown, kind_of, run_census
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 #: A human faster than the arm can evade (as in tests/test_shield.py): infeasible steps.
@@ -105,6 +105,12 @@ def test_causes_name_the_levels_of_the_conflicting_rows() -> None:
     )
     assert cause_of(["joint_position"], 12.5) == "joint_position, push"
     assert cause_of([], 0.0) == "check unsettled"
+
+
+def test_kinds_tell_a_torque_shortfall_from_a_kinematic_conflict() -> None:
+    assert kind_of(1.3, True) == "torque"
+    assert kind_of(np.inf, True) == "kinematic"
+    assert kind_of(0.4, False) == "unsettled"
 
 
 def test_census_input_errors() -> None:

@@ -68,7 +68,7 @@ class ConstraintRows:
 
 #: Priority levels of the infeasible fallback, most important first: when no torque meets
 #: every row, the fallback meets the levels in this order and gives up the least important
-#: rows first (``core.solvers.minimum_violation_solution``, ``docs/guarantee.md`` §7).
+#: rows first (``core.solvers.minimum_violation_solution``, ``docs/guarantee.md`` §5).
 PRIORITY_LEVELS: tuple[str, ...] = ("keep_out", "workspace", "joint_position", "speed")
 #: The level of rows added beside the invariance rows (the Theorem 3 boundedness row).
 EXTRA_ROW_PRIORITY = len(PRIORITY_LEVELS)

@@ -69,6 +69,14 @@ class InfeasibleCase:
     speed_ratio_after: float  # max_j |q̇_j| / q̇_max,j at the env steps' ends
 
 
+def kind_of(torque_needed: float, conflicting: bool) -> str:
+    """``"kinematic"`` if no torque of any size meets the rows, ``"torque"`` if a larger box
+    would, ``"unsettled"`` for a feasible step whose exact-chain check did not settle."""
+    if not np.isfinite(torque_needed):
+        return "kinematic"
+    return "torque" if conflicting else "unsettled"
+
+
 def cause_of(levels: Sequence[str], push: float) -> str:
     """The priority levels of the conflicting rows, joined, and ``", push"`` during one."""
     named = [level for level in PRIORITY_LEVELS if level in levels]
@@ -115,12 +123,13 @@ def run_census(
     joint_names, speed_limits = base.limits.names, base.limits.velocity
     first: list[tuple[float, Any, np.ndarray | None, np.ndarray, np.ndarray]] = []
     at_rest = mujoco.MjData(base.model)
+    dofs = base.robot_model().dof_index
 
     def record(t: float, step: Any, tau_external: np.ndarray | None) -> None:
         if not first:  # only the episode's first: later ones follow from it
             at_rest.qpos[:] = base.data.qpos
             mujoco.mj_forward(base.model, at_rest)  # qvel = 0: qfrc_bias is gravity alone
-            gravity = at_rest.qfrc_bias[base.robot_model().dof_index].copy()
+            gravity = at_rest.qfrc_bias[dofs].copy()
             first.append((t, step, tau_external, base.data.qvel[:7].copy(), gravity))
 
     shield.on_infeasible = record
@@ -132,14 +141,15 @@ def run_census(
             first.clear()
             rng = np.random.default_rng(seed)
             obs, _ = env.reset(seed=seed)
-            after = np.zeros(3)  # from the first infeasible env step on: see InfeasibleCase
+            human_after = limit_after = 0  # from the first infeasible env step on
+            speed_after = 0.0
             for _ in range(episode_env_steps):
                 obs, _, _, _, info = env.step(controller(base, obs, rng))
                 if first:
-                    after[0] += info["violations"]
-                    after[1] += info["limit_violations"]
+                    human_after += int(info["violations"])
+                    limit_after += int(info["limit_violations"])
                     speed = np.abs(base.data.qvel[:7]) / speed_limits
-                    after[2] = max(after[2], float(speed.max()))
+                    speed_after = max(speed_after, float(speed.max()))
             episodes[name] += 1
             bar.update()
             if not first:
@@ -152,13 +162,6 @@ def run_census(
             )
             conflicting = [int(i) for i in irreducible_infeasible_rows(problem) if i >= 0]
             needed = torque_scale_needed(problem)
-            kind = (
-                "kinematic"
-                if not np.isfinite(needed)
-                else "torque"
-                if conflicting
-                else ("unsettled")
-            )
             push = 0.0 if tau_external is None else float(np.linalg.norm(tau_external))
             velocities = base.human_state(t)[1]
             cases.append(
@@ -181,12 +184,12 @@ def run_census(
                     push=push,
                     human_speed=float(np.linalg.norm(velocities, axis=1).max()),
                     cause=cause_of([PRIORITY_LEVELS[priorities[i]] for i in conflicting], push),
-                    kind=kind,
+                    kind=kind_of(needed, bool(conflicting)),
                     torque_needed=needed,
                     gravity_load=float(np.max(np.abs(gravity) / upper)),
-                    human_steps_after=int(after[0]),
-                    limit_steps_after=int(after[1]),
-                    speed_ratio_after=float(after[2]),
+                    human_steps_after=human_after,
+                    limit_steps_after=limit_after,
+                    speed_ratio_after=speed_after,
                 )
             )
     bar.close()
