@@ -45,6 +45,7 @@ from safe_invariance_env.core.solvers import (
 )
 from safe_invariance_env.core.torque_problem import TorqueProblem
 from safe_invariance_env.errors import InvalidInputError
+from safe_invariance_env.robots.panda import PANDA_HOME
 from safe_invariance_env.shield import TorqueShield, backends
 
 pytest.importorskip("numba")
@@ -634,3 +635,46 @@ def test_nearly_dependent_active_rows_end_as_infeasible_not_as_a_crash() -> None
     stacked = StackedRows(C, d, tolerance, C @ tau_no - d, tau_no)
     with pytest.raises(InfeasibleProblemError):
         solve_active_set(stacked)
+
+
+def test_a_joint_at_its_stop_is_held_in_the_fallback_on_both_backends(panda) -> None:
+    """Joint 1 at its upper stop, moving outward at 1 rad/s, and a keep-out row that can
+    only be met by driving it further out (q₁ ≥ its stop, a user row at the keep-out
+    level): the step is infeasible. Without the stops the fallback plans q̈₁ > 0, which the
+    stop does not allow, and reports the keep-out row met; with them it plans q̈₁ ≤ 0 and
+    reports the keep-out row given up. Both backends alike."""
+    limits = panda.limits
+    q = np.clip(PANDA_HOME, limits.position_lower, limits.position_upper)
+    q[0] = limits.position_upper[0]
+    qdot = np.zeros(7)
+    qdot[0] = 1.0
+    beyond = limits.position_upper[0] + 0.01
+
+    def outward(state, t):  # y = beyond − q₁ ≤ 0, r = 2: c = −e₁, d = 0
+        c = np.zeros((1, 7))
+        c[0, 0] = -1.0
+        return [beyond - state.q[0]], [-state.qdot[0]], c, [0.0]
+
+    results = {}
+    for stops in (None, (limits.position_lower, limits.position_upper)):
+        joints = JointPositionLimits(
+            limits.position_lower + 0.02, limits.position_upper - 0.02, limits.names,
+            stops=stops,
+        )  # fmt: skip
+        push_out = FunctionConstraint(outward, relative_degree=2, name="outward")
+        for backend in ("numpy", "compiled"):
+            shield = TorqueShield(
+                panda.robot_model(), [push_out, joints], tau_min=-limits.torque,
+                tau_max=limits.torque, dt=1e-3, backend=backend,
+            )  # fmt: skip
+            state = shield.model.evaluate(q, qdot, shield.points)
+            step = shield.from_state(state, 0.0, state.bias)
+            assert not step.feasible
+            qddot = np.linalg.solve(state.mass_matrix, step.tau - state.bias)
+            results[stops is not None, backend] = (step.tau, qddot[0], step.control.solution)
+    for held in (False, True):
+        np.testing.assert_allclose(results[held, "compiled"][0], results[held, "numpy"][0],
+                                   atol=1e-7)  # fmt: skip
+    free, held = results[False, "numpy"], results[True, "numpy"]
+    assert free[1] > 0.0 and 0 not in free[2].unmet_rows  # a plan the stop forbids
+    assert held[1] <= 1e-6 and 0 in held[2].unmet_rows  # the keep-out row given up

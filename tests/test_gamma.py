@@ -222,3 +222,37 @@ def test_joint_gamma_input_errors(joint_gamma, match) -> None:
         JointPositionLimits(
             limits.position_lower, limits.position_upper, limits.names, joint_gamma=joint_gamma
         )
+
+
+def test_joint_rows_know_their_stops() -> None:
+    limits = gym.make(ENV_ID).unwrapped.limits
+    lower, upper = limits.position_lower, limits.position_upper
+    joints = JointPositionLimits(lower + 0.02, upper - 0.02, limits.names, stops=(lower, upper))
+    q = 0.5 * (lower + upper)
+    assert not joints.rows_at_stop(q).any()
+    q[1], q[3] = upper[1], lower[3] + 5e-4  # joint 2 at its upper stop, joint 4 near its lower
+    labels = np.array(joints.labels)
+    assert labels[joints.rows_at_stop(q)].tolist() == ["q_max[joint2]", "q_min[joint4]"]
+    assert not JointPositionLimits(lower, upper, limits.names).rows_at_stop(q).any()  # unknown
+    with pytest.raises(InvalidInputError, match="stops: expected the physical range ends"):
+        JointPositionLimits(lower, upper, limits.names, stops=(lower + 0.1, upper))
+    with pytest.raises(InvalidInputError, match=r"stops: expected \(lower, upper\)"):
+        JointPositionLimits(lower, upper, limits.names, stops=upper)
+
+
+def test_speed_rows_know_the_actuator_limit() -> None:
+    """At 2.5 rad/s under a 2.61 rad/s actuator limit, one 1 ms step allows
+    q̈ ≤ 110 rad/s² outward and q̈ ≥ −5110 rad/s² back (the v_min row: −q̈ ≤ 5110)."""
+    limits = gym.make(ENV_ID).unwrapped.limits
+    speeds = JointVelocityLimits(
+        limits.velocity - 0.01, limits.names, actuator_limit=limits.velocity
+    )
+    qdot = np.zeros(7)
+    qdot[4] = 2.5
+    bound = dict(zip(speeds.labels, speeds.physical_bounds(np.zeros(7), qdot, 1e-3), strict=True))
+    assert bound["v_max[joint5]"] == pytest.approx((limits.velocity[4] - 2.5) / 1e-3)
+    assert bound["v_min[joint5]"] == pytest.approx((limits.velocity[4] + 2.5) / 1e-3)
+    unknown = JointVelocityLimits(limits.velocity, limits.names)
+    assert np.isinf(unknown.physical_bounds(np.zeros(7), qdot, 1e-3)).all()
+    with pytest.raises(InvalidInputError, match="actuator_limit: expected speeds"):
+        JointVelocityLimits(limits.velocity, limits.names, actuator_limit=limits.velocity - 0.1)

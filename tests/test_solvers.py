@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -315,3 +317,26 @@ def test_unknown_solver_lists_the_available_ones() -> None:
         get_solver("gurobi")
     with pytest.raises(SolverNotFoundError, match="Did you mean 'clarabel'"):
         get_solver("clarabell")
+
+
+def test_the_fallback_plans_with_physical_rows_held() -> None:
+    """τ₁ ≥ 5 (level 0, a keep-out row) conflicts with τ₁ ≤ 2 (level 1). Without physical
+    rows the plan keeps level 0 (τ₁ = 5); with the world holding τ₁ ≤ 0 (a joint at its
+    stop) no plan the arm can follow keeps it, and the fallback says so: row 0 unmet, row 1
+    met, the physical row not reported."""
+    from safe_invariance_env.core.solvers import minimum_violation_solution
+    from safe_invariance_env.core.torque_problem import LinearRows, TorqueProblem
+
+    G = np.array([[-1.0, 0.0], [1.0, 0.0]])
+    h = np.array([-5.0, 2.0])
+    box = np.full(2, 10.0)
+    plain = TorqueProblem(np.zeros(2), G, h, -box, box, np.arange(2), np.array([0, 1]))
+    solution = minimum_violation_solution(plain)
+    assert solution.tau[0] == pytest.approx(5.0, abs=1e-6)
+    assert solution.unmet_rows.tolist() == [1]
+    held = dataclasses.replace(plain, physical=LinearRows(np.array([[1.0, 0.0]]), np.zeros(1)))
+    solution = minimum_violation_solution(held)
+    assert solution.tau[0] <= 1e-6
+    assert solution.unmet_rows.tolist() == [0]
+    assert not solution.feasible
+    assert solution.shortfall[0] == pytest.approx(5.0, abs=1e-5)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from safe_invariance_env.core.torque_problem import LinearRows
 from safe_invariance_env.core.validation import (
     InvalidInputError,
     as_vector,
@@ -127,6 +128,16 @@ class Constraint(ABC):
     def gamma(self, value: object) -> None:
         self._gamma = None if value is None else require_gamma(value, "gamma")
 
+    def physical_bounds(self, q: FloatArray, qdot: FloatArray, dt: float) -> FloatArray:
+        """Per row, the bound z_phys on ÿ (or ẏ for r = 1) that the world or the actuator
+        enforces whatever the torque at joint positions ``q`` (rad) and speeds ``qdot``
+        over a step of ``dt`` (s); ``+inf`` where there is none. None by default; joint
+        rows that know their stops or actuator limits give them
+        (:class:`~safe_invariance_env.constraints.JointPositionLimits`' ``stops``,
+        :class:`~safe_invariance_env.constraints.JointVelocityLimits`' ``actuator_limit``).
+        An infeasible step's fallback plans only what they allow."""
+        return np.full(len(self.labels), np.inf)
+
     @property
     def row_gammas(self) -> FloatArray:
         """γ of each row (units of y/s^r): :attr:`gamma` for all, unless a subclass gives
@@ -193,6 +204,16 @@ class ConstraintSet:
                 ]
             ).astype(np.int64)
         return self._priorities
+
+    def physical_rows(
+        self, q: FloatArray, qdot: FloatArray, dt: float, a: FloatArray, b: FloatArray
+    ) -> LinearRows | None:
+        """The stacked rows ÿ = a τ + b that have a physical bound
+        (:meth:`Constraint.physical_bounds`) as rows a τ ≤ z_phys − b; None if none has.
+        For an infeasible step's fallback (``TorqueProblem.physical``)."""
+        bound = np.concatenate([c.physical_bounds(q, qdot, dt) for c in self.constraints])
+        rows = np.flatnonzero(np.isfinite(bound))
+        return None if rows.size == 0 else LinearRows(a[rows], bound[rows] - b[rows])
 
     def values(self, state: RobotState, t: float) -> FloatArray:
         """y = h(x, η(t)) of every stacked row at ``state`` and time ``t`` (s)."""

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from safe_invariance_env.constraints.base import Constraint, KinematicRows, require_gamma
 from safe_invariance_env.core.validation import InvalidInputError, require_vector
 from safe_invariance_env.robots.model import RobotState
-from safe_invariance_env.type_aliases import FloatArray, IntArray
+from safe_invariance_env.type_aliases import BoolArray, FloatArray, IntArray
 
 
 def _limits(value: ArrayLike, name: str) -> FloatArray:
@@ -71,12 +71,20 @@ def _frozen(array: NDArray) -> NDArray:
     return array
 
 
+#: rad (or m): a joint this close to its physical stop counts as held by it.
+AT_STOP = 1e-3
+
+
 class JointPositionLimits(_SignedJointRows):
     """q_min ≤ q ≤ q_max (rad or m), one row per finite bound, relative degree 2.
 
     ``gamma`` (rad/s² or m/s²) is the braking deceleration every row assumes;
     ``joint_gamma`` maps joint names to their own, for joints whose torque budget differs
-    (docs/guarantee.md §5: the Panda's shoulder carries the arm's weight).
+    (docs/guarantee.md §5: the Panda's shoulder carries the arm's weight). ``stops``
+    (lower, upper) are the joints' physical range ends, where the simulator or the robot
+    stops the joint whatever the torque (the rows sit inside them by a margin): a row whose
+    joint is within :data:`AT_STOP` of its stop is :meth:`rows_at_stop`, and an infeasible
+    step's fallback plans with that joint held there (:meth:`physical_bounds`).
     """
 
     kind = "joint_position"
@@ -92,6 +100,7 @@ class JointPositionLimits(_SignedJointRows):
         *,
         gamma: float | None = None,
         joint_gamma: Mapping[str, float] | None = None,
+        stops: tuple[ArrayLike, ArrayLike] | None = None,
     ):
         self.gamma = gamma
         low, high = _limits(lower, "lower"), _limits(upper, "upper")
@@ -124,6 +133,33 @@ class JointPositionLimits(_SignedJointRows):
             names.index(name): require_gamma(value, f"joint_gamma[{name!r}]")
             for name, value in (joint_gamma or {}).items()
         }
+        self._stops = None if stops is None else self._signed_stops(stops, low, high)
+
+    def _signed_stops(
+        self, stops: tuple[ArrayLike, ArrayLike], low: FloatArray, high: FloatArray
+    ) -> FloatArray:
+        """s · stop of each row: the upper stop for q_max rows, −(lower stop) for q_min."""
+        if not isinstance(stops, tuple | list) or len(stops) != 2:
+            raise InvalidInputError(f"stops: expected (lower, upper), got {stops!r}")
+        lower = require_vector(stops[0], "stops[0]", low.size, finite=False)
+        upper = require_vector(stops[1], "stops[1]", high.size, finite=False)
+        if (lower > low).any() or (upper < high).any():
+            raise InvalidInputError(
+                f"stops: expected the physical range ends outside the rows' limits, got "
+                f"stops ({lower.tolist()}, {upper.tolist()}) for limits "
+                f"({low.tolist()}, {high.tolist()})"
+            )
+        return np.where(self._signs > 0, upper[self._joints], -lower[self._joints])
+
+    def rows_at_stop(self, q: FloatArray) -> BoolArray:
+        """Rows whose joint is within :data:`AT_STOP` of its stop (none without ``stops``)."""
+        if self._stops is None:
+            return np.zeros(self._joints.shape[0], dtype=bool)
+        return self._signs * q[self._joints] >= self._stops - AT_STOP
+
+    def physical_bounds(self, q: FloatArray, qdot: FloatArray, dt: float) -> FloatArray:
+        """s q̈ ≤ 0 for a joint at its stop: it cannot accelerate past it."""
+        return np.where(self.rows_at_stop(q), 0.0, np.inf)
 
     @property
     def joint_gamma(self) -> dict[int, float]:
@@ -147,7 +183,12 @@ class JointPositionLimits(_SignedJointRows):
 
 
 class JointVelocityLimits(_SignedJointRows):
-    """|q̇_i| ≤ v_max,i (rad/s or m/s), two rows per finite limit, relative degree 1."""
+    """|q̇_i| ≤ v_max,i (rad/s or m/s), two rows per finite limit, relative degree 1.
+
+    ``actuator_limit`` is the speed the motors cannot exceed (the rows sit inside it by a
+    margin): an infeasible step's fallback plans no speed beyond it
+    (:meth:`physical_bounds`), as a real actuator would not follow such a plan.
+    """
 
     kind = "joint_velocity"
     priority = "speed"
@@ -161,6 +202,7 @@ class JointVelocityLimits(_SignedJointRows):
         joint_names: Sequence[str] | None = None,
         *,
         gamma: float | None = None,
+        actuator_limit: ArrayLike | None = None,
     ):
         self.gamma = gamma
         v_max = _limits(limit, "limit")
@@ -178,6 +220,21 @@ class JointVelocityLimits(_SignedJointRows):
             bounds=np.concatenate([v_max[finite], v_max[finite]]),
             labels=[f"v_max[{names[j]}]" for j in finite] + [f"v_min[{names[j]}]" for j in finite],
         )
+        self._actuator = None
+        if actuator_limit is not None:
+            actuator = require_vector(actuator_limit, "actuator_limit", v_max.size, finite=False)
+            if (actuator < v_max).any():
+                raise InvalidInputError(
+                    f"actuator_limit: expected speeds ≥ the rows' limits {v_max.tolist()}, "
+                    f"got {actuator.tolist()}"
+                )
+            self._actuator = actuator[self._joints]
+
+    def physical_bounds(self, q: FloatArray, qdot: FloatArray, dt: float) -> FloatArray:
+        """s q̈ ≤ (v_act − s q̇)/Δt: no speed beyond the actuator's at the next step."""
+        if self._actuator is None:
+            return np.full(self._joints.shape[0], np.inf)
+        return (self._actuator - self._signs * qdot[self._joints]) / dt
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         s, j = self._signs, self._joints

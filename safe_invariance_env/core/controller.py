@@ -127,10 +127,12 @@ class InvarianceController:
         b: ArrayLike,
         tau_nominal: ArrayLike,
         extra_rows: LinearRows | None = None,
+        physical: LinearRows | None = None,
     ) -> InvarianceStep:
         """Corrected torque for rows y^(r) = a τ + b at the current sample.
 
-        Shapes: y, ydot, b (m,); a (m, n); tau_nominal (n,); all finite.
+        Shapes: y, ydot, b (m,); a (m, n); tau_nominal (n,); all finite. ``physical``: rows
+        the world enforces (``TorqueProblem.physical``), for the infeasible fallback.
         """
         y_arr = np.asarray(y, dtype=np.float64)
         ydot_arr = np.asarray(ydot, dtype=np.float64)
@@ -162,7 +164,7 @@ class InvarianceController:
         z_nominal = a_arr @ tau_no + b_arr
         bound = self._law(y_arr, ydot_arr, z_nominal)
         problem = assemble_unchecked(
-            a_arr, b_arr, bound.z_max, tau_no, lower, upper, extra_rows, self.priority
+            a_arr, b_arr, bound.z_max, tau_no, lower, upper, extra_rows, self.priority, physical
         )
         solution = solve_torque_problem(problem, self.solver, self._warm_start)
         return InvarianceStep(solution, bound.phi, bound.z_max, z_nominal)

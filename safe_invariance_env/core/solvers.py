@@ -389,8 +389,46 @@ _NO_SHORTFALL = np.zeros(0)
 _NO_SHORTFALL.flags.writeable = False
 
 
+#: ``row_ids`` of a problem's physical rows inside :func:`minimum_violation_solution`
+#: (below every caller's id: rows are ≥ 0, extra rows −1 − j).
+_PHYSICAL_ID = -1_000_000
+
+
 def minimum_violation_solution(problem: TorqueProblem) -> TorqueSolution:
-    """Fallback for infeasible (36): the rows met level by level, then closest to τ_no.
+    """Fallback for infeasible (36): :func:`_lexicographic`, planning with the problem's
+    ``physical`` rows (joint stops) as a level before every other: the plan then asks
+    only for motions the world allows, and a row it cannot meet that way is reported
+    unmet instead of being met in a plan the arm cannot follow. The physical rows are
+    not reported (the world enforces them whatever the torque)."""
+    physical = problem.physical
+    if physical is None or physical.G.shape[0] == 0:
+        return _lexicographic(problem)
+    k, m = physical.G.shape[0], problem.G.shape[0]
+    own = np.zeros(m, dtype=np.int64) if problem.priority is None else problem.priority
+    ids = _PHYSICAL_ID - np.arange(k)
+    solution = _lexicographic(
+        TorqueProblem(
+            problem.tau_nominal,
+            np.vstack([problem.G, physical.G]),
+            np.concatenate([problem.h, physical.h]),
+            problem.lower,
+            problem.upper,
+            np.concatenate([problem.row_ids, ids]),
+            np.concatenate([own + 1, np.zeros(k, dtype=np.int64)]),
+        )
+    )
+    unmet = solution.unmet_rows > _PHYSICAL_ID
+    return dataclasses.replace(
+        solution,
+        feasible=not bool(unmet.any()),
+        active_rows=solution.active_rows[solution.active_rows > _PHYSICAL_ID],
+        unmet_rows=solution.unmet_rows[unmet],
+        shortfall=solution.shortfall[unmet],
+    )
+
+
+def _lexicographic(problem: TorqueProblem) -> TorqueSolution:
+    """The rows met level by level, then closest to τ_no.
 
     The levels of ``problem.priority`` (one level if None) are taken most important first.
     Level k needs no slack if its rows and those of earlier levels (relaxed by the slack

@@ -33,6 +33,10 @@ class TorqueProblem:
     row in the arrays given to :func:`build_torque_problem`, or ``-1 - j`` for the j-th
     extra row. Bounds may be ±inf (unbounded joint). ``priority[k]`` is the level of
     ``G[k]`` for an infeasible problem (0 is given up last; None: all rows alike).
+    ``physical`` are rows the world enforces whatever the torque (a joint at its stop
+    cannot accelerate past it): an infeasible problem's fallback plans with them as hard
+    as the torque bounds; a feasible solution meets them already (its joint rows are
+    stricter), so the solvers of (36) do not read them.
     """
 
     tau_nominal: FloatArray
@@ -42,6 +46,7 @@ class TorqueProblem:
     upper: FloatArray
     row_ids: IntArray
     priority: IntArray | None = None
+    physical: LinearRows | None = None
 
     @property
     def n(self) -> int:
@@ -114,6 +119,7 @@ def assemble_unchecked(
     upper: FloatArray,
     extra_rows: LinearRows | None = None,
     priority: IntArray | None = None,
+    physical: LinearRows | None = None,
 ) -> TorqueProblem:
     """:func:`build_torque_problem` without input checks, for callers that validated once."""
     finite = np.isfinite(z_max)
@@ -132,7 +138,7 @@ def assemble_unchecked(
         if priority is not None:
             last = int(priority.max(initial=-1)) + 1
             levels = np.concatenate([levels, np.full(k, last, dtype=np.int64)])
-    return TorqueProblem(tau_nominal, G, h, lower, upper, row_ids, levels)
+    return TorqueProblem(tau_nominal, G, h, lower, upper, row_ids, levels, physical)
 
 
 def torque_bounds(

@@ -414,7 +414,9 @@ class PandaHumanEnv(MujocoEnv):
         """Default shield constraints: human spheres, table, joint and speed limits.
 
         ``margin`` (m) enlarges the spheres and raises the table; ``joint_margin`` (rad)
-        keeps the arm off MuJoCo's joint stops, whose forces the shield would not know;
+        keeps the arm off MuJoCo's joint stops, whose forces the shield would not know
+        (the joint rows know the stops: an infeasible step's fallback plans with a joint
+        that reached one held there);
         ``speed_margin`` (rad/s) keeps round-off at a speed limit from counting as a breach.
         """
         points = self.config.protected_points
@@ -432,8 +434,11 @@ class PandaHumanEnv(MujocoEnv):
                 limits.position_lower + joint_margin,
                 limits.position_upper - joint_margin,
                 limits.names,
+                stops=(limits.position_lower, limits.position_upper),
             ),
-            JointVelocityLimits(limits.velocity - speed_margin, limits.names),
+            JointVelocityLimits(
+                limits.velocity - speed_margin, limits.names, actuator_limit=limits.velocity
+            ),
         ]
 
     def protected_positions(self) -> FloatArray:

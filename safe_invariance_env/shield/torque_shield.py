@@ -281,7 +281,8 @@ class TorqueShield:
         )
         extra = None if self.lyapunov is None else self.lyapunov(state, t, tau_no)
         y, ydot = self._euler_chain(rows) if self._euler else (rows.y, rows.ydot)
-        control = self.controller(y, ydot, rows.a, rows.b, tau_no, extra)
+        physical = self.constraints.physical_rows(state.q, state.qdot, self.dt, rows.a, rows.b)
+        control = self.controller(y, ydot, rows.a, rows.b, tau_no, extra, physical)
         return ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)
 
     # -- the exact chain (docs/guarantee.md §4) ----------------------------------------------
@@ -372,6 +373,7 @@ class TorqueShield:
                 upper,
                 extra,
                 self.controller.priority,
+                self.constraints.physical_rows(state.q, state.qdot, self.dt, rows.a, rows.b),
             )
             solution = solve_torque_problem(problem, self.controller.solver)
             control = InvarianceStep(solution, control.phi, bound, control.z_nominal)

@@ -188,6 +188,7 @@ class CompiledShield:
         self._layout(Workspace(self._constants))
         self._point_index = {name: row for row, name in enumerate(self.points)}
         self._labels = constraints.labels
+        self._constraint_set = constraints
         self._degree = np.array(controller.relative_degree)
         self._degree.flags.writeable = False
         self._data: mujoco.MjData | None = None
@@ -433,6 +434,9 @@ class CompiledShield:
             self._upper,
             extra,
             self._controller.priority,
+            self._constraint_set.physical_rows(
+                self._state[0], self._state[1], self._dt, rows.a, rows.b
+            ),
         )
 
     def _reference(
