@@ -396,10 +396,10 @@ _PHYSICAL_ID = -1_000_000
 
 def minimum_violation_solution(problem: TorqueProblem) -> TorqueSolution:
     """Fallback for infeasible (36): :func:`_lexicographic`, planning with the problem's
-    ``physical`` rows (joint stops) as a level before every other: the plan then asks
-    only for motions the world allows, and a row it cannot meet that way is reported
-    unmet instead of being met in a plan the arm cannot follow. The physical rows are
-    not reported (the world enforces them whatever the torque)."""
+    ``physical`` rows (joint stops, actuator speeds) as a level before every other: the
+    plan asks only for motions the arm can make, and a row it cannot meet that way is
+    reported unmet instead of being met in a plan the arm cannot follow. The physical
+    rows are not reported (the world enforces them whatever the torque)."""
     physical = problem.physical
     if physical is None or physical.G.shape[0] == 0:
         return _lexicographic(problem)

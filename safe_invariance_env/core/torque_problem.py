@@ -35,8 +35,8 @@ class TorqueProblem:
     ``G[k]`` for an infeasible problem (0 is given up last; None: all rows alike).
     ``physical`` are rows the world enforces whatever the torque (a joint at its stop
     cannot accelerate past it): an infeasible problem's fallback plans with them as hard
-    as the torque bounds; a feasible solution meets them already (its joint rows are
-    stricter), so the solvers of (36) do not read them.
+    as the torque bounds; the solvers of (36) do not read them (inside the invariant set
+    the joint rows are stricter).
     """
 
     tau_nominal: FloatArray
