@@ -278,7 +278,7 @@ def test_prioritised_fallback_gives_up_the_joint_rows_before_the_human_rows() ->
     """Broken on purpose, as above (a 15 m/s human): the torque problem turns infeasible.
 
     Measured on these seeds: with every row alike (one level, the plain least-squares
-    slack) the arm enters the human's true sphere in 35 physics steps; with the default
+    slack) the arm enters the human's true sphere in 32 physics steps; with the default
     priorities (keep-out first) in none — the joint rows give way instead and MuJoCo's joint
     stops hold the joints. ``info`` says which level held and which rows were given up.
     """

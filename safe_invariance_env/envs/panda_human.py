@@ -436,9 +436,9 @@ class PandaHumanEnv(MujocoEnv):
                 limits.names,
                 stops=(limits.position_lower, limits.position_upper),
             ),
-            JointVelocityLimits(
-                limits.velocity - speed_margin, limits.names, actuator_limit=limits.velocity
-            ),
+            # No actuator_limit: MuJoCo's motors have none, and the fallback's order puts
+            # the human before the joint speeds (docs/guarantee.md §5).
+            JointVelocityLimits(limits.velocity - speed_margin, limits.names),
         ]
 
     def protected_positions(self) -> FloatArray:
