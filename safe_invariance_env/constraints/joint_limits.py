@@ -162,11 +162,6 @@ class JointPositionLimits(_SignedJointRows):
         return np.where(self.rows_at_stop(q), 0.0, np.inf)
 
     @property
-    def joint_gamma(self) -> dict[int, float]:
-        """γ of the joints that have their own, by joint index (a copy)."""
-        return dict(self._joint_gamma)
-
-    @property
     def row_gammas(self) -> FloatArray:
         gamma = self.gamma
         return np.array([self._joint_gamma.get(int(j), gamma) for j in self._joints])
