@@ -92,10 +92,11 @@ def test_the_census_names_an_irreducible_conflict() -> None:
     assert 1.0 < case["torque_needed"] < np.inf
     assert report["kinds"] == {"torque": 1}
     assert 0.0 < case["gravity_load"] < 1.0  # the Panda holds itself against gravity
-    # The prioritised fallback keeps the human's rows first (tests/test_shield.py), and
-    # the census counts what happened after the break.
-    assert case["human_steps_after"] >= 0 and case["limit_steps_after"] >= 0
-    assert case["speed_ratio_after"] > 0.0
+    # After the break: the prioritised fallback keeps the human out (tests/test_shield.py)
+    # and gives up joint rows instead, which the census counts, with the joints' speed.
+    assert case["human_steps_after"] == 0
+    assert case["limit_steps_after"] > 0
+    assert case["speed_ratio_after"] > 1.0  # evading a 15 m/s human takes over-speed
     assert "After the first infeasible step:" in census_markdown(report)
 
 
