@@ -514,10 +514,10 @@ def torque_scale_needed(problem: TorqueProblem) -> float:
     from scipy.optimize import linprog
 
     n = problem.G.shape[1]
-    bounded = np.isfinite(problem.lower) & np.isfinite(problem.upper)
-    centre = np.where(bounded, 0.5 * (problem.lower + problem.upper), 0.0)
-    half = np.where(bounded, 0.5 * (problem.upper - problem.lower), 0.0)
-    joints = np.flatnonzero(bounded)
+    joints = np.flatnonzero(np.isfinite(problem.lower) & np.isfinite(problem.upper))
+    centre, half = np.zeros(n), np.zeros(n)
+    centre[joints] = 0.5 * (problem.lower[joints] + problem.upper[joints])
+    half[joints] = 0.5 * (problem.upper[joints] - problem.lower[joints])
     box = np.zeros((2 * joints.size, n + 1))
     box[np.arange(joints.size), joints] = 1.0
     box[joints.size + np.arange(joints.size), joints] = -1.0
