@@ -37,7 +37,9 @@ steps kept: the least important level of
 :data:`~safe_invariance_env.constraints.base.PRIORITY_LEVELS` — ``"keep_out"``,
 ``"workspace"``, ``"joint_position"``, ``"speed"`` — whose rows all held at every one of
 them, ``"none"`` if a keep-out row was given up, None without a fallback; and the labels of
-the rows given up), ``solve_time_us`` (mean shield time per physics step), ``tau_nominal``
+the rows given up — in the fallback's plan, which holds joints at their stops when the
+constraints know them, ``docs/guarantee.md`` §5; MuJoCo forces it does not model can still
+make the arm differ), ``solve_time_us`` (mean shield time per physics step), ``tau_nominal``
 and ``tau_applied`` (unless the env reports its own).
 
 Premises of the guarantee, checked at every physics step
