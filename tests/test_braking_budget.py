@@ -10,8 +10,6 @@ import safe_invariance_env  # noqa: F401  (registers the env)
 from safe_invariance_env.errors import ConfigError
 from safe_invariance_env.evaluation.braking_budget import braking_budget
 
-TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
-
 
 def _budget(**options):
     base = gym.make("SafeInvariance/PandaHuman-v0").unwrapped
@@ -22,7 +20,7 @@ def _budget(**options):
         limits.position_lower + 0.02,
         limits.position_upper - 0.02,
         limits.velocity,
-        TAU_MAX,
+        limits.torque,
         **options,
     )
 
@@ -47,7 +45,7 @@ def test_the_budget_is_the_torque_left_over_the_inertia_row_sums() -> None:
     limits = base.limits
     q = np.array([0.3, 1.2, -0.4, -1.0, 0.5, 1.8, 0.2])
     budget = braking_budget(
-        base.model, limits.names, q, q, np.zeros(7), TAU_MAX, samples=1, speed_fraction=0.0
+        base.model, limits.names, q, q, np.zeros(7), limits.torque, samples=1, speed_fraction=0.0
     )
     data = mujoco.MjData(base.model)
     data.qpos[:7] = q
@@ -55,7 +53,7 @@ def test_the_budget_is_the_torque_left_over_the_inertia_row_sums() -> None:
     full = np.zeros((base.model.nv, base.model.nv))
     mujoco.mj_fullM(base.model, data, full)
     inertia = full[:7, :7] + base.model.opt.timestep * np.diag(base.model.dof_damping[:7])
-    expected = (TAU_MAX - np.abs(data.qfrc_bias[:7])) / np.abs(inertia).sum(axis=1)
+    expected = (limits.torque - np.abs(data.qfrc_bias[:7])) / np.abs(inertia).sum(axis=1)
     np.testing.assert_allclose(budget.available_min, expected, rtol=1e-12)
 
 
