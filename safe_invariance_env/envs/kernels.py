@@ -37,6 +37,7 @@ from safe_invariance_env.shield.compiled.kernels import (
     W_TAU_EXTERNAL,
     W_TAU_NOMINAL,
     W_TELEMETRY,
+    _tensor,
     _vector,
     shield_data,
     shield_data_exact,
@@ -359,7 +360,7 @@ def _shield_inputs(spec, work, sphere_first, tau_motor, tau_external, human):
     _vector(work, spec, W_TAU_NOMINAL, tau_motor.shape[0])[:] = tau_motor
     _vector(work, spec, W_TAU_EXTERNAL, tau_external.shape[0])[:] = tau_external
     spheres = spec[H_SPHERES]
-    centers = _vector(work, spec, W_CENTERS, 9 * spheres).reshape((3, spheres, 3))
+    centers = _tensor(work, spec, W_CENTERS, 3, spheres, 3)
     for first in sphere_first:
         centers[:, first : first + human.shape[1], :] = human
 
@@ -368,7 +369,7 @@ def _shield_inputs(spec, work, sphere_first, tau_motor, tau_external, human):
 def _next_centers(spec, work, sphere_first, human_next):
     """Every sphere block's (c, ċ, c̈) at t + Δt into the shield's W_NEXT_CENTERS."""
     spheres = spec[H_SPHERES]
-    centers = _vector(work, spec, W_NEXT_CENTERS, 9 * spheres).reshape((3, spheres, 3))
+    centers = _tensor(work, spec, W_NEXT_CENTERS, 3, spheres, 3)
     for first in sphere_first:
         centers[:, first : first + human_next.shape[1], :] = human_next
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numpy.lib.stride_tricks import as_strided
 
 from safe_invariance_env.core.invariance import EXACT_CHAIN_ITERATIONS, EXACT_CHAIN_TOLERANCE
 from safe_invariance_env.shield.compiled.mujoco_api import (
@@ -171,15 +172,28 @@ def _vector(array, spec, section, size):
 
 
 @njit(cache=True)
+def _shaped(flat, rows, cols):
+    """The first rows × cols entries of the contiguous ``flat`` as a C-ordered matrix view.
+
+    ``as_strided`` rather than ``reshape``: numba's reshape calls a C helper that checks
+    the strides (≈ 50 ns a view, and a shield step makes dozens).
+    """
+    return as_strided(flat, shape=(rows, cols), strides=(cols * flat.itemsize, flat.itemsize))
+
+
+@njit(cache=True)
 def _matrix(array, spec, section, rows, cols):
-    start = spec[HEADER + section]
-    return array[start : start + rows * cols].reshape((rows, cols))
+    return _shaped(array[spec[HEADER + section] :], rows, cols)
 
 
 @njit(cache=True)
 def _tensor(array, spec, section, first, rows, cols):
-    start = spec[HEADER + section]
-    return array[start : start + first * rows * cols].reshape((first, rows, cols))
+    size = array.itemsize
+    return as_strided(
+        array[spec[HEADER + section] :],
+        shape=(first, rows, cols),
+        strides=(rows * cols * size, cols * size, size),
+    )
 
 
 # ---- MuJoCo reads ----------------------------------------------------------------------------
@@ -253,13 +267,18 @@ def _point_velocity(jacobians, point, qdot, out):
 @njit(cache=True)
 def _sphere_rows(row, indices, values, centers, q_dot, jacobians, jacobian_dots, positions,
                  jdot_qdot, y, ydot, c, c_dot, d):  # fmt: skip
-    """MovingSpheres.rows: y = c_r − ‖p − c_m‖, ẏ = −uᵀw, c = −uᵀJ, eq. (44)–(46)."""
+    """MovingSpheres.rows: y = c_r − ‖p − c_m‖, ẏ = −uᵀw, c = −uᵀJ, eq. (44)–(46).
+
+    The 3-vectors are scalars: every array here is a view of one workspace, so values kept
+    in arrays would be reloaded after each store to c.
+    """
     n = q_dot.shape[0]
     count_points, count_spheres, first_sphere = indices[0], indices[1], indices[2]
-    p_dot, u, w, u_dot = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    p_dot = np.empty(3)
     for pp in range(count_points):
         point = indices[3 + pp]
         _point_velocity(jacobians, point, q_dot, p_dot)
+        v0, v1, v2 = p_dot[0], p_dot[1], p_dot[2]
         for s in range(count_spheres):
             sphere = first_sphere + s
             delta0 = positions[point, 0] - centers[0, sphere, 0]
@@ -268,41 +287,33 @@ def _sphere_rows(row, indices, values, centers, q_dot, jacobians, jacobian_dots,
             distance = np.sqrt(delta0 * delta0 + delta1 * delta1 + delta2 * delta2)
             coincident = distance < _COINCIDENT
             if coincident:  # direction undefined: +z, no curvature term
-                safe = 1.0
-                u[0], u[1], u[2] = 0.0, 0.0, 1.0
+                safe, u0, u1, u2 = 1.0, 0.0, 0.0, 1.0
             else:
                 safe = distance
-                u[0], u[1], u[2] = delta0 / distance, delta1 / distance, delta2 / distance
-            for j in range(3):
-                w[j] = p_dot[j] - centers[1, sphere, j]
-            u_w = u[0] * w[0] + u[1] * w[1] + u[2] * w[2]
+                u0, u1, u2 = delta0 / distance, delta1 / distance, delta2 / distance
+            w0 = v0 - centers[1, sphere, 0]
+            w1 = v1 - centers[1, sphere, 1]
+            w2 = v2 - centers[1, sphere, 2]
+            u_w = u0 * w0 + u1 * w1 + u2 * w2
             curvature = 0.0
             if not coincident:
-                curvature = ((w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) - u_w * u_w) / safe
-            for j in range(3):
-                u_dot[j] = (w[j] - u_w * u[j]) / safe
+                curvature = ((w0 * w0 + w1 * w1 + w2 * w2) - u_w * u_w) / safe
+            ud0, ud1, ud2 = (w0 - u_w * u0) / safe, (w1 - u_w * u1) / safe, (w2 - u_w * u2) / safe
             for i in range(n):
-                c[row, i] = -(
-                    u[0] * jacobians[point, 0, i]
-                    + u[1] * jacobians[point, 1, i]
-                    + u[2] * jacobians[point, 2, i]
+                j0, j1, j2 = jacobians[point, 0, i], jacobians[point, 1, i], jacobians[point, 2, i]
+                jd0, jd1, jd2 = (
+                    jacobian_dots[point, 0, i],
+                    jacobian_dots[point, 1, i],
+                    jacobian_dots[point, 2, i],
                 )
+                c[row, i] = -(u0 * j0 + u1 * j1 + u2 * j2)
                 c_dot[row, i] = -(
-                    (
-                        u_dot[0] * jacobians[point, 0, i]
-                        + u_dot[1] * jacobians[point, 1, i]
-                        + u_dot[2] * jacobians[point, 2, i]
-                    )
-                    + (
-                        u[0] * jacobian_dots[point, 0, i]
-                        + u[1] * jacobian_dots[point, 1, i]
-                        + u[2] * jacobian_dots[point, 2, i]
-                    )
+                    (ud0 * j0 + ud1 * j1 + ud2 * j2) + (u0 * jd0 + u1 * jd1 + u2 * jd2)
                 )
             toward = (
-                u[0] * (jdot_qdot[point, 0] - centers[2, sphere, 0])
-                + u[1] * (jdot_qdot[point, 1] - centers[2, sphere, 1])
-                + u[2] * (jdot_qdot[point, 2] - centers[2, sphere, 2])
+                u0 * (jdot_qdot[point, 0] - centers[2, sphere, 0])
+                + u1 * (jdot_qdot[point, 1] - centers[2, sphere, 1])
+                + u2 * (jdot_qdot[point, 2] - centers[2, sphere, 2])
             )
             d[row] = -toward - curvature
             y[row] = values[s] - distance
@@ -348,8 +359,9 @@ def _joint_rows(row, indices, values, position, q, q_dot, y, ydot, c, c_dot, d):
     count = indices[0]
     for r in range(count):
         joint, sign, bound = indices[1 + r], values[r], values[count + r]
-        c[row, :] = 0.0
-        c_dot[row, :] = 0.0
+        for i in range(c.shape[1]):
+            c[row, i] = 0.0
+            c_dot[row, i] = 0.0
         c[row, joint] = sign
         if position:
             y[row] = sign * q[joint] - bound
@@ -426,17 +438,26 @@ def constraint_rows(spec, consts, work):
 
 @njit(cache=True)
 def _cholesky_inverse(matrix, factor, out):
-    """out = matrix⁻¹ of a symmetric positive definite matrix (L Lᵀ); False if not PD."""
+    """out = matrix⁻¹ = L⁻ᵀ L⁻¹ of a symmetric positive definite matrix (L Lᵀ); False if
+    not PD. One division per column; ``factor`` receives L⁻¹ (lower triangle)."""
     n = matrix.shape[0]
     if not _cholesky(matrix, n, factor):
         return False
-    column = np.empty(n)
-    for e in range(n):
-        for i in range(n):
-            column[i] = 1.0 if i == e else 0.0
-        _cholesky_solve(factor, n, column)
-        for i in range(n):
-            out[i, e] = column[i]
+    for j in range(n):  # L⁻¹ by columns in place of L (later columns read only columns > j)
+        reciprocal = 1.0 / factor[j, j]
+        for i in range(j + 1, n):
+            total = -factor[i, j] * reciprocal
+            for p in range(j + 1, i):
+                total -= factor[i, p] * factor[p, j]
+            factor[i, j] = total / factor[i, i]
+        factor[j, j] = reciprocal
+    for i in range(n):
+        for j in range(i + 1):
+            total = 0.0
+            for p in range(i, n):
+                total += factor[p, i] * factor[p, j]
+            out[i, j] = total
+            out[j, i] = total
     return True
 
 
@@ -482,10 +503,10 @@ def _stack(spec, consts, work):
     with a look-ahead ȧ = ċ M⁻¹, ḃ = ȧ (τ_ext − bias). False if M is not positive definite."""
     n, m = spec[H_JOINTS], spec[H_ROWS]
     lookahead, delta = consts[spec[HEADER + C_SCALARS] + 1], consts[spec[HEADER + C_SCALARS] + 2]
-    inverse = _matrix(work, spec, W_MASS_INVERSE, n, n)
-    factor = np.zeros((n, n))
+    inverse, factor = np.empty((n, n)), np.zeros((n, n))  # locals: ``work`` holds a and c too
     if not _cholesky_inverse(_matrix(work, spec, W_MASS, n, n), factor, inverse):
         return False
+    _matrix(work, spec, W_MASS_INVERSE, n, n)[:] = inverse
     bias, tau_ext = _vector(work, spec, W_BIAS, n), _vector(work, spec, W_TAU_EXTERNAL, n)
     drive = np.empty(n)
     for i in range(n):
@@ -497,29 +518,31 @@ def _stack(spec, consts, work):
         _vector(work, spec, W_B_DOT, m),
         _vector(work, spec, W_D, m),
     )
-    for r in range(m):  # zero entries of c (joint rows) add nothing to the sums: skipped
-        for j in range(n):
-            a[r, j] = 0.0
+    row, row_dot = np.empty(n), np.empty(n)
+    for r in range(m):
+        entries = column = entries_dot = 0
         for i in range(n):
-            if c[r, i] != 0.0:
-                for j in range(n):
-                    a[r, j] += inverse[j, i] * c[r, i]
-        if lookahead != 0.0:
+            row[i], row_dot[i] = c[r, i], c_dot[r, i]
+            if row[i] != 0.0:
+                entries, column = entries + 1, i
+            entries_dot += row_dot[i] != 0.0
+        total = total_dot = 0.0
+        if entries == 1 and entries_dot == 0:  # a joint row: c = s e_j, ċ = 0
             for j in range(n):
+                a[r, j] = inverse[j, column] * row[column]
                 a_dot[r, j] = 0.0
-            for i in range(n):
-                if c_dot[r, i] != 0.0:
-                    for j in range(n):
-                        a_dot[r, j] += inverse[j, i] * c_dot[r, i]
+                total += a[r, j] * drive[j]
+        else:  # M⁻¹ is symmetric: each sum reads a row of it
             for j in range(n):
-                a[r, j] = a[r, j] + lookahead * a_dot[r, j]
-            total = 0.0
-            for i in range(n):
-                total += a_dot[r, i] * drive[i]
-            b_dot[r] = total
-        total = 0.0
-        for i in range(n):
-            total += a[r, i] * drive[i]
+                sum_c = sum_c_dot = 0.0
+                for i in range(n):
+                    sum_c += inverse[j, i] * row[i]
+                    sum_c_dot += inverse[j, i] * row_dot[i]
+                a_dot[r, j] = sum_c_dot
+                a[r, j] = sum_c + lookahead * sum_c_dot
+                total += a[r, j] * drive[j]
+                total_dot += sum_c_dot * drive[j]
+        b_dot[r] = total_dot
         b[r] = total + d[r]
         if delta != 0.0:
             norm = 0.0
@@ -683,8 +706,8 @@ def _guessed_active_set(C, dvec, tolerance, nominal, rows, tau_no, active, size,
     """core/solvers.py ``_guessed_active_set``: (42) on the guessed ``active[:size]``,
     corrected for a few rounds. Returns the rounds (> 0), or 0 if it does not settle."""
     n = tau_no.shape[0]
-    gram = scratch[: (n + 1) * (n + 1)].reshape((n + 1, n + 1))
-    factor = scratch[(n + 1) * (n + 1) : 2 * (n + 1) * (n + 1)].reshape((n + 1, n + 1))
+    gram = _shaped(scratch, n + 1, n + 1)
+    factor = _shaped(scratch[(n + 1) * (n + 1) :], n + 1, n + 1)
     lam = scratch[2 * (n + 1) * (n + 1) : 2 * (n + 1) * (n + 1) + n + 1]
     for rounds in range(1, 2 * n + 2):
         if size == 0 or size > n:
@@ -735,7 +758,7 @@ def _goldfarb_idnani(C, dvec, tolerance, rows, tau_no, active, scratch, tau, res
     −1 when a violated row cannot be met with the active ones (infeasible)."""
     n = tau_no.shape[0]
     size1 = n + 1
-    gram_inv = scratch[: size1 * size1].reshape((size1, size1))
+    gram_inv = _shaped(scratch, size1, size1)
     multipliers = scratch[2 * size1 * size1 + size1 : 2 * size1 * size1 + 2 * size1]
     r = scratch[2 * size1 * size1 + 2 * size1 : 2 * size1 * size1 + 3 * size1]
     projected = scratch[2 * size1 * size1 + 3 * size1 : 2 * size1 * size1 + 4 * size1]
