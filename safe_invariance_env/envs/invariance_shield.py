@@ -435,6 +435,12 @@ class _CompiledShieldLoop:
         nv = base.model.nv
         self.ints = np.zeros(k.SHIELD_INTS, dtype=np.int64)
         self.reals = np.zeros(k.SHIELD_REALS)
+        # The telemetry an env step starts from, copied in by ``begin``.
+        self._ints_start, self._reals_start = self.ints.copy(), self.reals.copy()
+        self._ints_start[k.SI_FIRST_INFEASIBLE] = self._ints_start[k.SI_FIRST_BREAK] = -1
+        self._ints_start[k.SI_CLOCK] = time.CLOCK_MONOTONIC
+        self._reals_start[k.SR_PHI_MAX] = -np.inf
+        self._reals_start[k.SR_DISTURBANCE] = premises.disturbance_bound
         self.binding_mask = np.zeros(compiled.ws.rows, dtype=np.int64)
         spheres = np.array([span.start for _, span, _ in compiled._sphere_blocks], dtype=np.int64)
         self.arrays = (
@@ -443,7 +449,6 @@ class _CompiledShieldLoop:
             premises.previous_time, premises.previous, np.zeros(2, dtype=np.int64),
             np.zeros((3, nv)), np.zeros((3, nv)), self.ints, self.reals,
         )  # fmt: skip
-        self.disturbance_bound = premises.disturbance_bound
         self.breaks = (
             (k.BREAK_CONTACT, "contact"),
             (k.BREAK_EXTERNAL_TORQUE, "external_torque"),
@@ -502,13 +507,8 @@ class _CompiledShieldLoop:
 
     def begin(self) -> tuple[np.ndarray, ...]:
         """The arrays for ``env_substeps``, telemetry zeroed (an env step starts)."""
-        k, ints, reals = self.kernels, self.ints, self.reals
-        ints[:] = 0
-        ints[k.SI_FIRST_INFEASIBLE] = ints[k.SI_FIRST_BREAK] = -1
-        ints[k.SI_CLOCK] = time.CLOCK_MONOTONIC
-        reals[:] = 0.0
-        reals[k.SR_PHI_MAX] = -np.inf
-        reals[k.SR_DISTURBANCE] = self.disturbance_bound
+        self.ints[:] = self._ints_start
+        self.reals[:] = self._reals_start
         self.binding_mask[:] = 0
         self._fallback = None
         self.ran = True

@@ -518,38 +518,61 @@ def _stack(spec, consts, work):
         _vector(work, spec, W_B_DOT, m),
         _vector(work, spec, W_D, m),
     )
+    blocks = _matrix(spec, spec, S_BLOCKS, spec[H_BLOCKS], 4)
     row, row_dot = np.empty(n), np.empty(n)
-    for r in range(m):
-        entries = column = entries_dot = 0
-        for i in range(n):
-            row[i], row_dot[i] = c[r, i], c_dot[r, i]
-            if row[i] != 0.0:
-                entries, column = entries + 1, i
-            entries_dot += row_dot[i] != 0.0
-        total = total_dot = 0.0
-        if entries == 1 and entries_dot == 0:  # a joint row: c = s e_j, ċ = 0
-            for j in range(n):
-                a[r, j] = inverse[j, column] * row[column]
-                a_dot[r, j] = 0.0
-                total += a[r, j] * drive[j]
-        else:  # M⁻¹ is symmetric: each sum reads a row of it
-            for j in range(n):
-                sum_c = sum_c_dot = 0.0
+    for block in range(blocks.shape[0]):  # blocks lie in row order
+        kind, first = blocks[block, 0], blocks[block, 1]
+        last = blocks[block + 1, 1] if block + 1 < blocks.shape[0] else m
+        joint_rows = kind in (BLOCK_JOINT_POSITION, BLOCK_JOINT_VELOCITY)
+        joints = spec[blocks[block, 2] + 1 :]
+        for r in range(first, last):
+            total = total_dot = 0.0
+            if joint_rows:  # c = s e_j, ċ = 0: a = s M⁻¹[j], ȧ = 0
+                column = joints[r - first]
+                for j in range(n):
+                    a[r, j] = inverse[j, column] * c[r, column]
+                    a_dot[r, j] = 0.0
+                    total += a[r, j] * drive[j]
+            else:  # M⁻¹ is symmetric: each sum reads a row of it
                 for i in range(n):
-                    sum_c += inverse[j, i] * row[i]
-                    sum_c_dot += inverse[j, i] * row_dot[i]
-                a_dot[r, j] = sum_c_dot
-                a[r, j] = sum_c + lookahead * sum_c_dot
-                total += a[r, j] * drive[j]
-                total_dot += sum_c_dot * drive[j]
-        b_dot[r] = total_dot
-        b[r] = total + d[r]
-        if delta != 0.0:
-            norm = 0.0
-            for i in range(n):
-                norm += a[r, i] * a[r, i]
-            b[r] = b[r] + delta * np.sqrt(norm)
+                    row[i], row_dot[i] = c[r, i], c_dot[r, i]
+                for j in range(n):
+                    sum_c = sum_c_dot = 0.0
+                    for i in range(n):
+                        sum_c += inverse[j, i] * row[i]
+                        sum_c_dot += inverse[j, i] * row_dot[i]
+                    a_dot[r, j] = sum_c_dot
+                    a[r, j] = sum_c + lookahead * sum_c_dot
+                    total += a[r, j] * drive[j]
+                    total_dot += sum_c_dot * drive[j]
+            b_dot[r] = total_dot
+            b[r] = total + d[r]
+            if delta != 0.0:
+                _robust_offset(a, b, r, delta)
     return True
+
+
+@njit(cache=True)
+def _robust_offset(a, b, r, delta):
+    """b[r] += ‖a[r]‖₂ δ (P3's unmeasured torque, Cauchy–Schwarz)."""
+    norm = 0.0
+    for i in range(a.shape[1]):
+        norm += a[r, i] * a[r, i]
+    b[r] = b[r] + delta * np.sqrt(norm)
+
+
+@njit(cache=True)
+def _euler_bound(y, ydot, gamma, second, dt):
+    """``euler_pseudo_input``'s (w − ẏ)/Δt of one row (−y/Δt at relative degree 1), before
+    the max with γ: w = −2gy / (gΔt + √(g²Δt² − 2gy)) if y ≤ 0, else −y/Δt; g = −γ."""
+    first_order = -y / dt
+    if not second:
+        return first_order
+    w_next = first_order
+    if y <= 0.0:
+        g = -gamma
+        w_next = -2.0 * g * y / (g * dt + np.sqrt(g * g * dt * dt - 2.0 * g * y))
+    return (w_next - ydot) / dt
 
 
 @njit(cache=True)
@@ -598,12 +621,7 @@ def _chain_and_law(spec, consts, work):
         yr, vr, g_r = y_law[r], ydot_law[r], gamma[r]
         phi[r] = yr - vr * vr / (2.0 * g_r) if second and vr > 0.0 else yr
         if law == LAW_EULER:
-            g = -g_r
-            root = np.sqrt(g * g * dt * dt - 2.0 * g * min(yr, 0.0))
-            first_order = -yr / dt
-            w_next = -2.0 * g * yr / (g * dt + root) if yr <= 0.0 else first_order
-            bound = first_order if not second else (w_next - vr) / dt
-            z_max[r] = max(g_r, bound) - drift_dt[r]
+            z_max[r] = max(g_r, _euler_bound(yr, vr, g_r, second, dt)) - drift_dt[r]
         elif law == LAW_SAMPLED:
             g = -g_r
             reach2 = 2.0 * yr + vr * dt
@@ -667,7 +685,8 @@ def _assemble(spec, consts, work, iwork):
     )
     total_rows = rows + bounds
     for e in range(bounds):
-        C[rows + e, :] = 0.0
+        for i in range(n):
+            C[rows + e, i] = 0.0
         C[rows + e, joints[e]] = signs[e]
         dvec[rows + e] = values[e]
     tolerance = _vector(work, spec, W_QP_TOL, capacity)
@@ -675,7 +694,18 @@ def _assemble(spec, consts, work, iwork):
     tau_no = _vector(work, spec, W_TAU_NOMINAL, n)
     for r in range(total_rows):
         tolerance[r] = tol * (1.0 + abs(dvec[r]))
-    _residual(C, dvec, tau_no, total_rows, nominal)
+    # C τ_no − d: a τ_no + b − z_c of a row is z_nominal − z_c (z_nominal from the law),
+    # s τ_no,j − bound of a torque bound; the extra rows in full.
+    z_nominal = _vector(work, spec, W_Z_NOMINAL, m)
+    for r in range(rows - extra):
+        nominal[r] = z_nominal[row_ids[r]] - z_max[row_ids[r]]
+    for r in range(rows - extra, rows):
+        total = 0.0
+        for i in range(n):
+            total += C[r, i] * tau_no[i]
+        nominal[r] = total - dvec[r]
+    for e in range(bounds):
+        nominal[rows + e] = signs[e] * tau_no[joints[e]] - values[e]
     return rows, total_rows
 
 
@@ -1153,15 +1183,13 @@ def exact_chain(handles, scratch, spec, consts, work, iwork, t, result):
     bound, robust = _vector(work, spec, W_CHAIN_BOUND, m), _vector(work, spec, W_CHAIN_ROBUST, m)
     tolerance = _vector(work, spec, W_CHAIN_TOL, m)
     for r in range(m):  # euler_pseudo_input(y, w, γ, r, Δt)
-        g = -gamma[r]
-        root = np.sqrt(g * g * dt * dt - 2.0 * g * min(y[r], 0.0))
-        first_order = -y[r] / dt
-        w_next = -2.0 * g * y[r] / (g * dt + root) if y[r] <= 0.0 else first_order
-        bound[r] = max(gamma[r], first_order if degree[r] == 1 else (w_next - w[r]) / dt)
-        norm = 0.0
-        for i in range(n):
-            norm += a[r, i] * a[r, i]
-        robust[r] = np.sqrt(norm) * delta
+        bound[r] = max(gamma[r], _euler_bound(y[r], w[r], gamma[r], degree[r] == 2, dt))
+        robust[r] = 0.0
+        if delta != 0.0:
+            norm = 0.0
+            for i in range(n):
+                norm += a[r, i] * a[r, i]
+            robust[r] = np.sqrt(norm) * delta
         tolerance[r] = EXACT_CHAIN_TOLERANCE * (1.0 + abs(bound[r]))
     z_max, z = _vector(work, spec, W_Z_MAX, m), _vector(work, spec, W_CHAIN_Z, m)
     tau = _vector(work, spec, W_TAU, n)
