@@ -39,6 +39,7 @@ from safe_invariance_env.shield.compiled.kernels import (
     W_TELEMETRY,
     _tensor,
     _vector,
+    borrowed,
     shield_data,
     shield_data_exact,
 )
@@ -398,6 +399,8 @@ def env_substeps(handles, mj, ints, reals, env, shield):
     (``kernels.exact_chain``; none: an empty first array) (mjModel*, scratch mjData*), the
     scratch's qpos, site_xpos, xpos and the human at t + Δt (3, S, 3).
     """
+    handles, mj, ints, reals = borrowed(handles), borrowed(mj), borrowed(ints), borrowed(reals)
+    env, shield = borrowed(env), borrowed(shield)
     qpos, qvel, ctrl, site_xpos, xpos = mj[0], mj[1], mj[2], mj[5], mj[6]
     model, data, scratch = handles[0], handles[1], handles[2]
     action, tau_nominal, tau_external, push_force, jac = env[0], env[1], env[2], env[3], env[4]

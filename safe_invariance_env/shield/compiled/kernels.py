@@ -31,8 +31,9 @@ is reported, and the Python side runs the reference for it.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
-from numpy.lib.stride_tricks import as_strided
+from numba import carray, njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from safe_invariance_env.core.invariance import EXACT_CHAIN_ITERATIONS, EXACT_CHAIN_TOLERANCE
 from safe_invariance_env.shield.compiled.mujoco_api import (
@@ -165,35 +166,69 @@ _BLOCKING = 1e-12
 _DIVERGED = 1e9  # N·m, as core/solvers.py TORQUE_DIVERGED
 
 
+@intrinsic
+def _pointer_at(typingctx, array, offset):
+    """The address of ``array[offset]`` as a typed pointer (for :func:`numba.carray`)."""
+    signature = types.CPointer(array.dtype)(array, offset)
+
+    def codegen(context, builder, sig, args):
+        data = context.make_array(sig.args[0])(context, builder, args[0]).data
+        return builder.gep(data, [args[1]])
+
+    return signature, codegen
+
+
+@intrinsic
+def borrowed(typingctx, value):
+    """``value`` (an array, or a tuple whose arrays are replaced) without its reference
+    count: numba then skips the atomic increments and decrements it makes each time an
+    array is bound, passed or dropped (measured: ≈ 14 % of a shielded physics step in
+    NRT_incref/NRT_decref). Only for arrays that outlive the kernel call: the caller's."""
+
+    def strip(context, builder, array_type, array):
+        view = context.make_array(array_type)(context, builder, array)
+        view.meminfo = cgutils.get_null_value(view.meminfo.type)
+        view.parent = cgutils.get_null_value(view.parent.type)
+        return view._getvalue()
+
+    def codegen(context, builder, sig, args):
+        kind, value = sig.args[0], args[0]
+        if isinstance(kind, types.Array):
+            return strip(context, builder, kind, value)
+        for i, item in enumerate(kind):
+            if isinstance(item, types.Array):
+                item_value = builder.extract_value(value, i)
+                value = builder.insert_value(value, strip(context, builder, item, item_value), i)
+        return value
+
+    if isinstance(value, types.Array | types.BaseTuple):
+        return value(value), codegen
+    return None
+
+
+# The views below are carrays over a workspace array: like ``borrowed`` arrays, they
+# carry no reference count (the workspace outlives every kernel call).
+
+
 @njit(cache=True)
 def _vector(array, spec, section, size):
-    start = spec[HEADER + section]
-    return array[start : start + size]
+    return carray(_pointer_at(array, spec[HEADER + section]), size)
 
 
 @njit(cache=True)
 def _shaped(flat, rows, cols):
-    """The first rows × cols entries of the contiguous ``flat`` as a C-ordered matrix view.
-
-    ``as_strided`` rather than ``reshape``: numba's reshape calls a C helper that checks
-    the strides (≈ 50 ns a view, and a shield step makes dozens).
-    """
-    return as_strided(flat, shape=(rows, cols), strides=(cols * flat.itemsize, flat.itemsize))
+    """The first rows × cols entries of the contiguous ``flat`` as a C-ordered matrix view."""
+    return carray(_pointer_at(flat, 0), (rows, cols))
 
 
 @njit(cache=True)
 def _matrix(array, spec, section, rows, cols):
-    return _shaped(array[spec[HEADER + section] :], rows, cols)
+    return carray(_pointer_at(array, spec[HEADER + section]), (rows, cols))
 
 
 @njit(cache=True)
 def _tensor(array, spec, section, first, rows, cols):
-    size = array.itemsize
-    return as_strided(
-        array[spec[HEADER + section] :],
-        shape=(first, rows, cols),
-        strides=(rows * cols * size, cols * size, size),
-    )
+    return carray(_pointer_at(array, spec[HEADER + section]), (first, rows, cols))
 
 
 # ---- MuJoCo reads ----------------------------------------------------------------------------
