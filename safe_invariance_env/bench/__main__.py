@@ -13,7 +13,7 @@ Measures in one run, on this machine, and prints a table (see the README, "Bench
    and SB3 PPO training frames/s with and without the shield;
 5. scaling: shield time vs rows, and on a 2-DOF arm vs the 7-DOF Panda.
 
-The full run took 67–73 s on this 2-core machine (load 0.5–2.6); ``--quick`` is a
+The full run takes ≈ 2 min on this 2-core machine (2026-12-19); ``--quick`` is a
 smoke test with tiny sample counts (its numbers mean nothing). Absolute times vary with the
 machine and its load; compare the ratios, which are measured within one run.
 """
@@ -58,7 +58,8 @@ class Budget:
     keep_problems: int = 200  # per row count, for the peer
     repeats: int = 3000  # physical-limit calls
     rebuilt_calls: int = 20  # peer problems rebuilt from scratch
-    rounds: int = 5  # interleaved throughput rounds
+    rounds: int = 5  # interleaved throughput rounds of every variant
+    fast_rounds: int = 20  # more rounds of the unshielded env and the compiled variants
     env_steps: int = 100  # per variant and round
     ppo_timesteps: int = 2048
     ppo_n_steps: int = 256
@@ -71,6 +72,7 @@ QUICK = Budget(
     repeats=50,
     rebuilt_calls=1,
     rounds=1,
+    fast_rounds=1,
     env_steps=2,
     ppo_timesteps=32,
     ppo_n_steps=32,
@@ -107,7 +109,9 @@ def run(budget: Budget, solvers: tuple[str, ...], progress: bool = True) -> dict
                 problems, report["shield_call"], budget.rebuilt_calls
             )
         elif key == "throughput":
-            report[key] = sections.env_throughput(solvers, budget.rounds, budget.env_steps)
+            report[key] = sections.env_throughput(
+                solvers, budget.rounds, budget.env_steps, fast_rounds=budget.fast_rounds
+            )
         elif key == "ppo":
             report[key] = sections.ppo_fps(budget.ppo_timesteps, budget.ppo_n_steps)
         else:
@@ -239,7 +243,10 @@ def print_report(report: dict[str, Any]) -> None:
                     f"max |Δτ| {value['max_tau_difference']:.1e}"
                 )
     throughput = report["throughput"]
-    print("\n4. PandaHuman-v0 throughput (interleaved, median of rounds)")
+    print(
+        f"\n4. PandaHuman-v0 throughput (interleaved, median of {throughput['rounds']} rounds;"
+        f" unshielded and compiled: {throughput['rounds'] + throughput['fast_rounds']})"
+    )
     for name, value in throughput.items():
         if isinstance(value, dict):
             print(

@@ -356,7 +356,7 @@ def peer_comparison(
 
 
 def env_throughput(
-    solvers: Sequence[str], rounds: int, env_steps: int, seed: int = 0
+    solvers: Sequence[str], rounds: int, env_steps: int, seed: int = 0, fast_rounds: int = 0
 ) -> dict[str, Any]:
     """Section 4a: PandaHuman-v0 env steps/s, unshielded and shielded per (backend, solver)
     (the default exact chain), and with the approximate chain on the default backend
@@ -364,7 +364,9 @@ def env_throughput(
     (keys ``"unshielded"``, ``"<backend>:<solver>"`` and ``"compiled:approximate_chain"``).
 
     Each round runs every variant for ``env_steps`` env steps (20 physics steps each) back
-    to back, so load on the machine affects all alike; medians over rounds.
+    to back, so load on the machine affects all alike; then ``fast_rounds`` more rounds of
+    the unshielded env and the compiled variants alone (a numpy round takes ~50× as long,
+    and 5 rounds of the fast ones leave their ratio to the load bursts); medians over rounds.
     """
     variants: dict[str, gym.Env] = {"unshielded": gym.make(ENV_ID)}
     for backend, solver in shield_cells(solvers):
@@ -380,8 +382,16 @@ def env_throughput(
     for k in range(rounds):
         for name, env in variants.items():
             rates[name].append(_run_env(env, env_steps, seed + k, per_physics=False))
+    fast = [name for name in variants if not name.startswith("numpy:")]
+    for k in range(rounds, rounds + fast_rounds):
+        for name in fast:
+            rates[name].append(_run_env(variants[name], env_steps, seed + k, per_physics=False))
     raw = float(np.median(rates["unshielded"]))
-    result: dict[str, Any] = {"env_steps_per_round": env_steps, "rounds": rounds}
+    result: dict[str, Any] = {
+        "env_steps_per_round": env_steps,
+        "rounds": rounds,
+        "fast_rounds": fast_rounds,
+    }
     for name, values in rates.items():
         median = float(np.median(values))
         result[name] = {
