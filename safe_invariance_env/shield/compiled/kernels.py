@@ -474,7 +474,7 @@ def constraint_rows(spec, consts, work):
 @njit(cache=True)
 def _cholesky_inverse(matrix, factor, out):
     """out = matrix⁻¹ = L⁻ᵀ L⁻¹ of a symmetric positive definite matrix (L Lᵀ); False if
-    not PD. One division per column; ``factor`` receives L⁻¹ (lower triangle)."""
+    not PD. ``factor`` receives L, then L⁻¹ in place (lower triangles)."""
     n = matrix.shape[0]
     if not _cholesky(matrix, n, factor):
         return False
