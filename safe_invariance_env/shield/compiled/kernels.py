@@ -582,18 +582,18 @@ def _stack(spec, consts, work):
                     total_dot += sum_c_dot * drive[j]
             b_dot[r] = total_dot
             b[r] = total + d[r]
-            if delta != 0.0:
-                _robust_offset(a, b, r, delta)
+            if delta != 0.0:  # ‖a‖₂ δ: P3's unmeasured torque, Cauchy–Schwarz
+                b[r] = b[r] + delta * _row_norm(a, r)
     return True
 
 
 @njit(cache=True)
-def _robust_offset(a, b, r, delta):
-    """b[r] += ‖a[r]‖₂ δ (P3's unmeasured torque, Cauchy–Schwarz)."""
+def _row_norm(a, r):
+    """‖a[r]‖₂."""
     norm = 0.0
     for i in range(a.shape[1]):
         norm += a[r, i] * a[r, i]
-    b[r] = b[r] + delta * np.sqrt(norm)
+    return np.sqrt(norm)
 
 
 @njit(cache=True)
@@ -1219,12 +1219,7 @@ def exact_chain(handles, scratch, spec, consts, work, iwork, t, result):
     tolerance = _vector(work, spec, W_CHAIN_TOL, m)
     for r in range(m):  # euler_pseudo_input(y, w, γ, r, Δt)
         bound[r] = max(gamma[r], _euler_bound(y[r], w[r], gamma[r], degree[r] == 2, dt))
-        robust[r] = 0.0
-        if delta != 0.0:
-            norm = 0.0
-            for i in range(n):
-                norm += a[r, i] * a[r, i]
-            robust[r] = np.sqrt(norm) * delta
+        robust[r] = _row_norm(a, r) * delta if delta != 0.0 else 0.0
         tolerance[r] = EXACT_CHAIN_TOLERANCE * (1.0 + abs(bound[r]))
     z_max, z = _vector(work, spec, W_Z_MAX, m), _vector(work, spec, W_CHAIN_Z, m)
     tau = _vector(work, spec, W_TAU, n)
