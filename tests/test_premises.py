@@ -10,6 +10,7 @@ import pytest
 from safe_invariance_env import InvarianceShield
 from safe_invariance_env.constraints import MovingSpheres, static_centers
 from safe_invariance_env.envs.premises import PREMISE_REASONS
+from safe_invariance_env.envs.safety_monitor import SafetyMonitor
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 QUIET = {"conflict_probability": 0.0, "pushes": {"rate": 0.0}}
@@ -123,6 +124,45 @@ def test_a_start_outside_the_invariant_set_is_reported(speed: float, flagged: bo
         assert info["premise_ok"], info["premise_broken"]
     *_, info = env.step(np.zeros(7))  # checked once per episode, at its first physics step
     assert "initial_state" not in info["premise_broken"]
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_a_shield_wrapped_after_reset_checks_the_state_it_takes_over(backend: str) -> None:
+    """The env reset (and run) before the shield was installed: its first physics step is
+    the induction's start. A table above the ready pose puts the hand 0.09 m under it."""
+    raw = gym.make(ENV_ID, table_height=0.55, episode_seconds=0.5, **QUIET)
+    raw.reset(seed=0)
+    env = SafetyMonitor(InvarianceShield(raw, backend=backend))
+    *_, info = env.step(np.zeros(7))
+    assert "initial_state" in info["premise_broken"]
+    assert info["first_premise_break_substep"] == 0
+    truncated = False
+    while not truncated:
+        *_, truncated, info = env.step(np.zeros(7))
+    totals = info["safety_episode"]
+    assert totals["limit_violations"] > 0  # the violations happen, after the reported start
+    assert totals["violations_before_premise_break"] == 0
+
+
+def test_a_shield_wrapped_mid_episode_checks_the_state_it_takes_over() -> None:
+    """Joint 4 driven unshielded at full torque toward its upper limit, then wrapped: the
+    joint cannot stop in time, and the first physics step after wrapping says so."""
+    raw = gym.make(ENV_ID, frame_skip=1, **QUIET)
+    raw.reset(seed=0)
+    base = raw.unwrapped
+    push = np.zeros(7)
+    push[3] = 1.0
+    row = base.limits.position_upper[3] - 0.02  # the shield's joint row (0.02 rad inside)
+    while base.data.qpos[3] < row - 0.1:
+        raw.step(push)
+    assert base.data.qvel[3] > 1.0  # 1.0 rad/s needs 0.125 rad to stop at 4 rad/s²
+    env = SafetyMonitor(InvarianceShield(raw))
+    *_, info = env.step(push)
+    assert "initial_state" in info["premise_broken"]
+    for _ in range(200):
+        env.step(push)
+    totals = env.episode_totals.as_dict()
+    assert totals["limit_violations"] > 0 and totals["violations_before_premise_break"] == 0
 
 
 def test_compiled_human_check_equals_the_reference() -> None:

@@ -15,7 +15,7 @@ from safe_invariance_env.constraints.sphere import static_centers
 from safe_invariance_env.core import InvalidInputError
 from safe_invariance_env.envs.invariance_shield import ClosedShieldError
 from safe_invariance_env.envs.pusher import PUSHER_ARM_JOINTS, make_shielded_pusher
-from safe_invariance_env.envs.stepping import install_torque_filter
+from safe_invariance_env.envs.stepping import JointMotors, install_torque_filter
 from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 
@@ -200,3 +200,42 @@ def test_euler_env_without_correction_equals_the_unwrapped_env_bitwise() -> None
     with_shield, info = trajectory(shielded, 50)
     assert info["correction_norm"] == 0.0
     assert np.array_equal(with_shield, trajectory(gym.make("Pusher-v5"), 50)[0])
+
+
+MOTORS_XML = """
+<mujoco>
+  <worldbody>
+    <body><joint name="a" type="hinge"/><geom size=".1" mass="1"/></body>
+    <body pos="1 0 0"><joint name="b" type="hinge"/><geom size=".1" mass="1"/></body>
+    <body pos="2 0 0"><joint name="c" type="hinge" actuatorfrcrange="-4 4"/>
+      <geom size=".1" mass="1"/></body>
+  </worldbody>
+  <actuator>
+    <motor joint="a" gear="2" ctrlrange="-5 6"/>
+    <motor joint="b" gear="2" ctrllimited="false" forcerange="-3 3"/>
+    <motor joint="c" gear="-2" ctrlrange="-5 5"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def test_motor_limits_are_the_torques_mujoco_applies() -> None:
+    """ctrlrange (× |gear|), forcerange (× |gear|) and the joint's actuatorfrcrange each cut
+    the torque; JointMotors' limit is what reaches the joint at a saturating ctrl."""
+    model = mujoco.MjModel.from_xml_string(MOTORS_XML)
+    motors = JointMotors.of(model, ("a", "b", "c"))
+    np.testing.assert_array_equal(motors.torque_limits, [10.0, 6.0, 4.0])
+    data = mujoco.MjData(model)
+    for sign in (1.0, -1.0):
+        data.ctrl[:] = sign * 1e3 * np.sign(motors.gear)
+        mujoco.mj_forward(model, data)
+        np.testing.assert_allclose(np.abs(data.qfrc_actuator), [10.0 + (sign > 0) * 2, 6, 4])
+
+
+def test_torque_limits_above_the_motors_are_refused() -> None:
+    """MuJoCo would cut a torque above the motors' limits after the shield checked it."""
+    above = np.array([87.0, 87.0, 87.0, 87.0, 36.0, 12.0, 12.0])
+    message = r"torque_limits: expected at most the motors' limits \[12.0\] N·m on \['joint5'\]"
+    with pytest.raises(InvalidInputError, match=message):
+        InvarianceShield(gym.make(ENV_ID), torque_limits=above)
+    InvarianceShield(gym.make(ENV_ID), torque_limits=np.minimum(above, 12.0))  # smaller: fine

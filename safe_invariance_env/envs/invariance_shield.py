@@ -101,6 +101,22 @@ class ClosedShieldError(SafeInvarianceError, ClosedEnvironmentError):
     """A closed :class:`InvarianceShield` was asked to step or reset."""
 
 
+def _refuse_above_the_motors(
+    tau_max: FloatArray, motor_limits: FloatArray, joint_names: Sequence[str]
+) -> None:
+    """P4 is checked against the shield's box, so the box must be one the motors apply:
+    MuJoCo clamps ctrl (ctrlrange), the actuator force (forcerange) and the joint torque
+    (actuatorfrcrange), and a torque above those would be cut after the shield checked it."""
+    above = np.flatnonzero(tau_max > motor_limits)
+    if above.size:
+        names = [joint_names[j] for j in above]
+        raise InvalidInputError(
+            f"torque_limits: expected at most the motors' limits {motor_limits[above].tolist()} "
+            f"N·m on {names} (MuJoCo clamps ctrlrange, forcerange and actuatorfrcrange, so "
+            f"the shield would plan torques that are not applied), got {tau_max[above].tolist()}"
+        )
+
+
 class InvarianceShield(gym.Wrapper):
     """Wrap a torque-controlled MuJoCo env so that every physics step is shielded.
 
@@ -117,8 +133,9 @@ class InvarianceShield(gym.Wrapper):
             constraints in ``info`` stay without margin).
         disturbance_bound: bound δ on unmeasured external joint torque (N·m).
         drift: bound ρ on the pseudo inputs' change within a physics step.
-        torque_limits: symmetric torque bounds (N·m, finite, > 0); default: the env's
-            actuator limits (|gear| · ctrlrange), which must then be finite.
+        torque_limits: symmetric torque bounds (N·m, finite, > 0, at most the motors'
+            limits); default: the motors' limits (|gear| · ctrlrange, |gear| · forcerange,
+            the joint's actuatorfrcrange, the smallest), which must then be finite.
         lyapunov: Theorem 3 row from a nominal controller with a Lyapunov function.
         model: robot model for generic MuJoCo envs (PandaHuman supplies its own).
         plant: the discretisation the shield assumes; default ``"semi_implicit_euler"``,
@@ -215,6 +232,7 @@ class InvarianceShield(gym.Wrapper):
                 low_open=True,
                 unit="N·m",
             )
+            _refuse_above_the_motors(tau_max, limits, model.joint_names)
             self.model = model
             self.shield = TorqueShield(
                 model,
@@ -240,7 +258,9 @@ class InvarianceShield(gym.Wrapper):
             raise
         self._loop = _CompiledShieldLoop.of(self, base)
         self._reset_telemetry()
-        self._episode_begins = False  # set by reset(): P0 is checked at an episode's start
+        # P0 is checked at the first step after wrapping (the env may have been reset or run
+        # before, under another filter) and at the first step after every reset().
+        self._episode_begins = True
         motors = install_torque_filter(base, self._filter, model.joint_names)
         if self._loop is not None:
             self._loop.motors = motors
@@ -383,8 +403,9 @@ class InvarianceShield(gym.Wrapper):
         return self._last_step
 
     def _starts_outside(self) -> bool:
-        """P0: whether some row has Φ > 0 at the state the episode's first physics step
-        starts from (after ``reset`` and anything a caller set since; τ plays no part in Φ)."""
+        """P0: whether some row has Φ > 0 at the state the first physics step after wrapping
+        or after ``reset`` starts from (with anything a caller set since; τ plays no part
+        in Φ)."""
         base = self._base
         mujoco.mj_forward(base.model, base.data)
         start = self.shield.from_data(base.data, np.zeros(len(self.model.joint_names)))

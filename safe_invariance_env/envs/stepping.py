@@ -89,7 +89,9 @@ class JointMotors:
     actuators: NDArray[np.intp]
     gear: FloatArray
     torque_limits: FloatArray
-    """|gear| · the smaller |ctrlrange| bound (N·m); inf for an actuator without ctrlrange."""
+    """The largest symmetric joint torque (N·m) MuJoCo passes on unclamped: the smallest of
+    |gear| · min |ctrlrange|, |gear| · min |forcerange| and the joint's min |actuatorfrcrange|
+    (each where limited); inf where none is."""
 
     @classmethod
     def of(cls, model: mujoco.MjModel, joint_names: Sequence[str]) -> JointMotors:
@@ -116,9 +118,14 @@ class JointMotors:
             gear = float(model.actuator_gear[i, 0])
             actuators.append(i)
             gears.append(gear)
-            limited = bool(model.actuator_ctrllimited[i])
-            bound = float(np.abs(model.actuator_ctrlrange[i]).min())
-            limits.append(abs(gear) * bound if limited else np.inf)
+            limit = np.inf
+            if model.actuator_ctrllimited[i]:
+                limit = abs(gear) * float(np.abs(model.actuator_ctrlrange[i]).min())
+            if model.actuator_forcelimited[i]:  # clamps gain · ctrl, before the gear
+                limit = min(limit, abs(gear) * float(np.abs(model.actuator_forcerange[i]).min()))
+            if model.jnt_actfrclimited[joint]:  # clamps the joint's total actuator torque
+                limit = min(limit, float(np.abs(model.jnt_actfrcrange[joint]).min()))
+            limits.append(limit)
         return cls(
             tuple(joint_names),
             np.array(actuators, dtype=np.intp),
