@@ -22,6 +22,7 @@ weight_distance: 1.0
 weight_control: 0.1
 weight_success: 1.0
 weight_progress: 0.0        # s/m: reward += weight_progress * (speed at which |p - goal| fell)
+weight_precision: 0.0       # reward += weight_precision * (1 - tanh(|p - goal| / goal_tolerance))
 human:
   radii: [0.4]              # the paper's hand sphere c_r = 0.4 m
   offsets:

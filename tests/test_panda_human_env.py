@@ -408,11 +408,37 @@ def test_progress_reward_is_the_speed_at_which_the_goal_distance_falls() -> None
         obs, reward, _, _, info = env.step(sign * np.sign(obs[17:20]))
         distances.append(info["goal_distance"])
         terms.append(info["reward_progress"])
-        parts = ("reward_distance", "reward_control", "reward_success", "reward_progress")
-        assert reward == pytest.approx(sum(info[key] for key in parts))
+        assert reward == pytest.approx(sum(info[key] for key in REWARD_TERMS))
     expected = 2.0 * -np.diff(distances) / 0.02  # w_p (d_before - d_after) / Δt_env
     np.testing.assert_allclose(terms, expected, rtol=1e-6)
     assert terms[4] > 0 > terms[-1]
+
+
+REWARD_TERMS = (
+    "reward_distance",
+    "reward_control",
+    "reward_success",
+    "reward_progress",
+    "reward_precision",
+)
+
+
+def test_precision_reward_follows_the_goal_distance() -> None:
+    """reward_precision = w_r (1 − tanh(d / goal_tolerance)) from far to near the goal."""
+    env = gym.make(
+        ENV_ID, action="ee_velocity", weight_precision=2.0, goal_tolerance=0.05, pushes={"rate": 0}
+    )
+    obs, _ = env.reset(seed=3)
+    values, distances = [], []
+    for _ in range(100):  # ṗ = (goal − p) / 0.1 s, at most 0.5 m/s per axis
+        obs, reward, _, _, info = env.step(np.clip(obs[17:20] / 0.05, -1.0, 1.0))
+        assert reward == pytest.approx(sum(info[key] for key in REWARD_TERMS))
+        values.append(info["reward_precision"])
+        distances.append(info["goal_distance"])
+    np.testing.assert_allclose(values, 2.0 * (1.0 - np.tanh(np.array(distances) / 0.05)))
+    assert min(distances) < 0.02 < max(distances)  # the run went from far to near the goal
+    with pytest.raises(InvalidInputError, match=r"weight_precision: .* goal_tolerance > 0"):
+        gym.make(ENV_ID, weight_precision=1.0, goal_tolerance=0.0)
 
 
 @pytest.mark.parametrize(

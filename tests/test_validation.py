@@ -536,6 +536,7 @@ def test_info_has_exactly_the_documented_keys() -> None:
         "reward_control",
         "reward_success",
         "reward_progress",
+        "reward_precision",
         "cost",
         "min_distance",
         "h_max",

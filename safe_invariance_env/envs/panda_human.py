@@ -47,10 +47,13 @@ index                  size     quantity                                        
 last 3                 3        measured push force (0 if none or unmeasured)   N
 =====================  =======  ==============================================  =====
 
-Reward: ``reward_distance + reward_control + reward_success + reward_progress`` (each in
-``info``): −w_d ‖p − goal‖, −w_u ‖a‖²/n (n the action size), +w_s while
-‖p − goal‖ < ``goal_tolerance``, and w_p times the speed (m/s) at which ‖p − goal‖ fell
-over the env step (w_p = ``weight_progress``, default 0; in s/m).
+Reward: ``reward_distance + reward_control + reward_success + reward_progress +
+reward_precision`` (each in ``info``): −w_d ‖p − goal‖, −w_u ‖a‖²/n (n the action size),
++w_s while ‖p − goal‖ < ``goal_tolerance``, w_p times the speed (m/s) at which
+‖p − goal‖ fell over the env step (w_p = ``weight_progress``, default 0; in s/m), and
+w_r (1 − tanh(‖p − goal‖ / ``goal_tolerance``)) (w_r = ``weight_precision``, default 0):
+a term whose slope is steepest at the goal, so that a policy gains by going to its centre
+rather than resting at the edge of the tolerance (where ``reward_success`` is flat).
 Episodes last ``episode_seconds`` (default 10 s) and end by truncation only.
 
 Safety telemetry in ``info`` after every step (over the physics steps of that env step):
@@ -115,6 +118,14 @@ _POSIX_CLOCK = hasattr(time, "clock_gettime")
 #: What an action means: a torque (÷ τ_max), a joint-velocity command (÷ q̇_max) or an
 #: end-effector velocity command (÷ ``ee_speed``, 3-D).
 ACTIONS = ("torque", "joint_velocity", "ee_velocity")
+#: The reward's weights (see the module docstring), each any finite number.
+WEIGHTS = (
+    "weight_distance",
+    "weight_control",
+    "weight_success",
+    "weight_progress",
+    "weight_precision",
+)
 #: Damping λ (m) of the ``ee_velocity`` action's pseudo-inverse Jᵀ (J Jᵀ + λ² I)⁻¹.
 EE_DAMPING = 0.05
 
@@ -149,6 +160,7 @@ class PandaHumanConfig:
     weight_control: float = 0.1
     weight_success: float = 1.0
     weight_progress: float = 0.0
+    weight_precision: float = 0.0
     human: HumanConfig = dataclasses.field(default_factory=HumanConfig)
     pushes: PushConfig = dataclasses.field(default_factory=PushConfig)
     human_csv: str | os.PathLike[str] | None = None
@@ -175,8 +187,13 @@ class PandaHumanConfig:
         check.real("initial_clearance", low=0.0, unit="m")
         check.names("protected_points", "robot points")
         check.real("table_height", unit="m")
-        for weight in ("weight_distance", "weight_control", "weight_success", "weight_progress"):
+        for weight in WEIGHTS:
             check.real(weight)
+        if self.weight_precision != 0 and self.goal_tolerance == 0:
+            raise InvalidInputError(
+                "weight_precision: the precision term's scale is goal_tolerance; expected "
+                f"goal_tolerance > 0 m with weight_precision != 0, got {self.goal_tolerance}"
+            )
         require_type(self.human, "human", HumanConfig, "a dict of HumanConfig fields")
         require_type(self.pushes, "pushes", PushConfig, "a dict of PushConfig fields")
         require_type(
@@ -513,6 +530,8 @@ class PandaHumanEnv(MujocoEnv):
             "reward_success": self.config.weight_success
             * float(distance < self.config.goal_tolerance),
             "reward_progress": self.config.weight_progress * approach_speed,
+            "reward_precision": self.config.weight_precision
+            * (1.0 - np.tanh(distance / self.config.goal_tolerance)),
         }
         reward = float(sum(terms.values()))
         truncated = bool(data.time >= self.config.episode_seconds - 1e-9)
