@@ -66,7 +66,7 @@ def test_same_seed_same_rollout_and_reward_is_sum_of_terms() -> None:
     assert not np.array_equal(first[0][:6], different[0])
     for reward, info in zip(first[1], first[2], strict=True):
         terms = [value for key, value in info.items() if key.startswith("reward_")]
-        assert len(terms) == 4
+        assert len(terms) == 5
         assert reward == pytest.approx(sum(terms), abs=1e-12)
 
 

@@ -63,6 +63,7 @@ import mujoco
 import numpy as np
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from gymnasium.error import ClosedEnvironmentError
+from gymnasium.wrappers import OrderEnforcing
 from numpy.typing import ArrayLike
 
 from safe_invariance_env.constraints.base import EXTRA_ROW_PRIORITY, PRIORITY_LEVELS, Constraint
@@ -362,7 +363,7 @@ class InvarianceShield(gym.Wrapper):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         self._refuse_if_closed("step")
         self._reset_telemetry()
-        start_outside = self._episode_begins and self._starts_outside()
+        start_outside = self._episode_begins and self._reset_done() and self._starts_outside()
         self._episode_begins = False
         observation, reward, terminated, truncated, info = self.env.step(action)
         if self._loop is not None and self._loop.ran:
@@ -401,6 +402,16 @@ class InvarianceShield(gym.Wrapper):
         if self._last_step is None and self._loop is not None and self._loop.ran:
             self._last_step = self._loop.last_step()
         return self._last_step
+
+    def _reset_done(self) -> bool:
+        """False if the env below will refuse ``step()`` for want of a reset (gymnasium's
+        OrderEnforcing, PandaHuman-v0's own check): its error then answers, not P0's."""
+        env: gym.Env = self.env
+        while isinstance(env, gym.Wrapper):
+            if isinstance(env, OrderEnforcing) and not env.has_reset:
+                return False
+            env = env.env
+        return not (isinstance(self._base, PandaHumanEnv) and self._base.human is None)
 
     def _starts_outside(self) -> bool:
         """P0: whether some row has Φ > 0 at the state the first physics step after wrapping

@@ -530,8 +530,7 @@ class PandaHumanEnv(MujocoEnv):
             "reward_success": self.config.weight_success
             * float(distance < self.config.goal_tolerance),
             "reward_progress": self.config.weight_progress * approach_speed,
-            "reward_precision": self.config.weight_precision
-            * (1.0 - np.tanh(distance / self.config.goal_tolerance)),
+            "reward_precision": self._precision_reward(distance),
         }
         reward = float(sum(terms.values()))
         truncated = bool(data.time >= self.config.episode_seconds - 1e-9)
@@ -553,6 +552,13 @@ class PandaHumanEnv(MujocoEnv):
         if self.render_mode == "human":
             self.render()
         return observation, reward, False, truncated, info
+
+    def _precision_reward(self, distance: float) -> float:
+        """w_r (1 − tanh(d / goal_tolerance)); 0 when w_r = 0 (goal_tolerance may be 0 then)."""
+        weight = self.config.weight_precision
+        if weight == 0.0:
+            return 0.0
+        return weight * (1.0 - float(np.tanh(distance / self.config.goal_tolerance)))
 
     def _action_torque(self, a: FloatArray) -> FloatArray:
         """The torque (N·m, without g(q) when the env adds it) an action in [−1, 1]ⁿ asks
