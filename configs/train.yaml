@@ -3,7 +3,7 @@
 # line: `python train.py --set total_timesteps=200000 ppo.learning_rate=1e-4 env.frame_skip=10`.
 name: ppo_shielded          # run folder: runs/<name>/ (-2, -3, ... if it exists)
 seed: 0
-total_timesteps: 300000     # env steps over all envs (1 env step = 20 physics steps of 1 ms)
+total_timesteps: 600000     # env steps over all envs (1 env step = 20 physics steps of 1 ms)
 n_envs: 2                   # parallel env processes (one per core)
 shield:                     # InvarianceShield options; `--no-shield` sets enabled: false
   enabled: true
@@ -20,6 +20,7 @@ runs_dir: runs
 env:                        # PandaHuman-v0 options (see configs/panda_human.yaml)
   action: ee_velocity       # 3-D end-effector velocity commands (the env computes the torque)
   weight_progress: 3.0      # s/m: reward += 3 * the speed at which |p - goal| falls
+  weight_precision: 1.0     # reward += 1 - tanh(|p - goal| / goal_tolerance): the goal's centre pays
 ppo:                        # stable_baselines3.PPO keywords
   learning_rate: 0.0003
   n_steps: 512              # per env: 1024 samples per update with 2 envs

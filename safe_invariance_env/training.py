@@ -65,7 +65,7 @@ from safe_invariance_env.evaluation.curves import episode_means
 DEFAULTS: dict[str, Any] = {
     "name": "ppo_shielded",
     "seed": 0,
-    "total_timesteps": 300_000,
+    "total_timesteps": 600_000,
     "n_envs": 2,
     "shield": {"enabled": True, "solver": "active_set", "mode": "sampled", "margin": 0.001},
     "intervention_penalty": 0.1,
@@ -75,7 +75,7 @@ DEFAULTS: dict[str, Any] = {
     "compare_unshielded": False,
     "vec_normalize": True,
     "runs_dir": "runs",
-    "env": {"action": "ee_velocity", "weight_progress": 3.0},
+    "env": {"action": "ee_velocity", "weight_progress": 3.0, "weight_precision": 1.0},
     "ppo": {
         "learning_rate": 3e-4,
         "n_steps": 512,

@@ -69,6 +69,7 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
     assert config["env"] == {
         "action": "ee_velocity",
         "weight_progress": 3.0,
+        "weight_precision": 1.0,
         "episode_seconds": 0.5,
     }
     assert config["shield"]["enabled"] is True
