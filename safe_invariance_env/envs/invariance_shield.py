@@ -227,7 +227,7 @@ class InvarianceShield(gym.Wrapper):
             limits = JointMotors.of(base.model, model.joint_names).torque_limits
             tau_max = require_vector(
                 limits if torque_limits is None else torque_limits,
-                "torque_limits" if torque_limits is not None else "torque_limits (from ctrlrange)",
+                "torque_limits" if torque_limits is not None else "torque_limits (from the motors)",
                 len(model.joint_names),
                 low=0.0,
                 low_open=True,
