@@ -25,6 +25,14 @@ from safe_invariance_env.envs import (
 from safe_invariance_env.robots import PANDA_XML, MujocoRobotModel, PinocchioRobotModel
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
+#: Every reward term in info; the reward is their sum.
+REWARD_TERMS = (
+    "reward_distance",
+    "reward_control",
+    "reward_success",
+    "reward_progress",
+    "reward_precision",
+)
 CONFIG = Path(__file__).parents[1] / "configs" / "panda_human.yaml"
 
 
@@ -66,7 +74,7 @@ def test_same_seed_same_rollout_and_reward_is_sum_of_terms() -> None:
     assert not np.array_equal(first[0][:6], different[0])
     for reward, info in zip(first[1], first[2], strict=True):
         terms = [value for key, value in info.items() if key.startswith("reward_")]
-        assert len(terms) == 5
+        assert len(terms) == len(REWARD_TERMS)
         assert reward == pytest.approx(sum(terms), abs=1e-12)
 
 
@@ -412,15 +420,6 @@ def test_progress_reward_is_the_speed_at_which_the_goal_distance_falls() -> None
     expected = 2.0 * -np.diff(distances) / 0.02  # w_p (d_before - d_after) / Δt_env
     np.testing.assert_allclose(terms, expected, rtol=1e-6)
     assert terms[4] > 0 > terms[-1]
-
-
-REWARD_TERMS = (
-    "reward_distance",
-    "reward_control",
-    "reward_success",
-    "reward_progress",
-    "reward_precision",
-)
 
 
 def test_precision_reward_follows_the_goal_distance() -> None:

@@ -229,7 +229,8 @@ def test_motor_limits_are_the_torques_mujoco_applies() -> None:
     for sign in (1.0, -1.0):
         data.ctrl[:] = sign * 1e3 * np.sign(motors.gear)
         mujoco.mj_forward(model, data)
-        np.testing.assert_allclose(np.abs(data.qfrc_actuator), [10.0 + (sign > 0) * 2, 6, 4])
+        upward = 12.0 if sign > 0 else 10.0  # a's ctrlrange is -5…6: the box keeps 5 · 2
+        np.testing.assert_allclose(np.abs(data.qfrc_actuator), [upward, 6, 4])
 
 
 def test_torque_limits_above_the_motors_are_refused() -> None:
