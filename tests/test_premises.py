@@ -189,3 +189,30 @@ def test_compiled_human_check_equals_the_reference() -> None:
         assert kernels.humans_within_bounds(*args) == expected
         outcomes.add(expected)
     assert outcomes == {True, False}  # both answers were exercised
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_a_state_set_between_env_steps_is_checked_as_a_new_start(backend: str) -> None:
+    """Mid-episode, joint 4 is set 0.1 rad from its row moving toward it at 1.74 rad/s
+    (0.38 rad to stop at γ = −4 rad/s²: Φ > 0): the next physics step says so, and the
+    limit violations that follow come after the reported break. A state set inside the
+    invariant set (the same joint at rest) is a new start, not a break."""
+    env = SafetyMonitor(InvarianceShield(gym.make(ENV_ID, **QUIET), backend=backend))
+    env.reset(seed=0)
+    base = env.unwrapped
+    for _ in range(5):
+        *_, info = env.step(np.zeros(7))
+    assert info["premise_ok"]
+    base.data.qpos[3] = base.limits.position_upper[3] - 0.12
+    *_, info = env.step(np.zeros(7))
+    assert info["premise_ok"], info["premise_broken"]  # at rest there: inside the set
+    base.data.qvel[3] = 1.74
+    *_, info = env.step(np.zeros(7))
+    assert info["premise_broken"] == ["state_set"]
+    assert info["first_premise_break_substep"] == 0
+    for _ in range(50):
+        *_, info = env.step(np.zeros(7))
+        assert "state_set" not in info["premise_broken"]  # checked where the state changed
+    totals = env.episode_totals.as_dict()
+    assert totals["limit_violations"] > 0  # the joint does pass its row, after the break
+    assert totals["violations_before_premise_break"] == 0

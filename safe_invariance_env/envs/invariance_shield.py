@@ -262,6 +262,7 @@ class InvarianceShield(gym.Wrapper):
         # P0 is checked at the first step after wrapping (the env may have been reset or run
         # before, under another filter) and at the first step after every reset().
         self._episode_begins = True
+        self._state_left: FloatArray | None = None
         motors = install_torque_filter(base, self._filter, model.joint_names)
         if self._loop is not None:
             self._loop.motors = motors
@@ -358,20 +359,24 @@ class InvarianceShield(gym.Wrapper):
         self._reset_telemetry()
         self.premises.reset()
         self._episode_begins = True
+        self._state_left = None
         return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         self._refuse_if_closed("step")
         self._reset_telemetry()
-        start_outside = self._episode_begins and self._reset_done() and self._starts_outside()
+        starts = self._episode_begins or self._state_was_set()
+        start_outside = starts and self._reset_done() and self._starts_outside()
+        start_reason = "initial_state" if self._episode_begins else "state_set"
         self._episode_begins = False
         observation, reward, terminated, truncated, info = self.env.step(action)
+        self._state_left = self._simulation_state()
         if self._loop is not None and self._loop.ran:
             self._take_loop_telemetry(self._loop)
         elif self._steps and self.premises.contact_in_last_step(self._base.data):
             self._record_breaks(self._steps - 1, ("contact",))
         if start_outside:
-            self._broken.add("initial_state")
+            self._broken.add(start_reason)
             self._first_break = 0
         labels = self.shield.constraints.labels
         info = {
@@ -412,6 +417,18 @@ class InvarianceShield(gym.Wrapper):
                 return False
             env = env.env
         return not (isinstance(self._base, PandaHumanEnv) and self._base.human is None)
+
+    def _simulation_state(self) -> FloatArray:
+        """(qpos, qvel, time) of the env's MjData, as the last physics step left them."""
+        data = self._base.data
+        return np.concatenate((data.qpos, data.qvel, (data.time,)))
+
+    def _state_was_set(self) -> bool:
+        """Whether someone other than the physics step changed qpos, qvel or the time since
+        the previous env step (a user's domain randomisation, ``set_state``, a reset that
+        bypassed the shield): a new start of the induction, where P0 is checked again."""
+        left = self._state_left
+        return left is not None and not np.array_equal(left, self._simulation_state())
 
     def _starts_outside(self) -> bool:
         """P0: whether some row has Φ > 0 at the state the first physics step after wrapping

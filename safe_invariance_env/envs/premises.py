@@ -23,6 +23,12 @@ break, it never hides one:
     The episode began outside the shield's invariant set: some row had Φ > 0 at the first
     physics step after ``reset`` (a start the arm cannot brake from in time with the γ of
     its rows — e.g. a joint moving fast right at its range end). Checked by the shield.
+``"state_set"``
+    Someone other than the physics step changed the simulation state (``qpos``, ``qvel``,
+    ``time``) between env steps — domain randomisation, ``set_state``, a reset past the
+    shield — to a state outside the invariant set (some row with Φ > 0 at the next physics
+    step). A state set inside the set is a new start of the induction and is not a break.
+    Checked by the shield.
 ``"integrator"``
     The model no longer integrates with Euler, the plant the shield assumes.
 
@@ -48,6 +54,7 @@ PREMISE_REASONS = (
     "infeasible",
     "initial_state",
     "integrator",
+    "state_set",
 )
 
 _ROUND_OFF = 1e-9
