@@ -57,10 +57,47 @@ def test_the_budget_is_the_torque_left_over_the_inertia_row_sums() -> None:
     np.testing.assert_allclose(budget.available_min, expected, rtol=1e-12)
 
 
+def test_a_push_takes_its_worst_direction_torque_from_every_joint() -> None:
+    """A 20 N push on the hand, one sample at rest, recomputed by hand: each joint loses
+    F ‖J_hand[:, j]‖, and the need at per-joint decelerations is Σ_l |M̃_jl| g_l + |g_j| +
+    that, over τ_max,j."""
+    import mujoco
+
+    base = gym.make("SafeInvariance/PandaHuman-v0").unwrapped
+    limits, model = base.limits, base.model
+    q = np.array([0.3, 1.2, -0.4, -1.0, 0.5, 1.8, 0.2])
+    decelerations = np.array([2.0, 1.5, 2.0, 2.0, 4.0, 4.0, 4.0])
+    options = {"samples": 1, "speed_fraction": 0.0, "deceleration": decelerations}
+    args = (model, limits.names, q, q, np.zeros(7), limits.torque)
+    pushed = braking_budget(*args, push_bound=20.0, push_bodies=("hand",), **options)
+    data = mujoco.MjData(model)
+    data.qpos[:7] = q
+    mujoco.mj_forward(model, data)
+    jacobian = np.zeros((3, model.nv))
+    mujoco.mj_jacBody(model, data, jacobian, None, model.body("hand").id)
+    lever = np.linalg.norm(jacobian[:, :7], axis=0)
+    full = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, full)
+    inertia = np.abs(full[:7, :7] + model.opt.timestep * np.diag(model.dof_damping[:7]))
+    held = np.abs(data.qfrc_bias[:7]) + 20.0 * lever
+    np.testing.assert_allclose(pushed.push, 20.0 * lever, rtol=1e-12)
+    np.testing.assert_allclose(
+        pushed.available_min, (limits.torque - held) / inertia.sum(axis=1), rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        pushed.need_max, (inertia @ decelerations + held) / limits.torque, rtol=1e-12
+    )
+    unpushed = braking_budget(*args, **options)
+    assert (unpushed.push == 0.0).all() and (unpushed.need_max < pushed.need_max).all()
+
+
 @pytest.mark.parametrize(
     ("options", "match"),
     [({"samples": 0}, "samples"), ({"speed_fraction": 1.5}, "speed_fraction"),
-     ({"deceleration": -4.0}, "deceleration")],
+     ({"deceleration": -4.0}, "deceleration"), ({"deceleration": [4.0, 0.0]}, "7 .one per joint"),
+     ({"deceleration": [4.0] * 6 + [0.0]}, "deceleration"),
+     ({"push_bound": -1.0}, "push_bound"), ({"push_bound": 10.0}, "push_bodies"),
+     ({"push_bound": 10.0, "push_bodies": ("hnad",)}, "hnad")],
 )  # fmt: skip
 def test_braking_budget_input_errors(options, match) -> None:
     with pytest.raises(ConfigError, match=match):

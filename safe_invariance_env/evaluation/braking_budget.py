@@ -1,24 +1,31 @@
 """How hard can each joint brake? The torque budget behind P4 for joint-limit rows.
 
-With every joint braking at once, joint j needs |τ_j| = |Σ_l M̃_jl q̈_l + n_j| with
-|q̈_l| = g_l, n = gravity + Coriolis (MuJoCo's ``qfrc_bias``) and M̃ = M + Δt D. In the
-worst direction pattern that is Σ_l |M̃_jl| g_l + |g_j(q)| + |c_j(q, q̇)|. The uniform
-deceleration joint j can then still give is
+With every joint braking at once, joint j needs |τ_j| = |Σ_l M̃_jl q̈_l + n_j − τ_push,j| with
+|q̈_l| = g_l, n = gravity + Coriolis (MuJoCo's ``qfrc_bias``), M̃ = M + Δt D and a push of
+at most F (N) on one of the ``push_bodies``, τ_push = J_bᵀ f with ‖f‖ ≤ F. In the worst
+direction pattern that is
 
-    g_avail,j(q, q̇) = (τ_max,j − |g_j(q)| − |c_j(q, q̇)|) / Σ_l |M̃_jl(q)|,
+    need_j = Σ_l |M̃_jl| g_l + |g_j(q)| + |c_j(q, q̇)| + F max_b ‖J_b[:, j]‖,
 
-and joint-limit rows with a common γ = −g never ask more than the box there iff
-g ≤ g_avail,j for every j (docs/guarantee.md §5). :func:`braking_budget` samples it over
-configurations uniform in the joint box and speeds at a fraction of the limits with
-random signs: a measurement over samples, not a bound over the whole box.
+(‖J_b[:, j]‖: the largest torque a unit force on body b puts on joint j). Joint-limit rows
+with decelerations g (γ_l = −g_l) never ask more than the box there iff need_j ≤ τ_max,j
+for every j. For a common g the deceleration joint j can still give is
+
+    g_avail,j(q, q̇) = (τ_max,j − |g_j(q)| − |c_j(q, q̇)| − F max_b ‖J_b[:, j]‖) / Σ_l |M̃_jl(q)|.
+
+:func:`braking_budget` samples both over configurations uniform in the joint box and
+speeds at a fraction of the limits with random signs: a measurement over samples, not a
+bound over the whole box (docs/guarantee.md §5).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from safe_invariance_env.errors import ConfigError
 from safe_invariance_env.type_aliases import FloatArray
@@ -26,17 +33,20 @@ from safe_invariance_env.type_aliases import FloatArray
 
 @dataclass(frozen=True)
 class BrakingBudget:
-    """Per joint, over the samples: the largest gravity |g_j| and Coriolis |c_j| torques
-    (N·m), and the smallest and 1st-percentile g_avail,j (rad/s²); ``failing`` is the
+    """Per joint, over the samples: the largest gravity |g_j|, Coriolis |c_j| and
+    worst-direction push torques (N·m), the smallest and 1st-percentile g_avail,j
+    (rad/s²) and the largest need_j / τ_max,j at ``deceleration``; ``failing`` is the
     fraction of samples where braking every joint at ``deceleration`` needs more than the
     box on some joint."""
 
     names: tuple[str, ...]
     gravity: FloatArray
     coriolis: FloatArray
+    push: FloatArray
     available_min: FloatArray
     available_p1: FloatArray
-    deceleration: float
+    need_max: FloatArray
+    deceleration: FloatArray
     failing: float
 
 
@@ -50,45 +60,76 @@ def braking_budget(
     *,
     samples: int = 4000,
     speed_fraction: float = 1.0,
-    deceleration: float = 4.0,
+    deceleration: float | ArrayLike = 4.0,
+    push_bound: float = 0.0,
+    push_bodies: Sequence[str] = (),
     seed: int = 0,
 ) -> BrakingBudget:
     """:class:`BrakingBudget` of the joints ``joint_names`` (hinge or slide joints of
-    ``model``) within [lower, upper] (rad), at speeds ±``speed_fraction`` · speed_limits."""
+    ``model``) within [lower, upper] (rad), at speeds ±``speed_fraction`` · speed_limits,
+    braking at ``deceleration`` (rad/s², one for all joints or one per joint) against a
+    push of up to ``push_bound`` N on any of ``push_bodies``."""
     if not isinstance(samples, int) or samples < 1:
         raise ConfigError(f"samples: expected an integer >= 1, got {samples!r}")
     if not 0.0 <= speed_fraction <= 1.0:
         raise ConfigError(f"speed_fraction: expected a number in [0, 1], got {speed_fraction!r}")
-    if not deceleration > 0.0:
-        raise ConfigError(f"deceleration: expected a number > 0 (rad/s²), got {deceleration!r}")
+    decelerations = np.asarray(deceleration, dtype=float)
+    if decelerations.shape not in ((), (len(joint_names),)):
+        raise ConfigError(
+            f"deceleration: expected one value or {len(joint_names)} (one per joint), got "
+            f"shape {decelerations.shape}"
+        )
+    decelerations = np.broadcast_to(decelerations, (len(joint_names),))
+    if not (np.isfinite(decelerations).all() and (decelerations > 0.0).all()):
+        raise ConfigError(f"deceleration: expected values > 0 (rad/s²), got {deceleration!r}")
+    if not (np.isfinite(push_bound) and push_bound >= 0.0):
+        raise ConfigError(f"push_bound: expected a force >= 0 N, got {push_bound!r}")
+    if push_bound > 0.0 and not push_bodies:
+        raise ConfigError("push_bodies: expected the bodies a push may act on, got none")
+    bodies = []
+    for name in push_bodies:
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if body < 0:
+            raise ConfigError(f"push_bodies: unknown body {name!r}")
+        bodies.append(body)
     qpos = np.array([model.jnt_qposadr[model.joint(name).id] for name in joint_names])
     dofs = np.array([model.jnt_dofadr[model.joint(name).id] for name in joint_names])
     data = mujoco.MjData(model)
     full = np.zeros((model.nv, model.nv))
+    jacobian = np.zeros((3, model.nv))
     rng = np.random.default_rng(seed)
-    gravity, coriolis, available, needs_more = [], [], [], 0
+    gravity, coriolis, pushes, available, needs = [], [], [], [], []
     for _ in range(samples):
         data.qpos[qpos] = rng.uniform(lower, upper)
         data.qvel[:] = 0.0
         mujoco.mj_forward(model, data)
         g = data.qfrc_bias[dofs].copy()  # at rest: gravity alone
+        lever = np.zeros(len(dofs))
+        for body in bodies:
+            mujoco.mj_jacBody(model, data, jacobian, None, body)
+            lever = np.maximum(lever, np.linalg.norm(jacobian[:, dofs], axis=0))
         data.qvel[dofs] = rng.choice([-1.0, 1.0], dofs.size) * speed_fraction * speed_limits
         mujoco.mj_forward(model, data)
         c = data.qfrc_bias[dofs] - g
         mujoco.mj_fullM(model, data, full)
-        inertia = full[np.ix_(dofs, dofs)] + model.opt.timestep * np.diag(model.dof_damping[dofs])
-        row_sums = np.abs(inertia).sum(axis=1)
-        left = torque_limits - np.abs(g) - np.abs(c)
+        inertia = np.abs(
+            full[np.ix_(dofs, dofs)] + model.opt.timestep * np.diag(model.dof_damping[dofs])
+        )
+        held = np.abs(g) + np.abs(c) + push_bound * lever
         gravity.append(np.abs(g))
         coriolis.append(np.abs(c))
-        available.append(left / row_sums)
-        needs_more += bool((row_sums * deceleration > left).any())
+        pushes.append(push_bound * lever)
+        available.append((torque_limits - held) / inertia.sum(axis=1))
+        needs.append((inertia @ decelerations + held) / torque_limits)
+    needs_array = np.array(needs)
     return BrakingBudget(
         names=tuple(joint_names),
         gravity=np.max(gravity, axis=0),
         coriolis=np.max(coriolis, axis=0),
+        push=np.max(pushes, axis=0),
         available_min=np.min(available, axis=0),
         available_p1=np.percentile(available, 1, axis=0),
-        deceleration=float(deceleration),
-        failing=needs_more / samples,
+        need_max=needs_array.max(axis=0),
+        deceleration=decelerations.copy(),
+        failing=float((needs_array > 1.0).any(axis=1).mean()),
     )
