@@ -8,7 +8,7 @@ import pytest
 
 import safe_invariance_env  # noqa: F401  (registers the env)
 from safe_invariance_env.errors import ConfigError
-from safe_invariance_env.evaluation.braking_budget import braking_budget
+from safe_invariance_env.evaluation.braking_budget import braking_budget, evasion_speeds
 
 
 def _budget(**options):
@@ -102,3 +102,59 @@ def test_a_push_takes_its_worst_direction_torque_from_every_joint() -> None:
 def test_braking_budget_input_errors(options, match) -> None:
     with pytest.raises(ConfigError, match=match):
         _budget(**options)
+
+
+def _evasion(**options):
+    base = gym.make("SafeInvariance/PandaHuman-v0").unwrapped
+    limits = base.limits
+    arguments = {"samples": 40, "directions": 500, **options}
+    speed_limits = arguments.pop("speed_limits", limits.velocity)
+    return evasion_speeds(
+        base.model,
+        limits.names,
+        limits.position_lower + 0.02,
+        limits.position_upper - 0.02,
+        speed_limits,
+        ("link3", "ee"),
+        **arguments,
+    )
+
+
+def test_link3_cannot_outrun_a_walking_human_and_the_end_effector_mostly_can() -> None:
+    """Link 3 moves with joints 1 and 2 alone (a rank-2 Jacobian, 0.32 m from the
+    shoulder): slower than 1 m/s in every direction, ~0 along the upper arm. The end
+    effector is slower than that in only a few directions."""
+    speeds = _evasion()
+    assert speeds.slower_than_human[0] == 1.0 and speeds.worst[0] < 1e-2
+    assert speeds.slower_than_human[1] < 0.1 and speeds.median[1] > 2.0
+
+
+def test_evasion_speeds_scale_with_the_joint_speed_limits() -> None:
+    """Σ_j |uᵀJ_j| v_j is linear in v: doubled limits, doubled speeds, and the fraction
+    slower than a doubled human is the same."""
+    base = gym.make("SafeInvariance/PandaHuman-v0").unwrapped
+    once = _evasion()
+    twice = _evasion(speed_limits=2.0 * base.limits.velocity, human_speed=2.0)
+    np.testing.assert_allclose(twice.worst, 2.0 * once.worst, rtol=1e-12)
+    np.testing.assert_allclose(twice.median, 2.0 * once.median, rtol=1e-12)
+    np.testing.assert_array_equal(twice.slower_than_human, once.slower_than_human)
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [({"samples": 0}, "samples"), ({"directions": 0}, "directions"),
+     ({"human_speed": 0.0}, "human_speed")],
+)  # fmt: skip
+def test_evasion_speeds_input_errors(options, match) -> None:
+    with pytest.raises(ConfigError, match=match):
+        _evasion(**options)
+
+
+def test_evasion_speeds_name_an_unknown_point() -> None:
+    base = gym.make("SafeInvariance/PandaHuman-v0").unwrapped
+    limits = base.limits
+    with pytest.raises(ConfigError, match="lnik3"):
+        evasion_speeds(
+            base.model, limits.names, limits.position_lower, limits.position_upper,
+            limits.velocity, ("lnik3",),
+        )  # fmt: skip

@@ -133,3 +133,78 @@ def braking_budget(
         deceleration=decelerations.copy(),
         failing=float((needs_array > 1.0).any(axis=1).mean()),
     )
+
+
+@dataclass(frozen=True)
+class EvasionSpeeds:
+    """Per point, over the sampled configurations: the speed (m/s) it can reach in its
+    slowest direction (``worst``, the smallest over samples; ``worst_median``, the median),
+    the fraction of (configuration, direction) pairs slower than ``human_speed``, and the
+    median over them (``median``)."""
+
+    points: tuple[str, ...]
+    worst: FloatArray
+    worst_median: FloatArray
+    slower_than_human: FloatArray
+    median: FloatArray
+    human_speed: float
+
+
+def evasion_speeds(
+    model: mujoco.MjModel,
+    joint_names: tuple[str, ...],
+    lower: FloatArray,
+    upper: FloatArray,
+    speed_limits: FloatArray,
+    points: Sequence[str],
+    *,
+    human_speed: float = 1.0,
+    samples: int = 300,
+    directions: int = 4000,
+    seed: int = 0,
+) -> EvasionSpeeds:
+    """How fast each of ``points`` (sites or bodies) can move along a direction u, with
+    every joint within its speed limit: max over |q̇_j| ≤ v_j of uᵀ J q̇ = Σ_j |uᵀ J_j| v_j,
+    for directions uniform on the sphere and configurations uniform in [lower, upper]. A
+    human centre approaching along u faster than that cannot be evaded (docs/guarantee.md
+    §5)."""
+    if not isinstance(samples, int) or samples < 1:
+        raise ConfigError(f"samples: expected an integer >= 1, got {samples!r}")
+    if not isinstance(directions, int) or directions < 1:
+        raise ConfigError(f"directions: expected an integer >= 1, got {directions!r}")
+    if not (np.isfinite(human_speed) and human_speed > 0.0):
+        raise ConfigError(f"human_speed: expected a speed > 0 m/s, got {human_speed!r}")
+    frames = []
+    for name in points:
+        site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if site < 0 and body < 0:
+            raise ConfigError(f"points: unknown site or body {name!r}")
+        frames.append((site, body))
+    qpos = np.array([model.jnt_qposadr[model.joint(name).id] for name in joint_names])
+    dofs = np.array([model.jnt_dofadr[model.joint(name).id] for name in joint_names])
+    rng = np.random.default_rng(seed)
+    units = rng.normal(size=(directions, 3))
+    units /= np.linalg.norm(units, axis=1, keepdims=True)
+    data = mujoco.MjData(model)
+    jacobian = np.zeros((3, model.nv))
+    speeds = np.empty((len(frames), samples, directions))
+    for k in range(samples):
+        data.qpos[qpos] = rng.uniform(lower, upper)
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        for i, (site, body) in enumerate(frames):
+            if site >= 0:
+                mujoco.mj_jacSite(model, data, jacobian, None, site)
+            else:
+                mujoco.mj_jacBody(model, data, jacobian, None, body)
+            speeds[i, k] = np.abs(units @ jacobian[:, dofs]) @ speed_limits
+    slowest = speeds.min(axis=2)
+    return EvasionSpeeds(
+        points=tuple(points),
+        worst=slowest.min(axis=1),
+        worst_median=np.median(slowest, axis=1),
+        slower_than_human=(speeds < human_speed).mean(axis=(1, 2)),
+        median=np.median(speeds.reshape(len(frames), -1), axis=1),
+        human_speed=float(human_speed),
+    )
