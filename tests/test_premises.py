@@ -216,3 +216,36 @@ def test_a_state_set_between_env_steps_is_checked_as_a_new_start(backend: str) -
     totals = env.episode_totals.as_dict()
     assert totals["limit_violations"] > 0  # the joint does pass its row, after the break
     assert totals["violations_before_premise_break"] == 0
+
+
+@pytest.mark.parametrize(
+    ("field", "change", "backend"),
+    [
+        ("opt.timestep", lambda m: m.opt.__setattr__("timestep", 0.004), "compiled"),
+        ("actuator_ctrlrange", lambda m: m.actuator_ctrlrange.__imul__(0.3), "compiled"),
+        ("dof_damping", lambda m: m.dof_damping.__iadd__(20.0), "compiled"),
+        ("actuator_gear", lambda m: m.actuator_gear[:, 0].__imul__(0.3), "numpy"),
+    ],
+)  # fmt: skip
+def test_a_model_changed_after_wrapping_is_reported(field, change, backend) -> None:
+    """The shield's plant (Δt, implicit damping), motors and torque box come from the model
+    it was built on. Changed after wrapping, the violations a random full-box nominal then
+    causes all come after the 'model_changed' break of the first env step."""
+    env = SafetyMonitor(
+        InvarianceShield(
+            gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 0.0}), backend=backend
+        )
+    )
+    env.reset(seed=3)
+    base = env.unwrapped
+    change(base.model)
+    rng = np.random.default_rng(0)
+    with pytest.warns(UserWarning, match=rf"{field} of the model changed"):
+        *_, info = env.step(rng.uniform(-1.0, 1.0, 7) * base.limits.torque)
+    assert "model_changed" in info["premise_broken"]
+    assert info["first_premise_break_substep"] == 0
+    for _ in range(300):
+        env.step(rng.uniform(-1.0, 1.0, 7) * base.limits.torque)
+    totals = env.episode_totals.as_dict()
+    assert totals["limit_violations"] > 0  # the stale shield lets the arm through
+    assert totals["violations_before_premise_break"] == 0

@@ -240,3 +240,48 @@ def test_torque_limits_above_the_motors_are_refused() -> None:
     with pytest.raises(InvalidInputError, match=message):
         InvarianceShield(gym.make(ENV_ID), torque_limits=above)
     InvarianceShield(gym.make(ENV_ID), torque_limits=np.minimum(above, 12.0))  # smaller: fine
+
+
+def test_a_general_actuator_with_a_fixed_gain_is_a_motor_of_gear_times_gain() -> None:
+    """gainprm[0] = 2.5 on a ⟨general⟩ actuator: τ = gear · gain · ctrl, the ctrl range cut
+    at gear · gain · ctrl, the force range (on gain · ctrl) at gear · force."""
+    model = mujoco.MjModel.from_xml_string(
+        """
+        <mujoco><worldbody>
+          <body><joint name="a" type="hinge"/><geom size=".1" mass="1"/></body>
+          <body pos="1 0 0"><joint name="b" type="hinge"/><geom size=".1" mass="1"/></body>
+        </worldbody><actuator>
+          <general joint="a" gear="2" gainprm="2.5" ctrlrange="-4 4"/>
+          <general joint="b" gear="2" gainprm="2.5" ctrllimited="false" forcerange="-3 3"/>
+        </actuator></mujoco>"""
+    )
+    motors = JointMotors.of(model, ("a", "b"))
+    np.testing.assert_array_equal(motors.gear, [5.0, 5.0])
+    np.testing.assert_array_equal(motors.torque_limits, [20.0, 6.0])
+    data = mujoco.MjData(model)
+    data.ctrl[:] = [0.3, 0.1]
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.qfrc_actuator, motors.gear * data.ctrl)
+    data.ctrl[:] = 1e3
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.qfrc_actuator, motors.torque_limits)
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (lambda m: m.opt.__setattr__("disableflags", int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)),
+         "actuation is disabled"),
+        (lambda m: m.actuator_dyntype.__setitem__(0, int(mujoco.mjtDyn.mjDYN_FILTER)),
+         "expected no activation dynamics"),
+        (lambda m: m.actuator_gainprm.__setitem__((1, 0), 2.0),
+         "the model's actuators have changed since"),
+    ],
+)  # fmt: skip
+def test_motors_that_do_not_apply_the_shields_torque_are_refused(change, match) -> None:
+    """No torque (actuation off), a lagging one (activation dynamics), or one the env's own
+    stepping scales by a gear it read before the gain changed."""
+    raw = gym.make(ENV_ID)
+    change(raw.unwrapped.model)
+    with pytest.raises(InvalidInputError, match=match):
+        InvarianceShield(raw)

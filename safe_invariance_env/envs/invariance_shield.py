@@ -54,6 +54,7 @@ below it had no earlier premise break).
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from types import ModuleType
 from typing import Any
@@ -72,7 +73,7 @@ from safe_invariance_env.core.solvers import DEFAULT_SOLVER
 from safe_invariance_env.core.validation import require_real, require_vector
 from safe_invariance_env.envs.acceleration import loaded_kernels
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
-from safe_invariance_env.envs.premises import PremiseMonitor
+from safe_invariance_env.envs.premises import ModelWatch, PremiseMonitor
 from safe_invariance_env.envs.stepping import (
     PHYSICS_STEP_PLANT,
     JointMotors,
@@ -263,6 +264,8 @@ class InvarianceShield(gym.Wrapper):
         # before, under another filter) and at the first step after every reset().
         self._episode_begins = True
         self._state_left: FloatArray | None = None
+        self._model_watch = ModelWatch(base.model)
+        self._model_change_told = False
         motors = install_torque_filter(base, self._filter, model.joint_names)
         if self._loop is not None:
             self._loop.motors = motors
@@ -369,6 +372,16 @@ class InvarianceShield(gym.Wrapper):
         start_outside = starts and self._reset_done() and self._starts_outside()
         start_reason = "initial_state" if self._episode_begins else "state_set"
         self._episode_begins = False
+        model_changed = self._model_watch.changed()
+        if model_changed and not self._model_change_told:
+            self._model_change_told = True
+            warnings.warn(
+                f"InvarianceShield: {', '.join(model_changed)} of the model changed after the "
+                "shield was built on it; its plant, motors and torque box are the old ones, so "
+                "every env step now reports premise 'model_changed'. Wrap the env anew after "
+                "changing these fields.",
+                stacklevel=2,
+            )
         observation, reward, terminated, truncated, info = self.env.step(action)
         self._state_left = self._simulation_state()
         if self._loop is not None and self._loop.ran:
@@ -377,6 +390,9 @@ class InvarianceShield(gym.Wrapper):
             self._record_breaks(self._steps - 1, ("contact",))
         if start_outside:
             self._broken.add(start_reason)
+            self._first_break = 0
+        if model_changed:
+            self._broken.add("model_changed")
             self._first_break = 0
         labels = self.shield.constraints.labels
         info = {

@@ -29,6 +29,11 @@ break, it never hides one:
     shield — to a state outside the invariant set (some row with Φ > 0 at the next physics
     step). A state set inside the set is a new start of the induction and is not a break.
     Checked by the shield.
+``"model_changed"``
+    A model field the shield took at wrap time changed since (``WATCHED_MODEL_FIELDS``:
+    the time step, the flags, joint damping, the motors' gear, gain, bias, dynamics and
+    ranges): its plant, motors and torque box are those of the model it was built on.
+    Wrap the env anew after changing them. Checked by the shield before every env step.
 ``"integrator"``
     The model no longer integrates with Euler, the plant the shield assumes.
 
@@ -54,7 +59,31 @@ PREMISE_REASONS = (
     "infeasible",
     "initial_state",
     "integrator",
+    "model_changed",
     "state_set",
+)
+
+#: The MjModel fields the shield derives its plant (Δt, implicit damping), its motors
+#: (gear · gain, ctrl ↦ τ) and its torque box from when it is built; ``opt.*`` are scalars.
+WATCHED_MODEL_FIELDS = (
+    "opt.timestep",
+    "opt.disableflags",
+    "opt.enableflags",
+    "dof_damping",
+    "actuator_trntype",
+    "actuator_trnid",
+    "actuator_gear",
+    "actuator_gaintype",
+    "actuator_gainprm",
+    "actuator_biastype",
+    "actuator_biasprm",
+    "actuator_dyntype",
+    "actuator_ctrllimited",
+    "actuator_ctrlrange",
+    "actuator_forcelimited",
+    "actuator_forcerange",
+    "jnt_actfrclimited",
+    "jnt_actfrcrange",
 )
 
 _ROUND_OFF = 1e-9
@@ -212,3 +241,33 @@ class PremiseMonitor:
 
 def _within(value: float, bound: float) -> bool:
     return bool(value <= bound * (1.0 + _ROUND_OFF) + _ROUND_OFF * 1e-3)
+
+
+class ModelWatch:
+    """The :data:`WATCHED_MODEL_FIELDS` of a model as they were when the watch was made."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.model = model
+        # Views into the model's own memory, taken once: reading them is a copy of bytes.
+        self._arrays = [getattr(model, name) for name in WATCHED_MODEL_FIELDS[3:]]
+        self._taken = self._values()
+
+    def _values(self) -> list[object]:
+        opt = self.model.opt
+        return [
+            opt.timestep,
+            opt.disableflags,
+            opt.enableflags,
+            *(array.tobytes() for array in self._arrays),
+        ]
+
+    def changed(self) -> list[str]:
+        """The watched fields that differ from when the watch was made ([] if none)."""
+        values = self._values()
+        if values == self._taken:
+            return []
+        return [
+            name
+            for name, now, then in zip(WATCHED_MODEL_FIELDS, values, self._taken, strict=True)
+            if now != then
+        ]

@@ -83,7 +83,9 @@ class ShieldLoop(Protocol):
 
 @dataclass(frozen=True)
 class JointMotors:
-    """The motors driving the controlled joints: τ_j = gear_j · ctrl[actuators_j] (N·m)."""
+    """The motors driving the controlled joints: τ_j = gear_j · ctrl[actuators_j] (N·m),
+    ``gear`` being MuJoCo's gear times the actuator's fixed gain (``gainprm[0]``, 1 for a
+    ``<motor>``)."""
 
     joint_names: tuple[str, ...]
     actuators: NDArray[np.intp]
@@ -96,6 +98,11 @@ class JointMotors:
     @classmethod
     def of(cls, model: mujoco.MjModel, joint_names: Sequence[str]) -> JointMotors:
         """Find the one motor actuator on each joint in ``joint_names``."""
+        if model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION):
+            raise InvalidInputError(
+                "model.opt.disableflags: actuation is disabled (mjDSBL_ACTUATION), so the "
+                "motors apply no torque; expected it enabled"
+            )
         actuators, gears, limits = [], [], []
         for name in joint_names:
             joint = model.joint(name).id
@@ -115,14 +122,29 @@ class JointMotors:
                     f"actuator {model.actuator(i).name or i}: expected a motor "
                     "(force = gear · ctrl)"
                 )
-            gear = float(model.actuator_gear[i, 0])
+            label = model.actuator(i).name or str(i)
+            if model.actuator_dyntype[i] != int(mujoco.mjtDyn.mjDYN_NONE):
+                raise InvalidInputError(
+                    f"actuator {label}: expected no activation dynamics (dyntype none), got "
+                    f"{mujoco.mjtDyn(model.actuator_dyntype[i]).name}: its force would follow "
+                    "ctrl with a lag, not within the physics step it is set in"
+                )
+            gain = float(model.actuator_gainprm[i, 0])
+            if not (np.isfinite(gain) and gain != 0.0):
+                raise InvalidInputError(
+                    f"actuator {label}: expected a finite non-zero gain (gainprm[0]), got {gain}"
+                )
+            gear = float(model.actuator_gear[i, 0]) * gain
             actuators.append(i)
             gears.append(gear)
             limit = np.inf
             if model.actuator_ctrllimited[i]:
                 limit = abs(gear) * float(np.abs(model.actuator_ctrlrange[i]).min())
             if model.actuator_forcelimited[i]:  # clamps gain · ctrl, before the gear
-                limit = min(limit, abs(gear) * float(np.abs(model.actuator_forcerange[i]).min()))
+                limit = min(
+                    limit,
+                    abs(gear / gain) * float(np.abs(model.actuator_forcerange[i]).min()),
+                )
             if model.jnt_actfrclimited[joint]:  # clamps the joint's total actuator torque
                 limit = min(limit, float(np.abs(model.jnt_actfrcrange[joint]).min()))
             limits.append(limit)
@@ -131,6 +153,16 @@ class JointMotors:
             np.array(actuators, dtype=np.intp),
             np.array(gears, dtype=np.float64),
             np.array(limits, dtype=np.float64),
+        )
+
+    def same_as(self, other: JointMotors) -> bool:
+        """Whether ``other`` drives the same joints through the same actuators, gears and
+        torque limits."""
+        return (
+            self.joint_names == other.joint_names
+            and np.array_equal(self.actuators, other.actuators)
+            and np.array_equal(self.gear, other.gear)
+            and np.array_equal(self.torque_limits, other.torque_limits)
         )
 
 
@@ -240,6 +272,12 @@ def install_torque_filter(
         raise InvalidInputError(
             f"{name}: the filter's joints {tuple(joint_names)} differ from the joints the env "
             f"drives {motors.joint_names}"
+        )
+    if not motors.same_as(JointMotors.of(env.model, joint_names)):
+        raise InvalidInputError(
+            f"{name}: its motors (gear · gain, torque limits) were read from the model when "
+            "its stepping was built, and the model's actuators have changed since; build the "
+            "env anew after changing them"
         )
     env.torque_filter = torque_filter
     return motors
