@@ -263,7 +263,7 @@ class InvarianceShield(gym.Wrapper):
         # P0 is checked at the first step after wrapping (the env may have been reset or run
         # before, under another filter) and at the first step after every reset().
         self._episode_begins = True
-        self._state_left: FloatArray | None = None
+        self._state_left: tuple[bytes, bytes, float] | None = None
         self._model_watch = ModelWatch(base.model)
         self._model_change_told = False
         motors = install_torque_filter(base, self._filter, model.joint_names)
@@ -434,17 +434,17 @@ class InvarianceShield(gym.Wrapper):
             env = env.env
         return not (isinstance(self._base, PandaHumanEnv) and self._base.human is None)
 
-    def _simulation_state(self) -> FloatArray:
-        """(qpos, qvel, time) of the env's MjData, as the last physics step left them."""
+    def _simulation_state(self) -> tuple[bytes, bytes, float]:
+        """(qpos, qvel, time) of the env's MjData, bit for bit."""
         data = self._base.data
-        return np.concatenate((data.qpos, data.qvel, (data.time,)))
+        return data.qpos.tobytes(), data.qvel.tobytes(), data.time
 
     def _state_was_set(self) -> bool:
         """Whether someone other than the physics step changed qpos, qvel or the time since
         the previous env step (a user's domain randomisation, ``set_state``, a reset that
         bypassed the shield): a new start of the induction, where P0 is checked again."""
         left = self._state_left
-        return left is not None and not np.array_equal(left, self._simulation_state())
+        return left is not None and left != self._simulation_state()
 
     def _starts_outside(self) -> bool:
         """P0: whether some row has Φ > 0 at the state the first physics step after wrapping
