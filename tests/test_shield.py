@@ -8,6 +8,8 @@ violated; the same controllers without the shield must violate them (so the test
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -399,3 +401,11 @@ def test_exact_chain_keeps_lemma_2s_invariant_where_the_approximate_chain_does_n
 def test_exact_chain_needs_the_sampled_law() -> None:
     with pytest.raises(InvalidInputError, match=r"exact_chain: .*got mode='paper'"):
         InvarianceShield(gym.make(ENV_ID), mode="paper", exact_chain=True)
+
+
+def test_a_shield_without_the_exact_chain_says_it_runs_outside_the_guarantee() -> None:
+    with pytest.warns(UserWarning, match="exact_chain is off"):
+        InvarianceShield(gym.make(ENV_ID), exact_chain=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        InvarianceShield(gym.make(ENV_ID))  # the default checks the exact chain: no warning

@@ -7,6 +7,7 @@ ratios measured within one run are what to compare.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -373,9 +374,11 @@ def env_throughput(
         variants[f"{backend}:{solver}"] = InvarianceShield(
             gym.make(ENV_ID), solver=solver, backend=backend
         )
-    variants["compiled:approximate_chain"] = InvarianceShield(
-        gym.make(ENV_ID), backend="compiled", exact_chain=False
-    )
+    with warnings.catch_warnings():  # outside the guarantee on purpose: timed, not trusted
+        warnings.filterwarnings("ignore", message="InvarianceShield: exact_chain is off")
+        variants["compiled:approximate_chain"] = InvarianceShield(
+            gym.make(ENV_ID), backend="compiled", exact_chain=False
+        )
     rates: dict[str, list[float]] = {name: [] for name in variants}
     for env in variants.values():  # warm-up
         _run_env(env, 2, seed, per_physics=False)

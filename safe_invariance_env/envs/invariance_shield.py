@@ -146,7 +146,7 @@ class InvarianceShield(gym.Wrapper):
             re-solve if needed (default None: on for the sampled law, off for the paper's;
             ``docs/guarantee.md`` §4; one forward kinematics at the predicted next state per
             check, compiled on the compiled backend, in PandaHuman-v0's compiled env step
-            too).
+            too). Off, the shield runs outside the guarantee and warns once at wrap time.
         backend: ``"compiled"`` (numba kernels, the default) or ``"numpy"`` (the
             reference); None: ``$SAFE_INVARIANCE_BACKEND``, else ``"compiled"``.
         on_infeasible: called as ``on_infeasible(t, step, tau_external)`` at every physics
@@ -266,6 +266,14 @@ class InvarianceShield(gym.Wrapper):
         self._state_left: tuple[bytes, bytes, float] | None = None
         self._model_watch = ModelWatch(base.model)
         self._model_change_told = False
+        if not self.shield.exact_chain:
+            warnings.warn(
+                f"InvarianceShield: exact_chain is off (mode={mode!r}, exact_chain="
+                f"{exact_chain!r}, plant={plant!r}); the guarantee covers only torques checked "
+                "against the exact chain (docs/guarantee.md §4), and no premise monitor "
+                "reports what the approximation misses",
+                stacklevel=2,
+            )
         motors = install_torque_filter(base, self._filter, model.joint_names)
         if self._loop is not None:
             self._loop.motors = motors
