@@ -155,7 +155,10 @@ def _guessed_active_set(
         N = C[active]
         excess = nominal_residual[active]
         if len(active) == 1:
-            lam = excess / float(N[0] @ N[0])
+            norm2 = float(N[0] @ N[0])
+            if norm2 == 0.0:  # a row no torque moves (a point the joints cannot move)
+                return None
+            lam = excess / norm2
         else:
             _, lam, info = _cholesky_solve(N @ N.T, excess)
             if info != 0:

@@ -783,6 +783,8 @@ def _guessed_active_set(C, dvec, tolerance, nominal, rows, tau_no, active, size,
             norm = 0.0
             for j in range(n):
                 norm += C[active[0], j] * C[active[0], j]
+            if norm == 0.0:  # a row no torque moves: the exact method decides
+                return 0
             lam[0] = lam[0] / norm
         else:
             for i in range(size):
