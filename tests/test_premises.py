@@ -225,17 +225,17 @@ def test_a_state_set_between_env_steps_is_checked_as_a_new_start(backend: str) -
         ("actuator_ctrlrange", lambda m: m.actuator_ctrlrange.__imul__(0.3), "compiled"),
         ("dof_damping", lambda m: m.dof_damping.__iadd__(20.0), "compiled"),
         ("actuator_gear", lambda m: m.actuator_gear[:, 0].__imul__(0.3), "numpy"),
+        ("opt.disableactuator", lambda m: m.opt.__setattr__("disableactuator", 1), "compiled"),
+        ("actuator_group", lambda m: m.actuator_group.__setitem__(slice(None), 3), "numpy"),
     ],
 )  # fmt: skip
 def test_a_model_changed_after_wrapping_is_reported(field, change, backend) -> None:
     """The shield's plant (Δt, implicit damping), motors and torque box come from the model
     it was built on. Changed after wrapping, the violations a random full-box nominal then
     causes all come after the 'model_changed' break of the first env step."""
-    env = SafetyMonitor(
-        InvarianceShield(
-            gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 0.0}), backend=backend
-        )
-    )
+    raw = gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 0.0})
+    raw.unwrapped.model.opt.disableactuator = 1 << 3  # no motor is in group 3: no effect yet
+    env = SafetyMonitor(InvarianceShield(raw, backend=backend))
     env.reset(seed=3)
     base = env.unwrapped
     change(base.model)
@@ -249,3 +249,25 @@ def test_a_model_changed_after_wrapping_is_reported(field, change, backend) -> N
     totals = env.episode_totals.as_dict()
     assert totals["limit_violations"] > 0  # the stale shield lets the arm through
     assert totals["violations_before_premise_break"] == 0
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_a_point_no_joint_moves_under_the_table_is_reported_not_a_crash(backend: str) -> None:
+    """link1's origin lies on joint 1's axis: its table row has a = 0, which no torque meets.
+    The first step reports it (the compiled guessed active set once divided by ‖a‖² = 0)."""
+    env = InvarianceShield(
+        gym.make(ENV_ID, protected_points=("link1", "ee"), table_height=0.4, **QUIET),
+        backend=backend,
+    )
+    env.reset(seed=0)
+    *_, info = env.step(np.zeros(7))
+    assert {"infeasible", "initial_state"} <= set(info["premise_broken"])
+    assert info["first_premise_break_substep"] == 0
+
+
+def test_the_human_radii_cannot_change_under_the_shield() -> None:
+    """The shield copies the spheres' radii when it is built; the env's are read-only."""
+    env = InvarianceShield(gym.make(ENV_ID, **QUIET))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="read-only"):
+        env.unwrapped.human_radii[:] *= 1.5

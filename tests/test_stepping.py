@@ -274,6 +274,7 @@ def test_a_general_actuator_with_a_fixed_gain_is_a_motor_of_gear_times_gain() ->
          "actuation is disabled"),
         (lambda m: m.actuator_dyntype.__setitem__(0, int(mujoco.mjtDyn.mjDYN_FILTER)),
          "expected no activation dynamics"),
+        (lambda m: m.opt.__setattr__("disableactuator", 1), "its group 0 is disabled"),
         (lambda m: m.actuator_gainprm.__setitem__((1, 0), 2.0),
          "the model's actuators have changed since"),
     ],

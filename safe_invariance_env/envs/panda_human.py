@@ -317,7 +317,9 @@ class PandaHumanEnv(MujocoEnv):
         self._goal_mocap = m.body_mocapid[m.body("goal").id]
         self._arrow_mocap = m.body_mocapid[m.body("push_arrow").id]
         self._arrow_geom = m.geom("push_arrow").id
-        self._radii = np.asarray(self.config.human.radii, dtype=float)
+        self._radii = np.array(self.config.human.radii, dtype=float)
+        # The shield copies the radii when it is built: the env's own must not change under it.
+        self._radii.setflags(write=False)
 
     def _setup_kernel_inputs(self) -> None:
         """The constants the compiled ``_safety`` reads."""
@@ -403,7 +405,7 @@ class PandaHumanEnv(MujocoEnv):
 
     @property
     def human_radii(self) -> FloatArray:
-        """Radius of each human sphere, m."""
+        """Radius of each human sphere, m (read-only: set ``human.radii`` when making the env)."""
         return self._radii
 
     def human_state(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:

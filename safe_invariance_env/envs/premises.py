@@ -31,9 +31,10 @@ break, it never hides one:
     Checked by the shield.
 ``"model_changed"``
     A model field the shield took at wrap time changed since (``WATCHED_MODEL_FIELDS``:
-    the time step, the flags, joint damping, the motors' gear, gain, bias, dynamics and
-    ranges): its plant, motors and torque box are those of the model it was built on.
-    Wrap the env anew after changing them. Checked by the shield before every env step.
+    the time step, the flags and enabled actuator groups, joint damping, the motors'
+    group, gear, gain, bias, dynamics and ranges): its plant, motors and torque box are
+    those of the model it was built on. Wrap the env anew after changing them. Checked by
+    the shield before every env step.
 ``"integrator"``
     The model no longer integrates with Euler, the plant the shield assumes.
 
@@ -64,14 +65,17 @@ PREMISE_REASONS = (
 )
 
 #: The MjModel fields the shield derives its plant (Δt, implicit damping), its motors
-#: (gear · gain, ctrl ↦ τ) and its torque box from when it is built; ``opt.*`` are scalars.
+#: (gear · gain, ctrl ↦ τ, the groups enabled) and its torque box from when it is built;
+#: the scalar ``opt.*`` fields come first.
 WATCHED_MODEL_FIELDS = (
     "opt.timestep",
     "opt.disableflags",
     "opt.enableflags",
+    "opt.disableactuator",
     "dof_damping",
     "actuator_trntype",
     "actuator_trnid",
+    "actuator_group",
     "actuator_gear",
     "actuator_gaintype",
     "actuator_gainprm",
@@ -248,16 +252,16 @@ class ModelWatch:
 
     def __init__(self, model: mujoco.MjModel) -> None:
         self.model = model
+        options = [name for name in WATCHED_MODEL_FIELDS if name.startswith("opt.")]
+        self._options = [name.removeprefix("opt.") for name in options]
         # Views into the model's own memory, taken once: reading them is a copy of bytes.
-        self._arrays = [getattr(model, name) for name in WATCHED_MODEL_FIELDS[3:]]
+        self._arrays = [getattr(model, name) for name in WATCHED_MODEL_FIELDS[len(options) :]]
         self._taken = self._values()
 
     def _values(self) -> list[object]:
         opt = self.model.opt
         return [
-            opt.timestep,
-            opt.disableflags,
-            opt.enableflags,
+            *(getattr(opt, name) for name in self._options),
             *(array.tobytes() for array in self._arrays),
         ]
 

@@ -123,6 +123,13 @@ class JointMotors:
                     "(force = gear · ctrl)"
                 )
             label = model.actuator(i).name or str(i)
+            group = int(model.actuator_group[i])
+            if 0 <= group < 31 and model.opt.disableactuator & (1 << group):
+                raise InvalidInputError(
+                    f"actuator {label}: its group {group} is disabled "
+                    f"(model.opt.disableactuator = {model.opt.disableactuator}), so it applies "
+                    "no torque; expected its group enabled"
+                )
             if model.actuator_dyntype[i] != int(mujoco.mjtDyn.mjDYN_NONE):
                 raise InvalidInputError(
                     f"actuator {label}: expected no activation dynamics (dyntype none), got "
