@@ -159,3 +159,14 @@ def test_mujoco_states_do_not_share_buffers(mj_model) -> None:
     mj_model.evaluate(q2, v2, POINTS)
     for name, value in kept.items():
         np.testing.assert_array_equal(getattr(first, name), value, err_msg=name)
+
+
+def test_a_joint_left_out_of_the_chosen_chain_is_refused() -> None:
+    """A passive pole on a driven cart (InvertedPendulum-v5): M couples the hinge to the
+    slider, so the slider's M and bias alone would mispredict its acceleration."""
+    import gymnasium as gym
+
+    model = gym.make("InvertedPendulum-v5").unwrapped.model
+    with pytest.raises(InvalidInputError, match="joint 'hinge' is not among the chosen joints"):
+        MujocoRobotModel(model, joints=["slider"])
+    MujocoRobotModel(model, joints=["slider", "hinge"])  # the whole chain: fine

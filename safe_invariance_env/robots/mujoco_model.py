@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.errors import InvalidInputError
 from safe_invariance_env.robots.model import (
@@ -106,6 +106,7 @@ class MujocoRobotModel:
         self._joint_names = tuple(names)
         self.qpos_index = np.array([model.jnt_qposadr[j] for j in ids], dtype=np.int64)
         self.dof_index = np.array([model.jnt_dofadr[j] for j in ids], dtype=np.int64)
+        _refuse_coupled_dofs(model, self.dof_index)
         self._bodies = {model.body(i).name: i for i in range(model.nbody) if model.body(i).name}
         self._sites = {model.site(i).name: i for i in range(model.nsite) if model.site(i).name}
         self._site_body = [int(b) for b in model.site_bodyid]
@@ -256,3 +257,32 @@ class _PointLayout:
     body_rows: IntArray
     body_ids: IntArray
     index: dict[str, int]
+
+
+def _refuse_coupled_dofs(model: mujoco.MjModel, dofs: NDArray[np.int64]) -> None:
+    """Raise if a degree of freedom outside ``dofs`` shares a kinematic chain with one in it.
+
+    M_ij ≠ 0 only for dofs on one chain (one an ancestor of the other); such a dof moves
+    the chosen joints through M (a passive pole on a driven cart), so M and the bias of
+    the chosen joints alone are not their dynamics: q̈ would need the full M⁻¹.
+    """
+    chosen = set(int(d) for d in dofs)
+    ancestors: list[set[int]] = []
+    for dof in range(model.nv):
+        parent, line = int(model.dof_parentid[dof]), set()
+        while parent >= 0:
+            line.add(parent)
+            parent = int(model.dof_parentid[parent])
+        ancestors.append(line)
+    for other in range(model.nv):
+        if other in chosen:
+            continue
+        for dof in chosen:
+            if other in ancestors[dof] or dof in ancestors[other]:
+                raise InvalidInputError(
+                    f"joint {model.joint(model.dof_jntid[other]).name!r} is not among the "
+                    f"chosen joints but shares a kinematic chain with "
+                    f"{model.joint(model.dof_jntid[dof]).name!r}: the mass matrix couples them, "
+                    "so the chosen joints' M and bias alone are not their dynamics; choose it "
+                    "too, or remove or weld it in the model"
+                )
