@@ -141,7 +141,8 @@ class JointMotors:
                 raise InvalidInputError(
                     f"actuator {label}: expected a finite non-zero gain (gainprm[0]), got {gain}"
                 )
-            gear = float(model.actuator_gear[i, 0]) * gain
+            transmission = float(model.actuator_gear[i, 0])
+            gear = transmission * gain
             actuators.append(i)
             gears.append(gear)
             limit = np.inf
@@ -149,8 +150,7 @@ class JointMotors:
                 limit = abs(gear) * float(np.abs(model.actuator_ctrlrange[i]).min())
             if model.actuator_forcelimited[i]:  # clamps gain · ctrl, before the gear
                 limit = min(
-                    limit,
-                    abs(gear / gain) * float(np.abs(model.actuator_forcerange[i]).min()),
+                    limit, abs(transmission) * float(np.abs(model.actuator_forcerange[i]).min())
                 )
             if model.jnt_actfrclimited[joint]:  # clamps the joint's total actuator torque
                 limit = min(limit, float(np.abs(model.jnt_actfrcrange[joint]).min()))

@@ -266,7 +266,7 @@ def _refuse_coupled_dofs(model: mujoco.MjModel, dofs: NDArray[np.int64]) -> None
     the chosen joints through M (a passive pole on a driven cart), so M and the bias of
     the chosen joints alone are not their dynamics: q̈ would need the full M⁻¹.
     """
-    chosen = set(int(d) for d in dofs)
+    chosen = [int(d) for d in dofs]
     ancestors: list[set[int]] = []
     for dof in range(model.nv):
         parent, line = int(model.dof_parentid[dof]), set()
