@@ -271,3 +271,39 @@ def test_the_human_radii_cannot_change_under_the_shield() -> None:
     env.reset(seed=0)
     with pytest.raises(ValueError, match="read-only"):
         env.unwrapped.human_radii[:] *= 1.5
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_a_centre_prediction_that_does_not_come_true_is_reported(backend: str) -> None:
+    """A sensor-style callback answers every time with the present, so the exact chain's
+    c(t + Δt) is c(t) (P5′ broken). With a 1e-9 m margin (round-off only) the adversarial
+    controller then enters the sphere; every such physics step follows the
+    'human_prediction' break. The env's own human, asked the same way, breaks nothing."""
+    from controllers import CONTROLLERS
+
+    raw = gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 0.0})
+    base = raw.unwrapped
+    human, *others = base.shield_constraints(margin=1e-9)
+
+    def sensor(t: float):
+        return base.human_state(float(base.data.time))
+
+    sensed = MovingSpheres(
+        human.points,
+        sensor,
+        human.radii,
+        max_speed=human.max_speed,
+        max_acceleration=human.max_acceleration,
+    )
+    for constraints, breaks in (([sensed, *others], True), ([human, *others], False)):
+        env = SafetyMonitor(InvarianceShield(raw, constraints=constraints, backend=backend))
+        rng = np.random.default_rng(0)
+        obs, _ = env.reset(seed=0)
+        for _ in range(150):
+            obs, *_ = env.step(CONTROLLERS["adversarial"](base, obs, rng))
+        totals = env.episode_totals.as_dict()
+        env.close()
+        assert ("human_prediction" in totals["premise_broken"]) == breaks
+        assert totals["violations_before_premise_break"] == 0
+        if breaks:
+            assert totals["violations"] > 0  # the sensed sphere was entered, after the break

@@ -31,6 +31,12 @@ _COINCIDENT = 1e-9
 _UP = np.array([0.0, 0.0, 1.0])
 
 
+#: Two times closer than this (relative, s) are one time for note_centers.
+_SAME_TIME = 1e-12
+#: Two answers for one time differing by less than this (relative, m) are the same.
+_ROUND_OFF = 1e-9
+
+
 def static_centers(centers: ArrayLike) -> SphereCenters:
     """Sphere centres that do not move."""
     c = np.atleast_2d(np.asarray(centers, dtype=np.float64))
@@ -105,6 +111,9 @@ class MovingSpheres(Constraint):
         if not callable(centers):
             raise InvalidInputError(f"centers: expected a callable t -> (c, ċ, c̈), got {centers!r}")
         self.centers = centers
+        # The latest answers of ``centers`` (t, c), for the P5′ monitor (note_centers).
+        self._answers: list[tuple[float, FloatArray]] = []
+        self.answer_changed = False
         count = self.radii.shape[0]
         self._labels = tuple(f"sphere[{s}]@{p}" for p in self.points for s in range(count))
         self._degree = np.full(len(self._labels), 2, dtype=np.int64)
@@ -128,6 +137,7 @@ class MovingSpheres(Constraint):
         ):
             c, c_dot, c_ddot = states
             if np.isfinite(c.sum() + c_dot.sum() + c_ddot.sum()):
+                self.note_centers(t, c)
                 return c, c_dot, c_ddot
         states = tuple(np.asarray(v, dtype=np.float64) for v in states)
         if (
@@ -139,7 +149,28 @@ class MovingSpheres(Constraint):
                 f"centers({t}): expected (c, ċ, c̈), each {count} finite 3-vectors, got {states!r}"
             )
         c, c_dot, c_ddot = (v.reshape(count, 3) for v in states)
+        self.note_centers(t, c)
         return c, c_dot, c_ddot
+
+    def note_centers(self, t: float, c: FloatArray) -> None:
+        """Remember what ``centers`` answered for time t (s); with ``prediction="model"``,
+        set ``answer_changed`` if it answered the same time differently before — the
+        exact-chain check then trusted a c(t + Δt) that was not the motion's (P5′ broken:
+        e.g. a sensor that returns the present whatever time it is asked for)."""
+        if self.prediction != "model":
+            return
+        for then, before in self._answers:
+            if abs(t - then) <= _SAME_TIME * (1.0 + abs(t)):
+                scale = 1.0 + float(np.abs(before).max(initial=0.0))
+                if float(np.abs(c - before).max(initial=0.0)) > _ROUND_OFF * scale:
+                    self.answer_changed = True
+                return
+        self._answers = [*self._answers[-1:], (t, c.copy())]
+
+    def forget_centers(self) -> None:
+        """Forget the answers (a new episode: the same times come again)."""
+        self._answers = []
+        self.answer_changed = False
 
     def next_values(self, state: RobotState, t: float, dt: float) -> FloatArray:
         """y at t + dt (s) for the predicted ``state``; with ``prediction="measured"`` the

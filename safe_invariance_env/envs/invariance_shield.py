@@ -321,6 +321,15 @@ class InvarianceShield(gym.Wrapper):
             if self._first_break < 0:
                 self._first_break = substep
 
+    def _record_breaks_of_last_step(self, data: mujoco.MjData) -> None:
+        """What only the state after a physics step tells of it: constraint forces during it
+        (P2), and whether the sphere centres it was checked with (P5′) came true."""
+        last = self._steps - 1
+        if self.premises.contact_in_last_step(data):
+            self._record_breaks(last, ("contact",))
+        if self.premises.predicted and self.premises.prediction_broken(float(data.time)):
+            self._record_breaks(last, ("human_prediction",))
+
     def _filter(
         self,
         model: mujoco.MjModel,
@@ -329,8 +338,8 @@ class InvarianceShield(gym.Wrapper):
         tau_external: FloatArray | None,
     ) -> FloatArray:
         """The shield's torque τ_c (N·m) for the state after ``mj_step1`` (a TorqueFilter)."""
-        if self._steps and self.premises.contact_in_last_step(data):
-            self._record_breaks(self._steps - 1, ("contact",))
+        if self._steps:
+            self._record_breaks_of_last_step(data)
         step = self.shield.from_data(data, tau_nominal, tau_external)
         self._record(step)
         if not step.feasible and self.on_infeasible is not None:
@@ -394,8 +403,8 @@ class InvarianceShield(gym.Wrapper):
         self._state_left = self._simulation_state()
         if self._loop is not None and self._loop.ran:
             self._take_loop_telemetry(self._loop)
-        elif self._steps and self.premises.contact_in_last_step(self._base.data):
-            self._record_breaks(self._steps - 1, ("contact",))
+        elif self._steps:
+            self._record_breaks_of_last_step(self._base.data)
         if start_outside:
             self._broken.add(start_reason)
             self._first_break = 0

@@ -11,6 +11,12 @@ break, it never hides one:
     ``max_acceleration``) moved faster or accelerated more than declared, or jumped
     between physics steps: ‖ċ(t) − ċ(t − Δt)‖ > a_max Δt or
     ‖c(t) − c(t − Δt) − Δt ċ(t − Δt)‖ > ½ a_max Δt² (what a bounded c̈ allows).
+``"human_prediction"``
+    A sphere centre one physics step ahead, as the exact-chain check took it
+    (``MovingSpheres(..., prediction="model")`` asks ``centers(t + Δt)``), was not where
+    ``centers`` put it when that time came — P5′ broken, e.g. a sensor that returns the
+    present whatever time it is asked for (use ``prediction="measured"`` for one).
+    Reported at the physics step whose check trusted it.
 ``"external_torque"``
     External joint torque the shield was not told about — the simulator's applied forces
     (``qfrc_applied`` and ``xfrc_applied`` mapped by Jᵀ) minus the measured τ_ext — larger
@@ -57,6 +63,7 @@ PREMISE_REASONS = (
     "contact",
     "external_torque",
     "human_acceleration",
+    "human_prediction",
     "infeasible",
     "initial_state",
     "integrator",
@@ -154,6 +161,9 @@ class PremiseMonitor:
             if isinstance(c, MovingSpheres)
             and (c.max_speed is not None or c.max_acceleration is not None)
         ]
+        self.predicted = [
+            c for c in constraints if isinstance(c, MovingSpheres) and c.prediction == "model"
+        ]
         self._jacobian = np.zeros((3, model.nv))
         self._rotation = np.zeros((3, model.nv))
         # Slicing is cheaper than fancy indexing on the 1 kHz path.
@@ -183,6 +193,19 @@ class PremiseMonitor:
         """Forget the previous physics step (a new episode starts)."""
         self.previous_time.fill(np.nan)
         self.previous.fill(np.nan)
+        for spheres in self.predicted:
+            spheres.forget_centers()
+
+    def prediction_broken(self, t: float) -> bool:
+        """P5′: whether some ``prediction="model"`` sphere's centres at t (s) differ from
+        what ``centers`` answered for t before — one physics step earlier, when the
+        exact-chain check asked for c(t)."""
+        broken = False
+        for spheres in self.predicted:
+            spheres.sphere_states(t)
+            broken |= spheres.answer_changed
+            spheres.answer_changed = False
+        return broken
 
     def before_step(
         self, data: mujoco.MjData, feasible: bool, tau_external: FloatArray | None

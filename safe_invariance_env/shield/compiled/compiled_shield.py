@@ -489,6 +489,8 @@ class CompiledShield:
                     and c.shape == c_dot.shape == c_ddot.shape == shape
                 ):  # anything else: MovingSpheres checks and converts
                     c, c_dot, c_ddot = constraint.sphere_states(t)
+                else:
+                    constraint.note_centers(t, c)
             else:
                 c, c_dot, c_ddot = constraint.sphere_states(t)
             centers[0, span], centers[1, span], centers[2, span] = c, c_dot, c_ddot
