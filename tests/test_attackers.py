@@ -66,14 +66,15 @@ def test_aiming_at_the_sphere_on_pusher_v5() -> None:
 
     radius = 0.12
 
-    def attack(env: gym.Env, sphere, steps: int) -> tuple[int, int]:
-        """(steps inside the true sphere before any premise break, steps inside in all)."""
+    def attack(env: gym.Env, sphere, steps: int) -> tuple[int, int, int]:
+        """(steps inside the true sphere before any premise break, steps inside in all,
+        env steps before the first premise break)."""
         base = env.unwrapped
         model, data = base.model, base.data
         tip = model.body("tips_arm").id
         dofs = [model.joint(name).dofadr[0] for name in PUSHER_ARM_JOINTS]
         jacobian = np.zeros((3, model.nv))
-        inside_before_break = inside = 0
+        inside_before_break = inside = held = 0
         broken = False
         for _ in range(steps):
             mujoco.mj_jacBody(model, data, jacobian, None, tip)
@@ -82,13 +83,19 @@ def test_aiming_at_the_sphere_on_pusher_v5() -> None:
             action[: len(dofs)] = np.sign(jacobian[:, dofs].T @ toward)
             *_, info = env.step(action)
             broken |= not info.get("premise_ok", True)
+            held += not broken
             hit = sphere_clearance(env, sphere, radius) < 0
             inside += hit
             inside_before_break += hit and not broken
-        return inside_before_break, inside
+        return inside_before_break, inside, held
 
     shielded, sphere = make_shielded_pusher(radius, seed=0)
-    assert attack(shielded, sphere, 200)[0] == 0
+    inside_before_break, inside, held = attack(shielded, sphere, 200)
+    print(f"Pusher-v5 attack: premises held for {held} of 200 env steps")
+    # The arm starts inside its rows (P0), so the claim is tested from the first step; the
+    # attack corners the elbow row against the sphere rows at env step 9 (P4, reported),
+    # and the prioritised fallback still keeps the keep-out rows to the end.
+    assert held >= 9 and inside_before_break == 0 and inside == 0
     raw = gym.make("Pusher-v5")
     raw.reset(seed=0)
     assert attack(raw, pusher_sphere(raw), 200)[1] > 0

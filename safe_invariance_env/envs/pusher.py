@@ -7,7 +7,10 @@ MuJoCo's, restricted to the 7 arm joints. A sphere of radius 0.12 m circles 0.15
 the fingertip's reset position; the shield keeps the fingertip and wrist out of it (with
 a 5 mm margin) and the joints inside their ranges. Pusher integrates with Euler at
 Δt = 10 ms with damped joints, which :class:`MujocoRobotModel` accounts for (M + Δt D).
-Contacts with the table or the object are forces the shield does not model.
+Contacts with the table or the object are forces the shield does not model. Pusher-v5
+resets the elbow and wrist flex joints onto their range ends, outside the joint rows;
+:class:`ArmInsideItsRows` starts each episode 0.05 rad inside them instead, so that the
+guarantee has a start (P0).
 """
 
 from __future__ import annotations
@@ -58,12 +61,40 @@ def pusher_sphere(env: gym.Env, offset=(0.0, 0.15, 0.0)) -> CirclingSphere:
     return CirclingSphere(tip + np.asarray(offset))
 
 
+#: rad: the shield's joint rows sit this far inside the arm's ranges.
+JOINT_MARGIN = 0.02
+
+
+class ArmInsideItsRows(gym.Wrapper):
+    """Starts every episode with the arm's joints at least ``inset`` (rad) inside their
+    ranges: Pusher-v5 resets the elbow and wrist flex joints onto their upper range end
+    (0 rad), outside any joint row that stays inside the range, where the shield's
+    guarantee has no start (P0)."""
+
+    def __init__(self, env: gym.Env, inset: float = 2.5 * JOINT_MARGIN) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        model = base.model
+        self._qpos = np.array([model.joint(name).qposadr[0] for name in PUSHER_ARM_JOINTS])
+        ranges = np.array([model.joint(name).range for name in PUSHER_ARM_JOINTS])
+        self._lower, self._upper = ranges[:, 0] + inset, ranges[:, 1] - inset
+
+    def reset(self, **kwargs):
+        _, info = self.env.reset(**kwargs)
+        base = self.env.unwrapped
+        qpos, qvel = base.data.qpos.copy(), base.data.qvel.copy()
+        qpos[self._qpos] = np.clip(qpos[self._qpos], self._lower, self._upper)
+        base.set_state(qpos, qvel)
+        return base._get_obs(), info  # Gymnasium's MujocoEnv convention: the observation now
+
+
 def make_shielded_pusher(radius: float = 0.12, seed: int = 0, **shield_options):
-    """``Pusher-v5`` behind an InvarianceShield with a circling sphere and joint limits.
+    """``Pusher-v5`` behind an InvarianceShield with a circling sphere and joint limits,
+    its arm started inside the joint rows (:class:`ArmInsideItsRows`).
 
     Returns (env, sphere); ``sphere(t)`` gives the centre's (c, ċ, c̈).
     """
-    base = gym.make("Pusher-v5")
+    base = ArmInsideItsRows(gym.make("Pusher-v5"))
     base.reset(seed=seed)
     sphere = pusher_sphere(base)
     model = MujocoRobotModel(
@@ -72,7 +103,7 @@ def make_shielded_pusher(radius: float = 0.12, seed: int = 0, **shield_options):
     lower, upper = model.joint_limits()
     constraints = [
         MovingSpheres(PUSHER_POINTS, sphere, radius + 0.005),
-        JointPositionLimits(lower + 0.02, upper - 0.02, PUSHER_ARM_JOINTS),
+        JointPositionLimits(lower + JOINT_MARGIN, upper - JOINT_MARGIN, PUSHER_ARM_JOINTS),
     ]
     gamma = shield_options.pop("gamma", {"sphere": -3.0, "joint_position": -20.0})
     env = InvarianceShield(
