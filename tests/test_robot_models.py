@@ -170,3 +170,19 @@ def test_a_joint_left_out_of_the_chosen_chain_is_refused() -> None:
     with pytest.raises(InvalidInputError, match="joint 'hinge' is not among the chosen joints"):
         MujocoRobotModel(model, joints=["slider"])
     MujocoRobotModel(model, joints=["slider", "hinge"])  # the whole chain: fine
+
+
+def test_a_point_that_joints_outside_the_model_move_is_refused() -> None:
+    """Reacher-v5's target hangs from two slide joints the shield does not control, and
+    PandaHuman-v0's goal marker is a mocap body: ``evaluate`` would put them where qpos0 or
+    the model's mocap put them, not where they are (an attacker's Reacher constraint on the
+    target went 1.1 mm in, unreported). The arm's own points are fine."""
+    import gymnasium as gym
+
+    reacher = MujocoRobotModel(gym.make("Reacher-v5").unwrapped.model, joints=["joint0", "joint1"])
+    with pytest.raises(InvalidInputError, match="point 'target' moves with a joint outside"):
+        reacher.evaluate(np.zeros(2), np.zeros(2), ["fingertip", "target"])
+    reacher.evaluate(np.zeros(2), np.zeros(2), ["fingertip"])
+    panda = gym.make("SafeInvariance/PandaHuman-v0").unwrapped.robot_model()
+    with pytest.raises(InvalidInputError, match="point 'goal' moves with .* a mocap body"):
+        panda.point_addresses(["ee", "goal"])

@@ -107,6 +107,7 @@ class MujocoRobotModel:
         self.qpos_index = np.array([model.jnt_qposadr[j] for j in ids], dtype=np.int64)
         self.dof_index = np.array([model.jnt_dofadr[j] for j in ids], dtype=np.int64)
         _refuse_coupled_dofs(model, self.dof_index)
+        self._moved_elsewhere = _bodies_moved_elsewhere(model, self.dof_index)
         self._bodies = {model.body(i).name: i for i in range(model.nbody) if model.body(i).name}
         self._sites = {model.site(i).name: i for i in range(model.nsite) if model.site(i).name}
         self._site_body = [int(b) for b in model.site_bodyid]
@@ -192,6 +193,14 @@ class MujocoRobotModel:
             self._site_body[site] if site is not None else self._bodies[name]
             for name, site in zip(points, sites, strict=True)
         ]
+        for name, body in zip(points, bodies, strict=True):
+            if self._moved_elsewhere[body]:
+                raise InvalidInputError(
+                    f"point {name!r} moves with a joint outside {list(self._joint_names)} or "
+                    "with a mocap body: the shield cannot predict it from the joints it "
+                    "controls; pass its position to the constraint as a function of time "
+                    "instead (as MovingSpheres' centres are)"
+                )
         site_rows = [row for row, site in enumerate(sites) if site is not None]
         body_rows = [row for row, site in enumerate(sites) if site is None]
         layout = _PointLayout(
@@ -286,3 +295,16 @@ def _refuse_coupled_dofs(model: mujoco.MjModel, dofs: NDArray[np.int64]) -> None
                     "so the chosen joints' M and bias alone are not their dynamics; choose it "
                     "too, or remove or weld it in the model"
                 )
+
+
+def _bodies_moved_elsewhere(model: mujoco.MjModel, dofs: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Per body: whether it, or a body it hangs from, has a degree of freedom outside
+    ``dofs`` or is a mocap body — a point there moves in ways the chosen joints' state
+    does not say (``evaluate`` would put it where ``qpos0`` or the model's mocap put it)."""
+    chosen = {int(d) for d in dofs}
+    moved = np.zeros(model.nbody, dtype=bool)
+    for body in range(1, model.nbody):  # MuJoCo orders parents before their children
+        start, count = int(model.body_dofadr[body]), int(model.body_dofnum[body])
+        own = any(d not in chosen for d in range(start, start + count)) if count else False
+        moved[body] = moved[model.body_parentid[body]] or own or model.body_mocapid[body] >= 0
+    return moved
