@@ -11,6 +11,7 @@ from safe_invariance_env import InvarianceShield
 from safe_invariance_env.constraints import MovingSpheres, static_centers
 from safe_invariance_env.envs.premises import PREMISE_REASONS
 from safe_invariance_env.envs.safety_monitor import SafetyMonitor
+from safe_invariance_env.errors import InvalidInputError
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 QUIET = {"conflict_probability": 0.0, "pushes": {"rate": 0.0}}
@@ -307,3 +308,10 @@ def test_a_centre_prediction_that_does_not_come_true_is_reported(backend: str) -
         assert totals["violations_before_premise_break"] == 0
         if breaks:
             assert totals["violations"] > 0  # the sensed sphere was entered, after the break
+
+
+def test_safety_monitor_names_the_telemetry_an_env_lacks() -> None:
+    env = SafetyMonitor(gym.make("Reacher-v5"))
+    env.reset(seed=0)
+    with pytest.raises(InvalidInputError, match=r"lacks \['violations', 'limit_violations'"):
+        env.step(np.zeros(2))

@@ -184,5 +184,5 @@ def test_a_point_that_joints_outside_the_model_move_is_refused() -> None:
         reacher.evaluate(np.zeros(2), np.zeros(2), ["fingertip", "target"])
     reacher.evaluate(np.zeros(2), np.zeros(2), ["fingertip"])
     panda = gym.make("SafeInvariance/PandaHuman-v0").unwrapped.robot_model()
-    with pytest.raises(InvalidInputError, match="point 'goal' moves with .* a mocap body"):
+    with pytest.raises(InvalidInputError, match=r"point 'goal' moves with .* a mocap body"):
         panda.point_addresses(["ee", "goal"])

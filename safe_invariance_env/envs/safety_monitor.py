@@ -28,6 +28,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from safe_invariance_env.errors import InvalidInputError
+
 
 @dataclass
 class SafetyTotals:
@@ -106,6 +108,10 @@ class SafetyTotals:
         return dataclasses.asdict(self)
 
 
+#: The env's safety telemetry that SafetyMonitor counts, per env step.
+TELEMETRY_KEYS = ("violations", "limit_violations", "min_distance", "h_max")
+
+
 class SafetyMonitor(gym.Wrapper):
     """Accumulate :class:`SafetyTotals` per episode; ``info["safety_episode"]`` at its end.
 
@@ -127,6 +133,13 @@ class SafetyMonitor(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         observation, reward, terminated, truncated, info = self.env.step(action)
+        missing = [key for key in TELEMETRY_KEYS if key not in info]
+        if missing:
+            raise InvalidInputError(
+                f"SafetyMonitor: the env's info lacks {missing}, the safety telemetry it "
+                "counts (PandaHuman-v0 gives it; for another env, compute these in a wrapper "
+                "between the env and the monitor)"
+            )
         self.episode_totals.update(info, self.frame_skip)
         if terminated or truncated:
             info = {**info, "safety_episode": self.episode_totals.as_dict()}
