@@ -16,6 +16,7 @@ guarantee has a start (P0).
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -79,7 +80,7 @@ class ArmInsideItsRows(gym.Wrapper):
         ranges = np.array([model.joint(name).range for name in PUSHER_ARM_JOINTS])
         self._lower, self._upper = ranges[:, 0] + inset, ranges[:, 1] - inset
 
-    def reset(self, **kwargs):
+    def reset(self, **kwargs: Any) -> tuple[FloatArray, dict[str, Any]]:
         _, info = self.env.reset(**kwargs)
         base = self.env.unwrapped
         qpos, qvel = base.data.qpos.copy(), base.data.qvel.copy()
