@@ -409,3 +409,36 @@ def test_a_shield_without_the_exact_chain_says_it_runs_outside_the_guarantee() -
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         InvarianceShield(gym.make(ENV_ID))  # the default checks the exact chain: no warning
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_a_fallback_that_gives_up_only_the_theorem_3_row_is_still_held_to_the_exact_chain(
+    backend: str,
+) -> None:
+    """A Lyapunov row no torque can meet makes (36) infeasible at nearly every step; the
+    fallback gives up that row alone and keeps the constraint rows. The exact-chain check
+    used to stop at any infeasible step, and an attacker's sphere row reached y = 4.9e-9 m
+    (seed 1, env step 101); checked, it stays at round-off."""
+    from safe_invariance_env.core.torque_problem import LinearRows
+
+    base = gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 1.0})
+    env_ = base.unwrapped
+    noise = np.random.default_rng(7)
+
+    def lyapunov(state, t, tau_nominal):
+        toward = env_.human_state(t)[0][0] - state.point("ee").position
+        toward /= np.linalg.norm(toward)
+        G = -(state.point("ee").jacobian.T @ toward)[None, :]
+        return LinearRows(G=G, h=np.array([-40.0 * noise.uniform(0.0, 1.0)]))
+
+    env = InvarianceShield(base, lyapunov=lyapunov, backend=backend)
+    rng = np.random.default_rng(1)
+    obs, _ = env.reset(seed=1)
+    worst, given_up, infeasible = -np.inf, set(), 0
+    for _ in range(120):
+        obs, *_, info = env.step(CONTROLLERS["adversarial"](env_, obs, rng))
+        worst = max(worst, 1e-3 - info["min_distance"])  # the shield's sphere row, 1 mm margin
+        given_up |= set(info["rows_given_up"])
+        infeasible += info["infeasible_steps"]
+    assert infeasible > 0 and not given_up  # only the extra row was ever given up
+    assert worst <= 1e-9

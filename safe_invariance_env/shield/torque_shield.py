@@ -41,6 +41,7 @@ from safe_invariance_env.core.invariance import (
 from safe_invariance_env.core.solvers import (
     DEFAULT_SOLVER,
     FEASIBILITY_TOL,
+    TorqueSolution,
     solve_torque_problem,
 )
 from safe_invariance_env.core.torque_problem import assemble_unchecked
@@ -320,7 +321,8 @@ class TorqueShield:
         e = z_k − (a τ + b − ‖a‖₂ δ) and the problem solved again; if the check still fails
         after ``EXACT_CHAIN_ITERATIONS`` (``core/invariance.py``) re-solves, the step is
         reported infeasible (P4) with the failing rows. An infeasible first solve is
-        reported as it is.
+        reported as it is; if its fallback gave up only extra rows (Theorem 3's), its torque
+        is still checked and re-solved like a feasible one, against the constraint rows.
         """
         rows = step.rows
         y, dt = rows.y, self.dt
@@ -343,7 +345,7 @@ class TorqueShield:
         for attempt in range(EXACT_CHAIN_ITERATIONS + 1):
             z = self._chain_input(state, t, tau, tau_ext, y, w)
             failing = z + robust > z_c + tolerance
-            if not failing.any() or not control.solution.feasible:
+            if not failing.any() or not _kept_every_constraint_row(control.solution):
                 break
             if attempt == EXACT_CHAIN_ITERATIONS:  # the model error did not settle
                 unmet = dataclasses.replace(
@@ -399,3 +401,13 @@ class TorqueShield:
         after = self.model.evaluate(q_next, v_next, self.points)
         y_next = self.constraints.next_values(after, t, dt)
         return np.where(self._second_order, ((y_next - y) / dt - w) / dt, (y_next - y) / dt)
+
+
+def _kept_every_constraint_row(solution: TorqueSolution) -> bool:
+    """Whether the torque meets every constraint row in its plan: a feasible one, or a
+    fallback that gave up extra rows only (Theorem 3's, negative ids) — the exact-chain
+    check then still holds it to the constraint rows."""
+    if solution.feasible:
+        return True
+    unmet = solution.unmet_rows
+    return unmet.size > 0 and bool((unmet < 0).all())
