@@ -28,6 +28,7 @@ from safe_invariance_env.constraints import (
     CartesianSpeedLimit,
     FunctionConstraint,
     HalfSpaces,
+    InsideCylinder,
     JointPositionLimits,
     JointVelocityLimits,
     MovingSpheres,
@@ -154,6 +155,43 @@ def test_every_constraint_type_matches_the_reference_on_random_states(panda, opt
         _assert_steps_agree(theirs, ours)
         corrected += theirs.corrected
     assert corrected > 10  # the problems exercised the solver, not only τ_no
+
+
+@pytest.mark.parametrize("exact_chain", [False, True], ids=["approximate", "exact-chain"])
+def test_cylinder_rows_match_the_reference(panda, exact_chain: bool) -> None:
+    """InsideCylinder's compiled rows (and its y at q⁺ in the exact chain) against the
+    reference, on runs of physics steps inside the cylinder whose links 3 and 4 move
+    outwards, so that its rows bind (the other rows as PandaHuman-v0's). A run ends at an
+    infeasible step (whose slack QP is the same Python solver on both backends)."""
+    cylinder = InsideCylinder(["link3", "link4"], 0.249, (0.01, -0.02), priority="keep_out")
+    constraints = [*panda.shield_constraints(), cylinder]
+    reference, compiled = _pair(
+        panda, constraints, plant="semi_implicit_euler", exact_chain=exact_chain
+    )
+    limits = panda.limits
+    rng = np.random.default_rng(8)
+    binding = 0
+    for run in range(12):
+        q = rng.uniform(limits.position_lower + 0.3, limits.position_upper - 0.3)
+        q[1] = rng.choice([-1.0, 1.0]) * rng.uniform(0.6, 0.8)  # link 3 at 0.18-0.23 m
+        qdot = rng.uniform(-0.5, 0.5, 7) * limits.velocity
+        qdot[1] = np.sign(q[1]) * rng.uniform(0.5, 1.5)  # outwards
+        state = reference.model.evaluate(q, qdot, reference.points)
+        for k in range(25):
+            tau_no = rng.uniform(-1.0, 1.0, 7) * limits.torque
+            t = 0.01 * run + 1e-3 * k
+            theirs = reference.from_state(state, t, tau_no, None)
+            ours = compiled.from_state(state, t, tau_no, None)
+            assert ours.feasible == theirs.feasible
+            if not theirs.feasible:  # a corner of the random start (P4): the next run
+                break
+            _assert_steps_agree(theirs, ours)
+            labels = np.array(theirs.rows.labels)[theirs.control.solution.active_rows]
+            binding += any(label.startswith("cylinder@") for label in labels)
+            drive = theirs.tau - state.bias
+            qdot = state.qdot + 1e-3 * np.linalg.solve(state.mass_matrix, drive)
+            state = reference.model.evaluate(state.q + 1e-3 * qdot, qdot, reference.points)
+    assert binding > 20, binding
 
 
 @pytest.mark.parametrize("python_row", [False, True], ids=["compiled-check", "python-check"])

@@ -20,6 +20,7 @@ from safe_invariance_env.constraints import (
     Constraint,
     FunctionConstraint,
     HalfSpaces,
+    InsideCylinder,
     JointPositionLimits,
     JointVelocityLimits,
     MovingSpheres,
@@ -74,6 +75,7 @@ def make_constraints(rng: np.random.Generator) -> dict[str, Constraint]:
         "half-spaces": HalfSpaces(["ee", "link6"], normals, rng.normal(size=3)),
         "box": Box("hand", [-0.8, -0.8, 0.05], [0.8, 0.8, 1.2]),
         "speed": CartesianSpeedLimit(["ee", "link4"], 0.25),
+        "cylinder": InsideCylinder(["ee", "link4", "link3"], 0.3, rng.normal(scale=0.2, size=2)),
         "custom": FunctionConstraint(below_ceiling, 2, points=["ee"]),
     }
 
@@ -106,7 +108,16 @@ def derivative(f: Callable[[float], np.ndarray], order: int) -> np.ndarray:
     return (4 * central(h / 2) - central(h)) / 3
 
 
-KINDS = ["spheres", "joint position", "joint velocity", "half-spaces", "box", "speed", "custom"]
+KINDS = [
+    "spheres",
+    "joint position",
+    "joint velocity",
+    "half-spaces",
+    "box",
+    "speed",
+    "cylinder",
+    "custom",
+]
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -182,6 +193,19 @@ def test_signs_negative_inside_positive_outside() -> None:
     assert Box("hand", [-1, -1, 0.9], [1, 1, 1.5]).rows(state, 0).y.max() > 0
     speed = CartesianSpeedLimit("ee", 0.25)
     assert speed.rows(state, 0).y[0] == -0.25 and speed.rows(moving, 0).y[0] > 0
+
+
+def test_cylinder_rows_are_signed_by_the_radius_and_smooth_on_the_axis() -> None:
+    state = ROBOT.evaluate(PANDA_HOME, np.ones(7), ["ee", "link1"])
+    ee = state.point("ee").position
+    rho = np.hypot(ee[0], ee[1])
+    inside = InsideCylinder(["ee"], rho + 0.01).rows(state, 0.0)
+    outside = InsideCylinder(["ee"], rho - 0.01).rows(state, 0.0)
+    assert inside.y[0] < 0 < outside.y[0]
+    assert inside.y[0] == pytest.approx(-0.01, rel=0.05)  # ≈ ‖Δ‖ − R near the surface
+    on_axis = InsideCylinder(["link1"], 0.2).rows(state, 0.0)  # link1 sits on the axis
+    assert on_axis.y[0] == pytest.approx(-0.1)  # −R/2
+    assert on_axis.ydot[0] == 0.0 and not on_axis.c.any() and on_axis.d[0] == 0.0
 
 
 def test_sphere_centre_on_the_point_is_well_defined() -> None:

@@ -8,7 +8,12 @@ from safe_invariance_env.constraints.base import (
     constraint_rows,
     required_points,
 )
-from safe_invariance_env.constraints.cartesian import Box, CartesianSpeedLimit, HalfSpaces
+from safe_invariance_env.constraints.cartesian import (
+    Box,
+    CartesianSpeedLimit,
+    HalfSpaces,
+    InsideCylinder,
+)
 from safe_invariance_env.constraints.custom import FunctionConstraint
 from safe_invariance_env.constraints.joint_limits import JointPositionLimits, JointVelocityLimits
 from safe_invariance_env.constraints.sphere import MovingSpheres, static_centers
@@ -21,6 +26,7 @@ __all__ = [
     "ConstraintSet",
     "FunctionConstraint",
     "HalfSpaces",
+    "InsideCylinder",
     "JointPositionLimits",
     "JointVelocityLimits",
     "KinematicRows",

@@ -3,6 +3,13 @@
 Half-space: y = nᵀp − o ≤ 0 for a unit normal n pointing into the forbidden side (a table
 top at height z₀ is n = −e_z, o = −z₀). ÿ = nᵀ(J q̈ + J̇q̇): c = nᵀJ, d = nᵀJ̇q̇.
 
+Inside a vertical cylinder of radius R around the axis through a = (x, y):
+y = (‖Δ‖² − R²)/(2R) ≤ 0 with Δ = S(p − a), S = diag(1, 1, 0) (the horizontal part). Near
+the surface y ≈ ‖Δ‖ − R (m), and unlike ‖Δ‖ − R it is smooth on the axis:
+ẏ = Δᵀṗ/R, ÿ = (Δᵀp̈ + ‖Sṗ‖²)/R, so c = ΔᵀJ/R, d = (ΔᵀJ̇q̇ + ‖Sṗ‖²)/R (Δ has no z, so
+Δᵀp̈ = Δᵀ S p̈). (With ‖Δ‖ − R, a point that passes near the axis at speed v has
+ÿ ∋ v²/‖Δ‖, unbounded: such rows ask for accelerations no torque box gives.)
+
 Speed limit (ISO/TS 15066 style): y = ‖ṗ‖ − v_max ≤ 0. With û = ṗ/‖ṗ‖,
 ẏ = ûᵀp̈: c = ûᵀJ, d = ûᵀJ̇q̇. At rest (‖ṗ‖ < 1e-9 m/s) û is undefined; the row is
 then y = −v_max with c = 0, d = 0 (far from active).
@@ -15,8 +22,18 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from safe_invariance_env.constraints.base import Constraint, KinematicRows
-from safe_invariance_env.core.validation import InvalidInputError, as_matrix, as_vector
+from safe_invariance_env.constraints.base import (
+    PRIORITY_LEVELS,
+    Constraint,
+    KinematicRows,
+    require_priority,
+)
+from safe_invariance_env.core.validation import (
+    InvalidInputError,
+    as_matrix,
+    as_vector,
+    require_real,
+)
 from safe_invariance_env.robots.model import RobotState
 
 
@@ -109,6 +126,62 @@ class Box(HalfSpaces):
         if not normals:
             raise InvalidInputError("box: every side is open, so there is nothing to constrain")
         super().__init__(points, normals, offsets, gamma=gamma)
+
+
+class InsideCylinder(Constraint):
+    """Keep every point in ``points`` inside the vertical cylinder of ``radius`` (m) whose
+    axis passes through ``axis`` = (x, y) (m): ‖S(p − a)‖ ≤ R, one row per point, as
+    y = (‖S(p − a)‖² − R²)/(2R) (module doc; γ in m/s², as for ‖S(p − a)‖ − R at the surface).
+
+    ``priority`` is the fallback level of its rows (:data:`PRIORITY_LEVELS`): ``"workspace"``
+    by default; ``"keep_out"`` for a cylinder that keeps points where a human cannot come
+    (PandaHuman-v0's retreat rows stand in for those points' sphere rows).
+    """
+
+    kind = "cylinder"
+    priority = "workspace"
+    default_gamma = -6.0  # m/s²
+
+    def __init__(
+        self,
+        points: Sequence[str] | str,
+        radius: float,
+        axis: ArrayLike = (0.0, 0.0),
+        *,
+        gamma: float | None = None,
+        priority: str = "workspace",
+    ) -> None:
+        self.gamma = gamma
+        self.points = _point_names(points)
+        self.radius = require_real(radius, "radius", low=0.0, low_open=True, unit="m")
+        self.axis = as_vector(axis, "axis", 2)
+        self.priority = PRIORITY_LEVELS[require_priority(priority, "priority")]
+        self._labels = tuple(f"cylinder@{p}" for p in self.points)
+        self._degree = np.full(len(self.points), 2, dtype=np.int64)
+        self._degree.flags.writeable = False
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self._labels
+
+    def rows(self, state: RobotState, t: float) -> KinematicRows:
+        index = state.point_rows(self.points)
+        J = state.jacobians[index, :2]  # (P, 2, n): the horizontal rows
+        J_dot = state.jacobian_dots[index, :2]
+        delta = state.positions[index, :2] - self.axis  # (P, 2)
+        p_dot = J @ state.qdot  # (P, 2)
+        scale = 1.0 / self.radius
+        c = np.einsum("pj,pjn->pn", delta, J) * scale
+        return KinematicRows(
+            y=((delta * delta).sum(axis=1) - self.radius**2) * 0.5 * scale,
+            ydot=(delta * p_dot).sum(axis=1) * scale,
+            c=c,
+            d=((delta * state.jdot_qdot[index, :2]).sum(axis=1) + (p_dot * p_dot).sum(axis=1))
+            * scale,
+            relative_degree=self._degree,
+            c_dot=(np.einsum("pj,pjn->pn", p_dot, J) + np.einsum("pj,pjn->pn", delta, J_dot))
+            * scale,
+        )
 
 
 class CartesianSpeedLimit(Constraint):

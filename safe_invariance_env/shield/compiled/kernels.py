@@ -7,7 +7,7 @@ the answers agree to round-off (matrix products sum in a different order than BL
 kernel                       reference
 ===========================  ===============================================================
 :func:`read_mujoco`          ``MujocoRobotModel._read`` (M + Δt D, bias, p, J, J̇, J̇q̇)
-:func:`constraint_rows`      ``MovingSpheres``, ``HalfSpaces``/``Box``,
+:func:`constraint_rows`      ``MovingSpheres``, ``HalfSpaces``/``Box``, ``InsideCylinder``,
                              ``JointPositionLimits``, ``JointVelocityLimits``,
                              ``CartesianSpeedLimit`` ``.rows``, eqs. (44)–(46)
 :func:`solve_rows`           ``ConstraintSet.rows`` (a = c M⁻¹, b, eq. (12)–(17)),
@@ -144,6 +144,7 @@ BLOCK_HALF_SPACES = 2  # indices: P, K, P point rows; values: K normals (3), K o
 BLOCK_JOINT_POSITION = 3  # indices: k, k joints; values: k signs, k bounds
 BLOCK_JOINT_VELOCITY = 4  # indices: k, k joints; values: k signs, k bounds
 BLOCK_SPEED = 5  # indices: P, P point rows; values: v_max
+BLOCK_CYLINDER = 6  # indices: P, P point rows; values: axis x, axis y, radius
 
 # Pseudo-input laws (spec[H_LAW]).
 LAW_SAMPLED = 0  # sampled mode, continuous plant: _sampled_bound
@@ -388,6 +389,35 @@ def _half_space_rows(row, indices, values, q_dot, jacobians, jacobian_dots, posi
 
 
 @njit(cache=True)
+def _cylinder_rows(row, indices, values, q_dot, jacobians, jacobian_dots, positions, jdot_qdot,
+                   y, ydot, c, c_dot, d):  # fmt: skip
+    """InsideCylinder.rows: y = (‖Δ‖² − R²)/(2R), c = ΔᵀJ/R, d = (ΔᵀJ̇q̇ + ‖Sṗ‖²)/R,
+    Δ = S(p − a)."""
+    n = q_dot.shape[0]
+    axis0, axis1, radius = values[0], values[1], values[2]
+    scale = 1.0 / radius
+    p_dot = np.empty(3)
+    for pp in range(indices[0]):
+        point = indices[1 + pp]
+        _point_velocity(jacobians, point, q_dot, p_dot)
+        v0, v1 = p_dot[0], p_dot[1]
+        delta0 = positions[point, 0] - axis0
+        delta1 = positions[point, 1] - axis1
+        for i in range(n):
+            j0, j1 = jacobians[point, 0, i], jacobians[point, 1, i]
+            c[row, i] = (delta0 * j0 + delta1 * j1) * scale
+            c_dot[row, i] = (
+                (v0 * j0 + v1 * j1)
+                + (delta0 * jacobian_dots[point, 0, i] + delta1 * jacobian_dots[point, 1, i])
+            ) * scale
+        toward = delta0 * jdot_qdot[point, 0] + delta1 * jdot_qdot[point, 1]
+        d[row] = (toward + (v0 * v0 + v1 * v1)) * scale
+        y[row] = ((delta0 * delta0 + delta1 * delta1) - radius * radius) * 0.5 * scale
+        ydot[row] = (delta0 * v0 + delta1 * v1) * scale
+        row += 1
+
+
+@njit(cache=True)
 def _joint_rows(row, indices, values, position, q, q_dot, y, ydot, c, c_dot, d):
     """JointPositionLimits (y = s q_j − bound, r = 2) or JointVelocityLimits (y = s q̇_j −
     bound, r = 1) rows: c = s e_j, d = 0."""
@@ -466,6 +496,9 @@ def constraint_rows(spec, consts, work):
                         c, c_dot, d)  # fmt: skip
         elif kind == BLOCK_SPEED:
             _speed_rows(row, indices, values, q_dot, jacobians, jdot_qdot, y, ydot, c, c_dot, d)
+        elif kind == BLOCK_CYLINDER:
+            _cylinder_rows(row, indices, values, q_dot, jacobians, jacobian_dots, positions,
+                           jdot_qdot, y, ydot, c, c_dot, d)  # fmt: skip
 
 
 # ---- small dense linear algebra --------------------------------------------------------------
@@ -1160,6 +1193,14 @@ def _next_outputs(handles, scratch, spec, consts, work):
             count = indices[0]
             for r in range(count):
                 y[row] = values[r] * source[indices[1 + r]] - values[count + r]
+                row += 1
+        elif kind == BLOCK_CYLINDER:  # y = (‖S(p − a)‖² − R²)/(2R)
+            for pp in range(indices[0]):
+                point = indices[1 + pp]
+                delta0 = positions[point, 0] - values[0]
+                delta1 = positions[point, 1] - values[1]
+                square, radius = delta0 * delta0 + delta1 * delta1, values[2]
+                y[row] = (square - radius * radius) * 0.5 * (1.0 / radius)
                 row += 1
         elif kind == BLOCK_SPEED:  # y = ‖J(q⁺) v⁺‖ − v_max
             for pp in range(indices[0]):

@@ -15,7 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from safe_invariance_env.constraints.base import Constraint
-from safe_invariance_env.constraints.cartesian import Box, CartesianSpeedLimit, HalfSpaces
+from safe_invariance_env.constraints.cartesian import (
+    Box,
+    CartesianSpeedLimit,
+    HalfSpaces,
+    InsideCylinder,
+)
 from safe_invariance_env.constraints.joint_limits import JointPositionLimits, JointVelocityLimits
 from safe_invariance_env.constraints.sphere import MovingSpheres
 from safe_invariance_env.shield.compiled import kernels as k
@@ -29,6 +34,7 @@ COMPILED_TYPES: dict[type, int] = {
     JointPositionLimits: k.BLOCK_JOINT_POSITION,
     JointVelocityLimits: k.BLOCK_JOINT_VELOCITY,
     CartesianSpeedLimit: k.BLOCK_SPEED,
+    InsideCylinder: k.BLOCK_CYLINDER,
 }
 
 
@@ -293,4 +299,8 @@ def _block_data(
         assert isinstance(constraint, CartesianSpeedLimit)
         rows = [point_row[p] for p in constraint.points]
         return [len(rows), *rows], [constraint.max_speed]
+    if kind == k.BLOCK_CYLINDER:
+        assert isinstance(constraint, InsideCylinder)
+        rows = [point_row[p] for p in constraint.points]
+        return [len(rows), *rows], [*constraint.axis.tolist(), constraint.radius]
     return [], []
