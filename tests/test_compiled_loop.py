@@ -135,6 +135,23 @@ def test_a_human_beyond_its_declared_bounds_breaks_the_premise_in_both_loops() -
     assert any("human_acceleration" in info["premise_broken"] for info in infos)
 
 
+def test_a_human_in_the_declared_free_cylinder_breaks_the_premise_in_both_loops() -> None:
+    def wide_declared(env: PandaHumanEnv) -> dict:  # wider than the human keeps free
+        spheres, *rest = env.shield_constraints()
+        wide = MovingSpheres(
+            spheres.points, env.human_state, spheres.radii, free_cylinder=(0.0, 0.0, 0.7)
+        )
+        return {"constraints": [wide, *rest]}
+
+    declared = _make(wide_declared, False)
+    declared.reset(seed=0)
+    assert declared.unwrapped._compiled_loop_shield() is declared.unwrapped.shield_loop
+    infos = _run(wide_declared, "zero", 60, 5, **BUSY)
+    assert any("human_in_cylinder" in info["premise_broken"] for info in infos)
+    infos = _run({}, "zero", 60, 5, **BUSY)  # the default: the cylinder the human keeps free
+    assert not any("human_in_cylinder" in info["premise_broken"] for info in infos)
+
+
 def test_the_loop_runs_only_when_everything_in_it_is_compiled(tmp_path) -> None:
     def loop_of(env: gym.Env):
         env.reset(seed=0)

@@ -75,6 +75,25 @@ def test_human_beyond_its_declared_bounds_is_reported(centers) -> None:
     assert _breaks(env, 10)[0] == set()
 
 
+def _through_the_axis(t: float):
+    """A sphere that walks past the base axis at 1 m/s, 0.1 m beside it, 0.6 m up."""
+    return np.array([[0.5 - t, 0.1, 0.6]]), np.array([[-1.0, 0.0, 0.0]]), np.zeros((1, 3))
+
+
+def test_a_sphere_in_its_declared_free_cylinder_is_reported() -> None:
+    declared = MovingSpheres(["ee"], _through_the_axis, 0.05, free_cylinder=(0.0, 0.0, 0.2))
+    env = InvarianceShield(gym.make(ENV_ID, **QUIET), extra_constraints=[declared])
+    reasons, infos = _breaks(env, 30)
+    assert reasons == {"human_in_cylinder"}
+    # reported at the first physics step with ‖S c‖ = √((0.5 − t)² + 0.1²) < 0.2 + 0.05 m
+    first = next(i for i, info in enumerate(infos) if not info["premise_ok"])
+    t_first = 0.02 * first + 1e-3 * infos[first]["first_premise_break_substep"]
+    assert np.hypot(0.5 - t_first, 0.1) < 0.25 <= np.hypot(0.5 - (t_first - 1e-3), 0.1)
+    undeclared = MovingSpheres(["ee"], _through_the_axis, 0.05)
+    env = InvarianceShield(gym.make(ENV_ID, **QUIET), extra_constraints=[undeclared])
+    assert _breaks(env, 30)[0] == set()
+
+
 def test_unmeasured_external_torque_over_the_bound_is_reported() -> None:
     pushes = {"rate": 5.0, "magnitude": [150.0, 200.0]}
     unmeasured = InvarianceShield(gym.make(ENV_ID, pushes={**pushes, "measured": False}))

@@ -50,6 +50,16 @@ def _optional_bound(value: float | None, name: str, unit: str) -> float | None:
     return require_real(value, name, low=0.0, low_open=True, what="None or a bound", unit=unit)
 
 
+def _cylinder(value: ArrayLike) -> FloatArray:
+    cylinder = as_vector(value, "free_cylinder", 3)
+    if cylinder[2] <= 0.0:
+        raise InvalidInputError(
+            f"free_cylinder: expected (x, y, R) in m with R > 0, got {cylinder.tolist()}"
+        )
+    cylinder.flags.writeable = False
+    return cylinder
+
+
 #: Where the exact-chain check takes a sphere's centres one physics step ahead from.
 PREDICTIONS = ("model", "measured")
 
@@ -61,6 +71,13 @@ class MovingSpheres(Constraint):
     ‖ċ‖ and ‖c̈‖ that the guarantee assumes (docs/guarantee.md); the shield's premise
     monitor reports a centre that exceeds them or jumps between physics steps. None: not
     declared, not monitored.
+
+    ``free_cylinder`` = (x, y, R) (m) declares that the spheres never enter the vertical
+    cylinder of radius R around the axis through (x, y): ‖S(c_s − a)‖ ≥ R + r_s for every
+    sphere s at all times (S the horizontal projection). Points that an
+    :class:`~safe_invariance_env.constraints.InsideCylinder` keeps inside it are then
+    clear of every sphere without rows of their own (docs/guarantee.md §5); the premise
+    monitor reports a sphere that enters it (``"human_in_cylinder"``). None: not declared.
 
     ``prediction`` says where the exact-chain check (docs/guarantee.md §4) takes the centres
     one physics step ahead from: ``"model"`` (default) calls ``centers(t + Δt)``, for a
@@ -87,6 +104,7 @@ class MovingSpheres(Constraint):
         max_speed: float | None = None,
         max_acceleration: float | None = None,
         prediction: str = "model",
+        free_cylinder: ArrayLike | None = None,
     ) -> None:
         self.gamma = gamma
         self.max_speed = _optional_bound(max_speed, "max_speed", "m/s")
@@ -111,6 +129,7 @@ class MovingSpheres(Constraint):
         if not callable(centers):
             raise InvalidInputError(f"centers: expected a callable t -> (c, ċ, c̈), got {centers!r}")
         self.centers = centers
+        self.free_cylinder = None if free_cylinder is None else _cylinder(free_cylinder)
         # The latest answers of ``centers`` (t, c), for the P5′ monitor (note_centers).
         self._answers: list[tuple[float, FloatArray]] = []
         self.answer_changed = False

@@ -536,6 +536,7 @@ class _CompiledShieldLoop:
             (k.BREAK_EXTERNAL_TORQUE, "external_torque"),
             (k.BREAK_HUMAN_ACCELERATION, "human_acceleration"),
             (k.BREAK_INFEASIBLE, "infeasible"),
+            (k.BREAK_HUMAN_IN_CYLINDER, "human_in_cylinder"),
         )
         self.ran = False
         self._fallback: tuple[int, ShieldStep] | None = None

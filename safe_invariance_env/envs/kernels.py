@@ -9,6 +9,8 @@ results are bitwise those of the numpy code (``tests/test_panda_human_env.py`` c
   kinematics, com and RNE calls, made from compiled code);
 * :func:`minimum_jerk` — ``MinimumJerkHuman._segment_numpy`` (c, ċ, c̈ on one segment);
 * :func:`humans_within_bounds` — ``envs.premises.humans_within_bounds`` (the human premise).
+* :func:`humans_outside_cylinder` — ``envs.premises.humans_outside_cylinder`` (the free
+  cylinder).
 
 :func:`env_substeps` runs a whole env step on them and the shield kernels. numba's cache
 keys each kernel on its own file, not on the files of the kernels it calls, so the
@@ -146,6 +148,17 @@ def humans_within_bounds(c, c_dot, c_ddot, c_before, c_dot_before, consecutive, 
 
 
 @njit(cache=True)
+def humans_outside_cylinder(c, axis_x, axis_y, clearance):
+    """See ``envs.premises.humans_outside_cylinder``; clearances < 0 are not declared."""
+    ok = True
+    for s in range(c.shape[0]):
+        if clearance[s] >= 0.0:
+            dx, dy = c[s, 0] - axis_x, c[s, 1] - axis_y
+            ok &= np.hypot(dx, dy) >= clearance[s] - 1e-9 * (1.0 + clearance[s])
+    return ok
+
+
+@njit(cache=True)
 def joint_torque_of_force(jac, force, out):
     """τ = Jᵀ f (N·m) of a force f (N) at a point with Jacobian ``jac`` (3, nv)."""
     for i in range(out.shape[0]):
@@ -218,6 +231,7 @@ BREAK_CONTACT = 1
 BREAK_EXTERNAL_TORQUE = 2
 BREAK_HUMAN_ACCELERATION = 4
 BREAK_INFEASIBLE = 8
+BREAK_HUMAN_IN_CYLINDER = 16
 
 _CORRECTED = 1e-9  # N·m, a correction as InvarianceShield._record counts it
 _ROUND_OFF = 1e-9  # as envs/premises.py
@@ -342,17 +356,20 @@ def _record_shield_step(substep, t, dt, handles, mj, shield, tau_external, human
     unmeasured = _unmeasured_torque(handles, mj, dofs, tau_external, jac, jac_rotation, applied)
     if unmeasured > bound * (1.0 + _ROUND_OFF) + _ROUND_OFF:
         _break(shield_ints, substep, BREAK_EXTERNAL_TORQUE)
-    within = True
+    within = outside = True
     for k in range(bounds.shape[0]):
         consecutive = abs(t - previous_time[k] - dt) <= 1e-9 * dt
         within &= humans_within_bounds(human[0], human[1], human[2], previous[k, 0],
                                        previous[k, 1], consecutive, bounds[k, 0], bounds[k, 1],
                                        dt)  # fmt: skip
+        outside &= humans_outside_cylinder(human[0], bounds[k, 2], bounds[k, 3], bounds[k, 4:])
         previous_time[k] = t
         previous[k, 0] = human[0]
         previous[k, 1] = human[1]
     if not within:
         _break(shield_ints, substep, BREAK_HUMAN_ACCELERATION)
+    if not outside:
+        _break(shield_ints, substep, BREAK_HUMAN_IN_CYLINDER)
 
 
 @njit(cache=True)

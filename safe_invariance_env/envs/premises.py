@@ -11,6 +11,10 @@ break, it never hides one:
     ``max_acceleration``) moved faster or accelerated more than declared, or jumped
     between physics steps: ‖ċ(t) − ċ(t − Δt)‖ > a_max Δt or
     ‖c(t) − c(t − Δt) − Δt ċ(t − Δt)‖ > ½ a_max Δt² (what a bounded c̈ allows).
+``"human_in_cylinder"``
+    A sphere of a ``MovingSpheres`` that declares a ``free_cylinder`` = (x, y, R) came
+    nearer the cylinder's axis than R + its radius: the points an ``InsideCylinder``
+    keeps inside it are no longer clear of it (docs/guarantee.md §5).
 ``"human_prediction"``
     A sphere centre one physics step ahead, as the exact-chain check took it
     (``MovingSpheres(..., prediction="model")`` asks ``centers(t + Δt)``), was not where
@@ -63,6 +67,7 @@ PREMISE_REASONS = (
     "contact",
     "external_torque",
     "human_acceleration",
+    "human_in_cylinder",
     "human_prediction",
     "infeasible",
     "initial_state",
@@ -133,6 +138,25 @@ def humans_within_bounds(
     return bool(ok)
 
 
+def humans_outside_cylinder(
+    c: FloatArray, axis_x: float, axis_y: float, clearance: FloatArray
+) -> bool:
+    """Whether every centre (rows of c, m) keeps a horizontal distance ≥ ``clearance[s]``
+    (m; R + r_s, < 0: not declared) from the vertical axis through (``axis_x``, ``axis_y``),
+    to round-off: 1e-9 (1 + R + r_s) m, which covers the 1e-9 m to which
+    :class:`~safe_invariance_env.envs.human.MinimumJerkHuman` checks its segments.
+
+    The reference for ``envs/kernels.py::humans_outside_cylinder`` (same results).
+    """
+    declared = clearance[: c.shape[0]] >= 0.0
+    if not declared.any():
+        return True
+    distance = np.hypot(c[:, 0] - axis_x, c[:, 1] - axis_y)
+    need = clearance[: c.shape[0]]
+    slack = _ROUND_OFF * (1.0 + need[declared])
+    return bool((distance[declared] >= need[declared] - slack).all())
+
+
 class PremiseMonitor:
     """The checks of the module docstring for one robot in one MuJoCo model.
 
@@ -140,7 +164,7 @@ class PremiseMonitor:
         model: the MjModel that runs.
         dofs: indices of the controlled degrees of freedom in ``qvel``.
         constraints: the shield's constraints; its ``MovingSpheres`` with declared bounds
-            are monitored.
+            or a declared free cylinder are monitored.
         disturbance_bound: δ ≥ 0 (N·m), the unmeasured external torque the shield allows for.
     """
 
@@ -159,7 +183,11 @@ class PremiseMonitor:
             c
             for c in constraints
             if isinstance(c, MovingSpheres)
-            and (c.max_speed is not None or c.max_acceleration is not None)
+            and (
+                c.max_speed is not None
+                or c.max_acceleration is not None
+                or c.free_cylinder is not None
+            )
         ]
         self.predicted = [
             c for c in constraints if isinstance(c, MovingSpheres) and c.prediction == "model"
@@ -169,23 +197,26 @@ class PremiseMonitor:
         # Slicing is cheaper than fancy indexing on the 1 kHz path.
         every = self.dofs.size == model.nv and (self.dofs == np.arange(model.nv)).all()
         self._dof_index: slice | np.ndarray = slice(None) if every else self.dofs
-        declared = [
-            (
-                _UNDECLARED if c.max_speed is None else c.max_speed,
-                _UNDECLARED if c.max_acceleration is None else c.max_acceleration,
-            )
-            for c in self.spheres
-        ]
-        self.bounds = np.array(declared, dtype=np.float64).reshape(-1, 2)
-        """(v_max, a_max) of each monitored constraint (m/s, m/s²; < 0: not declared)."""
+        spheres = max((c.radii.shape[0] for c in self.spheres), default=1)
+        self.bounds = np.full((len(self.spheres), 4 + spheres), _UNDECLARED)
+        """Per monitored constraint: v_max, a_max (m/s, m/s²), then the free cylinder's
+        axis x, y (m) and each sphere's R + r_s (m); < 0: not declared."""
+        for row, c in zip(self.bounds, self.spheres, strict=True):
+            row[0] = _UNDECLARED if c.max_speed is None else c.max_speed
+            row[1] = _UNDECLARED if c.max_acceleration is None else c.max_acceleration
+            if c.free_cylinder is not None:
+                row[2:4] = c.free_cylinder[:2]
+                row[4 : 4 + c.radii.shape[0]] = c.free_cylinder[2] + c.radii
         # The previous physics step's time and (c, ċ) of each monitored constraint (NaN: none),
         # in arrays that PandaHuman-v0's compiled env step continues.
         self.previous_time = np.full(len(self.spheres), np.nan)
-        spheres = max((c.radii.shape[0] for c in self.spheres), default=1)
         self.previous = np.full((len(self.spheres), 2, spheres, 3), np.nan)
         kernels = loaded_kernels() if use_env_kernels() else None
         self._humans_check = (
             humans_within_bounds if kernels is None else kernels.humans_within_bounds
+        )
+        self._cylinder_check = (
+            humans_outside_cylinder if kernels is None else kernels.humans_outside_cylinder
         )
         self.reset()
 
@@ -221,8 +252,12 @@ class PremiseMonitor:
             > self.disturbance_bound * (1.0 + _ROUND_OFF) + _ROUND_OFF
         ):
             broken.append("external_torque")
-        if self.spheres and not self._humans_within_bounds(float(data.time)):
-            broken.append("human_acceleration")
+        if self.spheres:
+            within, outside = self._humans_within_bounds(float(data.time))
+            if not within:
+                broken.append("human_acceleration")
+            if not outside:
+                broken.append("human_in_cylinder")
         return broken
 
     def contact_in_last_step(self, data: mujoco.MjData) -> bool:
@@ -251,19 +286,23 @@ class PremiseMonitor:
             applied -= measured
         return float(np.linalg.norm(applied))
 
-    def _humans_within_bounds(self, t: float) -> bool:
-        ok = True
+    def _humans_within_bounds(self, t: float) -> tuple[bool, bool]:
+        """Whether the monitored centres keep their declared speed and acceleration
+        bounds, and whether they stay out of their declared free cylinders."""
+        ok = outside = True
         for k, spheres in enumerate(self.spheres):
             c, c_dot, c_ddot = spheres.sphere_states(t)
             before = self.previous[k, :, : c.shape[0]]
             consecutive = abs(t - self.previous_time[k] - self.dt) <= 1e-9 * self.dt
-            v_max, a_max = self.bounds[k]
+            v_max, a_max = self.bounds[k, :2]
             ok &= self._humans_check(
                 c, c_dot, c_ddot, before[0], before[1], consecutive, v_max, a_max, self.dt
             )
+            axis_x, axis_y = self.bounds[k, 2:4]
+            outside &= self._cylinder_check(c, axis_x, axis_y, self.bounds[k, 4:])
             self.previous_time[k] = t
             before[0], before[1] = c, c_dot
-        return bool(ok)
+        return bool(ok), bool(outside)
 
 
 def _within(value: float, bound: float) -> bool:
