@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from controllers import CONTROLLERS
@@ -489,15 +490,22 @@ def test_lockstep_rollouts_give_the_same_observations() -> None:
     """Both backends drive their own env: the same observations up to round-off growth.
 
     Not bitwise: per-step τ agree to ~1e-10 N·m (different summation order), and while the
-    shield corrects every step the closed loop amplifies that round-off.
+    shield corrects every step the closed loop amplifies that round-off. How much, the
+    loop itself says: a third rollout, on the reference backend from a start 1e-12 rad
+    away, parts from the reference by round-off growth alone (near env step 200 of this
+    adversarial run by ~1e-3). Up to each env step, the backends may part by no more than
+    that, or 1e-5.
     """
     envs = [
         InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend=name)
-        for name in ("numpy", "compiled")
+        for name in ("numpy", "compiled", "numpy")
     ]
     observations = [env.reset(seed=1)[0] for env in envs]
+    nudged = envs[2].unwrapped
+    nudged.data.qpos[0] += 1e-12
+    mujoco.mj_forward(nudged.model, nudged.data)
     rngs = [np.random.default_rng(1) for _ in envs]
-    worst = 0.0
+    worst = growth = 0.0
     for _ in range(200):
         results = [
             env.step(CONTROLLERS["adversarial"](env.unwrapped, obs, rng))
@@ -505,11 +513,12 @@ def test_lockstep_rollouts_give_the_same_observations() -> None:
         ]
         observations = [result[0] for result in results]
         worst = max(worst, float(np.abs(observations[0] - observations[1]).max()))
+        growth = max(growth, float(np.abs(observations[0] - observations[2]).max()))
         theirs, ours = results[0][4], results[1][4]
         assert ours["active_rows"] == theirs["active_rows"]
         assert ours["infeasible_steps"] == theirs["infeasible_steps"]
         assert ours["cost"] == theirs["cost"]
-    assert worst <= 1e-5
+        assert worst <= max(1e-5, growth), (worst, growth)  # so far, at every env step
 
 
 def test_exact_chain_in_the_compiled_env_step_is_the_python_loops(monkeypatch) -> None:
