@@ -17,6 +17,8 @@ conflict_probability: 0.3   # episodes whose human first heads between the hand 
 initial_joint_noise: 0.1    # rad, around the ready pose
 initial_clearance: 0.2      # m, human sphere surfaces from every protected point at reset
 protected_points: [link3, link4, link5, link6, link7, hand, ee]
+retreat_points: null        # kept inside the human-free cylinder instead of outside the
+                            # spheres; null: link3 and link4 where protected, []: none
 table_height: 0.0
 weight_distance: 1.0
 weight_control: 0.1

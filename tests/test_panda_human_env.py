@@ -247,6 +247,18 @@ def test_rgb_array_rendering_works_headless() -> None:
         ({"pushes": {"rate": -1}}, r"pushes\.rate: expected a finite number >= 0 pushes/s, got -1"),
         ({"protected_points": ["elbow"]}, r"unknown point 'elbow'; valid points:"),
         ({"episode_seconds": 0}, r"episode_seconds: expected a finite number > 0 s, got 0"),
+        (
+            {"retreat_points": ["link2"]},
+            r"retreat_points: expected protected points \['link3', .*\], got \['link2'\]",
+        ),
+        (
+            {"protected_points": ["link3", "ee"], "retreat_points": ["ee", "link3"]},
+            r"retreat_points: expected some protected point left outside them",
+        ),
+        (
+            {"human": {"keep_out_radius": 0.0}},
+            r"retreat_points: .* expected human\.keep_out_radius > 0 m, got 0\.0",
+        ),
     ],
 )
 def test_bad_options_fail_at_make(options: dict, message: str) -> None:

@@ -129,8 +129,9 @@ def test_an_integrator_changed_after_wrapping_is_reported() -> None:
 def test_a_start_outside_the_invariant_set_is_reported(speed: float, flagged: bool) -> None:
     """Every joint 0.1 rad inside the shield's joint row, moving toward it: at 0.63 rad/s the
     rows' γ = −4 rad/s² brakes in 0.05 rad (Φ < 0, no break); at 1.74 rad/s it needs 0.38 rad
-    (Φ > 0): the invariance argument has no start, and the shield says so at sub-step 0."""
-    env = InvarianceShield(gym.make(ENV_ID, **QUIET))
+    (Φ > 0): the invariance argument has no start, and the shield says so at sub-step 0.
+    (Without the retreat rows: with joint 2 at 1.64 rad link 3 is outside their cylinder.)"""
+    env = InvarianceShield(gym.make(ENV_ID, **QUIET, retreat_points=[]))
     env.reset(seed=0)
     base = env.unwrapped
     base.data.qpos[:7] = base.limits.position_upper - 0.12
@@ -252,8 +253,10 @@ def test_a_state_set_between_env_steps_is_checked_as_a_new_start(backend: str) -
 def test_a_model_changed_after_wrapping_is_reported(field, change, backend) -> None:
     """The shield's plant (Δt, implicit damping), motors and torque box come from the model
     it was built on. Changed after wrapping, the violations a random full-box nominal then
-    causes all come after the 'model_changed' break of the first env step."""
-    raw = gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 0.0})
+    causes all come after the 'model_changed' break of the first env step. (Without the
+    retreat cylinder: a stale shield lets links 3/4 out of it, and every physics step after
+    that runs the Python fallback: 175 s instead of 8 s for the gear case.)"""
+    raw = gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 0.0}, retreat_points=[])
     raw.unwrapped.model.opt.disableactuator = 1 << 3  # no motor is in group 3: no effect yet
     env = SafetyMonitor(InvarianceShield(raw, backend=backend))
     env.reset(seed=3)

@@ -283,6 +283,8 @@ def test_prioritised_fallback_gives_up_the_joint_rows_before_the_human_rows() ->
     slack) the arm enters the human's true sphere in 32 physics steps; with the default
     priorities (keep-out first) in none — the joint rows give way instead and MuJoCo's joint
     stops hold the joints. ``info`` says which level held and which rows were given up.
+    Without the retreat cylinder, whose links 3 and 4 the human cannot reach at all: with
+    it, the plain fallback kept the human out on these seeds too.
     """
     human = {
         "peak_speed": 15.0,
@@ -292,7 +294,9 @@ def test_prioritised_fallback_gives_up_the_joint_rows_before_the_human_rows() ->
     }
     results = {}
     for ranked in (True, False):
-        env = InvarianceShield(gym.make(ENV_ID, conflict_probability=1.0, human=human))
+        env = InvarianceShield(
+            gym.make(ENV_ID, conflict_probability=1.0, human=human, retreat_points=[])
+        )
         if not ranked:
             for constraint in env.shield.constraints.constraints:
                 constraint.priority = "keep_out"

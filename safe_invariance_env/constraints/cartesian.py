@@ -8,7 +8,8 @@ y = (‖Δ‖² − R²)/(2R) ≤ 0 with Δ = S(p − a), S = diag(1, 1, 0) (the
 the surface y ≈ ‖Δ‖ − R (m), and unlike ‖Δ‖ − R it is smooth on the axis:
 ẏ = Δᵀṗ/R, ÿ = (Δᵀp̈ + ‖Sṗ‖²)/R, so c = ΔᵀJ/R, d = (ΔᵀJ̇q̇ + ‖Sṗ‖²)/R (Δ has no z, so
 Δᵀp̈ = Δᵀ S p̈). (With ‖Δ‖ − R, a point that passes near the axis at speed v has
-ÿ ∋ v²/‖Δ‖, unbounded: such rows ask for accelerations no torque box gives.)
+ÿ ∋ v²/‖Δ‖, unbounded; in PandaHuman-v0's census that form left single cylinder rows
+that needed up to 14 × the torque box.)
 
 Speed limit (ISO/TS 15066 style): y = ‖ṗ‖ − v_max ≤ 0. With û = ṗ/‖ṗ‖,
 ẏ = ûᵀp̈: c = ûᵀJ, d = ûᵀJ̇q̇. At rest (‖ṗ‖ < 1e-9 m/s) û is undefined; the row is

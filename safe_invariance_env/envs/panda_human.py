@@ -93,6 +93,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.constraints import (
     HalfSpaces,
+    InsideCylinder,
     JointPositionLimits,
     JointVelocityLimits,
     MovingSpheres,
@@ -131,6 +132,12 @@ EE_DAMPING = 0.05
 
 #: Robot points kept out of the human spheres and above the table, by default.
 PROTECTED_POINTS = ("link3", "link4", "link5", "link6", "link7", "hand", "ee")
+#: The protected points the shield keeps inside the human-free cylinder (see
+#: ``PandaHumanEnv.shield_constraints``): the upper arm's, the slowest to evade a human.
+RETREAT_POINTS = ("link3", "link4")
+#: γ (m/s²) of the retreat rows, from the census in docs/guarantee.md §5 (at −4 they ask
+#: the shoulder for ~30 rad/s² along link 3's radius, and 431 of 1200 episodes corner).
+RETREAT_GAMMA = -1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,6 +162,7 @@ class PandaHumanConfig:
     initial_joint_noise: float = 0.1
     initial_clearance: float = 0.2
     protected_points: tuple[str, ...] = PROTECTED_POINTS
+    retreat_points: tuple[str, ...] | None = None
     table_height: float = 0.0
     weight_distance: float = 1.0
     weight_control: float = 0.1
@@ -196,6 +204,29 @@ class PandaHumanConfig:
             )
         require_type(self.human, "human", HumanConfig, "a dict of HumanConfig fields")
         require_type(self.pushes, "pushes", PushConfig, "a dict of PushConfig fields")
+        if self.retreat_points is None:  # the default: links 3 and 4 where protected
+            retreat = tuple(p for p in RETREAT_POINTS if p in self.protected_points)
+            object.__setattr__(self, "retreat_points", retreat)
+        elif isinstance(self.retreat_points, list | tuple) and not self.retreat_points:
+            object.__setattr__(self, "retreat_points", ())
+        else:
+            retreat = check.names("retreat_points", "protected points")
+            outside = sorted(set(retreat) - set(self.protected_points))
+            if outside:
+                raise InvalidInputError(
+                    f"retreat_points: expected protected points {list(self.protected_points)}, "
+                    f"got {outside} among them"
+                )
+            if set(retreat) == set(self.protected_points):  # the spheres' rows declare P5″
+                raise InvalidInputError(
+                    "retreat_points: expected some protected point left outside them (its "
+                    f"sphere rows carry the free-cylinder premise), got all of {list(retreat)}"
+                )
+        if self.retreat_points and self.human.keep_out_radius <= 0.0:
+            raise InvalidInputError(
+                "retreat_points: the points retreat into the human's keep-out cylinder; "
+                f"expected human.keep_out_radius > 0 m, got {self.human.keep_out_radius}"
+            )
         require_type(
             self.human_csv, "human_csv", (str, os.PathLike, type(None)), "a CSV path or None"
         )
@@ -430,7 +461,17 @@ class PandaHumanEnv(MujocoEnv):
     def shield_constraints(
         self, margin: float = 1e-3, joint_margin: float = 0.02, speed_margin: float = 0.01
     ) -> list:
-        """Default shield constraints: human spheres, table, joint and speed limits.
+        """Default shield constraints: human spheres, table, joint and speed limits, and the
+        retreat cylinder.
+
+        The human's spheres never enter the vertical cylinder of radius
+        ``human.keep_out_radius`` around the base axis (:class:`MinimumJerkHuman` draws its
+        segments so; declared to the premise monitor as ``free_cylinder``). The
+        ``retreat_points`` (links 3 and 4: the upper arm, slower than the human in most
+        directions, docs/guarantee.md §5) are kept inside that cylinder, shrunk by
+        ``margin``, instead of outside the spheres: inside it a point is at least
+        ``margin`` from every sphere, so those points need no sphere rows — and no
+        evasion.
 
         ``margin`` (m) enlarges the spheres and raises the table; ``joint_margin`` (rad)
         keeps the arm off MuJoCo's joint stops, whose forces the shield would not know
@@ -438,17 +479,32 @@ class PandaHumanEnv(MujocoEnv):
         that reached one held there);
         ``speed_margin`` (rad/s) keeps round-off at a speed limit from counting as a breach.
         """
-        points = self.config.protected_points
+        config = self.config
+        points = config.protected_points
+        retreat = config.retreat_points
         limits = self.limits
+        free_radius = config.human.keep_out_radius - margin
+        if retreat and free_radius <= 0.0:
+            raise InvalidInputError(
+                f"margin: the retreat cylinder's radius human.keep_out_radius − margin must be "
+                f"> 0 m; got {config.human.keep_out_radius} − {margin}"
+            )
+        retreat_rows = (
+            [InsideCylinder(retreat, free_radius, gamma=RETREAT_GAMMA, priority="keep_out")]
+            if retreat
+            else []
+        )
         return [
             MovingSpheres(
-                points,
+                [p for p in points if p not in retreat],
                 self.human_state,
                 self._radii + margin,
-                max_speed=self.config.human.peak_speed,
-                max_acceleration=self.config.human.max_acceleration,
+                max_speed=config.human.peak_speed,
+                max_acceleration=config.human.max_acceleration,
+                free_cylinder=(0.0, 0.0, free_radius) if retreat else None,
             ),
-            HalfSpaces(points, [0.0, 0.0, -1.0], -(self.config.table_height + margin)),
+            *retreat_rows,
+            HalfSpaces(points, [0.0, 0.0, -1.0], -(config.table_height + margin)),
             JointPositionLimits(
                 limits.position_lower + joint_margin,
                 limits.position_upper - joint_margin,

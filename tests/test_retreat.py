@@ -1,0 +1,95 @@
+"""The retreat cylinder: PandaHuman-v0's upper arm stays where the human cannot come.
+
+The human's spheres keep the vertical cylinder of radius ``keep_out_radius`` around the
+base axis free; the shield keeps links 3 and 4 inside it (shrunk by the margin) instead of
+giving them sphere rows, which they could not keep: they are slower than the human in
+most directions (docs/guarantee.md §5).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safe_invariance_env  # noqa: F401  (registers the env)
+from safe_invariance_env.constraints import InsideCylinder, MovingSpheres
+from safe_invariance_env.core import InvalidInputError
+from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman
+from safe_invariance_env.evaluation.census import CENSUS_SCENARIOS, run_census
+
+ENV_ID = "SafeInvariance/PandaHuman-v0"
+
+
+def test_a_point_inside_the_free_cylinder_is_clear_of_every_sphere_that_keeps_it_free() -> None:
+    """‖p − c‖ − r ≥ ‖S(c − a)‖ − ‖S(p − a)‖ − r ≥ (R + m + r) − R − r = m: the bound the
+    retreat rows rest on, on random spheres and points."""
+    rng = np.random.default_rng(0)
+    radius, margin = 0.249, 0.001
+    for _ in range(2000):
+        r = rng.uniform(0.05, 0.6)
+        angle, height = rng.uniform(0, 2 * np.pi), rng.uniform(-1, 2)
+        reach = radius + margin + r + rng.exponential(0.05)  # the premise, just kept
+        center = np.array([reach * np.cos(angle), reach * np.sin(angle), height])
+        rho, phi = radius * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+        point = np.array([rho * np.cos(phi), rho * np.sin(phi), rng.uniform(-1, 2)])
+        assert np.linalg.norm(point - center) - r >= margin - 1e-12
+
+
+def test_the_human_keeps_the_cylinder_free_along_its_segments() -> None:
+    """MinimumJerkHuman's construction (its every centre ≥ keep_out_radius + radius from the
+    axis), checked on the motion itself, with two spheres at an offset."""
+    config = HumanConfig(radii=(0.3, 0.1), offsets=((0.0, 0.0, 0.0), (0.15, 0.0, 0.1)))
+    for seed in range(5):
+        human = MinimumJerkHuman(config, np.random.default_rng(seed))
+        for t in np.arange(0.0, 20.0, 0.005):
+            c = human(t)[0]
+            assert (np.hypot(c[:, 0], c[:, 1]) >= 0.25 + np.array([0.3, 0.1]) - 1e-9).all()
+
+
+def test_the_shield_keeps_links_3_and_4_in_the_cylinder_instead_of_outside_the_spheres() -> None:
+    env = gym.make(ENV_ID).unwrapped
+    spheres, cylinder = env.shield_constraints()[:2]
+    assert isinstance(spheres, MovingSpheres) and isinstance(cylinder, InsideCylinder)
+    assert spheres.points == ("link5", "link6", "link7", "hand", "ee")
+    assert cylinder.points == ("link3", "link4") and cylinder.priority == "keep_out"
+    assert cylinder.radius == pytest.approx(0.249)
+    np.testing.assert_allclose(spheres.free_cylinder, [0.0, 0.0, 0.249])
+    every = gym.make(ENV_ID, retreat_points=[]).unwrapped.shield_constraints()
+    assert every[0].points == env.config.protected_points and every[0].free_cylinder is None
+    assert not any(isinstance(c, InsideCylinder) for c in every)
+    with pytest.raises(InvalidInputError, match=r"keep_out_radius − margin must be > 0 m"):
+        env.shield_constraints(margin=0.3)
+    with pytest.raises(InvalidInputError, match=r"free_cylinder: expected \(x, y, R\)"):
+        MovingSpheres(["ee"], env.human_state, [0.4], free_cylinder=(0.0, 0.0, -1.0))
+
+
+#: Default-scenario census episodes (seeds 0-199, 2026-12-20) whose first infeasible step
+#: had a sphere row of link 3 or 4 in its conflict, before the retreat cylinder: the
+#: controller, the seed, and the time of that step (s).
+UPPER_ARM_CORNERS = [
+    ("unstable", 123, 5.348),  # kinematic: link 3 pinned at the joint 1/2 stops
+    ("adversarial", 106, 7.519),  # kinematic: link 4 against joint 2's limit
+    ("zero", 60, 8.236),  # torque: links 3 and 4 with joint 3's limit
+]
+
+
+@pytest.mark.parametrize(("controller", "seed", "time"), UPPER_ARM_CORNERS)
+def test_recorded_upper_arm_corners_stay_feasible_with_the_retreat_cylinder(
+    controller: str, seed: int, time: float
+) -> None:
+    steps = int(np.ceil(time / 0.02)) + 25
+    scenario = CENSUS_SCENARIOS["default"]
+
+    def census(**options) -> dict:
+        return run_census(
+            {**scenario, **options}, 1, steps, controllers=[controller], progress=False,
+            first_seed=seed,
+        )  # fmt: skip
+
+    before = census(retreat_points=[])
+    assert before["infeasible_episodes"][controller] == 1
+    conflict = before["cases"][0]["conflicting"]
+    assert any(row in conflict for row in ("sphere[0]@link3", "sphere[0]@link4")), conflict
+    after = census()
+    assert after["infeasible_episodes"][controller] == 0, after["cases"]
