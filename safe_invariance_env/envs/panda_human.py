@@ -135,8 +135,8 @@ PROTECTED_POINTS = ("link3", "link4", "link5", "link6", "link7", "hand", "ee")
 #: The protected points the shield keeps inside the human-free cylinder (see
 #: ``PandaHumanEnv.shield_constraints``): the upper arm's, the slowest to evade a human.
 RETREAT_POINTS = ("link3", "link4")
-#: γ (m/s²) of the retreat rows, from the census in docs/guarantee.md §5 (at −4 they ask
-#: the shoulder for ~30 rad/s² along link 3's radius, and 431 of 1200 episodes corner).
+#: γ (m/s²) of the retreat rows, chosen by the census in docs/guarantee.md §5 (at −4, 431
+#: of 1200 episodes had an infeasible step; at −2, −1 and −0.5, 12–18).
 RETREAT_GAMMA = -1.0
 
 
