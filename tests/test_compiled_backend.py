@@ -200,12 +200,15 @@ def test_exact_chain_on_every_constraint_type_matches_the_reference(panda, pytho
     """docs/guarantee.md §4 on both backends, on every constraint type: runs of physics
     steps that follow the Euler step of the reference's τ_c (so that w_k is the chain's),
     with a velocity kick now and then (a model error the check must catch and re-solve
-    for, and on some steps cannot settle in its re-solves: infeasible, P4). With a Python
+    for, and with two re-solves on some steps cannot settle: infeasible, P4). With a Python
     row the compiled backend checks the chain in Python."""
     constraints = [
         c for c in _every_type(panda) if python_row or not isinstance(c, FunctionConstraint)
     ]
-    reference, compiled = _pair(panda, constraints, plant="semi_implicit_euler", exact_chain=True)
+    # Two re-solves: few enough that some model errors do not settle (infeasible, P4)
+    reference, compiled = _pair(
+        panda, constraints, plant="semi_implicit_euler", exact_chain=True, exact_chain_iterations=2
+    )
     approximate, _ = _pair(panda, constraints, plant="semi_implicit_euler", exact_chain=False)
     assert compiled._compiled.checks_exact_chain is not python_row
     rng = np.random.default_rng(4)

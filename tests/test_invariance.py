@@ -11,11 +11,13 @@ from hypothesis import strategies as st
 from integrator_chain import held_step, simulate_chain
 
 from safe_invariance_env.core import (
+    EXACT_CHAIN_MIN_SLOPE,
     active_set,
     corrective_pseudo_input,
     euler_pseudo_input,
     invariance_function,
     sampled_pseudo_input,
+    secant_extra,
 )
 
 GAMMA = -18.0
@@ -336,3 +338,27 @@ def test_continuous_bound_is_not_safe_for_the_euler_plant() -> None:
     assert y1 > 0.0
     z_euler = euler_pseudo_input([y], [ydot], [GAMMA], [2], dt)[0]
     assert _euler_step(y, ydot, z_euler, dt)[0] <= 1e-15
+
+
+@pytest.mark.parametrize("slope", [0.125, 0.3, 0.875, 1.0])
+def test_secant_extra_lands_a_linear_shortfall_on_its_root(slope: float) -> None:
+    """Shortfall s(B) = s′ + σ (B − B′) (the model error growing as the bound B falls): the
+    plain step B − s plus the secant's extra is the root of s."""
+    b_prev, s_prev, b = -5.0, 0.4, -5.5
+    s = s_prev + slope * (b - b_prev)
+    extra = secant_extra([s], [s_prev], [b], [b_prev])[0]
+    root = b - s - extra
+    assert s_prev + slope * (root - b_prev) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_secant_extra_is_clipped_and_off_without_a_previous_attempt() -> None:
+    # σ > 1 (the error falls as the bound falls): the plain step, no extra
+    assert secant_extra([0.1], [0.4], [-5.2], [-5.0])[0] == 0.0
+    # σ ≤ 0 (the error outgrows the lowering): at most 1/EXACT_CHAIN_MIN_SLOPE − 1 times s
+    assert secant_extra([0.5], [0.4], [-5.5], [-5.0])[0] == pytest.approx(
+        0.5 * (1.0 / EXACT_CHAIN_MIN_SLOPE - 1.0)
+    )
+    # no previous shortfall (the row met the check then), or a bound that did not move
+    np.testing.assert_array_equal(
+        secant_extra([0.1, 0.1], [np.nan, 0.4], [-5.5, -5.0], [-5.0, -5.0]), [0.0, 0.0]
+    )

@@ -446,3 +446,31 @@ def test_a_fallback_that_gives_up_only_the_theorem_3_row_is_still_held_to_the_ex
         infeasible += info["infeasible_steps"]
     assert infeasible > 0 and not given_up  # only the extra row was ever given up
     assert worst <= 1e-9
+
+
+def test_the_exact_chain_settles_where_plain_re_solves_converged_too_slowly() -> None:
+    """A default-scenario census episode (adversarial, seed 86) whose check at t = 7.914 s
+    did not settle in 8 re-solves that lowered the bound by the model error alone: the error
+    of the end effector's sphere row (1.2 mm from its boundary) grew with each lowering, and
+    the shortfall fell only 8× per re-solve, from 0.40 to 1.2e-8 m/s² (the tolerance is
+    6.8e-9). With the secant step (core.invariance.secant_extra) it settles, and the episode
+    has no infeasible step."""
+    from safe_invariance_env.evaluation.census import CENSUS_SCENARIOS, run_census
+
+    report = run_census(
+        CENSUS_SCENARIOS["default"], 1, 400, controllers=["adversarial"], progress=False,
+        first_seed=86,
+    )  # fmt: skip
+    assert report["infeasible_episodes"] == {"adversarial": 0}, report["cases"]
+
+
+def test_exact_chain_iterations_is_checked() -> None:
+    from safe_invariance_env.shield import TorqueShield
+
+    base = gym.make(ENV_ID).unwrapped
+    for bad in (-1, 2.5, True):
+        with pytest.raises(InvalidInputError, match=r"exact_chain_iterations: expected an integer"):
+            TorqueShield(
+                base.robot_model(), base.shield_constraints(), tau_min=-base.limits.torque,
+                tau_max=base.limits.torque, exact_chain_iterations=bad,
+            )  # fmt: skip

@@ -10,6 +10,7 @@
 from safe_invariance_env.core.boundedness import lyapunov_row
 from safe_invariance_env.core.controller import InvarianceController, InvarianceStep
 from safe_invariance_env.core.invariance import (
+    EXACT_CHAIN_MIN_SLOPE,
     MODES,
     PseudoInputBound,
     active_set,
@@ -17,6 +18,7 @@ from safe_invariance_env.core.invariance import (
     euler_pseudo_input,
     invariance_function,
     sampled_pseudo_input,
+    secant_extra,
 )
 from safe_invariance_env.core.solvers import (
     DEFAULT_SOLVER,
@@ -33,6 +35,7 @@ from safe_invariance_env.core.validation import InvalidInputError
 
 __all__ = [
     "DEFAULT_SOLVER",
+    "EXACT_CHAIN_MIN_SLOPE",
     "MODES",
     "InfeasibleProblemError",
     "InvalidInputError",
@@ -53,5 +56,6 @@ __all__ = [
     "lyapunov_row",
     "minimum_violation_solution",
     "sampled_pseudo_input",
+    "secant_extra",
     "solve_torque_problem",
 ]

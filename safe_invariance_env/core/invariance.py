@@ -264,6 +264,36 @@ def _sampled_bound(
 EXACT_CHAIN_ITERATIONS = 8
 #: The exact chain's check z_k + ‖a‖₂ δ ≤ z_c + EXACT_CHAIN_TOLERANCE (1 + |z_c|).
 EXACT_CHAIN_TOLERANCE = 1e-9
+#: Smallest slope the exact chain's secant re-solve assumes: a row's next bound is lowered
+#: by at most 1/EXACT_CHAIN_MIN_SLOPE times its shortfall (docs/guarantee.md §4).
+EXACT_CHAIN_MIN_SLOPE = 0.125
+
+
+def secant_extra(
+    shortfall: ArrayLike,
+    previous_shortfall: ArrayLike,
+    bound: ArrayLike,
+    previous_bound: ArrayLike,
+) -> FloatArray:
+    """How much further than its model error a failing row's bound is lowered in the exact
+    chain's next re-solve: s (1/σ − 1) with s the row's shortfall at its bound B and σ the
+    secant slope (s − s′)/(B − B′) of the shortfall over the bound from the previous attempt
+    (s′ at B′), clipped to [EXACT_CHAIN_MIN_SLOPE, 1]; 0 where there is no previous attempt
+    (s′ = nan) or the bound did not move.
+
+    Lowering by the model error e alone is the fixed-point iteration B ← z_c − e(B): it
+    converges at the rate e′ = 1 − σ (measured 0.13–0.16 on a sphere row 1 mm from its
+    boundary, whose e ≈ 0.4–0.56 m/s² was still short by 5e-8 after 8 re-solves). The secant
+    step B − s/σ is that iteration's Newton step on s(B) = 0; the clip keeps it at least the
+    plain step (σ ≤ 1) and at most 1/EXACT_CHAIN_MIN_SLOPE times the shortfall. Soundness
+    does not depend on it: the check runs on every re-solved torque.
+    """
+    s, s_prev = np.asarray(shortfall, float), np.asarray(previous_shortfall, float)
+    moved = np.asarray(bound, float) - np.asarray(previous_bound, float)
+    usable = np.isfinite(s_prev) & (moved < 0.0)
+    slope = np.divide(s - s_prev, moved, out=np.ones_like(s), where=usable)
+    slope = np.clip(slope, EXACT_CHAIN_MIN_SLOPE, 1.0)
+    return np.where(usable, s * (1.0 / slope - 1.0), 0.0)
 
 
 def euler_pseudo_input(

@@ -37,6 +37,7 @@ from safe_invariance_env.core.invariance import (
     Mode,
     Plant,
     euler_pseudo_input,
+    secant_extra,
 )
 from safe_invariance_env.core.solvers import (
     DEFAULT_SOLVER,
@@ -83,6 +84,8 @@ class TorqueShield:
             one forward kinematics at the predicted next state per check, compiled on the
             compiled backend (in Python with rows computed in Python, a Theorem 3 row, a
             solver other than ``active_set`` or a model other than ``MujocoRobotModel``).
+        exact_chain_iterations: re-solves of (36) the check may make before it reports the
+            step infeasible (P4), an integer ≥ 0.
         backend: ``"compiled"`` or ``"numpy"``; None: ``$SAFE_INVARIANCE_BACKEND``, else
             ``"compiled"`` (``"numpy"`` with a warning when numba is missing).
     """
@@ -103,6 +106,7 @@ class TorqueShield:
         lyapunov: LyapunovRow | None = None,
         plant: Plant = "continuous",
         exact_chain: bool | None = None,
+        exact_chain_iterations: int = EXACT_CHAIN_ITERATIONS,
         backend: str | None = None,
     ) -> None:
         self.backend = resolve_backend(backend)
@@ -139,6 +143,15 @@ class TorqueShield:
         self.exact_chain = (
             self._euler if exact_chain is None else require_bool(exact_chain, "exact_chain")
         )
+        if (
+            not isinstance(exact_chain_iterations, (int, np.integer))
+            or isinstance(exact_chain_iterations, bool)
+            or exact_chain_iterations < 0
+        ):
+            raise InvalidInputError(
+                f"exact_chain_iterations: expected an integer >= 0, got {exact_chain_iterations!r}"
+            )
+        self.exact_chain_iterations = int(exact_chain_iterations)
         if self.exact_chain and not self._euler:
             raise InvalidInputError(
                 "exact_chain: the exact discrete chain is that of the sampled law on the "
@@ -160,6 +173,7 @@ class TorqueShield:
                 lyapunov=lyapunov,
                 reference_step=self._reference_step,
                 exact_chain=self.exact_chain,
+                chain_iterations=self.exact_chain_iterations,
                 chain_step=self._exact_chain_step,
             )
 
@@ -319,7 +333,7 @@ class TorqueShield:
         z_k + ‖a‖₂ δ ≤ z_c(y_k, w_k) (``euler_pseudo_input``), which is Lemma 2's condition
         itself. If a row fails, its bound in (36) is lowered by the measured model error
         e = z_k − (a τ + b − ‖a‖₂ δ) and the problem solved again; if the check still fails
-        after ``EXACT_CHAIN_ITERATIONS`` (``core/invariance.py``) re-solves, the step is
+        after ``exact_chain_iterations`` re-solves, the step is
         reported infeasible (P4) with the failing rows. An infeasible first solve is
         reported as it is; if its fallback gave up only extra rows (Theorem 3's), its torque
         is still checked and re-solved like a feasible one, against the constraint rows.
@@ -342,17 +356,20 @@ class TorqueShield:
         extra = None if self.lyapunov is None else self.lyapunov(state, t, step.tau_nominal)
         bound = z_c
         tolerance = EXACT_CHAIN_TOLERANCE * (1.0 + np.abs(z_c))
-        for attempt in range(EXACT_CHAIN_ITERATIONS + 1):
+        previous_bound, previous_shortfall = z_c, np.full(z_c.shape, np.nan)
+        iterations = self.exact_chain_iterations
+        for attempt in range(iterations + 1):
             z = self._chain_input(state, t, tau, tau_ext, y, w)
-            failing = z + robust > z_c + tolerance
+            shortfall = z + robust - z_c
+            failing = shortfall > tolerance
             if not failing.any() or not _kept_every_constraint_row(control.solution):
                 break
-            if attempt == EXACT_CHAIN_ITERATIONS:  # the model error did not settle
+            if attempt == iterations:  # the model error did not settle
                 unmet = dataclasses.replace(
                     control.solution,
                     feasible=False,
                     unmet_rows=np.flatnonzero(failing),
-                    shortfall=(z + robust - z_c)[failing],
+                    shortfall=shortfall[failing],
                 )
                 control = dataclasses.replace(control, solution=unmet)
                 break
@@ -361,10 +378,15 @@ class TorqueShield:
             # nonlinearity moves) and by what the solver of (36) may leave on a row,
             # FEASIBILITY_TOL (1 + |h|) with h = z − b. A row that meets the check keeps its
             # bound: its e is round-off of the finite differences (ulp(q)/Δt²), which would
-            # only move the solution; the next check covers it at the new τ.
+            # only move the solution; the next check covers it at the new τ. From the second
+            # re-solve on, a row that failed twice is lowered further along the secant of its
+            # shortfall over its bound (secant_extra), as e itself grows with the lowering.
             error = z - (rows.a @ tau + rows.b - robust)
-            target = z_c - error - tolerance
+            secant = secant_extra(shortfall, previous_shortfall, bound, previous_bound)
+            target = z_c - error - tolerance - secant
             lowered = target - FEASIBILITY_TOL * (1.0 + np.abs(target - rows.b))
+            previous_bound = bound
+            previous_shortfall = np.where(failing, shortfall, np.nan)
             bound = np.where(failing, np.minimum(bound, lowered), bound)
             problem = assemble_unchecked(
                 rows.a,

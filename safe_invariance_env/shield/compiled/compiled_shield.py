@@ -17,7 +17,7 @@ Human sphere centres (c, ċ, c̈) come from each MovingSpheres' callable, read o
 With ``exact_chain`` and every block compiled, no Theorem 3 row, the ``active_set`` solver,
 a ``MujocoRobotModel`` and no sphere with ``prediction="measured"``, the exact-chain check
 of §4 runs compiled too (:func:`~.kernels.exact_chain`: ``mj_kinematics`` at the predicted
-q⁺ on a scratch MjData, the rows' y there, the check and up to ``EXACT_CHAIN_ITERATIONS``
+q⁺ on a scratch MjData, the rows' y there, the check and up to ``exact_chain_iterations``
 re-solves), in the same call on a live MjData; otherwise the TorqueShield checks in Python.
 What the kernels leave to Python: the slack-QP fallback of an infeasible problem
 (:func:`~safe_invariance_env.core.solvers.minimum_violation_solution`), solvers other than
@@ -132,6 +132,7 @@ class CompiledShield:
         lyapunov: LyapunovRow | None,
         reference_step: ReferenceStep,
         exact_chain: bool = False,
+        chain_iterations: int,
         chain_step: ChainStep | None = None,
     ) -> None:
         announce_compile(k.shield_data, "the shield kernel", _COMPILE_SECONDS)
@@ -178,6 +179,7 @@ class CompiledShield:
             compiled_qp=controller.solver == "active_set",
             extra_rows=0 if lyapunov is None else 1,
             feasibility_tol=FEASIBILITY_TOL,
+            chain_iterations=chain_iterations,
             damping=damping,
             qpos_index=qpos_index,
             dof_index=dof_index,

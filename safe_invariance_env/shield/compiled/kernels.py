@@ -35,7 +35,10 @@ from numba import carray, njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from safe_invariance_env.core.invariance import EXACT_CHAIN_ITERATIONS, EXACT_CHAIN_TOLERANCE
+from safe_invariance_env.core.invariance import (
+    EXACT_CHAIN_MIN_SLOPE,
+    EXACT_CHAIN_TOLERANCE,
+)
 from safe_invariance_env.shield.compiled.mujoco_api import (
     mj_comPos,
     mj_fullM,
@@ -69,7 +72,7 @@ HEADER = 11
     S_POINT_SITE,  # spec: (k,) 1 if the point is a site
     S_POINT_ID,  # spec: (k,) site or body id
     S_BOUND_JOINT,  # spec: (bounds,) joint of each finite torque bound row
-    C_SCALARS,  # consts: dt, lookahead, δ, feasibility tolerance, Δt³
+    C_SCALARS,  # consts: dt, lookahead, δ, feasibility tolerance, Δt³, exact-chain re-solves
     C_GAMMA,  # consts: (m,) γ
     C_DRIFT_DT,  # consts: (m,) ρ Δt
     C_REACH,  # consts: (n,) max(|τ_min|, |τ_max|)
@@ -127,6 +130,7 @@ HEADER = 11
     W_CHAIN_Z,  # work: (m,) z_k of the exact chain for τ_c
     W_CHAIN_ROBUST,  # work: (m,) ‖a‖₂ δ
     W_CHAIN_TOL,  # work: (m,) the check's tolerance 1e-9 (1 + |z_c|)
+    W_CHAIN_PREVIOUS,  # work: (2m,) each row's bound and shortfall (nan: met) one attempt ago
     I_STATUS,  # iwork: status, iterations, G rows, stacked rows, binding rows
     I_WARM,  # iwork: stacked size (−1: none), count, binding rows
     I_ROW_IDS,  # iwork: row id of each G row (invariance row, or −1 − j for extra row j)
@@ -134,8 +138,8 @@ HEADER = 11
     I_SET,  # iwork: (n + 2) the working active set
     I_VIOLATED,  # iwork: rows τ_no violates
     I_WARM_KEPT,  # iwork: (2 + stacked) the warm start, kept over the exact chain's re-solves
-) = range(73)
-SECTIONS = 73
+) = range(74)
+SECTIONS = 74
 
 # Block kinds (spec[S_BLOCKS] rows).
 BLOCK_PYTHON = 0  # rows written by Python (FunctionConstraint, other classes)
@@ -1230,6 +1234,16 @@ def _chain_inputs(spec, consts, work):
 
 
 @njit(cache=True)
+def _secant_extra(shortfall, previous_shortfall, bound, previous_bound):
+    """core.invariance.secant_extra for one row."""
+    moved = bound - previous_bound
+    if not (np.isfinite(previous_shortfall) and moved < 0.0):
+        return 0.0
+    slope = min(max((shortfall - previous_shortfall) / moved, EXACT_CHAIN_MIN_SLOPE), 1.0)
+    return shortfall * (1.0 / slope - 1.0)
+
+
+@njit(cache=True)
 def exact_chain(handles, scratch, spec, consts, work, iwork, t, result):
     """TorqueShield._exact_chain_step after :func:`solve_rows` returned ``result``: τ_c is
     accepted only if every row's exact chain input meets Lemma 2's condition, else (36) is
@@ -1238,7 +1252,8 @@ def exact_chain(handles, scratch, spec, consts, work, iwork, t, result):
     w_k = (y_k − y_{k−1})/Δt if the previous sample is from t − Δt, else ẏ (degree 1: ẏ);
     z_c(y_k, w_k) is ``euler_pseudo_input`` (no drift). The re-solves start cold and leave
     the warm start as the first solve set it, as the reference's do. After
-    EXACT_CHAIN_ITERATIONS re-solves that still fail: STATUS_CHAIN_UNMET (τ_c of the last).
+    the shield's ``exact_chain_iterations`` re-solves that still fail: STATUS_CHAIN_UNMET
+    (τ_c of the last).
     ``handles``, ``scratch``: the scratch MjData of :func:`_next_outputs`.
     """
     n, m = spec[H_JOINTS], spec[H_ROWS]
@@ -1266,28 +1281,36 @@ def exact_chain(handles, scratch, spec, consts, work, iwork, t, result):
         tolerance[r] = EXACT_CHAIN_TOLERANCE * (1.0 + abs(bound[r]))
     z_max, z = _vector(work, spec, W_Z_MAX, m), _vector(work, spec, W_CHAIN_Z, m)
     tau = _vector(work, spec, W_TAU, n)
+    previous = _vector(work, spec, W_CHAIN_PREVIOUS, 2 * m)
+    for r in range(m):
+        previous[r], previous[m + r] = bound[r], np.nan
     capacity = m + spec[H_EXTRA] + spec[H_BOUND_ROWS]
     warm, kept = (
         _vector(iwork, spec, I_WARM, 2 + capacity),
         _vector(iwork, spec, I_WARM_KEPT, 2 + capacity),
     )
-    for attempt in range(EXACT_CHAIN_ITERATIONS + 1):
+    iterations = int(consts[spec[HEADER + C_SCALARS] + 5])
+    for attempt in range(iterations + 1):
         _next_outputs(handles, scratch, spec, consts, work)
         if not _chain_inputs(spec, consts, work):
             return result
-        if attempt == EXACT_CHAIN_ITERATIONS:  # the model error did not settle
+        if attempt == iterations:  # the model error did not settle
             break
         feasibility = consts[spec[HEADER + C_SCALARS] + 3]
         for r in range(m):  # a failing row: lowered by the model error, the check's and
-            current = bound[r] if attempt == 0 else z_max[r]  # the QP's tolerance
-            if z[r] + robust[r] <= bound[r] + tolerance[r]:
+            current = bound[r] if attempt == 0 else z_max[r]  # the QP's tolerance, the secant's
+            shortfall = z[r] + robust[r] - bound[r]
+            if shortfall <= tolerance[r]:
                 z_max[r] = current
+                previous[r], previous[m + r] = current, np.nan
                 continue
             predicted = b[r] - robust[r]
             for i in range(n):
                 predicted += a[r, i] * tau[i]
-            target = bound[r] - (z[r] - predicted) - tolerance[r]
+            extra = _secant_extra(shortfall, previous[m + r], current, previous[r])
+            target = bound[r] - (z[r] - predicted) - tolerance[r] - extra
             lowered = target - feasibility * (1.0 + abs(target - b[r]))
+            previous[r], previous[m + r] = current, shortfall
             z_max[r] = min(current, lowered)
         for i in range(2 + capacity):
             kept[i] = warm[i]

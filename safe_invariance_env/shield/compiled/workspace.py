@@ -82,6 +82,7 @@ class ShieldConstants:
     compiled_qp: bool
     extra_rows: int
     feasibility_tol: float
+    chain_iterations: int
     damping: FloatArray
     qpos_index: IntArray
     dof_index: IntArray
@@ -132,7 +133,7 @@ class Workspace:
             k.S_POINT_SITE: ("spec", kp),
             k.S_POINT_ID: ("spec", kp),
             k.S_BOUND_JOINT: ("spec", bounds),
-            k.C_SCALARS: ("consts", 5),
+            k.C_SCALARS: ("consts", 6),
             k.C_GAMMA: ("consts", m),
             k.C_DRIFT_DT: ("consts", m),
             k.C_REACH: ("consts", n),
@@ -190,6 +191,7 @@ class Workspace:
             k.W_CHAIN_Z: ("work", m),
             k.W_CHAIN_ROBUST: ("work", m),
             k.W_CHAIN_TOL: ("work", m),
+            k.W_CHAIN_PREVIOUS: ("work", 2 * m),
             k.I_STATUS: ("iwork", 6),
             k.I_WARM: ("iwork", 2 + stacked),
             k.I_ROW_IDS: ("iwork", stacked),
@@ -256,6 +258,7 @@ class Workspace:
             constants.disturbance_bound,
             constants.feasibility_tol,
             constants.dt**3,
+            constants.chain_iterations,
         )
         self.view(k.C_GAMMA)[:] = constants.gamma
         self.view(k.C_DRIFT_DT)[:] = constants.drift_dt
