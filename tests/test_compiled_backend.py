@@ -495,9 +495,12 @@ def test_lockstep_rollouts_give_the_same_observations() -> None:
     Not bitwise: per-step τ agree to ~1e-10 N·m (different summation order), and while the
     shield corrects every step the closed loop amplifies that round-off. How much, the
     loop itself says: a third rollout, on the reference backend from a start 1e-12 rad
-    away, parts from the reference by round-off growth alone (near env step 200 of this
-    adversarial run by ~1e-3). Up to each env step, the backends may part by no more than
-    that, or 1e-5.
+    away, parts from the reference by round-off growth alone. Round-off can also put a
+    rollout on the other side of an edge (an active-set choice): on this adversarial run
+    at env step 140 both the compiled and the nudged rollout part from the reference by
+    3.4e-5 at once, and from each other by 6e-8. So up to each env step, the compiled
+    rollout stays within max(1e-5, that growth) of the nearer of the two reference
+    rollouts.
     """
     envs = [
         InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend=name)
@@ -515,8 +518,10 @@ def test_lockstep_rollouts_give_the_same_observations() -> None:
             for env, obs, rng in zip(envs, observations, rngs, strict=True)
         ]
         observations = [result[0] for result in results]
-        worst = max(worst, float(np.abs(observations[0] - observations[1]).max()))
-        growth = max(growth, float(np.abs(observations[0] - observations[2]).max()))
+        reference, compiled, nudged = observations
+        apart = min(np.abs(compiled - reference).max(), np.abs(compiled - nudged).max())
+        worst = max(worst, float(apart))
+        growth = max(growth, float(np.abs(reference - nudged).max()))
         theirs, ours = results[0][4], results[1][4]
         assert ours["active_rows"] == theirs["active_rows"]
         assert ours["infeasible_steps"] == theirs["infeasible_steps"]

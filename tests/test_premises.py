@@ -255,8 +255,13 @@ def test_a_model_changed_after_wrapping_is_reported(field, change, backend) -> N
     it was built on. Changed after wrapping, the violations a random full-box nominal then
     causes all come after the 'model_changed' break of the first env step. (Without the
     retreat cylinder: a stale shield lets links 3/4 out of it, and every physics step after
-    that runs the Python fallback: 175 s instead of 8 s for the gear case.)"""
-    raw = gym.make(ENV_ID, conflict_probability=1.0, pushes={"rate": 0.0}, retreat_points=[])
+    that runs the Python fallback: 175 s instead of 8 s for the gear case. With the speed
+    rows at the full limits: at the default 0.8 of them the stale damping's overshoot stays
+    below the true limits on this seed.)"""
+    raw = gym.make(
+        ENV_ID, conflict_probability=1.0, pushes={"rate": 0.0}, retreat_points=[],
+        shield_speed_fraction=1.0,
+    )  # fmt: skip
     raw.unwrapped.model.opt.disableactuator = 1 << 3  # no motor is in group 3: no effect yet
     env = SafetyMonitor(InvarianceShield(raw, backend=backend))
     env.reset(seed=3)

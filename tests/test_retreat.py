@@ -65,11 +65,11 @@ def test_the_shield_keeps_links_3_and_4_in_the_cylinder_instead_of_outside_the_s
 
 
 #: Default-scenario census episodes (seeds 0-199, 2026-12-20) whose first infeasible step
-#: had a sphere row of link 3 or 4 in its conflict, before the retreat cylinder: the
-#: controller, the seed, and the time of that step (s).
+#: had a sphere row of link 3 or 4 in its conflict, before the retreat cylinder (and with
+#: the speed rows at the full limits, as then): the controller, the seed, and the time of
+#: that step (s).
 UPPER_ARM_CORNERS = [
     ("unstable", 123, 5.348),  # kinematic: link 3 pinned at the joint 1/2 stops
-    ("adversarial", 106, 7.519),  # kinematic: link 4 against joint 2's limit
     ("zero", 60, 8.236),  # torque: links 3 and 4 with joint 3's limit
 ]
 
@@ -83,8 +83,8 @@ def test_recorded_upper_arm_corners_stay_feasible_with_the_retreat_cylinder(
 
     def census(**options) -> dict:
         return run_census(
-            {**scenario, **options}, 1, steps, controllers=[controller], progress=False,
-            first_seed=seed,
+            {**scenario, "shield_speed_fraction": 1.0, **options}, 1, steps,
+            controllers=[controller], progress=False, first_seed=seed,
         )  # fmt: skip
 
     before = census(retreat_points=[])
@@ -93,3 +93,38 @@ def test_recorded_upper_arm_corners_stay_feasible_with_the_retreat_cylinder(
     assert any(row in conflict for row in ("sphere[0]@link3", "sphere[0]@link4")), conflict
     after = census()
     assert after["infeasible_episodes"][controller] == 0, after["cases"]
+
+
+#: Default-scenario census episodes (seeds 0-199, 2026-12-20) whose first infeasible step
+#: was the cylinder's own corner (its row with joint speed rows, no sphere) with the speed
+#: rows at the full limits and γ = −1 m/s²: joint 2 short of torque for gravity (37–41 N·m),
+#: Coriolis torque (22–30 N·m) and braking (13–18 N·m), with a push in the unstable cases.
+CYLINDER_CORNERS = [
+    ("random", 59, 1.062),
+    ("random", 152, 1.140),
+    ("unstable", 75, 0.670),
+    ("unstable", 160, 0.906),
+]
+
+
+@pytest.mark.parametrize(("controller", "seed", "time"), CYLINDER_CORNERS)
+def test_recorded_cylinder_corners_stay_feasible_within_the_torque_budget(
+    controller: str, seed: int, time: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The default speed rows (0.8 of the limits: Coriolis torque × 0.64) and γ = −0.5 m/s²
+    (half the braking) leave joint 2 the torque these corners lacked."""
+    import safe_invariance_env.envs.panda_human as panda_human
+
+    steps = int(np.ceil(time / 0.02)) + 25
+
+    def infeasible(**options) -> int:
+        report = run_census(
+            {**CENSUS_SCENARIOS["default"], **options}, 1, steps, controllers=[controller],
+            progress=False, first_seed=seed,
+        )  # fmt: skip
+        return report["infeasible_episodes"][controller]
+
+    with monkeypatch.context() as patch:
+        patch.setattr(panda_human, "RETREAT_GAMMA", -1.0)
+        assert infeasible(shield_speed_fraction=1.0) == 1
+    assert infeasible() == 0

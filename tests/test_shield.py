@@ -279,46 +279,82 @@ def test_human_faster_than_the_arm_can_flee_is_reported() -> None:
 def test_prioritised_fallback_gives_up_the_joint_rows_before_the_human_rows() -> None:
     """Broken on purpose, as above (a 15 m/s human): the torque problem turns infeasible.
 
-    Measured on these seeds: with every row alike (one level, the plain least-squares
-    slack) the arm enters the human's true sphere in 32 physics steps; with the default
-    priorities (keep-out first) in none — the joint rows give way instead and MuJoCo's joint
-    stops hold the joints. ``info`` says which level held and which rows were given up.
-    Without the retreat cylinder, whose links 3 and 4 the human cannot reach at all: with
-    it, the plain fallback kept the human out on these seeds too.
+    With the default priorities (keep-out first), a fallback gives up a keep-out row only
+    when no torque in the box meets the keep-out rows together with the joint stops (the
+    physical rows): checked at every infeasible physics step by a linear programme. With
+    every row alike (one level, the plain least-squares slack) it gives up keep-out rows
+    that could have been kept. The order is per step; over a whole episode it does not
+    promise fewer violations: on seeds 0–9 of this test (150 env steps each), 141 physics
+    steps inside the human's sphere prioritised against 124 alike, with the speed rows at
+    the full limits; 400 against 252 at 0.8 of them (2026-12-20).
+    Without the retreat cylinder, whose links 3 and 4 the human cannot reach at all.
     """
+    from safe_invariance_env.constraints.base import PRIORITY_LEVELS
+    from safe_invariance_env.core.solvers import torque_scale_needed
+    from safe_invariance_env.core.torque_problem import TorqueProblem
+
     human = {
         "peak_speed": 15.0,
         "max_acceleration": 1000.0,
         "min_speed_fraction": 1.0,
         "pause": [0.0, 0.1],
     }
+    keep_out = PRIORITY_LEVELS.index("keep_out")
     results = {}
     for ranked in (True, False):
         env = InvarianceShield(
             gym.make(ENV_ID, conflict_probability=1.0, human=human, retreat_points=[])
         )
+        shield = env.shield
+        human_rows = shield.controller.priority == keep_out
         if not ranked:
-            for constraint in env.shield.constraints.constraints:
+            for constraint in shield.constraints.constraints:
                 constraint.priority = "keep_out"
-            env.shield.controller.priority = None
-        labels = set(env.shield.constraints.labels)
-        human_violations = 0
+            shield.controller.priority = None
+        counts = {"given_up": 0, "could_keep": 0}
+
+        def check(t, step, tau_external, counts=counts, shield=shield, human_rows=human_rows):
+            unmet = step.control.solution.unmet_rows
+            if not np.isin(unmet, np.flatnonzero(human_rows)).any():
+                return
+            state = shield._compiled._state_from_work()
+            rows = step.rows
+            physical = shield.constraints.physical_rows(
+                state.q, state.qdot, shield.dt, rows.a, rows.b
+            )
+            h = step.control.z_max - rows.b
+            G, bound = rows.a[human_rows], h[human_rows]
+            if physical is not None:
+                G, bound = np.vstack([G, physical.G]), np.concatenate([bound, physical.h])
+            problem = TorqueProblem(
+                step.tau_nominal,
+                G,
+                bound,
+                shield.controller.tau_min,
+                shield.controller.tau_max,
+                np.arange(G.shape[0]),
+            )
+            counts["given_up"] += 1
+            counts["could_keep"] += torque_scale_needed(problem) <= 1.0 - 1e-9
+
+        env.on_infeasible = check
+        labels = set(shield.constraints.labels)
         levels: set[str] = set()
         for seed in range(3):
             rng = np.random.default_rng(seed)
             obs, _ = env.reset(seed=seed)
             for _ in range(150):
                 obs, _, _, _, info = env.step(CONTROLLERS["zero"](env.unwrapped, obs, rng))
-                human_violations += info["violations"]
                 assert (info["fallback_level"] is None) == info["feasible"]
                 assert bool(info["rows_given_up"]) == (not info["feasible"])
                 assert set(info["rows_given_up"]) <= labels
                 if info["fallback_level"] is not None:
                     levels.add(info["fallback_level"])
-        results[ranked] = human_violations, levels
-    print(f"human-sphere violations: prioritised {results[True]}, rows alike {results[False]}")
-    assert results[False][0] > 0  # the plain fallback lets the arm into the human
-    assert results[True][0] == 0
+        results[ranked] = counts, levels
+    print(f"physics steps giving up a keep-out row (could keep it): prioritised {results[True]}, "
+          f"rows alike {results[False]}")  # fmt: skip
+    assert results[True][0]["could_keep"] == 0
+    assert results[False][0]["could_keep"] > 0  # the plain slack sacrifices the human
     assert {"keep_out", "workspace", "joint_position"} & results[True][1]
     # rows alike, the slack gives up keep-out rows; a step whose exact-chain check did not
     # settle (also reported infeasible) lists only the rows that missed it, any level

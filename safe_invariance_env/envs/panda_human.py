@@ -135,9 +135,10 @@ PROTECTED_POINTS = ("link3", "link4", "link5", "link6", "link7", "hand", "ee")
 #: The protected points the shield keeps inside the human-free cylinder (see
 #: ``PandaHumanEnv.shield_constraints``): the upper arm's, the slowest to evade a human.
 RETREAT_POINTS = ("link3", "link4")
-#: γ (m/s²) of the retreat rows, chosen by the census in docs/guarantee.md §5 (at −4, 431
-#: of 1200 episodes had an infeasible step; at −2, −1 and −0.5, 12–18).
-RETREAT_GAMMA = -1.0
+#: γ (m/s²) of the retreat rows: at the cylinder's edge, braking link 3 or 4 at |γ| takes
+#: joint 2 ≈ |γ| / (0.316 m · cos q₂) ≈ 5 |γ| rad/s² on top of gravity, Coriolis torque and
+#: a push (docs/guarantee.md §5, "The retreat cylinder's torque budget").
+RETREAT_GAMMA = -0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,6 +154,7 @@ class PandaHumanConfig:
     gravity_compensation: bool = True
     action: str = "torque"
     joint_speed_fraction: float = 0.5
+    shield_speed_fraction: float = 0.8
     ee_speed: float = 0.5
     null_space_gain: float = 2.0
     goal_low: tuple[float, float, float] = (0.3, -0.5, 0.15)
@@ -181,6 +183,7 @@ class PandaHumanConfig:
         if self.action not in ACTIONS:
             raise InvalidInputError(f"action: expected one of {ACTIONS}, got {self.action!r}")
         check.real("joint_speed_fraction", low=0.0, low_open=True, high=1.0)
+        check.real("shield_speed_fraction", low=0.0, low_open=True, high=1.0)
         check.real("ee_speed", low=0.0, low_open=True, unit="m/s")
         check.real("null_space_gain", low=0.0, unit="1/s")
         goal_low = check.vector("goal_low", 3, unit="m")
@@ -477,7 +480,11 @@ class PandaHumanEnv(MujocoEnv):
         keeps the arm off MuJoCo's joint stops, whose forces the shield would not know
         (the joint rows know the stops: an infeasible step's fallback plans with a joint
         that reached one held there);
-        ``speed_margin`` (rad/s) keeps round-off at a speed limit from counting as a breach.
+        The joint speed rows sit at ``shield_speed_fraction`` of the limits, less
+        ``speed_margin`` (rad/s, so that round-off at a row does not count as a breach of the
+        true limit): Coriolis torque grows with the square of the speeds, and at the full
+        limits it leaves joint 2 too little torque to brake at the cylinder's edge against
+        gravity and a push (docs/guarantee.md §5).
         """
         config = self.config
         points = config.protected_points
@@ -513,7 +520,9 @@ class PandaHumanEnv(MujocoEnv):
             ),
             # No actuator_limit: MuJoCo's motors have none, and the fallback's order puts
             # the human before the joint speeds (docs/guarantee.md §5).
-            JointVelocityLimits(limits.velocity - speed_margin, limits.names),
+            JointVelocityLimits(
+                config.shield_speed_fraction * limits.velocity - speed_margin, limits.names
+            ),
         ]
 
     def protected_positions(self) -> FloatArray:
