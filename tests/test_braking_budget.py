@@ -8,7 +8,11 @@ import pytest
 
 import safe_invariance_env  # noqa: F401  (registers the env)
 from safe_invariance_env.errors import ConfigError
-from safe_invariance_env.evaluation.braking_budget import braking_budget, evasion_speeds
+from safe_invariance_env.evaluation.braking_budget import (
+    braking_budget,
+    cylinder_edge_budget,
+    evasion_speeds,
+)
 
 
 def _budget(**options):
@@ -158,3 +162,43 @@ def test_evasion_speeds_name_an_unknown_point() -> None:
             base.model, limits.names, limits.position_lower, limits.position_upper,
             limits.velocity, ("lnik3",),
         )  # fmt: skip
+
+
+def _edge(**options):
+    base = gym.make("SafeInvariance/PandaHuman-v0").unwrapped
+    limits = base.limits
+    defaults = {"joint": "joint2", "samples": 20000, "push_bodies": ["hand"]}
+    return cylinder_edge_budget(
+        base.model, limits.names, limits.position_lower + 0.02, limits.position_upper - 0.02,
+        limits.velocity, limits.torque, ["link3", "link4"], 0.249, **{**defaults, **options},
+    )  # fmt: skip
+
+
+def test_at_the_cylinders_edge_the_default_speed_rows_and_gamma_leave_joint_2_enough() -> None:
+    """PandaHuman-v0's retreat rows (γ = −0.5 m/s², speed rows at 0.8 of the limits): no
+    sampled edge configuration needs more than joint 2's box without a push; at the full
+    limits and γ = −1 (the earlier design) some do, and a 40 N push on the hand takes it
+    over the box in a tenth of them whatever the design."""
+    design = _edge(deceleration=0.5, speed_fraction=0.8)
+    earlier = _edge(deceleration=1.0, speed_fraction=1.0)
+    assert design.samples > 1000 and design.failing == 0.0 and design.need_max < 0.95
+    assert earlier.failing > 0.01 and earlier.need_max > 1.1
+    assert earlier.coriolis_max == pytest.approx(design.coriolis_max / 0.64, rel=0.05)
+    pushed = _edge(deceleration=0.5, speed_fraction=0.8, push_bound=40.0)
+    assert 0.05 < pushed.failing < 0.2
+
+
+def test_the_cylinder_edge_budget_names_bad_input() -> None:
+    with pytest.raises(ConfigError, match=r"joint: expected one of"):
+        _edge(joint="joint9", deceleration=0.5)
+    with pytest.raises(ConfigError, match=r"deceleration: expected a number > 0"):
+        _edge(deceleration=0.0)
+    base = gym.make("SafeInvariance/PandaHuman-v0").unwrapped
+    limits = base.limits
+    with pytest.raises(ConfigError, match=r"points: unknown body \['elbow'\]"):
+        cylinder_edge_budget(
+            base.model, limits.names, limits.position_lower, limits.position_upper,
+            limits.velocity, limits.torque, ["elbow"], 0.249, joint="joint2", deceleration=0.5,
+        )  # fmt: skip
+    with pytest.raises(ConfigError, match=r"band: no sampled configuration"):
+        _edge(deceleration=0.5, samples=1, band=1e-9)

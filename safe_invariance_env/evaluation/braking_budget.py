@@ -208,3 +208,128 @@ def evasion_speeds(
         median=np.median(speeds.reshape(len(frames), -1), axis=1),
         human_speed=float(human_speed),
     )
+
+
+@dataclass(frozen=True)
+class CylinderEdgeBudget:
+    """Over configurations with every point inside the cylinder and the outermost within
+    ``band`` of its edge: joint ``joint``'s need (gravity + Coriolis + push + braking) as a
+    fraction of its torque limit — the share of samples above 1 (``failing``), the median,
+    the 95th percentile and the largest — and the largest gravity and Coriolis torques
+    (N·m) among them; ``samples`` is how many configurations were near the edge."""
+
+    joint: str
+    samples: int
+    failing: float
+    need_median: float
+    need_p95: float
+    need_max: float
+    gravity_max: float
+    coriolis_max: float
+
+
+def cylinder_edge_budget(
+    model: mujoco.MjModel,
+    joint_names: tuple[str, ...],
+    lower: FloatArray,
+    upper: FloatArray,
+    speed_limits: FloatArray,
+    torque_limits: FloatArray,
+    points: Sequence[str],
+    radius: float,
+    *,
+    joint: str,
+    deceleration: float,
+    band: float = 0.03,
+    samples: int = 2000,
+    speed_fraction: float = 1.0,
+    push_bound: float = 0.0,
+    push_bodies: Sequence[str] = (),
+    seed: int = 0,
+) -> CylinderEdgeBudget:
+    """What braking a body at the edge of the vertical cylinder of ``radius`` (m) around
+    the base axis costs ``joint`` (docs/guarantee.md §5, the retreat cylinder's budget).
+
+    Configurations are uniform in [lower, upper], kept while every one of ``points``
+    (bodies) is inside the cylinder and the outermost is within ``band`` (m) of its edge.
+    There, with the other joints held (as the speed rows at their limits hold them in the
+    recorded corners), stopping the outermost point's outward speed at ``deceleration``
+    (m/s²) takes joint j alone M̃_jj a / |nᵀ J_j| (n the outward radial direction), on top
+    of |g_j(q)|, |c_j(q, q̇)| at speeds ± ``speed_fraction`` · speed_limits with random
+    signs, and a push of up to ``push_bound`` N on one of ``push_bodies`` in its worst
+    direction. A measurement over samples, not a bound over the box.
+    """
+    if not isinstance(samples, int) or samples < 1:
+        raise ConfigError(f"samples: expected an integer >= 1, got {samples!r}")
+    if not 0.0 <= speed_fraction <= 1.0:
+        raise ConfigError(f"speed_fraction: expected a number in [0, 1], got {speed_fraction!r}")
+    for name, value in (("radius", radius), ("band", band), ("deceleration", deceleration)):
+        if not (np.isfinite(value) and value > 0.0):
+            raise ConfigError(f"{name}: expected a number > 0, got {value!r}")
+    if joint not in joint_names:
+        raise ConfigError(f"joint: expected one of {list(joint_names)}, got {joint!r}")
+    if not (np.isfinite(push_bound) and push_bound >= 0.0):
+        raise ConfigError(f"push_bound: expected a force >= 0 N, got {push_bound!r}")
+    if push_bound > 0.0 and not push_bodies:
+        raise ConfigError("push_bodies: expected the bodies a push may act on, got none")
+
+    def body_ids(names: Sequence[str], field: str) -> list[int]:
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in names]
+        unknown = [name for name, i in zip(names, ids, strict=True) if i < 0]
+        if unknown:
+            raise ConfigError(f"{field}: unknown body {unknown}")
+        return ids
+
+    frames, pushed = body_ids(points, "points"), body_ids(push_bodies, "push_bodies")
+    if not frames:
+        raise ConfigError("points: expected at least one body, got none")
+    qpos = np.array([model.jnt_qposadr[model.joint(name).id] for name in joint_names])
+    dofs = np.array([model.jnt_dofadr[model.joint(name).id] for name in joint_names])
+    j = joint_names.index(joint)
+    dof = dofs[j]
+    data = mujoco.MjData(model)
+    full = np.zeros((model.nv, model.nv))
+    jacobian = np.zeros((3, model.nv))
+    rng = np.random.default_rng(seed)
+    needs, gravity, coriolis = [], [], []
+    for _ in range(samples):
+        data.qpos[qpos] = rng.uniform(lower, upper)
+        data.qvel[:] = 0.0
+        mujoco.mj_forward(model, data)
+        radii = np.hypot(data.xpos[frames, 0], data.xpos[frames, 1])
+        outer = int(np.argmax(radii))
+        if radii[outer] > radius or radii[outer] <= radius - band:
+            continue
+        g = data.qfrc_bias[dof]
+        mujoco.mj_jacBody(model, data, jacobian, None, frames[outer])
+        outward = np.r_[data.xpos[frames[outer], :2] / radii[outer], 0.0]
+        lever = abs(outward @ jacobian[:, dof])
+        mujoco.mj_fullM(model, data, full)
+        inertia = full[dof, dof] + model.opt.timestep * model.dof_damping[dof]
+        push = 0.0
+        for body in pushed:
+            mujoco.mj_jacBody(model, data, jacobian, None, body)
+            push = max(push, push_bound * float(np.linalg.norm(jacobian[:, dof])))
+        data.qvel[dofs] = rng.choice([-1.0, 1.0], dofs.size) * speed_fraction * speed_limits
+        mujoco.mj_forward(model, data)
+        c = data.qfrc_bias[dof] - g
+        brake = inertia * deceleration / max(lever, 1e-9)
+        needs.append((abs(g) + abs(c) + push + brake) / torque_limits[j])
+        gravity.append(abs(g))
+        coriolis.append(abs(c))
+    if not needs:
+        raise ConfigError(
+            f"band: no sampled configuration had its outermost point within {band} m of the "
+            f"edge of radius {radius} m; expected a wider band or more samples"
+        )
+    need = np.array(needs)
+    return CylinderEdgeBudget(
+        joint=joint,
+        samples=need.size,
+        failing=float((need > 1.0).mean()),
+        need_median=float(np.median(need)),
+        need_p95=float(np.percentile(need, 95)),
+        need_max=float(need.max()),
+        gravity_max=float(max(gravity)),
+        coriolis_max=float(max(coriolis)),
+    )
