@@ -282,8 +282,9 @@ def secant_extra(
     (s′ = nan) or the bound did not move.
 
     Lowering by the model error e alone is the fixed-point iteration B ← z_c − e(B): it
-    converges at the rate e′ = 1 − σ (measured 0.13–0.16 on a sphere row 1 mm from its
-    boundary, whose e ≈ 0.4–0.56 m/s² was still short by 5e-8 after 8 re-solves). The secant
+    converges at the rate e′ = 1 − σ (measured 0.13–0.16 on sphere rows whose e was
+    0.41–0.56 m/s², still short by 1e-8–8e-8 after 8 re-solves, against a tolerance of
+    about 7e-9). The secant
     step B − s/σ is that iteration's Newton step on s(B) = 0; the clip keeps it at least the
     plain step (σ ≤ 1) and at most 1/EXACT_CHAIN_MIN_SLOPE times the shortfall. Soundness
     does not depend on it: the check runs on every re-solved torque.

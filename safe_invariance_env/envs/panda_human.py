@@ -479,12 +479,11 @@ class PandaHumanEnv(MujocoEnv):
         ``margin`` (m) enlarges the spheres and raises the table; ``joint_margin`` (rad)
         keeps the arm off MuJoCo's joint stops, whose forces the shield would not know
         (the joint rows know the stops: an infeasible step's fallback plans with a joint
-        that reached one held there);
-        The joint speed rows sit at ``shield_speed_fraction`` of the limits, less
-        ``speed_margin`` (rad/s, so that round-off at a row does not count as a breach of the
-        true limit): Coriolis torque grows with the square of the speeds, and at the full
-        limits it leaves joint 2 too little torque to brake at the cylinder's edge against
-        gravity and a push (docs/guarantee.md §5).
+        that reached one held there). The joint speed rows sit at ``shield_speed_fraction``
+        of the limits, less ``speed_margin`` (rad/s, so that round-off at a row does not
+        count as a breach of the true limit): Coriolis torque grows with the square of the
+        speeds, and at the full limits it leaves joint 2 too little torque to brake at the
+        cylinder's edge against gravity and a push (docs/guarantee.md §5).
         """
         config = self.config
         points = config.protected_points
