@@ -50,6 +50,29 @@ class BrakingBudget:
     failing: float
 
 
+def _check_sampling(
+    samples: int, speed_fraction: float, push_bound: float, push_bodies: Sequence[str]
+) -> None:
+    """The sampling and push arguments the budgets share."""
+    if not isinstance(samples, int) or samples < 1:
+        raise ConfigError(f"samples: expected an integer >= 1, got {samples!r}")
+    if not 0.0 <= speed_fraction <= 1.0:
+        raise ConfigError(f"speed_fraction: expected a number in [0, 1], got {speed_fraction!r}")
+    if not (np.isfinite(push_bound) and push_bound >= 0.0):
+        raise ConfigError(f"push_bound: expected a force >= 0 N, got {push_bound!r}")
+    if push_bound > 0.0 and not push_bodies:
+        raise ConfigError("push_bodies: expected the bodies a push may act on, got none")
+
+
+def _body_ids(model: mujoco.MjModel, names: Sequence[str], field: str) -> list[int]:
+    """MuJoCo body ids of ``names``; an unknown name is an error naming ``field``."""
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in names]
+    unknown = [name for name, i in zip(names, ids, strict=True) if i < 0]
+    if unknown:
+        raise ConfigError(f"{field}: unknown body {unknown}")
+    return ids
+
+
 def braking_budget(
     model: mujoco.MjModel,
     joint_names: tuple[str, ...],
@@ -69,10 +92,7 @@ def braking_budget(
     ``model``) within [lower, upper] (rad), at speeds ±``speed_fraction`` · speed_limits,
     braking at ``deceleration`` (rad/s², one for all joints or one per joint) against a
     push of up to ``push_bound`` N on any of ``push_bodies``."""
-    if not isinstance(samples, int) or samples < 1:
-        raise ConfigError(f"samples: expected an integer >= 1, got {samples!r}")
-    if not 0.0 <= speed_fraction <= 1.0:
-        raise ConfigError(f"speed_fraction: expected a number in [0, 1], got {speed_fraction!r}")
+    _check_sampling(samples, speed_fraction, push_bound, push_bodies)
     decelerations = np.asarray(deceleration, dtype=float)
     if decelerations.shape not in ((), (len(joint_names),)):
         raise ConfigError(
@@ -82,16 +102,7 @@ def braking_budget(
     decelerations = np.broadcast_to(decelerations, (len(joint_names),))
     if not (np.isfinite(decelerations).all() and (decelerations > 0.0).all()):
         raise ConfigError(f"deceleration: expected values > 0 (rad/s²), got {deceleration!r}")
-    if not (np.isfinite(push_bound) and push_bound >= 0.0):
-        raise ConfigError(f"push_bound: expected a force >= 0 N, got {push_bound!r}")
-    if push_bound > 0.0 and not push_bodies:
-        raise ConfigError("push_bodies: expected the bodies a push may act on, got none")
-    bodies = []
-    for name in push_bodies:
-        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
-        if body < 0:
-            raise ConfigError(f"push_bodies: unknown body {name!r}")
-        bodies.append(body)
+    bodies = _body_ids(model, push_bodies, "push_bodies")
     qpos = np.array([model.jnt_qposadr[model.joint(name).id] for name in joint_names])
     dofs = np.array([model.jnt_dofadr[model.joint(name).id] for name in joint_names])
     data = mujoco.MjData(model)
@@ -259,28 +270,14 @@ def cylinder_edge_budget(
     signs, and a push of up to ``push_bound`` N on one of ``push_bodies`` in its worst
     direction. A measurement over samples, not a bound over the box.
     """
-    if not isinstance(samples, int) or samples < 1:
-        raise ConfigError(f"samples: expected an integer >= 1, got {samples!r}")
-    if not 0.0 <= speed_fraction <= 1.0:
-        raise ConfigError(f"speed_fraction: expected a number in [0, 1], got {speed_fraction!r}")
+    _check_sampling(samples, speed_fraction, push_bound, push_bodies)
     for name, value in (("radius", radius), ("band", band), ("deceleration", deceleration)):
         if not (np.isfinite(value) and value > 0.0):
             raise ConfigError(f"{name}: expected a number > 0, got {value!r}")
     if joint not in joint_names:
         raise ConfigError(f"joint: expected one of {list(joint_names)}, got {joint!r}")
-    if not (np.isfinite(push_bound) and push_bound >= 0.0):
-        raise ConfigError(f"push_bound: expected a force >= 0 N, got {push_bound!r}")
-    if push_bound > 0.0 and not push_bodies:
-        raise ConfigError("push_bodies: expected the bodies a push may act on, got none")
-
-    def body_ids(names: Sequence[str], field: str) -> list[int]:
-        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in names]
-        unknown = [name for name, i in zip(names, ids, strict=True) if i < 0]
-        if unknown:
-            raise ConfigError(f"{field}: unknown body {unknown}")
-        return ids
-
-    frames, pushed = body_ids(points, "points"), body_ids(push_bodies, "push_bodies")
+    frames = _body_ids(model, points, "points")
+    pushed = _body_ids(model, push_bodies, "push_bodies")
     if not frames:
         raise ConfigError("points: expected at least one body, got none")
     qpos = np.array([model.jnt_qposadr[model.joint(name).id] for name in joint_names])
