@@ -97,8 +97,8 @@ def test_recorded_upper_arm_corners_stay_feasible_with_the_retreat_cylinder(
 
 #: Default-scenario census episodes (seeds 0-199, 2026-12-20) whose first infeasible step
 #: was the cylinder's own corner (its row with joint speed rows, no sphere) with the speed
-#: rows at the full limits and γ = −1 m/s²: joint 2 short of torque for gravity (37–41 N·m),
-#: Coriolis torque (22–30 N·m) and braking (13–18 N·m), with a push in the unstable cases.
+#: rows at the full limits and γ = −1 m/s²: joint 2 short of torque for gravity (37–47 N·m),
+#: Coriolis torque (15–30 N·m) and braking (13–18 N·m), with a push in the unstable cases.
 CYLINDER_CORNERS = [
     ("random", 59, 1.062),
     ("random", 152, 1.140),
