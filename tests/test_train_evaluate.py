@@ -270,6 +270,9 @@ def interrupted_run(tmp_path_factory) -> tuple[Path, str]:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # A test run started in the background (`pytest &`) ignores SIGINT, and train.py
+        # keeps a signal it was started to ignore ignored: give it the default back.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 180
     while not list(run.glob("checkpoints/*.zip")):
