@@ -183,7 +183,7 @@ def test_at_the_cylinders_edge_the_default_speed_rows_and_gamma_leave_joint_2_en
     earlier = _edge(deceleration=1.0, speed_fraction=1.0)
     assert design.samples > 1000 and design.failing == 0.0 and design.need_max < 0.95
     assert earlier.failing > 0.01 and earlier.need_max > 1.1
-    assert earlier.coriolis_max == pytest.approx(design.coriolis_max / 0.64, rel=0.05)
+    assert earlier.coriolis_max == pytest.approx(design.coriolis_max / 0.64, rel=1e-9)  # q̇²
     pushed = _edge(deceleration=0.5, speed_fraction=0.8, push_bound=40.0)
     assert 0.05 < pushed.failing < 0.2
 

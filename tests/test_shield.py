@@ -488,7 +488,7 @@ def test_the_exact_chain_settles_where_plain_re_solves_converged_too_slowly() ->
     """A default-scenario census episode (adversarial, seed 86) whose check at t = 7.914 s
     did not settle in 8 re-solves that lowered the bound by the model error alone: the error
     of the end effector's sphere row (1.2 mm from its boundary) grew with each lowering, and
-    the shortfall fell only 8× per re-solve, from 0.40 to 1.2e-8 m/s² (the tolerance is
+    the shortfall fell only about 8× per re-solve, from 0.40 to 1.2e-8 m/s² (the tolerance is
     6.8e-9). With the secant step (core.invariance.secant_extra) it settles, and the episode
     has no infeasible step."""
     from safe_invariance_env.evaluation.census import CENSUS_SCENARIOS, run_census
