@@ -208,6 +208,65 @@ def test_priority_keeps_the_important_row_and_gives_up_the_other() -> None:
     assert solve_torque_problem(swapped).unmet_rows.tolist() == [0]
 
 
+def test_a_problem_that_only_a_preference_leaves_without_solution_is_feasible() -> None:
+    """τ₁ ≤ −1 (level 0) against the preference τ₁ ≥ 1 (level 1) whose guarantee is
+    τ₁ ≥ −2: the preference is relaxed to its guarantee, τ₁ = −1 comes as close to it as
+    level 0 allows, and the step is feasible and names the row relaxed. With no room
+    (guarantee = preference), or a guarantee that level 0 excludes too (τ₁ ≥ 0.5), it is
+    not."""
+    rows = ([[1.0, 0.0], [-1.0, 0.0]], [0.0, 0.0], [-1.0, -1.0], [3.0, 2.0], -10, 10)
+
+    def solved(guarantee: list[float]):
+        problem = build_torque_problem(*rows, priority=[0, 1], guarantee_bound=guarantee)
+        return solve_torque_problem(problem)
+
+    result = solved([-1.0, 2.0])
+    assert result.feasible and result.unmet_rows.size == 0
+    np.testing.assert_allclose(result.tau, [-1.0, 2.0], atol=1e-6)
+    assert result.relaxed_rows.tolist() == [1]
+    assert not solved([-1.0, -1.0]).feasible
+    short = solved([-1.0, -0.5])
+    assert not short.feasible and short.unmet_rows.tolist() == [1]
+    assert short.relaxed_rows.tolist() == [1]
+    np.testing.assert_allclose(short.shortfall, [1.5], atol=1e-6)  # beyond its guarantee
+
+
+@settings(max_examples=60)
+@given(seed=st.integers(0, 2**31))
+def test_preferences_never_cost_a_guarantee(seed: int) -> None:
+    """On random problems with room on some rows: the problem is feasible exactly when the
+    one with those rows at their guarantee is, and then every row meets its guarantee and
+    only preference rows are named relaxed."""
+    rng = np.random.default_rng(seed)
+    G = rng.normal(size=(12, N_TORQUES))
+    h = rng.normal(scale=5.0, size=12) - 12.0
+    room = np.where(rng.random(12) < 0.5, rng.exponential(10.0, 12), 0.0)
+    tau_no = rng.normal(size=N_TORQUES) * 50
+    priority = rng.integers(0, 3, size=12)
+    args = (G, np.zeros(12), h, tau_no, -5.0, 5.0)
+    preferred = solve_torque_problem(
+        build_torque_problem(*args, priority=priority, guarantee_bound=h + room)
+    )
+    relaxed = solve_torque_problem(
+        build_torque_problem(G, np.zeros(12), h + room, tau_no, -5.0, 5.0, priority=priority)
+    )
+    assert preferred.feasible == relaxed.feasible
+    assert np.all(np.abs(preferred.tau) <= 5.0 + 1e-9)
+    if preferred.feasible:
+        tol = 1e-6 * (1 + np.abs(h + room).max())
+        assert (G @ preferred.tau - (h + room)).max() <= tol
+        assert preferred.unmet_rows.size == 0
+        assert np.all(room[preferred.relaxed_rows] > 0)  # only preferences are relaxed
+
+
+def test_guarantee_bounds_are_checked() -> None:
+    """guarantee_bound must be (m,) values ≥ z_max: the error names the field."""
+    rows = ([[1.0], [-1.0]], [0.0, 0.0], [1.0, 1.0], [0.0], -1, 1)
+    for wrong in ([0.0, 2.0], [2.0], [np.nan, 2.0]):
+        with pytest.raises(InvalidInputError, match=r"guarantee_bound: expected \(2,\)"):
+            build_torque_problem(*rows, guarantee_bound=wrong)
+
+
 def test_a_level_that_the_torque_box_cannot_meet_still_gets_its_least_slack() -> None:
     """Level 0 asks τ₁ ≥ 20 with |τ| ≤ 12 (short by 8, τ₁ = 12); level 1 asks τ₁ ≤ 0 and
     gives way entirely rather than pull level 0 further from its bound."""

@@ -76,6 +76,9 @@ class InvarianceController:
         priority: (m,) integer level of each row for an infeasible problem (0 is given up
             last, see :func:`~safe_invariance_env.core.solvers.minimum_violation_solution`);
             None: all rows alike.
+        preference_room: (m,) r ≥ 0 per row (units of y): a row with r > 0 is a
+            preference, y − r ≤ 0 its guarantee; an infeasible step may relax it to that
+            (``TorqueProblem.guarantee``). None: every row is its own guarantee.
     """
 
     def __init__(
@@ -91,6 +94,7 @@ class InvarianceController:
         drift: ArrayLike = 0.0,
         plant: Plant = "continuous",
         priority: ArrayLike | None = None,
+        preference_room: ArrayLike | None = None,
     ) -> None:
         self.m = max(int(np.size(gamma)), int(np.size(relative_degree)))
         self.gamma = as_vector(gamma, "gamma", self.m)
@@ -114,6 +118,14 @@ class InvarianceController:
             self._bounds = torque_bounds(tau_min, tau_max, n)
         self.drift = checked_drift(drift, self.m)
         self.priority = None if priority is None else as_priority(priority, self.m)
+        self.preference_room: FloatArray | None = None
+        if preference_room is not None:
+            room = as_vector(preference_room, "preference_room", self.m)
+            if (room < 0.0).any():
+                raise InvalidInputError(
+                    f"preference_room: expected values ≥ 0, got {room.tolist()}"
+                )
+            self.preference_room = room if (room > 0.0).any() else None
         self._law = PseudoInputLaw(
             self.gamma, self.relative_degree, mode=mode, dt=self.dt, drift=self.drift, plant=plant
         )
@@ -164,10 +176,30 @@ class InvarianceController:
         z_nominal = a_arr @ tau_no + b_arr
         bound = self._law(y_arr, ydot_arr, z_nominal)
         problem = assemble_unchecked(
-            a_arr, b_arr, bound.z_max, tau_no, lower, upper, extra_rows, self.priority, physical
+            a_arr,
+            b_arr,
+            bound.z_max,
+            tau_no,
+            lower,
+            upper,
+            extra_rows,
+            self.priority,
+            physical,
+            self.guarantee_bound(y_arr, ydot_arr, z_nominal, bound.z_max),
         )
         solution = solve_torque_problem(problem, self.solver, self._warm_start)
         return InvarianceStep(solution, bound.phi, bound.z_max, z_nominal)
+
+    def guarantee_bound(
+        self, y: FloatArray, ydot: FloatArray, z_nominal: FloatArray, z_max: FloatArray
+    ) -> FloatArray | None:
+        """z_c of each row's guarantee, y − r ≤ 0 (``preference_room`` r), where the row is a
+        preference; z_max elsewhere. None without preferences."""
+        room = self.preference_room
+        if room is None:
+            return None
+        relaxed = self._law(y - room, ydot, z_nominal).z_max
+        return np.where(room > 0.0, np.maximum(relaxed, z_max), z_max)
 
     def _explain_shapes(
         self,

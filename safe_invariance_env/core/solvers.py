@@ -40,19 +40,27 @@ FEASIBILITY_TOL = 1e-9
 TORQUE_DIVERGED = 1e9
 
 
+_EMPTY_IDS = np.zeros(0, dtype=np.int64)
+_EMPTY_IDS.flags.writeable = False
+
+
 @dataclass(frozen=True, slots=True)
 class TorqueSolution:
     """Result of :func:`solve_torque_problem`.
 
     Attributes:
         tau: corrected torque τ_c in N·m (always finite, always within the torque bounds).
-        feasible: False when no torque satisfies every row; ``tau`` is then the
+        feasible: False when no torque satisfies every row (every preference row relaxed
+            to its guarantee, ``TorqueProblem.guarantee``); ``tau`` is then the
             minimum-violation solution of the slack QP.
         solver: name of the solver whose answer ``tau`` is.
         active_rows: ``row_ids`` of rows holding with equality at ``tau`` (the set S_eq, (39)).
-        unmet_rows: ``row_ids`` of rows that ``tau`` violates (empty when feasible).
+        unmet_rows: ``row_ids`` of rows that ``tau`` violates (empty when feasible; a
+            preference row counts as violated only beyond its guarantee).
         shortfall: by how much each unmet row is violated, G τ − h, same order.
         iterations: active-set changes made by the solver (0 for external solvers).
+        relaxed_rows: ``row_ids`` of the preference rows the fallback relaxed to their
+            guarantee (usually none).
     """
 
     tau: FloatArray
@@ -62,6 +70,7 @@ class TorqueSolution:
     unmet_rows: IntArray
     shortfall: FloatArray
     iterations: int = 0
+    relaxed_rows: IntArray = dataclasses.field(default_factory=lambda: _EMPTY_IDS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -397,12 +406,24 @@ _NO_SHORTFALL.flags.writeable = False
 _PHYSICAL_ID = -1_000_000
 
 
+#: ``row_ids`` of the preference copies inside :func:`minimum_violation_solution` (between
+#: the extra rows' ids and the physical rows').
+_PREFERENCE_ID = -500_000
+
+
 def minimum_violation_solution(problem: TorqueProblem) -> TorqueSolution:
     """Fallback for infeasible (36): :func:`_lexicographic`, planning with the problem's
     ``physical`` rows (joint stops, actuator speeds) as a level before every other: the
     plan asks only for motions the arm can make, and a row it cannot meet that way is
     reported unmet instead of being met in a plan the arm cannot follow. The physical
-    rows are not reported (the world enforces them whatever the torque)."""
+    rows are not reported (the world enforces them whatever the torque). Preference rows
+    (``TorqueProblem.guarantee``) take part twice: at their level with their guarantee's
+    bound, and after every level with their own; the problem is feasible if every row
+    meets its guarantee; the preferences it relaxed are its ``relaxed_rows``."""
+    if problem.guarantee is not None:
+        preferred = np.flatnonzero(problem.guarantee > problem.h)
+        if preferred.size:
+            return _relaxing_preferences(problem, preferred)
     physical = problem.physical
     if physical is None or physical.G.shape[0] == 0:
         return _lexicographic(problem)
@@ -427,6 +448,44 @@ def minimum_violation_solution(problem: TorqueProblem) -> TorqueSolution:
         active_rows=solution.active_rows[solution.active_rows > _PHYSICAL_ID],
         unmet_rows=solution.unmet_rows[unmet],
         shortfall=solution.shortfall[unmet],
+    )
+
+
+def _relaxing_preferences(problem: TorqueProblem, preferred: IntArray) -> TorqueSolution:
+    """:func:`minimum_violation_solution` of ``problem`` with its rows ``preferred`` met at
+    their guarantee's bound at their own level and, as copies, at their own bound after
+    every other level."""
+    assert problem.guarantee is not None
+    k, m = preferred.size, problem.G.shape[0]
+    levels = np.zeros(m, dtype=np.int64) if problem.priority is None else problem.priority
+    copies = _PREFERENCE_ID - np.arange(k)
+    solution = minimum_violation_solution(
+        TorqueProblem(
+            problem.tau_nominal,
+            np.vstack([problem.G, problem.G[preferred]]),
+            np.concatenate([problem.guarantee, problem.h[preferred]]),
+            problem.lower,
+            problem.upper,
+            np.concatenate([problem.row_ids, copies]),
+            np.concatenate([levels, np.full(k, int(levels.max(initial=0)) + 1)]),
+            problem.physical,
+        )
+    )
+    original = problem.row_ids[preferred]
+
+    def named(ids: IntArray) -> IntArray:  # a copy's id → its row's
+        copy = (ids <= _PREFERENCE_ID) & (ids > _PHYSICAL_ID)
+        return np.where(copy, original[np.clip(_PREFERENCE_ID - ids, 0, k - 1)], ids)
+
+    unmet = solution.unmet_rows
+    relaxed = (unmet <= _PREFERENCE_ID) & (unmet > _PHYSICAL_ID)
+    return dataclasses.replace(
+        solution,
+        feasible=not bool((~relaxed).any()),
+        active_rows=np.unique(named(solution.active_rows)),
+        unmet_rows=unmet[~relaxed],
+        shortfall=solution.shortfall[~relaxed],
+        relaxed_rows=named(unmet[relaxed]),
     )
 
 

@@ -33,6 +33,11 @@ class TorqueProblem:
     row in the arrays given to :func:`build_torque_problem`, or ``-1 - j`` for the j-th
     extra row. Bounds may be ±inf (unbounded joint). ``priority[k]`` is the level of
     ``G[k]`` for an infeasible problem (0 is given up last; None: all rows alike).
+    ``guarantee[k]`` ≥ ``h[k]`` is the right-hand side of the constraint the row stands
+    for when ``h[k]`` is only a preference inside it (G[k] τ ≤ guarantee[k] is what the
+    guarantee needs); rows with guarantee > h are *preference rows*. A problem that only
+    its preferences leave without a solution counts as feasible once they are relaxed to
+    their guarantee (None: every row is its own guarantee).
     ``physical`` are rows the world enforces whatever the torque (a joint at its stop
     cannot accelerate past it): an infeasible problem's fallback plans with them as hard
     as the torque bounds; the solvers of (36) do not read them (inside the invariant set
@@ -47,6 +52,7 @@ class TorqueProblem:
     row_ids: IntArray
     priority: IntArray | None = None
     physical: LinearRows | None = None
+    guarantee: FloatArray | None = None
 
     @property
     def n(self) -> int:
@@ -67,6 +73,7 @@ def build_torque_problem(
     tau_max: ArrayLike | None = None,
     extra_rows: LinearRows | None = None,
     priority: ArrayLike | None = None,
+    guarantee_bound: ArrayLike | None = None,
 ) -> TorqueProblem:
     """Assemble (36) from the I/O-linearisation rows z_i = a_iᵀ τ + b_i (12).
 
@@ -79,6 +86,8 @@ def build_torque_problem(
         extra_rows: further rows G τ ≤ h, e.g. the Lyapunov row of Theorem 3.
         priority: (m,) integer level of each row for an infeasible problem (0 is given up
             last); extra rows come after every level. None: all rows alike.
+        guarantee_bound: (m,) z ≥ z_max: where z_max is only a preference, the bound the
+            guarantee needs (:attr:`TorqueProblem.guarantee`); None: z_max itself.
     """
     tau_no = as_vector(tau_nominal, "tau_nominal")
     n = tau_no.shape[0]
@@ -96,7 +105,17 @@ def build_torque_problem(
         extra = LinearRows(extra_G, as_vector(extra_rows.h, "extra_rows.h", extra_G.shape[0]))
     lower, upper = torque_bounds(tau_min, tau_max, n)
     levels = None if priority is None else as_priority(priority, m)
-    return assemble_unchecked(a_arr, b_arr, z, tau_no, lower, upper, extra, levels)
+    guarantee = None
+    if guarantee_bound is not None:
+        guarantee = np.asarray(guarantee_bound, dtype=np.float64)
+        if guarantee.shape != (m,) or np.isnan(guarantee).any() or (guarantee < z).any():
+            raise InvalidInputError(
+                f"guarantee_bound: expected ({m},) values ≥ z_max (+inf allowed), got "
+                f"{guarantee.tolist()} against z_max {z.tolist()}"
+            )
+    return assemble_unchecked(
+        a_arr, b_arr, z, tau_no, lower, upper, extra, levels, guarantee_bound=guarantee
+    )
 
 
 def as_priority(priority: ArrayLike, m: int) -> IntArray:
@@ -120,6 +139,7 @@ def assemble_unchecked(
     extra_rows: LinearRows | None = None,
     priority: IntArray | None = None,
     physical: LinearRows | None = None,
+    guarantee_bound: FloatArray | None = None,
 ) -> TorqueProblem:
     """:func:`build_torque_problem` without input checks, for callers that validated once."""
     finite = np.isfinite(z_max)
@@ -130,6 +150,7 @@ def assemble_unchecked(
         row_ids = np.flatnonzero(finite)
         G, h = a[row_ids], z_max[row_ids] - b[row_ids]
     levels = None if priority is None else priority[row_ids]
+    guarantee = None if guarantee_bound is None else guarantee_bound[row_ids] - b[row_ids]
     if extra_rows is not None:
         k = extra_rows.G.shape[0]
         G = np.vstack([G, extra_rows.G])
@@ -138,7 +159,9 @@ def assemble_unchecked(
         if priority is not None:
             last = int(priority.max(initial=-1)) + 1
             levels = np.concatenate([levels, np.full(k, last, dtype=np.int64)])
-    return TorqueProblem(tau_nominal, G, h, lower, upper, row_ids, levels, physical)
+        if guarantee is not None:
+            guarantee = np.concatenate([guarantee, extra_rows.h])
+    return TorqueProblem(tau_nominal, G, h, lower, upper, row_ids, levels, physical, guarantee)
 
 
 def torque_bounds(
