@@ -259,6 +259,32 @@ def test_bad_constraint_arguments() -> None:
         broken.rows(state, 0.0)
 
 
+def test_a_preferred_speed_limit_gives_its_rows_room_up_to_the_limit() -> None:
+    """JointVelocityLimits(limit, preferred_limit=p): rows at p, room limit − p per row (both
+    signs), and the set marks them as preferences; bad preferred limits name the field."""
+    from safe_invariance_env.constraints.base import ConstraintSet
+
+    speeds = JointVelocityLimits([2.0, 1.0], preferred_limit=[1.5, 1.0])
+    np.testing.assert_allclose(speeds.preference_room(), [0.5, 0.0, 0.5, 0.0])
+    state = ROBOT.evaluate(PANDA_HOME, np.r_[1.6, np.zeros(6)], ["ee"])
+    rows = JointVelocityLimits(np.full(7, 2.0), preferred_limit=np.full(7, 1.5)).rows(state, 0.0)
+    assert rows.y[0] == pytest.approx(0.1)  # 1.6 rad/s against the preferred 1.5
+    stacked = ConstraintSet([JointPositionLimits([-1.0, -1.0], [1.0, 1.0]), speeds])
+    np.testing.assert_array_equal(stacked.preferences, [False] * 4 + [True, False, True, False])
+    assert JointVelocityLimits([2.0, 1.0]).preference_room() is None
+    assert ConstraintSet([JointVelocityLimits([2.0, 1.0])]).preference_room is None
+    for wrong in ([2.5, 1.0], [0.0, 1.0], [1.0]):
+        with pytest.raises(InvalidInputError, match=r"preferred_limit: expected"):
+            JointVelocityLimits([2.0, 1.0], preferred_limit=wrong)
+
+    class RoomyPositions(JointPositionLimits):  # room on rows of relative degree 2
+        def preference_room(self):
+            return np.full(len(self.labels), 0.1)
+
+    with pytest.raises(InvalidInputError, match=r"room > 0 on rows of relative degree 1 only"):
+        ConstraintSet([RoomyPositions([-1.0], [1.0])])
+
+
 def test_priority_levels_of_the_built_in_constraints_and_a_custom_one() -> None:
     """Keep-out rows are given up last, then the workspace, joint positions, speeds."""
     from safe_invariance_env.constraints.base import PRIORITY_LEVELS, ConstraintSet

@@ -29,7 +29,7 @@ from safe_invariance_env.core.validation import (
     require_real,
 )
 from safe_invariance_env.robots.model import RobotState
-from safe_invariance_env.type_aliases import FloatArray, IntArray
+from safe_invariance_env.type_aliases import BoolArray, FloatArray, IntArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,6 +109,14 @@ class Constraint(ABC):
     #: Which rows an infeasible fallback gives up last (a name in :data:`PRIORITY_LEVELS`).
     priority: str = "keep_out"
 
+    def preference_room(self) -> FloatArray | None:
+        """Per row, how far y may rise above 0 before the true constraint behind the row is
+        reached (units of y), or None if every row is its own guarantee. A row with room
+        r > 0 is a *preference*: the shield keeps it while it can, and a step whose fallback
+        relaxes it is still feasible if y − r ≤ 0 keeps Lemma 2's condition
+        (docs/guarantee.md §5). Only rows of relative degree 1 may have room."""
+        return None
+
     @property
     def gamma(self) -> float:
         """γ < 0 of every row of the block (units of y/s^r)."""
@@ -185,6 +193,7 @@ class ConstraintSet:
         self.points = required_points(self.constraints)
         self._labels: tuple[str, ...] | None = None
         self._priorities: IntArray | None = None
+        self._room = _stacked_room(self.constraints)
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -204,6 +213,19 @@ class ConstraintSet:
                 ]
             ).astype(np.int64)
         return self._priorities
+
+    @property
+    def preferences(self) -> BoolArray:
+        """Which stacked rows are preferences (room > 0, :attr:`preference_room`)."""
+        if self._room is None:
+            return np.zeros(len(self.labels), dtype=bool)
+        return self._room > 0.0
+
+    @property
+    def preference_room(self) -> FloatArray | None:
+        """Each stacked row's :meth:`Constraint.preference_room` (0 for rows that are their
+        own guarantee), or None if no row has room."""
+        return self._room
 
     def physical_rows(
         self, q: FloatArray, qdot: FloatArray, dt: float, a: FloatArray, b: FloatArray
@@ -296,3 +318,31 @@ def constraint_rows(
 ) -> ConstraintRows:
     """One-off :meth:`ConstraintSet.rows`; prefer a ConstraintSet in a control loop."""
     return ConstraintSet(constraints).rows(state, t, tau_external, disturbance_bound)
+
+
+def _stacked_room(constraints: Sequence[Constraint]) -> FloatArray | None:
+    """The constraints' preference room stacked row by row; None if none has any."""
+    rooms = [c.preference_room() for c in constraints]
+    if all(room is None for room in rooms):
+        return None
+    for c, room in zip(constraints, rooms, strict=True):
+        if room is not None and np.shape(room) != (len(c.labels),):
+            raise InvalidInputError(
+                f"{type(c).__name__}.preference_room: expected shape ({len(c.labels)},), "
+                f"got {np.shape(room)}"
+            )
+    stacked = np.concatenate(
+        [
+            np.zeros(len(c.labels)) if room is None else np.asarray(room, dtype=np.float64)
+            for c, room in zip(constraints, rooms, strict=True)
+        ]
+    )
+    degree = np.concatenate([np.full(len(c.labels), c.relative_degree) for c in constraints])
+    wrong = np.flatnonzero((stacked != 0.0) & ((degree != 1) | ~(stacked > 0.0)))
+    if wrong.size:
+        raise InvalidInputError(
+            f"preference_room: expected room > 0 on rows of relative degree 1 only, got "
+            f"{stacked[wrong].tolist()} at rows {wrong.tolist()} (degrees "
+            f"{degree[wrong].tolist()})"
+        )
+    return stacked

@@ -183,6 +183,9 @@ class JointVelocityLimits(_SignedJointRows):
     ``actuator_limit`` is the speed the motors cannot exceed (the rows sit inside it by a
     margin): an infeasible step's fallback plans no speed beyond it
     (:meth:`physical_bounds`), as a real actuator would not follow such a plan.
+    ``preferred_limit`` (≤ ``limit``) puts the rows at those speeds as a preference: the
+    shield keeps them while it can, and where that leaves no torque for the other rows the
+    fallback relaxes them to ``limit``, the guarantee (:meth:`preference_room`).
     """
 
     kind = "joint_velocity"
@@ -198,6 +201,7 @@ class JointVelocityLimits(_SignedJointRows):
         *,
         gamma: float | None = None,
         actuator_limit: ArrayLike | None = None,
+        preferred_limit: ArrayLike | None = None,
     ):
         self.gamma = gamma
         v_max = _limits(limit, "limit")
@@ -205,6 +209,19 @@ class JointVelocityLimits(_SignedJointRows):
             raise InvalidInputError(
                 f"limit: expected every velocity limit > 0, got {v_max.tolist()}"
             )
+        guarantee = v_max
+        if preferred_limit is not None:
+            preferred = require_vector(preferred_limit, "preferred_limit", v_max.size, finite=False)
+            if (
+                (preferred <= 0.0)
+                | (preferred > v_max)
+                | (np.isfinite(preferred) != np.isfinite(v_max))
+            ).any():
+                raise InvalidInputError(
+                    f"preferred_limit: expected speeds in (0, limit] (finite where the limit "
+                    f"is), limit {v_max.tolist()}, got {preferred.tolist()}"
+                )
+            v_max = preferred
         names = (
             list(joint_names) if joint_names is not None else [str(i) for i in range(v_max.size)]
         )
@@ -215,15 +232,21 @@ class JointVelocityLimits(_SignedJointRows):
             bounds=np.concatenate([v_max[finite], v_max[finite]]),
             labels=[f"v_max[{names[j]}]" for j in finite] + [f"v_min[{names[j]}]" for j in finite],
         )
+        room = (guarantee - v_max)[self._joints]
+        self._room = _frozen(room) if (room > 0.0).any() else None
         self._actuator = None
         if actuator_limit is not None:
             actuator = require_vector(actuator_limit, "actuator_limit", v_max.size, finite=False)
-            if (actuator < v_max).any():
+            if (actuator < guarantee).any():
                 raise InvalidInputError(
-                    f"actuator_limit: expected speeds ≥ the rows' limits {v_max.tolist()}, "
+                    f"actuator_limit: expected speeds ≥ the rows' limits {guarantee.tolist()}, "
                     f"got {actuator.tolist()}"
                 )
             self._actuator = actuator[self._joints]
+
+    def preference_room(self) -> FloatArray | None:
+        """limit − preferred_limit per row (rad/s), None without a preferred limit."""
+        return self._room
 
     def physical_bounds(self, q: FloatArray, qdot: FloatArray, dt: float) -> FloatArray:
         """s q̈ ≤ (v_act − s q̇)/Δt: no speed beyond the actuator's at the next step."""
