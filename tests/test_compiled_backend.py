@@ -56,6 +56,9 @@ kernels = pytest.importorskip("safe_invariance_env.shield.compiled.kernels")
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 SCENARIO = {"conflict_probability": 1.0, "pushes": {"rate": 1.0}}
 TORQUE_TOL = 1e-9  # N·m
+#: N·m: a step solved by the slack-QP fallback (an interior-point solver, the same Python
+#: code on both backends) passes the backends' round-off on, amplified.
+SLACK_TORQUE_TOL = 1e-5
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +130,8 @@ def _assert_steps_agree(reference, compiled) -> None:
         scale = 1.0 + np.abs(theirs[finite]).max(initial=0.0)
         assert np.abs(ours[finite] - theirs[finite]).max(initial=0.0) <= 1e-11 * scale, name
     assert compiled.feasible == reference.feasible
-    assert np.abs(compiled.tau - reference.tau).max() <= TORQUE_TOL
+    slack = reference.control.solution.solver.endswith("-slack")
+    assert np.abs(compiled.tau - reference.tau).max() <= (SLACK_TORQUE_TOL if slack else TORQUE_TOL)
     if reference.feasible:
         solution, theirs = compiled.control.solution, reference.control.solution
         np.testing.assert_array_equal(solution.active_rows, theirs.active_rows)
@@ -324,12 +328,46 @@ def test_fallbacks_and_python_solvers_match_the_reference(panda, case) -> None:
         infeasible += not theirs.feasible
         if theirs.feasible:
             _assert_steps_agree(theirs, ours)
-        else:  # the slack QP (an interior-point solver) passes round-off on, amplified
-            assert np.abs(ours.tau - theirs.tau).max() <= 1e-5
+        else:
+            assert np.abs(ours.tau - theirs.tau).max() <= SLACK_TORQUE_TOL
             np.testing.assert_array_equal(
                 ours.control.solution.unmet_rows, theirs.control.solution.unmet_rows
             )
     assert infeasible > 5 if case == "weak motors" else infeasible == 0
+
+
+def test_relaxed_speed_preferences_match_the_reference(panda) -> None:
+    """PandaHuman-v0's rows (speed rows at 0.8 of the limits, room up to the limits) with
+    weak motors (20 % of the torque) and speeds up to the limits: many steps relax the
+    preference. The compiled kernel leaves them to the reference's fallback and checks the
+    exact chain on its own w; both backends relax the same rows, to the slack QP's
+    round-off, and the relaxed steps meet the true speed limits at the next step."""
+    tau_max = 0.2 * panda.limits.torque
+    make = lambda backend: TorqueShield(  # noqa: E731
+        panda.robot_model(), panda.shield_constraints(), tau_min=-tau_max, tau_max=tau_max,
+        dt=1e-3, plant="semi_implicit_euler", backend=backend,
+    )  # fmt: skip
+    reference, compiled = make("numpy"), make("compiled")
+    assert compiled._compiled.checks_exact_chain
+    limits = panda.limits
+    rng = np.random.default_rng(4)
+    relaxed = infeasible = 0
+    for _ in range(150):
+        q = rng.uniform(limits.position_lower + 0.4, limits.position_upper - 0.4)
+        qdot = rng.uniform(-0.95, 0.95, 7) * limits.velocity
+        state = reference.model.evaluate(q, qdot, reference.points)
+        tau_no = rng.uniform(-1.0, 1.0, 7) * tau_max
+        theirs = reference.from_state(state, 0.0, tau_no)
+        ours = compiled.from_state(state, 0.0, tau_no)
+        assert ours.feasible == theirs.feasible
+        np.testing.assert_array_equal(ours.preferences_relaxed, theirs.preferences_relaxed)
+        assert np.abs(ours.tau - theirs.tau).max() <= SLACK_TORQUE_TOL
+        infeasible += not theirs.feasible
+        if theirs.feasible and theirs.preferences_relaxed.size:
+            relaxed += 1
+            qddot = np.linalg.solve(state.mass_matrix, theirs.tau - state.bias)
+            assert np.all(np.abs(qdot + 1e-3 * qddot) <= limits.velocity - 0.01 + 1e-9)
+    assert relaxed > 5, (relaxed, infeasible)
 
 
 def test_what_the_kernels_leave_to_the_reference(panda) -> None:

@@ -239,6 +239,26 @@ def test_a_state_set_between_env_steps_is_checked_as_a_new_start(backend: str) -
     assert totals["violations_before_premise_break"] == 0
 
 
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_a_state_above_the_speed_preference_but_inside_the_limits_is_no_break(
+    backend: str,
+) -> None:
+    """PandaHuman-v0's speed rows at 0.8 of the limits are a preference, not part of the
+    guarantee: a state set with joint 1 at 0.9 of its limit is a new start (the preference
+    row asks for braking), at 1.05 of it a break."""
+    env = SafetyMonitor(InvarianceShield(gym.make(ENV_ID, **QUIET), backend=backend))
+    env.reset(seed=0)
+    base = env.unwrapped
+    *_, info = env.step(np.zeros(7))
+    base.data.qvel[0] = 0.9 * base.limits.velocity[0]
+    *_, info = env.step(np.zeros(7))
+    assert info["premise_ok"], info["premise_broken"]
+    assert abs(base.data.qvel[0]) < 0.9 * base.limits.velocity[0]  # braking toward 0.8
+    base.data.qvel[0] = 1.05 * base.limits.velocity[0]
+    *_, info = env.step(np.zeros(7))
+    assert info["premise_broken"] == ["state_set"]
+
+
 @pytest.mark.parametrize(
     ("field", "change", "backend"),
     [

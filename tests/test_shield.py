@@ -78,6 +78,8 @@ def test_telemetry_fields_and_nominal_action_is_kept() -> None:
         "phi_max",
         "active_rows",
         "feasible",
+        "preference_steps",
+        "preferences_relaxed",
         "solve_time_us",
         "tau_nominal",
         "tau_applied",

@@ -39,8 +39,10 @@ steps kept: the least important level of
 them, ``"none"`` if a keep-out row was given up, None without a fallback; and the labels of
 the rows given up — in the fallback's plan, which holds joints at their stops when the
 constraints know them, ``docs/guarantee.md`` §5; MuJoCo forces it does not model can still
-make the arm differ), ``solve_time_us`` (mean shield time per physics step), ``tau_nominal``
-and ``tau_applied`` (unless the env reports its own).
+make the arm differ), ``preference_steps`` and ``preferences_relaxed`` (physics steps
+whose fallback relaxed preference rows to the guarantee behind them — feasible if that was
+all it gave up — and those rows' labels), ``solve_time_us`` (mean shield time per physics
+step), ``tau_nominal`` and ``tau_applied`` (unless the env reports its own).
 
 Premises of the guarantee, checked at every physics step
 (:mod:`~safe_invariance_env.envs.premises`, ``docs/guarantee.md``): ``premise_ok`` (False
@@ -293,6 +295,8 @@ class InvarianceShield(gym.Wrapper):
                 self._first_infeasible = self._steps - 1
             self._infeasible += 1
             self._record_given_up(step.control.solution.unmet_rows)
+        if step.preferences_relaxed.size:
+            self._record_preferences(step.preferences_relaxed)
         self._time += step.solve_time
         if step.active_rows.size:
             self._binding.update(step.active_rows.tolist())
@@ -307,6 +311,11 @@ class InvarianceShield(gym.Wrapper):
         if rows.size:
             level = min(level, int(self.shield.constraints.priorities[rows].min()))
         self._first_given_up_level = min(self._first_given_up_level, level)
+
+    def _record_preferences(self, rows: IntArray) -> None:
+        """A step whose fallback relaxed the preference rows ``rows``."""
+        self._preference_steps += 1
+        self._preferences.update(rows.tolist())
 
     def _fallback_level(self) -> str | None:
         """The least important level every fallback of the env step kept entirely."""
@@ -360,6 +369,8 @@ class InvarianceShield(gym.Wrapper):
         self._first_break = -1
         self._binding: set[int] = set()
         self._given_up: set[int] = set()
+        self._preference_steps = 0
+        self._preferences: set[int] = set()
         self._first_given_up_level = len(PRIORITY_LEVELS) + 1
         n = len(self.model.joint_names)
         self._tau_nominal = self._tau = np.zeros(n)
@@ -423,6 +434,8 @@ class InvarianceShield(gym.Wrapper):
             "first_infeasible_substep": self._first_infeasible,
             "fallback_level": self._fallback_level(),
             "rows_given_up": sorted(labels[i] for i in self._given_up),
+            "preference_steps": self._preference_steps,
+            "preferences_relaxed": sorted(labels[i] for i in self._preferences),
             "solve_time_us": 1e6 * self._time / max(self._steps, 1),
             "tau_nominal": self._tau_nominal,
             "premise_ok": not self._broken,
@@ -464,13 +477,16 @@ class InvarianceShield(gym.Wrapper):
         return left is not None and left != self._simulation_state()
 
     def _starts_outside(self) -> bool:
-        """P0: whether some row has Φ > 0 at the state the first physics step after wrapping
-        or after ``reset`` starts from (with anything a caller set since; τ plays no part
-        in Φ)."""
+        """P0: whether some row has Φ > 0 — a preference row: Φ above its room — at the
+        state the first physics step after wrapping or after ``reset`` starts from (with
+        anything a caller set since; τ plays no part in Φ)."""
         base = self._base
         mujoco.mj_forward(base.model, base.data)
         start = self.shield.from_data(base.data, np.zeros(len(self.model.joint_names)))
-        return start.phi_max > 0.0
+        room = self.shield.constraints.preference_room
+        if room is None:
+            return start.phi_max > 0.0
+        return bool((start.phi - room > 0.0).any())  # degree 1 where room > 0: Φ = y
 
     def _take_loop_telemetry(self, loop: _CompiledShieldLoop) -> None:
         """What :meth:`_record` and :meth:`_record_breaks` would have kept, from the
@@ -621,6 +637,8 @@ class _CompiledShieldLoop:
             self.wrapper._record_given_up(step.control.solution.unmet_rows)
             if self.wrapper.on_infeasible is not None:
                 self.wrapper.on_infeasible(t, step, compiled._tau_ext.copy())
+        if step.preferences_relaxed.size:
+            self.wrapper._record_preferences(step.preferences_relaxed)
         elapsed = time.clock_gettime(time.CLOCK_MONOTONIC) - self.reals[k.SR_STEP_START]
         self.reals[k.SR_SOLVE_TIME] += elapsed
         self.reals[k.SR_LAST_TIME] = elapsed

@@ -17,6 +17,10 @@ LyapunovRow = Callable[[RobotState, float, FloatArray], LinearRows]
 """(state, t, τ_nominal) ↦ the Theorem 3 row, supplied with a nominal controller's V(e)."""
 
 
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_ROWS.flags.writeable = False
+
+
 class StepSummary(NamedTuple):
     """The numbers a wrapper records per physics step, known before ``control``/``rows``.
 
@@ -34,7 +38,9 @@ class ShieldStep:
     """What the shield did at one physics step.
 
     ``tau`` is τ_c; ``corrected`` tells whether it differs from τ_nominal; ``feasible`` is
-    False when the torque problem had no solution and the slack fallback was used.
+    False when the torque problem had no solution and the slack fallback was used — a
+    fallback that only relaxed preference rows to their guarantee (``preferences_relaxed``)
+    leaves it True.
     ``control`` (the invariance step: solution, Φ, z_c, z_no) and ``rows`` (the stacked
     rows) may be built on first access (:meth:`deferred`); read-only attributes.
     """
@@ -95,6 +101,14 @@ class ShieldStep:
         if self._summary is not None:
             return self._summary.feasible
         return self.control.solution.feasible
+
+    @property
+    def preferences_relaxed(self) -> IntArray:
+        """Row ids of the preference rows the step's fallback relaxed to their guarantee
+        (empty for most steps)."""
+        if self._summary is not None:  # a solved step met every row
+            return _NO_ROWS
+        return self.control.solution.relaxed_rows
 
     @property
     def corrected(self) -> bool:

@@ -127,6 +127,7 @@ class TorqueShield:
             drift=require_nonnegative_scalar(drift, "drift"),
             plant=plant,
             priority=self.constraints.priorities,
+            preference_room=self.constraints.preference_room,
         )
         self.disturbance_bound = require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
         self.lyapunov = lyapunov
@@ -323,6 +324,7 @@ class TorqueShield:
         t: float,
         tau_external: ArrayLike | None,
         step: ShieldStep,
+        w: FloatArray | None = None,
     ) -> ShieldStep:
         """τ_c checked against the exact discrete chain of every row, re-solved if needed.
 
@@ -337,15 +339,19 @@ class TorqueShield:
         reported infeasible (P4) with the failing rows. An infeasible first solve is
         reported as it is; if its fallback gave up only extra rows (Theorem 3's), its torque
         is still checked and re-solved like a feasible one, against the constraint rows.
+        A preference row the fallback relaxed is checked against its guarantee, y − r ≤ 0
+        (``preference_room`` r). ``w``: the chain velocities when the compiled kernel has
+        already taken them (and moved the history on).
         """
         rows = step.rows
         y, dt = rows.y, self.dt
         second = self._second_order
-        history = self._chain_history
-        if history is not None and abs(t - dt - history[0]) <= 1e-9 * max(1.0, abs(t)):
-            w = np.where(second, (y - history[1]) / dt, rows.ydot)
-        else:
-            w = rows.ydot
+        if w is None:
+            history = self._chain_history
+            if history is not None and abs(t - dt - history[0]) <= 1e-9 * max(1.0, abs(t)):
+                w = np.where(second, (y - history[1]) / dt, rows.ydot)
+            else:
+                w = rows.ydot
         self._chain_history = (t, y.copy())
         degree = self.controller.relative_degree
         z_c = euler_pseudo_input(y, w, self.gamma, degree, dt)
@@ -354,13 +360,22 @@ class TorqueShield:
         control, tau = step.control, step.tau
         lower, upper = self.controller._bounds
         extra = None if self.lyapunov is None else self.lyapunov(state, t, step.tau_nominal)
-        bound = z_c
-        tolerance = EXACT_CHAIN_TOLERANCE * (1.0 + np.abs(z_c))
+        # A preference row the fallback relaxed is checked against its guarantee's bound.
+        room = self.controller.preference_room
+        preferred = np.zeros(z_c.shape, dtype=bool) if room is None else room > 0.0
+        z_g = z_c if room is None else euler_pseudo_input(y - room, w, self.gamma, degree, dt)
+        z_g = np.maximum(z_g, z_c)
+        bound, guarantee = z_c, z_g
         previous_bound, previous_shortfall = z_c, np.full(z_c.shape, np.nan)
+        previously_relaxed = np.zeros(z_c.shape, dtype=bool)
         iterations = self.exact_chain_iterations
         for attempt in range(iterations + 1):
+            relaxed = np.zeros(z_c.shape, dtype=bool)
+            relaxed[control.solution.relaxed_rows] = True
+            checked = np.where(relaxed, z_g, z_c)
+            tolerance = EXACT_CHAIN_TOLERANCE * (1.0 + np.abs(checked))
             z = self._chain_input(state, t, tau, tau_ext, y, w)
-            shortfall = z + robust - z_c
+            shortfall = z + robust - checked
             failing = shortfall > tolerance
             if not failing.any() or not _kept_every_constraint_row(control.solution):
                 break
@@ -381,13 +396,18 @@ class TorqueShield:
             # only move the solution; the next check covers it at the new τ. From the second
             # re-solve on, a row that failed twice is lowered further along the secant of its
             # shortfall over its bound (secant_extra), as e itself grows with the lowering.
+            # A relaxed preference row's checked bound is its guarantee's.
             error = z - (rows.a @ tau + rows.b - robust)
-            secant = secant_extra(shortfall, previous_shortfall, bound, previous_bound)
-            target = z_c - error - tolerance - secant
+            current = np.where(relaxed, guarantee, bound)
+            previous_shortfall[relaxed != previously_relaxed] = np.nan
+            secant = secant_extra(shortfall, previous_shortfall, current, previous_bound)
+            target = checked - error - tolerance - secant
             lowered = target - FEASIBILITY_TOL * (1.0 + np.abs(target - rows.b))
-            previous_bound = bound
+            previous_bound, previously_relaxed = current, relaxed
             previous_shortfall = np.where(failing, shortfall, np.nan)
-            bound = np.where(failing, np.minimum(bound, lowered), bound)
+            current = np.where(failing, np.minimum(current, lowered), current)
+            bound = np.where(relaxed, np.minimum(bound, current), current)
+            guarantee = np.where(relaxed | ~preferred, current, np.maximum(guarantee, bound))
             problem = assemble_unchecked(
                 rows.a,
                 rows.b,
@@ -398,6 +418,7 @@ class TorqueShield:
                 extra,
                 self.controller.priority,
                 self.constraints.physical_rows(state.q, state.qdot, self.dt, rows.a, rows.b),
+                None if room is None else guarantee,
             )
             solution = solve_torque_problem(problem, self.controller.solver)
             control = InvarianceStep(solution, control.phi, bound, control.z_nominal)

@@ -60,8 +60,11 @@ if TYPE_CHECKING:
 
 ReferenceStep = Callable[[RobotState, float, FloatArray, "FloatArray | None"], ShieldStep]
 """The numpy backend's step (state, t, τ_no, τ_ext) ↦ ShieldStep."""
-ChainStep = Callable[[RobotState, float, "FloatArray | None", ShieldStep], ShieldStep]
-"""The numpy backend's exact-chain check (state, t, τ_ext, step) ↦ checked ShieldStep."""
+ChainStep = Callable[
+    [RobotState, float, "FloatArray | None", ShieldStep, "FloatArray | None"], ShieldStep
+]
+"""The numpy backend's exact-chain check (state, t, τ_ext, step, w) ↦ checked ShieldStep
+(w: the chain velocities if the kernel took them, else None)."""
 
 logger = logging.getLogger(__name__)
 
@@ -244,6 +247,7 @@ class CompiledShield:
         self._chain = tuple(
             v(s) for s in (k.W_CHAIN_Z, k.W_CHAIN_ROBUST, k.W_CHAIN_BOUND, k.W_CHAIN_TOL)
         )
+        self._chain_w = v(k.W_CHAIN_W)
 
     #: What :meth:`_layout` derives from the workspace: views into its arrays, which a copy
     #: (deepcopy, pickle) would turn into unrelated arrays, so they are made anew instead.
@@ -251,7 +255,7 @@ class CompiledShield:
         ("_tau_no", "_tau_ext", "_centers", "_extra_g", "_extra_h", "_state", "_y", "_ydot",
          "_c", "_c_dot", "_d", "_a", "_b", "_a_dot", "_b_dot", "_phi", "_z_max", "_z_nominal",
          "_tau", "_status", "_telemetry", "_active_rows", "_warm", "_mj", "_data",
-         "_next_centers", "_history", "_chain", "_scratch", "_scratch_arrays")
+         "_next_centers", "_history", "_chain", "_chain_w", "_scratch", "_scratch_arrays")
     )  # fmt: skip
 
     def __getstate__(self) -> dict[str, object]:
@@ -354,6 +358,12 @@ class CompiledShield:
         the results now; ``control`` and ``rows`` are built from it only when read."""
         if status in (k.STATUS_NOT_POSITIVE_DEFINITE, k.STATUS_NOT_FINITE):
             return self._reference(state or self._state_from_work(), t, tau_no, tau_external)
+        if status == k.STATUS_INFEASIBLE and self.checks_exact_chain:
+            # A first solve or a re-solve of the check without a solution: the reference
+            # runs the step — its fallback may relax preferences, and its check must then
+            # go on from there — on the w the kernel took before moving the history on.
+            state = self._state_from_work() if state is None else state
+            return self._reference(state, t, tau_no, tau_external, self._chain_w.copy())
         results = self.work[self._results].copy()
         degree = self._degree if degree is None else degree
         if status == k.STATUS_NOMINAL or status == k.STATUS_SOLVED:
@@ -439,6 +449,8 @@ class CompiledShield:
             self._constraint_set.physical_rows(
                 self._state[0], self._state[1], self._dt, rows.a, rows.b
             ),
+            # preference rows have degree 1, where the law reads y as the kernel gave it
+            self._controller.guarantee_bound(rows.y, rows.ydot, self._z_nominal.copy(), z_max),
         )
 
     def _reference(
@@ -447,15 +459,17 @@ class CompiledShield:
         t: float,
         tau_no: FloatArray,
         tau_external: FloatArray | None,
+        w: FloatArray | None = None,
     ) -> ShieldStep:
-        """The numpy backend's step, sharing this backend's warm start."""
+        """The numpy backend's step, sharing this backend's warm start; ``w``: the exact
+        chain's velocities if the kernel took them."""
         warm = self._controller._warm_start
         size, count = int(self._warm[0]), int(self._warm[1])
         warm.size, warm.active = size, self._warm[2 : 2 + max(count, 0)].copy()
         step = self._reference_step(state, t, tau_no, tau_external)
         if self.checks_exact_chain:
             assert self._chain_step is not None, "a shield with exact_chain passes its check"
-            step = self._chain_step(state, t, tau_external, step)
+            step = self._chain_step(state, t, tau_external, step, w)
         self._warm[0], self._warm[1] = warm.size, warm.active.size
         self._warm[2 : 2 + warm.active.size] = warm.active
         return step
