@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import safe_invariance_env  # noqa: F401  (registers the env)
-from safe_invariance_env.constraints import InsideCylinder, MovingSpheres
+from safe_invariance_env.constraints import InsideCylinder, JointVelocityLimits, MovingSpheres
 from safe_invariance_env.core import InvalidInputError
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman
 from safe_invariance_env.evaluation.census import CENSUS_SCENARIOS, run_census
@@ -128,3 +128,48 @@ def test_recorded_cylinder_corners_stay_feasible_within_the_torque_budget(
         patch.setattr(panda_human, "RETREAT_GAMMA", -1.0)
         assert infeasible(shield_speed_fraction=1.0) == 1
     assert infeasible() == 0
+
+
+#: Default-scenario episodes (controller, seed, time of the first infeasible step in s) that
+#: were infeasible with the speed rows at 0.8 of the limits as guarantee rows: the fallback
+#: gave up only speed rows, and the joints then stayed below 0.84 of their true limits.
+SPEED_PREFERENCE_CORNERS = [("zero", 143, 5.949)]
+
+
+@pytest.mark.parametrize(("controller", "seed", "time"), SPEED_PREFERENCE_CORNERS)
+def test_speed_rows_inside_the_limits_give_way_as_a_preference(
+    controller: str, seed: int, time: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The speed rows at 0.8 of the limits are a preference inside the true limits: where
+    keeping them leaves no torque for the human's and the joints' rows, they are relaxed to
+    the limits, the step is feasible, and the true limits and the spheres still hold. With
+    the rows at 0.8 as their own guarantee, the same episode has an infeasible step."""
+    import safe_invariance_env.envs.panda_human as panda_human
+
+    steps = int(np.ceil(time / 0.02)) + 25
+
+    def census() -> dict:
+        return run_census(
+            CENSUS_SCENARIOS["default"], 1, steps, controllers=[controller], progress=False,
+            first_seed=seed,
+        )  # fmt: skip
+
+    report = census()
+    assert report["infeasible_episodes"][controller] == 0
+    assert report["preference_episodes"][controller] == 1
+    assert report["preference_violations"] == 0
+    assert report["preference_speed_ratio"] <= 1.0
+
+    design = panda_human.PandaHumanEnv.shield_constraints
+
+    def preference_as_guarantee(self, *args, **kwargs) -> list:
+        limits = self.limits
+        at_the_preference = JointVelocityLimits(0.8 * limits.velocity - 0.01, limits.names)
+        return [
+            at_the_preference if isinstance(c, JointVelocityLimits) else c
+            for c in design(self, *args, **kwargs)
+        ]
+
+    with monkeypatch.context() as patch:
+        patch.setattr(panda_human.PandaHumanEnv, "shield_constraints", preference_as_guarantee)
+        assert census()["infeasible_episodes"][controller] == 1

@@ -479,11 +479,14 @@ class PandaHumanEnv(MujocoEnv):
         ``margin`` (m) enlarges the spheres and raises the table; ``joint_margin`` (rad)
         keeps the arm off MuJoCo's joint stops, whose forces the shield would not know
         (the joint rows know the stops: an infeasible step's fallback plans with a joint
-        that reached one held there). The joint speed rows sit at ``shield_speed_fraction``
-        of the limits, less ``speed_margin`` (rad/s, so that round-off at a row does not
-        count as a breach of the true limit): Coriolis torque grows with the square of the
-        speeds, and at the full limits it leaves joint 2 too little torque to brake at the
-        cylinder's edge against gravity and a push (docs/guarantee.md §5).
+        that reached one held there). The joint speed rows sit at the limits less
+        ``speed_margin`` (rad/s, so that round-off at a row does not count as a breach of
+        the true limit), and keep ``shield_speed_fraction`` of them as a preference
+        (``preferred_limit``): Coriolis torque grows with the square of the speeds, and at
+        the full limits it leaves joint 2 too little torque to brake at the cylinder's edge
+        against gravity and a push (docs/guarantee.md §5); where keeping the preference
+        would leave no torque for the other rows, the fallback relaxes the speed rows to
+        the limits, and the step is feasible if they and every other row hold.
         """
         config = self.config
         points = config.protected_points
@@ -520,7 +523,9 @@ class PandaHumanEnv(MujocoEnv):
             # No actuator_limit: MuJoCo's motors have none, and the fallback's order puts
             # the human before the joint speeds (docs/guarantee.md §5).
             JointVelocityLimits(
-                config.shield_speed_fraction * limits.velocity - speed_margin, limits.names
+                limits.velocity - speed_margin,
+                limits.names,
+                preferred_limit=config.shield_speed_fraction * limits.velocity - speed_margin,
             ),
         ]
 

@@ -3,8 +3,8 @@
 Runs the study's nominal controllers (:data:`~safe_invariance_env.evaluation.study.CONTROLLERS`
 and an untrained PPO policy) for whole episodes and records, for the first physics step of
 each episode whose torque problem had no solution, what asked more than the robot could
-do: an irreducible infeasible subset of the rows (the rows that conflict; no torque in the
-box meets them all, one does as soon as any is removed;
+do: an irreducible infeasible subset of the rows, preference rows at their guarantee (the
+rows that conflict; no torque in the box meets them all, one does as soon as any is removed;
 :func:`~safe_invariance_env.core.solvers.irreducible_infeasible_rows`), the joints at their
 torque and speed limits, the measured push and the human's speed. ``cause`` names the
 priority levels (:data:`~safe_invariance_env.constraints.base.PRIORITY_LEVELS`) among the
@@ -97,8 +97,11 @@ def run_census(
     """Episodes ``seed = first_seed … first_seed + seeds − 1`` of every controller in
     ``scenario`` (PandaHuman-v0 options); the JSON-ready report: ``episodes`` and
     ``infeasible_episodes`` per controller, ``causes`` and ``kinds`` (episodes by cause and
-    by kind) and ``cases`` (one :class:`InfeasibleCase` per episode that had an infeasible
-    step)."""
+    by kind), ``cases`` (one :class:`InfeasibleCase` per episode that had an infeasible
+    step), ``preference_episodes`` per controller (episodes with a feasible step whose
+    fallback relaxed preference rows) and their ``preference_steps``; over those of them
+    with no infeasible step, the largest joint speed, ``preference_speed_ratio`` (of the
+    true limit), and the physics steps with a violation, ``preference_violations``."""
     from tqdm import tqdm
 
     from safe_invariance_env.envs.factory import find_wrapper, make_env
@@ -133,7 +136,8 @@ def run_census(
             first.append((t, step, tau_external, base.data.qvel[:7].copy(), gravity))
 
     shield.on_infeasible = record
-    cases, episodes, infeasible = [], Counter(), Counter()
+    cases, episodes, infeasible, preferring = [], Counter(), Counter(), Counter()
+    preference_steps, preference_speed, preference_violations = 0, 0.0, 0
     bar = tqdm(total=seeds * len(names), desc="census episodes", disable=not progress)
     for name in names:
         controller = available[name]
@@ -142,23 +146,41 @@ def run_census(
             rng = np.random.default_rng(seed)
             obs, _ = env.reset(seed=seed)
             human_after = limit_after = 0  # from the first infeasible env step on
-            speed_after = 0.0
+            speed_after = speed_max = 0.0
+            preferred = violated = 0
             for _ in range(episode_env_steps):
                 obs, _, _, _, info = env.step(controller(base, obs, rng))
+                preferred += info["preference_steps"]
+                violated += int(info["violations"]) + int(info["limit_violations"])
+                speed = float((np.abs(base.data.qvel[:7]) / speed_limits).max())
+                speed_max = max(speed_max, speed)
                 if first:
                     human_after += int(info["violations"])
                     limit_after += int(info["limit_violations"])
-                    speed = np.abs(base.data.qvel[:7]) / speed_limits
-                    speed_after = max(speed_after, float(speed.max()))
+                    speed_after = max(speed_after, speed)
             episodes[name] += 1
             bar.update()
+            if preferred:
+                preferring[name] += 1
+                preference_steps += preferred
+                if not first:  # what the true rows kept, in episodes P4 held throughout
+                    preference_speed = max(preference_speed, speed_max)
+                    preference_violations += violated
             if not first:
                 continue
             infeasible[name] += 1
             t, step, tau_external, qdot, gravity = first[0]
             rows, control = step.rows, step.control
+            guaranteed = torque_shield.controller.guarantee_bound(
+                rows.y, rows.ydot, control.z_nominal, control.z_max
+            )  # the preference rows at their guarantee, as the fallback relaxes them
             problem = assemble_unchecked(
-                rows.a, rows.b, control.z_max, step.tau_nominal, lower, upper
+                rows.a,
+                rows.b,
+                control.z_max if guaranteed is None else guaranteed,
+                step.tau_nominal,
+                lower,
+                upper,
             )
             conflicting = [int(i) for i in irreducible_infeasible_rows(problem) if i >= 0]
             needed = torque_scale_needed(problem)
@@ -199,6 +221,10 @@ def run_census(
         "episode_seconds": episode_env_steps * base.dt,
         "episodes": dict(episodes),
         "infeasible_episodes": {name: infeasible[name] for name in names},
+        "preference_episodes": {name: preferring[name] for name in names},
+        "preference_steps": preference_steps,
+        "preference_speed_ratio": preference_speed,
+        "preference_violations": preference_violations,
         "causes": dict(Counter(case.cause for case in cases).most_common()),
         "kinds": dict(Counter(case.kind for case in cases).most_common()),
         "cases": [asdict(case) for case in cases],
@@ -235,6 +261,17 @@ def census_markdown(report: Mapping[str, Any]) -> str:
         f"By cause: {causes or 'none'}.",
         f"By kind: {kinds or 'none'}.",
     ]
+    preferring = report.get("preference_episodes", {})
+    if sum(preferring.values()):
+        lines.append(
+            f"Episodes whose fallback relaxed preference rows (feasible steps): "
+            f"{sum(preferring.values())} "
+            f"({', '.join(f'{name} {count}' for name, count in preferring.items())}), "
+            f"{report['preference_steps']} physics steps; in those without an infeasible "
+            f"step joint speed up to {report['preference_speed_ratio']:.2f} × its limit and "
+            f"{report['preference_violations']} physics steps violating a human sphere, "
+            f"joint or table limit."
+        )
     if report["cases"]:
         cases = report["cases"]
         lines.append(
