@@ -261,7 +261,7 @@ def test_bad_constraint_arguments() -> None:
 
 def test_a_preferred_speed_limit_gives_its_rows_room_up_to_the_limit() -> None:
     """JointVelocityLimits(limit, preferred_limit=p): rows at p, room limit − p per row (both
-    signs), and the set marks them as preferences; bad preferred limits name the field."""
+    signs), stacked by the set; bad preferred limits name the field."""
     from safe_invariance_env.constraints.base import ConstraintSet
 
     speeds = JointVelocityLimits([2.0, 1.0], preferred_limit=[1.5, 1.0])
@@ -270,7 +270,7 @@ def test_a_preferred_speed_limit_gives_its_rows_room_up_to_the_limit() -> None:
     rows = JointVelocityLimits(np.full(7, 2.0), preferred_limit=np.full(7, 1.5)).rows(state, 0.0)
     assert rows.y[0] == pytest.approx(0.1)  # 1.6 rad/s against the preferred 1.5
     stacked = ConstraintSet([JointPositionLimits([-1.0, -1.0], [1.0, 1.0]), speeds])
-    np.testing.assert_array_equal(stacked.preferences, [False] * 4 + [True, False, True, False])
+    np.testing.assert_allclose(stacked.preference_room, [0.0] * 4 + [0.5, 0.0, 0.5, 0.0])
     assert JointVelocityLimits([2.0, 1.0]).preference_room() is None
     assert ConstraintSet([JointVelocityLimits([2.0, 1.0])]).preference_room is None
     for wrong in ([2.5, 1.0], [0.0, 1.0], [1.0]):

@@ -29,7 +29,7 @@ from safe_invariance_env.core.validation import (
     require_real,
 )
 from safe_invariance_env.robots.model import RobotState
-from safe_invariance_env.type_aliases import BoolArray, FloatArray, IntArray
+from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,13 +213,6 @@ class ConstraintSet:
                 ]
             ).astype(np.int64)
         return self._priorities
-
-    @property
-    def preferences(self) -> BoolArray:
-        """Which stacked rows are preferences (room > 0, :attr:`preference_room`)."""
-        if self._room is None:
-            return np.zeros(len(self.labels), dtype=bool)
-        return self._room > 0.0
 
     @property
     def preference_room(self) -> FloatArray | None:

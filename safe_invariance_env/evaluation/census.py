@@ -98,8 +98,8 @@ def run_census(
     ``scenario`` (PandaHuman-v0 options); the JSON-ready report: ``episodes`` and
     ``infeasible_episodes`` per controller, ``causes`` and ``kinds`` (episodes by cause and
     by kind), ``cases`` (one :class:`InfeasibleCase` per episode that had an infeasible
-    step), ``preference_episodes`` per controller (episodes with a feasible step whose
-    fallback relaxed preference rows) and their ``preference_steps``; over those of them
+    step), ``preference_episodes`` per controller (episodes with a step whose fallback
+    relaxed preference rows) and their ``preference_steps``; over those of them
     with no infeasible step, the largest joint speed, ``preference_speed_ratio`` (of the
     true limit), and the physics steps with a violation, ``preference_violations``."""
     from tqdm import tqdm
@@ -264,7 +264,7 @@ def census_markdown(report: Mapping[str, Any]) -> str:
     preferring = report.get("preference_episodes", {})
     if sum(preferring.values()):
         lines.append(
-            f"Episodes whose fallback relaxed preference rows (feasible steps): "
+            f"Episodes whose fallback relaxed preference rows: "
             f"{sum(preferring.values())} "
             f"({', '.join(f'{name} {count}' for name, count in preferring.items())}), "
             f"{report['preference_steps']} physics steps; in those without an infeasible "
