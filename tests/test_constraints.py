@@ -277,12 +277,41 @@ def test_a_preferred_speed_limit_gives_its_rows_room_up_to_the_limit() -> None:
         with pytest.raises(InvalidInputError, match=r"preferred_limit: expected"):
             JointVelocityLimits([2.0, 1.0], preferred_limit=wrong)
 
-    class RoomyPositions(JointPositionLimits):  # room on rows of relative degree 2
+    class NegativeRoom(JointPositionLimits):  # a room below 0 would tighten the guarantee
         def preference_room(self):
-            return np.full(len(self.labels), 0.1)
+            return np.full(len(self.labels), -0.1)
 
-    with pytest.raises(InvalidInputError, match=r"room > 0 on rows of relative degree 1 only"):
-        ConstraintSet([RoomyPositions([-1.0], [1.0])])
+    with pytest.raises(InvalidInputError, match=r"expected finite room >= 0 per row"):
+        ConstraintSet([NegativeRoom([-1.0], [1.0])])
+
+
+def test_a_preferred_joint_range_gives_its_rows_room_up_to_the_limits() -> None:
+    """JointPositionLimits(lower, upper, preferred=(pl, pu)): rows at the preferred range,
+    room upper − pu and pl − lower per row (relative degree 2: Φ(y − r) = Φ(y) − r); a
+    preferred range outside the limits, inverted or of the wrong size is refused."""
+    from safe_invariance_env.constraints.base import ConstraintSet
+
+    positions = JointPositionLimits(
+        [-1.0, -2.0],
+        [1.0, 2.0],
+        preferred=([-0.8, -2.0], [0.7, 2.0]),
+        stops=([-1.1, -2.1], [1.1, 2.1]),
+    )
+    np.testing.assert_allclose(positions.preference_room(), [0.3, 0.0, 0.2, 0.0])
+    np.testing.assert_allclose(positions.bounds, [0.7, 2.0, 0.8, 2.0])
+    q = np.r_[0.75, np.zeros(6)]
+    rows = JointPositionLimits(
+        np.full(7, -1.0), np.full(7, 1.0), preferred=(np.full(7, -0.7), np.full(7, 0.7))
+    ).rows(ROBOT.evaluate(q, np.zeros(7), ["ee"]), 0.0)
+    assert rows.y[0] == pytest.approx(0.05)  # 0.75 rad against the preferred 0.7
+    assert rows.relative_degree[0] == 2
+    np.testing.assert_allclose(ConstraintSet([positions]).preference_room, [0.3, 0.0, 0.2, 0.0])
+    assert JointPositionLimits([-1.0], [1.0]).preference_room() is None
+    for wrong in (([-1.2], [1.0]), ([-1.0], [1.1]), ([0.5], [0.4]), ([-1.0, 0.0], [1.0, 0.0])):
+        with pytest.raises(InvalidInputError, match=r"preferred"):
+            JointPositionLimits([-1.0], [1.0], preferred=wrong)
+    with pytest.raises(InvalidInputError, match=r"preferred: expected \(lower, upper\)"):
+        JointPositionLimits([-1.0], [1.0], preferred=[0.5])
 
 
 def test_priority_levels_of_the_built_in_constraints_and_a_custom_one() -> None:

@@ -114,7 +114,8 @@ class Constraint(ABC):
         reached (units of y), or None if every row is its own guarantee. A row with room
         r > 0 is a *preference*: the shield keeps it while it can, and a step whose fallback
         relaxes it is still feasible if y − r ≤ 0 keeps Lemma 2's condition
-        (docs/guarantee.md §5). Only rows of relative degree 1 may have room."""
+        (docs/guarantee.md §5). Φ(y − r, ẏ) = Φ(y, ẏ) − r for both relative degrees (22)–(23),
+        so the guarantee's invariant set contains the preference's."""
         return None
 
     @property
@@ -330,12 +331,10 @@ def _stacked_room(constraints: Sequence[Constraint]) -> FloatArray | None:
             for c, room in zip(constraints, rooms, strict=True)
         ]
     )
-    degree = np.concatenate([np.full(len(c.labels), c.relative_degree) for c in constraints])
-    wrong = np.flatnonzero((stacked != 0.0) & ((degree != 1) | ~(stacked > 0.0)))
+    wrong = np.flatnonzero(~(stacked >= 0.0) | ~np.isfinite(stacked))
     if wrong.size:
         raise InvalidInputError(
-            f"preference_room: expected room > 0 on rows of relative degree 1 only, got "
-            f"{stacked[wrong].tolist()} at rows {wrong.tolist()} (degrees "
-            f"{degree[wrong].tolist()})"
+            f"preference_room: expected finite room >= 0 per row, got "
+            f"{stacked[wrong].tolist()} at rows {wrong.tolist()}"
         )
     return stacked

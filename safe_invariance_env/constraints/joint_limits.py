@@ -85,6 +85,10 @@ class JointPositionLimits(_SignedJointRows):
     stops the joint whatever the torque (the rows sit inside them by a margin): a row whose
     joint is within :data:`AT_STOP` of its stop is :meth:`rows_at_stop`, and an infeasible
     step's fallback plans with that joint held there (:meth:`physical_bounds`).
+    ``preferred`` (lower, upper), inside ``lower``/``upper``, puts the rows there as a
+    preference: the shield keeps the joints inside it while it can, and where that leaves
+    no torque for more important rows (a human sphere) the fallback lets them use the room
+    up to ``lower``/``upper``, the guarantee (:meth:`preference_room`).
     """
 
     kind = "joint_position"
@@ -101,6 +105,7 @@ class JointPositionLimits(_SignedJointRows):
         gamma: float | None = None,
         joint_gamma: Mapping[str, float] | None = None,
         stops: tuple[ArrayLike, ArrayLike] | None = None,
+        preferred: tuple[ArrayLike, ArrayLike] | None = None,
     ):
         self.gamma = gamma
         low, high = _limits(lower, "lower"), _limits(upper, "upper")
@@ -116,12 +121,19 @@ class JointPositionLimits(_SignedJointRows):
             )
         names = list(joint_names) if joint_names is not None else [str(i) for i in range(low.size)]
         up, down = np.flatnonzero(np.isfinite(high)), np.flatnonzero(np.isfinite(low))
+        signs = np.concatenate([np.ones(up.size), -np.ones(down.size)])
+        guarantee = np.concatenate([high[up], -low[down]])
+        bounds = guarantee
+        if preferred is not None:
+            bounds = self._signed_preferred(preferred, low, high, up, down)
         super().__init__(
             joints=np.concatenate([up, down]),
-            signs=np.concatenate([np.ones(up.size), -np.ones(down.size)]),
-            bounds=np.concatenate([high[up], -low[down]]),
+            signs=signs,
+            bounds=bounds,
             labels=[f"q_max[{names[j]}]" for j in up] + [f"q_min[{names[j]}]" for j in down],
         )
+        room = guarantee - bounds
+        self._room = _frozen(room) if (room > 0.0).any() else None
         if joint_gamma is not None and not isinstance(joint_gamma, Mapping):
             raise InvalidInputError(
                 f"joint_gamma: expected a mapping joint name → γ < 0, got {joint_gamma!r}"
@@ -134,6 +146,39 @@ class JointPositionLimits(_SignedJointRows):
             for name, value in (joint_gamma or {}).items()
         }
         self._stops = None if stops is None else self._signed_stops(stops, low, high)
+
+    @staticmethod
+    def _signed_preferred(
+        preferred: tuple[ArrayLike, ArrayLike],
+        low: FloatArray,
+        high: FloatArray,
+        up: IntArray,
+        down: IntArray,
+    ) -> FloatArray:
+        """s · preferred bound of each row, checked to lie inside [low, high] and ordered."""
+        if not isinstance(preferred, tuple | list) or len(preferred) != 2:
+            raise InvalidInputError(f"preferred: expected (lower, upper), got {preferred!r}")
+        p_low = require_vector(preferred[0], "preferred[0]", low.size, finite=False)
+        p_high = require_vector(preferred[1], "preferred[1]", high.size, finite=False)
+        bad = (
+            (p_low < low)
+            | (p_high > high)
+            | (p_low > p_high)
+            | (np.isfinite(p_low) != np.isfinite(low))
+            | (np.isfinite(p_high) != np.isfinite(high))
+        )
+        if bad.any():
+            raise InvalidInputError(
+                f"preferred: expected lower <= preferred lower <= preferred upper <= upper "
+                f"(finite where the limits are), limits ({low.tolist()}, {high.tolist()}), "
+                f"got ({p_low.tolist()}, {p_high.tolist()})"
+            )
+        return np.concatenate([p_high[up], -p_low[down]])
+
+    def preference_room(self) -> FloatArray | None:
+        """Per row, how far the guarantee's limit lies beyond the preferred one (rad or m);
+        None without ``preferred``."""
+        return self._room
 
     def _signed_stops(
         self, stops: tuple[ArrayLike, ArrayLike], low: FloatArray, high: FloatArray
