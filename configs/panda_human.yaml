@@ -9,6 +9,7 @@ action: torque              # or joint_velocity: action * joint_speed_fraction *
                             # or ee_velocity: 3-D end-effector velocity action * ee_speed
 joint_speed_fraction: 0.5   # of the joint speed limits, for joint_velocity and ee_velocity
 shield_speed_fraction: 0.8  # of the joint speed limits: where the shield's speed rows sit
+shield_joint_room: 0.2      # rad: the joint rows keep this far inside their limits as a preference
 ee_speed: 0.5               # m/s per axis at |action| = 1, for action: ee_velocity
 null_space_gain: 2.0        # 1/s, ee_velocity's pull of the redundant joints to the ready pose
 goal_low: [0.3, -0.5, 0.15]

@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 import pytest
 from controllers import CONTROLLERS
@@ -36,7 +35,7 @@ from safe_invariance_env.constraints import (
     static_centers,
 )
 from safe_invariance_env.core.boundedness import lyapunov_row
-from safe_invariance_env.core.invariance import EXACT_CHAIN_TOLERANCE
+from safe_invariance_env.core.invariance import EXACT_CHAIN_TOLERANCE, invariance_function
 from safe_invariance_env.core.solvers import (
     InfeasibleProblemError,
     StackedRows,
@@ -336,19 +335,36 @@ def test_fallbacks_and_python_solvers_match_the_reference(panda, case) -> None:
     assert infeasible > 5 if case == "weak motors" else infeasible == 0
 
 
+def _weak_motor_backends(env) -> tuple[TorqueShield, TorqueShield, np.ndarray]:
+    """Reference and compiled shields on ``env``'s rows with 20 % of the Panda's torque."""
+    tau_max = 0.2 * env.limits.torque
+    make = lambda backend: TorqueShield(  # noqa: E731
+        env.robot_model(), env.shield_constraints(), tau_min=-tau_max, tau_max=tau_max,
+        dt=1e-3, plant="semi_implicit_euler", backend=backend,
+    )  # fmt: skip
+    reference, compiled = make("numpy"), make("compiled")
+    assert compiled._compiled.checks_exact_chain
+    return reference, compiled, tau_max
+
+
+def _same_relaxation(reference, compiled, state, tau_no):
+    """Both backends' step: the same feasibility and relaxed rows, τ to the slack QP's
+    round-off; returns the reference's."""
+    theirs = reference.from_state(state, 0.0, tau_no)
+    ours = compiled.from_state(state, 0.0, tau_no)
+    assert ours.feasible == theirs.feasible
+    np.testing.assert_array_equal(ours.preferences_relaxed, theirs.preferences_relaxed)
+    assert np.abs(ours.tau - theirs.tau).max() <= SLACK_TORQUE_TOL
+    return theirs
+
+
 def test_relaxed_speed_preferences_match_the_reference(panda) -> None:
     """PandaHuman-v0's rows (speed rows at 0.8 of the limits, room up to the limits) with
     weak motors (20 % of the torque) and speeds up to the limits: many steps relax the
     preference. The compiled kernel leaves them to the reference's fallback and checks the
     exact chain on its own w; both backends relax the same rows, to the slack QP's
     round-off, and the relaxed steps meet the true speed limits at the next step."""
-    tau_max = 0.2 * panda.limits.torque
-    make = lambda backend: TorqueShield(  # noqa: E731
-        panda.robot_model(), panda.shield_constraints(), tau_min=-tau_max, tau_max=tau_max,
-        dt=1e-3, plant="semi_implicit_euler", backend=backend,
-    )  # fmt: skip
-    reference, compiled = make("numpy"), make("compiled")
-    assert compiled._compiled.checks_exact_chain
+    reference, compiled, tau_max = _weak_motor_backends(panda)
     limits = panda.limits
     rng = np.random.default_rng(4)
     relaxed = infeasible = 0
@@ -357,17 +373,56 @@ def test_relaxed_speed_preferences_match_the_reference(panda) -> None:
         qdot = rng.uniform(-0.95, 0.95, 7) * limits.velocity
         state = reference.model.evaluate(q, qdot, reference.points)
         tau_no = rng.uniform(-1.0, 1.0, 7) * tau_max
-        theirs = reference.from_state(state, 0.0, tau_no)
-        ours = compiled.from_state(state, 0.0, tau_no)
-        assert ours.feasible == theirs.feasible
-        np.testing.assert_array_equal(ours.preferences_relaxed, theirs.preferences_relaxed)
-        assert np.abs(ours.tau - theirs.tau).max() <= SLACK_TORQUE_TOL
+        theirs = _same_relaxation(reference, compiled, state, tau_no)
         infeasible += not theirs.feasible
         if theirs.feasible and theirs.preferences_relaxed.size:
             relaxed += 1
             qddot = np.linalg.solve(state.mass_matrix, theirs.tau - state.bias)
             assert np.all(np.abs(qdot + 1e-3 * qddot) <= limits.velocity - 0.01 + 1e-9)
     assert relaxed > 5, (relaxed, infeasible)
+
+
+def test_relaxed_joint_range_preferences_match_the_reference() -> None:
+    """PandaHuman-v0 with ``shield_joint_room`` = 0.2 rad (joint rows of relative degree 2
+    at 0.2 rad inside their limits, room up to them) and weak motors (20 % of the torque),
+    joints inside the room and heading out: many steps relax the preference. Both backends
+    relax the same rows, to the slack QP's round-off, and every relaxed step that starts
+    with Φ ≤ 0 of the guarantee (the limits) keeps it at the next step."""
+    env = gym.make(ENV_ID, shield_joint_room=0.2).unwrapped
+    env.reset(seed=3)
+    reference, compiled, tau_max = _weak_motor_backends(env)
+    limits = env.limits
+    room = reference.constraints.preference_room
+    assert room is not None and np.isclose(room, 0.2).sum() == 14  # and the speed rows'
+    rng = np.random.default_rng(5)
+    relaxed = 0
+    for _ in range(150):
+        side = rng.choice([-1.0, 1.0], 7)
+        depth = rng.uniform(0.0, 0.2, 7)  # into the room, from the preferred range's end
+        q = np.where(
+            side > 0, limits.position_upper - 0.22 + depth, limits.position_lower + 0.22 - depth
+        )
+        qdot = side * rng.uniform(0.0, 0.5, 7) * limits.velocity
+        state = reference.model.evaluate(q, qdot, reference.points)
+        tau_no = rng.uniform(-1.0, 1.0, 7) * tau_max
+        theirs = _same_relaxation(reference, compiled, state, tau_no)
+        if not (theirs.feasible and theirs.preferences_relaxed.size):
+            continue
+        relaxed += 1
+        now = reference.constraints.rows(state, 0.0)
+        phi_now = invariance_function(now.y - room, now.ydot, reference.gamma, now.relative_degree)
+        qddot = np.linalg.solve(state.mass_matrix, theirs.tau - state.bias)
+        qdot_next = qdot + 1e-3 * qddot
+        after = reference.constraints.rows(
+            reference.model.evaluate(q + 1e-3 * qdot_next, qdot_next, reference.points), 0.0
+        )
+        phi_next = invariance_function(
+            after.y - room, after.ydot, reference.gamma, after.relative_degree
+        )
+        kept = np.isclose(room, 0.2) & (phi_now <= 0.0)  # joint rows inside their guarantee
+        assert phi_next[kept].max() <= 1e-9
+    env.close()
+    assert relaxed > 5, relaxed
 
 
 def test_what_the_kernels_leave_to_the_reference(panda) -> None:
@@ -530,15 +585,15 @@ def test_recorded_rollout_problems_match_the_reference_step_by_step() -> None:
 def test_lockstep_rollouts_give_the_same_observations() -> None:
     """Both backends drive their own env: the same observations up to round-off growth.
 
-    Not bitwise: per-step τ agree to ~1e-10 N·m (different summation order), and while the
-    shield corrects every step the closed loop amplifies that round-off. How much, the
-    loop itself says: a third rollout, on the reference backend from a start 1e-12 rad
-    away, parts from the reference by round-off growth alone. Round-off can also put a
-    rollout on the other side of an edge (an active-set choice): on this adversarial run
-    at env step 140 both the compiled and the nudged rollout part from the reference by
-    3.4e-5 at once, and from each other by 6e-8. So up to each env step, the compiled
-    rollout stays within max(1e-5, that growth) of the nearer of the two reference
-    rollouts.
+    Not bitwise: per-step τ agree to ``TORQUE_TOL`` (different summation order; the
+    per-step parity tests), and while the shield corrects every step the closed loop
+    amplifies that round-off. How much, the loop itself says: a third rollout, on the
+    reference backend with a torque error of that size (uniform in ±``TORQUE_TOL`` per
+    joint) added at every physics step, parts from the reference by round-off growth
+    alone. Round-off can also put a rollout on the other side of an edge (an active-set
+    choice), where both part from the reference at once. So up to each env step, the
+    compiled rollout stays within max(1e-5, that growth) of the nearer of the two
+    reference rollouts.
     """
     envs = [
         InvarianceShield(gym.make(ENV_ID, **SCENARIO), backend=name)
@@ -546,8 +601,13 @@ def test_lockstep_rollouts_give_the_same_observations() -> None:
     ]
     observations = [env.reset(seed=1)[0] for env in envs]
     nudged = envs[2].unwrapped
-    nudged.data.qpos[0] += 1e-12
-    mujoco.mj_forward(nudged.model, nudged.data)
+    exact_filter, noise = nudged.torque_filter, np.random.default_rng(7)
+
+    def round_off(model, data, tau_nominal, tau_external):
+        tau = exact_filter(model, data, tau_nominal, tau_external)
+        return tau + noise.uniform(-TORQUE_TOL, TORQUE_TOL, tau.shape)
+
+    nudged.torque_filter = round_off
     rngs = [np.random.default_rng(1) for _ in envs]
     worst = growth = 0.0
     for _ in range(200):

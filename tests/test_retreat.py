@@ -64,6 +64,11 @@ def test_the_shield_keeps_links_3_and_4_in_the_cylinder_instead_of_outside_the_s
         MovingSpheres(["ee"], env.human_state, [0.4], free_cylinder=(0.0, 0.0, -1.0))
 
 
+#: The recorded corners below were found with the joint rows at the limits, before
+#: ``shield_joint_room``; each test keeps that design to show what its own change did.
+AS_RECORDED = {"shield_joint_room": 0.0}
+
+
 #: Default-scenario census episodes (seeds 0-199, 2026-12-20) whose first infeasible step
 #: had a sphere row of link 3 or 4 in its conflict, before the retreat cylinder (and with
 #: the speed rows at the full limits, as then): the controller, the seed, and the time of
@@ -83,7 +88,7 @@ def test_recorded_upper_arm_corners_stay_feasible_with_the_retreat_cylinder(
 
     def census(**options) -> dict:
         return run_census(
-            {**scenario, "shield_speed_fraction": 1.0, **options}, 1, steps,
+            {**scenario, "shield_speed_fraction": 1.0, **AS_RECORDED, **options}, 1, steps,
             controllers=[controller], progress=False, first_seed=seed,
         )  # fmt: skip
 
@@ -119,8 +124,8 @@ def test_recorded_cylinder_corners_stay_feasible_within_the_torque_budget(
 
     def infeasible(**options) -> int:
         report = run_census(
-            {**CENSUS_SCENARIOS["default"], **options}, 1, steps, controllers=[controller],
-            progress=False, first_seed=seed,
+            {**CENSUS_SCENARIOS["default"], **AS_RECORDED, **options}, 1, steps,
+            controllers=[controller], progress=False, first_seed=seed,
         )  # fmt: skip
         return report["infeasible_episodes"][controller]
 
@@ -150,8 +155,8 @@ def test_speed_rows_inside_the_limits_give_way_as_a_preference(
 
     def census() -> dict:
         return run_census(
-            CENSUS_SCENARIOS["default"], 1, steps, controllers=[controller], progress=False,
-            first_seed=seed,
+            {**CENSUS_SCENARIOS["default"], **AS_RECORDED}, 1, steps, controllers=[controller],
+            progress=False, first_seed=seed,
         )  # fmt: skip
 
     report = census()
@@ -173,3 +178,37 @@ def test_speed_rows_inside_the_limits_give_way_as_a_preference(
     with monkeypatch.context() as patch:
         patch.setattr(panda_human.PandaHumanEnv, "shield_constraints", preference_as_guarantee)
         assert census()["infeasible_episodes"][controller] == 1
+
+
+#: Default-scenario census episodes (seeds 0-199, 2026-12-23, the speed preference in) whose
+#: first infeasible step had a human sphere at link 6 or 7 against joint position rows at
+#: their limits, with the joint rows at the limits (no ``shield_joint_room``): the
+#: controller, the seed and the time of that step (s). unstable/103 is kinematic (no torque
+#: of any size meets the rows) and then spent 346 physics steps inside the sphere.
+SPHERE_CORNERS = [("unstable", 103, 6.624), ("adversarial", 94, 3.393)]
+
+
+@pytest.mark.parametrize(("controller", "seed", "time"), SPHERE_CORNERS)
+def test_joint_rows_inside_the_limits_leave_the_arm_room_to_evade(
+    controller: str, seed: int, time: float
+) -> None:
+    """With the joint rows at ``shield_joint_room`` inside the limits as a preference, a
+    human sphere that pins the arm against them gets the room up to the limits: the
+    episode has no infeasible step. With the rows at the limits it has one, whose
+    conflict is a sphere row with joint position rows."""
+    steps = int(np.ceil(time / 0.02)) + 25
+
+    def census(room: float) -> dict:
+        return run_census(
+            {**CENSUS_SCENARIOS["default"], "shield_joint_room": room}, 1, steps,
+            controllers=[controller], progress=False, first_seed=seed,
+        )  # fmt: skip
+
+    before = census(0.0)
+    assert before["infeasible_episodes"][controller] == 1
+    conflict = before["cases"][0]["conflicting"]
+    assert any(row.startswith("sphere") for row in conflict), conflict
+    assert sum(row.startswith(("q_max", "q_min")) for row in conflict) >= 2, conflict
+    after = census(0.2)
+    assert after["infeasible_episodes"][controller] == 0, after["cases"]
+    assert after["preference_violations"] == 0

@@ -155,6 +155,7 @@ class PandaHumanConfig:
     action: str = "torque"
     joint_speed_fraction: float = 0.5
     shield_speed_fraction: float = 0.8
+    shield_joint_room: float = 0.2
     ee_speed: float = 0.5
     null_space_gain: float = 2.0
     goal_low: tuple[float, float, float] = (0.3, -0.5, 0.15)
@@ -184,6 +185,7 @@ class PandaHumanConfig:
             raise InvalidInputError(f"action: expected one of {ACTIONS}, got {self.action!r}")
         check.real("joint_speed_fraction", low=0.0, low_open=True, high=1.0)
         check.real("shield_speed_fraction", low=0.0, low_open=True, high=1.0)
+        check.real("shield_joint_room", low=0.0, high=0.5, unit="rad")
         check.real("ee_speed", low=0.0, low_open=True, unit="m/s")
         check.real("null_space_gain", low=0.0, unit="1/s")
         goal_low = check.vector("goal_low", 3, unit="m")
@@ -479,7 +481,10 @@ class PandaHumanEnv(MujocoEnv):
         ``margin`` (m) enlarges the spheres and raises the table; ``joint_margin`` (rad)
         keeps the arm off MuJoCo's joint stops, whose forces the shield would not know
         (the joint rows know the stops: an infeasible step's fallback plans with a joint
-        that reached one held there). The joint speed rows sit at the limits less
+        that reached one held there). The joint position rows keep ``shield_joint_room``
+        more as a preference (``preferred``): a human sphere that pins the arm against
+        them gets the room up to the limits less ``joint_margin`` to evade in, instead of
+        an infeasible step (docs/guarantee.md §5). The joint speed rows sit at the limits less
         ``speed_margin`` (rad/s, so that round-off at a row does not count as a breach of
         the true limit), and keep ``shield_speed_fraction`` of them as a preference
         (``preferred_limit``): Coriolis torque grows with the square of the speeds, and at
@@ -519,6 +524,10 @@ class PandaHumanEnv(MujocoEnv):
                 limits.position_upper - joint_margin,
                 limits.names,
                 stops=(limits.position_lower, limits.position_upper),
+                preferred=(
+                    limits.position_lower + joint_margin + config.shield_joint_room,
+                    limits.position_upper - joint_margin - config.shield_joint_room,
+                ),
             ),
             # No actuator_limit: MuJoCo's motors have none, and the fallback's order puts
             # the human before the joint speeds (docs/guarantee.md §5).
