@@ -37,6 +37,14 @@ class _SignedJointRows(Constraint):
         self._degree = _frozen(np.full(k, self.relative_degree, dtype=np.int64))
         self._c_by_n: dict[int, FloatArray] = {}
 
+    #: Per row, how far the guarantee's bound lies beyond the row's (set by a subclass with
+    #: a preferred range or speed); None: every row is its own guarantee.
+    _room: FloatArray | None = None
+
+    def preference_room(self) -> FloatArray | None:
+        """Per row, the guarantee's bound less the preferred one (units of x), or None."""
+        return self._room
+
     @property
     def labels(self) -> tuple[str, ...]:
         return self._labels
@@ -175,11 +183,6 @@ class JointPositionLimits(_SignedJointRows):
             )
         return np.concatenate([p_high[up], -p_low[down]])
 
-    def preference_room(self) -> FloatArray | None:
-        """Per row, how far the guarantee's limit lies beyond the preferred one (rad or m);
-        None without ``preferred``."""
-        return self._room
-
     def _signed_stops(
         self, stops: tuple[ArrayLike, ArrayLike], low: FloatArray, high: FloatArray
     ) -> FloatArray:
@@ -288,10 +291,6 @@ class JointVelocityLimits(_SignedJointRows):
                     f"got {actuator.tolist()}"
                 )
             self._actuator = actuator[self._joints]
-
-    def preference_room(self) -> FloatArray | None:
-        """limit − preferred_limit per row (rad/s), None without a preferred limit."""
-        return self._room
 
     def physical_bounds(self, q: FloatArray, qdot: FloatArray, dt: float) -> FloatArray:
         """s q̈ ≤ (v_act − s q̇)/Δt: no speed beyond the actuator's at the next step."""
