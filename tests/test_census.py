@@ -8,10 +8,17 @@ import pytest
 
 from safe_invariance_env import InvarianceShield
 from safe_invariance_env.census import main as census_main
+from safe_invariance_env.census import scenario_with
 from safe_invariance_env.core.solvers import irreducible_infeasible_rows
 from safe_invariance_env.core.torque_problem import assemble_unchecked
 from safe_invariance_env.errors import ConfigError, InvalidTypeError
-from safe_invariance_env.evaluation.census import cause_of, census_markdown, kind_of, run_census
+from safe_invariance_env.evaluation.census import (
+    CENSUS_SCENARIOS,
+    cause_of,
+    census_markdown,
+    kind_of,
+    run_census,
+)
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 #: A human faster than the arm can evade (as in tests/test_shield.py): infeasible steps.
@@ -120,3 +127,17 @@ def test_census_input_errors() -> None:
     with pytest.raises(ConfigError, match="controllers"):
         run_census({}, 1, controllers=["nobody"], progress=False)
     assert census_main(["--seeds", "1", "--controllers", "nobody", "--quiet"]) == 2
+    for bad in ("no_such_option=1", "shield_joint_room=-1", "shield_joint_room", "pushes.x=1"):
+        assert census_main(["--seeds", "1", "--quiet", "--set", bad]) == 2, bad
+
+
+def test_census_options_override_the_scenario() -> None:
+    scenario = scenario_with("study", ["shield_joint_room=0.3", "pushes.magnitude=[5, 10]"])
+    assert scenario == {
+        **CENSUS_SCENARIOS["study"],
+        "shield_joint_room": 0.3,
+        "pushes": {**CENSUS_SCENARIOS["study"]["pushes"], "magnitude": [5, 10]},
+    }
+    assert scenario_with("default", []) == CENSUS_SCENARIOS["default"]
+    with pytest.raises(ConfigError, match="no_such_option"):
+        scenario_with("default", ["no_such_option=1"])
