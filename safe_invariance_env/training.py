@@ -6,6 +6,7 @@ starts; :func:`train` trains, saves and evaluates one run and writes ``runs/<nam
 ``VecNormalize`` statistics, which :class:`~safe_invariance_env.agents.SB3Policy` loads
 beside the model), ``checkpoints/`` (models and statistics), ``tb/`` (TensorBoard:
 ``safety/*`` running totals, ``episodes/*`` means over each rollout's finished episodes),
+``initial/`` (the untrained policy and its statistics, evaluated beside the trained one),
 ``episodes.jsonl`` (each finished training episode: env step, return, success,
 :class:`SafetyMonitor` totals), ``curves.png`` (learning curves) and ``summary.json``
 (training time, the training-time safety totals, the first and last 10 % of the episodes,
@@ -368,7 +369,25 @@ def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[
     except BaseException:
         shutil.rmtree(run, ignore_errors=True)
         raise
+    try:
+        save_model(model, run / INITIAL)
+    except BaseException:
+        vec_env.close()
+        shutil.rmtree(run, ignore_errors=True)
+        raise
     return _learn(run, config, model, vec_env, progress)
+
+
+#: The untrained policy of a run (its weights before the first update), for the evaluation.
+INITIAL = "initial"
+
+
+def save_model(model: Any, folder: Path) -> None:
+    """``model.zip`` and, under ``VecNormalize``, ``vecnormalize.pkl`` in ``folder``."""
+    folder.mkdir(exist_ok=True)
+    model.save(folder / "model.zip")
+    if model.get_vec_normalize_env() is not None:
+        model.get_vec_normalize_env().save(str(folder / "vecnormalize.pkl"))
 
 
 def resume(
@@ -486,9 +505,7 @@ def _learn(
         if interrupted:
             model.num_timesteps = learned_steps(model.num_timesteps, per_rollout)
             monitor.drop_after(model.num_timesteps)
-        model.save(run / "model.zip")
-        if model.get_vec_normalize_env() is not None:
-            model.get_vec_normalize_env().save(str(run / "vecnormalize.pkl"))
+        save_model(model, run)
         training_safety = monitor.safety(running=not interrupted)
         vec_env.close()
     tenth = max(len(monitor.records) // 10, 1)
@@ -542,6 +559,7 @@ COMPARED = (
     "eval_violations",
     "eval_violations_without_premise_break",
     "eval_shield_active",
+    "eval_initial",
     "eval_deployed_shielded",
 )
 
@@ -565,14 +583,18 @@ def _eval_keys(row: Mapping[str, Any]) -> dict[str, Any]:
 
 def evaluate_run(run: Path, config: Mapping[str, Any], progress: bool) -> dict[str, Any]:
     """The trained policy and a random one on ``eval_episodes`` held-out seeds (10 000 on;
-    training episodes are seeded from ``seed``), in the run's setting: ``eval_*`` keys. An
-    unshielded run is also deployed behind the shield (``eval_deployed_shielded``)."""
+    training episodes are seeded from ``seed``), in the run's setting: ``eval_*`` keys. The
+    run's untrained policy on the same seeds (``eval_initial``: success, return, violations,
+    shield activity), which tells what training changed from what the seeds' humans did.
+    An unshielded run is also deployed behind the shield (``eval_deployed_shielded``)."""
     from safe_invariance_env.evaluation import evaluate
 
     shielded = bool(config["shield"].get("enabled", True))
     model = str(run / "model.zip")
+    initial = run / INITIAL / "model.zip"
+    policies = [model, str(initial), "random"] if initial.is_file() else [model, "random"]
     rows, _ = evaluate(
-        [model, "random"],
+        policies,
         config["env"],
         {k: v for k, v in config["shield"].items() if k != "enabled"},
         config["eval_episodes"],
@@ -597,6 +619,8 @@ def evaluate_run(run: Path, config: Mapping[str, Any], progress: bool) -> dict[s
         ],
         "eval_shield_active": trained["shield_active"],
     }
+    if initial.is_file():
+        out["eval_initial"] = _eval_keys(by_setting[(str(initial), shielded)])
     if not shielded:
         out["eval_deployed_shielded"] = _eval_keys(by_setting[(model, True)])
     return out

@@ -120,12 +120,23 @@ def test_summary_has_the_evaluation_and_the_unshielded_twin(compared_run, capsys
         assert isinstance(result["training_safety"]["episodes_violated_without_premise_break"], int)
         for window in ("training_first_10pct", "training_last_10pct"):
             assert set(result[window]) == set(curves.CURVES)
+        initial = result["eval_initial"]  # the untrained policy on the same seeds
+        assert set(initial) == {
+            "success_rate",
+            "return",
+            "violations",
+            "violations_without_premise_break",
+            "episodes_violated_without_premise_break",
+            "shield_active",
+        }
+        assert 0.0 <= initial["shield_active"] <= 1.0
     assert summary["eval_violations_without_premise_break"] == 0
     assert twin["eval_shield_active"] == 0.0  # evaluated in its own (unshielded) setting
     deployed = twin["eval_deployed_shielded"]
     assert deployed["violations_without_premise_break"] == 0
     assert 0.0 <= deployed["shield_active"] <= 1.0
     assert "eval_deployed_shielded" not in summary
+    assert summary["eval_initial"]["violations_without_premise_break"] == 0
     assert (run / "curves.png").stat().st_size > 20_000
     assert (run / "unshielded" / "curves.png").is_file()
 
@@ -157,6 +168,16 @@ def test_vecnormalize_statistics_are_saved_and_used_by_evaluation(compared_run) 
     action, _ = policy.model.predict(expected.astype(np.float32), deterministic=True)
     np.testing.assert_allclose(policy(obs), np.clip(action, -1, 1), atol=1e-6)
     env.close()
+    # initial/: the policy and statistics before the first env step, which the summary's
+    # eval_initial evaluates
+    with (run / "initial" / "vecnormalize.pkl").open("rb") as file:
+        assert pickle.load(file).obs_rms.count < 1
+    untrained = make_controller(str(run / "initial" / "model.zip"), env).model.policy
+    trained = policy.model.policy
+    assert any(
+        not np.array_equal(before.detach().numpy(), after.detach().numpy())
+        for before, after in zip(untrained.parameters(), trained.parameters(), strict=True)
+    )
 
 
 def test_episode_means_average_the_curves_over_finished_episodes() -> None:

@@ -43,6 +43,14 @@ def summary_line(summary: Mapping[str, Any]) -> str:
         text += (
             f"; eval over {summary['eval_episodes']} held-out episodes: success "
             f"{summary['eval_success_rate']:.2f}, shield active {summary['eval_shield_active']:.2f}"
+        )
+        if "eval_initial" in summary:
+            initial = summary["eval_initial"]
+            text += (
+                f" (untrained policy on the same seeds: {initial['shield_active']:.2f},"
+                f" success {initial['success_rate']:.2f})"
+            )
+        text += (
             f", {summary['eval_violations']} violations"
             f" ({summary['eval_violations_without_premise_break']} with no earlier premise break),"
             f" return trained {summary['eval_return_trained']:.1f}"
