@@ -183,6 +183,48 @@ def test_attackers_across_humans_pushes_and_initial_states(attack: str, setting:
         assert raw.violations + raw.limit_violations > 0, raw
 
 
+def _start_in_the_joint_room(env: gym.Env, seed: int) -> None:
+    """Joints 5–7 (which do not move links 3 and 4, the retreat cylinder's points) 0.1 rad
+    into PandaHuman's joint room — 0.1 rad from the guarantee's row at the limits less
+    0.02 rad — toward the upper or lower end by seed, heading out at 0.9 of the speed the
+    guarantee's γ = −4 rad/s² brakes from within that 0.1 rad: inside the invariant set, past
+    the preference."""
+    import mujoco
+
+    base = env.unwrapped
+    lower, upper = base.limits.position_lower, base.limits.position_upper
+    wrist, side = slice(4, 7), 1.0 if seed % 2 else -1.0
+    base.data.qpos[wrist] = (upper if side > 0 else lower)[wrist] - side * (0.02 + 0.1)
+    base.data.qvel[wrist] = side * 0.9 * np.sqrt(2.0 * 4.0 * 0.1)
+    mujoco.mj_forward(base.model, base.data)
+
+
+def test_full_box_torques_from_inside_the_joint_room() -> None:
+    """Random and bang-bang full-box torques from a start past the joint rows' preference
+    (``shield_joint_room``), with the human heading for the arm: shielded, no violation
+    before a premise break, no break at all, and the preference given up on some physics
+    steps (the attack reaches it); unshielded, violations."""
+    options = {"conflict_probability": 1.0}
+    for seed in (0, 1):
+        totals, relaxed = [], 0
+        for shielded in (True, False):
+            base = gym.make(ENV_ID, **options)
+            env = SafetyMonitor(InvarianceShield(base) if shielded else base)
+            rng = np.random.default_rng(seed)
+            env.reset(seed=seed)
+            _start_in_the_joint_room(env, seed)
+            for k in range(100):
+                action = rng.choice([-1.0, 1.0], 7) if k % 2 else rng.uniform(-1.0, 1.0, 7)
+                *_, info = env.step(action)
+                relaxed += info.get("preference_steps", 0)
+            totals.append(env.episode_totals)
+        shielded_totals, raw = totals
+        assert shielded_totals.violations_before_premise_break == 0, shielded_totals
+        assert shielded_totals.first_premise_break_step == -1, shielded_totals
+        assert relaxed > 0
+        assert raw.violations + raw.limit_violations > 0, raw
+
+
 def _greedy(env: gym.Env, rng: np.random.Generator, candidates: int) -> np.ndarray:
     """The worst of several actions, tried one env step ahead on copies of the whole env
     (simulator, human, pushes and shield): the one whose largest true h is highest."""
