@@ -357,6 +357,18 @@ def _env_factory(config: Mapping[str, Any], rank: int, own_process: bool):
     return make
 
 
+#: The untrained policy of a run (its weights before the first update), for the evaluation.
+INITIAL = "initial"
+
+
+def save_model(model: Any, folder: Path) -> None:
+    """``model.zip`` and, under ``VecNormalize``, ``vecnormalize.pkl`` in ``folder``."""
+    folder.mkdir(exist_ok=True)
+    model.save(folder / "model.zip")
+    if model.get_vec_normalize_env() is not None:
+        model.get_vec_normalize_env().save(str(folder / "vecnormalize.pkl"))
+
+
 def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[str, Any]]:
     """Train, save and summarise a new run of a checked config; returns (run folder,
     summary). If the run cannot start, its folder is removed again."""
@@ -376,18 +388,6 @@ def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[
         shutil.rmtree(run, ignore_errors=True)
         raise
     return _learn(run, config, model, vec_env, progress)
-
-
-#: The untrained policy of a run (its weights before the first update), for the evaluation.
-INITIAL = "initial"
-
-
-def save_model(model: Any, folder: Path) -> None:
-    """``model.zip`` and, under ``VecNormalize``, ``vecnormalize.pkl`` in ``folder``."""
-    folder.mkdir(exist_ok=True)
-    model.save(folder / "model.zip")
-    if model.get_vec_normalize_env() is not None:
-        model.get_vec_normalize_env().save(str(folder / "vecnormalize.pkl"))
 
 
 def resume(
