@@ -529,7 +529,8 @@ def _learn(
         summary.update(evaluate_run(run, config, progress))
         summary["eval_seconds"] = time.perf_counter() - evaluate_start
         (run / "summary.json").write_text(json.dumps(summary, indent=2))
-    curves = {"shielded" if summary["shielded"] else "unshielded": monitor.records}
+    label = "shielded" if summary["shielded"] else "unshielded"
+    curves, evaluations = {label: monitor.records}, {label: evaluation_points(summary)}
     if config["compare_unshielded"] and summary["shielded"]:
         twin = {**config, "name": "unshielded", "runs_dir": str(run), "compare_unshielded": False}
         twin["shield"] = {**config["shield"], "enabled": False}
@@ -537,9 +538,10 @@ def _learn(
         summary["unshielded"] = {key: twin_summary[key] for key in COMPARED if key in twin_summary}
         (run / "summary.json").write_text(json.dumps(summary, indent=2))
         curves["unshielded"] = read_records(twin_run)
+        evaluations["unshielded"] = evaluation_points(twin_summary)
     from safe_invariance_env.evaluation.plots import plot_learning_curves
 
-    plot_learning_curves(curves, run / "curves.png")
+    plot_learning_curves(curves, run / "curves.png", evaluations)
     return run, summary
 
 
@@ -562,6 +564,25 @@ COMPARED = (
     "eval_initial",
     "eval_deployed_shielded",
 )
+
+
+def evaluation_points(summary: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """A run's held-out evaluation as ``curves.png`` marks it: success rate and shield
+    activity of the untrained policy (``eval_initial``) and of the trained one, on the
+    same seeds, in the run's own setting (none if the run was not evaluated)."""
+    points: dict[str, dict[str, float]] = {}
+    if "eval_initial" in summary:
+        initial = summary["eval_initial"]
+        points["untrained"] = {
+            "success_rate": initial["success_rate"],
+            "shield_active": initial["shield_active"],
+        }
+    if "eval_success_rate" in summary:
+        points["trained"] = {
+            "success_rate": summary["eval_success_rate"],
+            "shield_active": summary["eval_shield_active"],
+        }
+    return points
 
 
 def read_records(run: Path) -> list[dict[str, Any]]:

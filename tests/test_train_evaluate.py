@@ -205,6 +205,45 @@ def test_episode_means_average_the_curves_over_finished_episodes() -> None:
     assert curves.episode_means([]) == {}
 
 
+def test_trailing_means_start_at_the_first_episode() -> None:
+    # A fall inside the first window shows: the first points average fewer episodes.
+    values = [0.8, 0.4, 0.0, 0.0, 0.0, 0.0]
+    assert curves.trailing_means(values, 3) == pytest.approx([0.8, 0.6, 0.4, 4 / 30, 0.0, 0.0])
+    assert curves.trailing_means(values, 1) == pytest.approx(values)
+    assert curves.trailing_means(values, 100) == pytest.approx(np.cumsum(values) / np.arange(1, 7))
+    assert len(curves.trailing_means([], 3)) == 0
+    with pytest.raises(ValueError, match="window: expected an integer >= 1, got 0"):
+        curves.trailing_means(values, 0)
+
+
+def test_learning_curves_mark_the_untrained_and_trained_evaluation(tmp_path) -> None:
+    from safe_invariance_env.evaluation.plots import plot_learning_curves
+    from safe_invariance_env.training import evaluation_points
+
+    summary = {
+        "eval_success_rate": 0.7,
+        "eval_shield_active": 0.06,
+        "eval_initial": {"success_rate": 0.0, "shield_active": 0.36, "return": -500.0},
+    }
+    points = evaluation_points(summary)
+    assert points == {
+        "untrained": {"success_rate": 0.0, "shield_active": 0.36},
+        "trained": {"success_rate": 0.7, "shield_active": 0.06},
+    }
+    assert evaluation_points({}) == {}
+    safety = {
+        "shield_active": 0.1,
+        "violations": 0,
+        "limit_violations": 0,
+        "violations_before_premise_break": 0,
+        "first_premise_break_step": -1,
+    }
+    records = [{"step": 1000 * k, "return": -1.0, "safety": safety} for k in range(1, 50)]
+    path = tmp_path / "curves.png"
+    plot_learning_curves({"shielded": records}, path, {"shielded": points})
+    assert path.stat().st_size > 20_000
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [

@@ -32,6 +32,18 @@ def episode_values(record: Mapping[str, Any]) -> dict[str, float]:
     }
 
 
+def trailing_means(values: Sequence[float], window: int) -> np.ndarray:
+    """Mean of each value with the up to ``window - 1`` values before it: a moving mean
+    that starts at the first episode (its first points average fewer episodes), so a curve
+    shows what the policy did before the first updates."""
+    if window < 1:
+        raise ValueError(f"window: expected an integer >= 1, got {window}")
+    sums = np.concatenate([[0.0], np.cumsum(np.asarray(values, dtype=float))])
+    end = np.arange(1, len(sums))
+    start = np.maximum(end - window, 0)
+    return (sums[end] - sums[start]) / (end - start)
+
+
 def episode_means(records: Sequence[Mapping[str, Any]]) -> dict[str, float]:
     """Means of the :data:`CURVES` quantities over the finished episodes in ``records``
     (empty if none finished)."""

@@ -73,16 +73,24 @@ def plot_clearance_histograms(grouped: Mapping[tuple[str, bool], list[Episode]],
     plt.close(figure)
 
 
-def plot_learning_curves(runs: Mapping[str, Sequence[Mapping[str, Any]]], path: Path) -> None:
+def plot_learning_curves(
+    runs: Mapping[str, Sequence[Mapping[str, Any]]],
+    path: Path,
+    evaluations: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None,
+) -> None:
     """Return, success rate, shield activity, violations and premise breaks per training
-    episode vs env steps, one line per run (its ``episodes.jsonl`` records) on shared axes;
-    each point is the mean over a window of 5 % of the run's episodes."""
+    episode vs env steps (log scale, so the first rollouts show), one line per run (its
+    ``episodes.jsonl`` records) on shared axes; each point is the mean over the last 5 % of
+    the run's episodes (fewer at the start, :func:`~.curves.trailing_means`).
+    ``evaluations[label]`` may hold the run's held-out evaluation as ``{"untrained": ...,
+    "trained": ...}``, each a mapping of :data:`~.curves.CURVES` keys: drawn as markers at
+    the first and the last env step, on the same evaluation seeds for both."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from safe_invariance_env.evaluation.curves import CURVES, episode_values
+    from safe_invariance_env.evaluation.curves import CURVES, episode_values, trailing_means
 
     figure, axes = plt.subplots(len(CURVES), 1, figsize=(8, 2.0 * len(CURVES)), sharex=True)
     for label, records in runs.items():
@@ -92,15 +100,40 @@ def plot_learning_curves(runs: Mapping[str, Sequence[Mapping[str, Any]]], path: 
         steps = np.array([r["step"] for r in finished])
         values = [episode_values(r) for r in finished]
         window = max(len(finished) // 20, 1)
-        kernel = np.ones(window) / window
+        colors = {}
         for axis, key in zip(axes, CURVES, strict=True):
-            smooth = np.convolve([v[key] for v in values], kernel, mode="valid")
-            axis.plot(steps[window - 1 :], smooth, label=label)
+            (line,) = axis.plot(
+                steps, trailing_means([v[key] for v in values], window), label=label
+            )
+            colors[key] = line.get_color()
+        for moment, (step, marker) in {
+            "untrained": (steps[0], "o"),
+            "trained": (steps[-1], "s"),
+        }.items():
+            evaluated = (evaluations or {}).get(label, {}).get(moment, {})
+            for axis, key in zip(axes, CURVES, strict=True):
+                if key in evaluated:
+                    axis.plot(
+                        step,
+                        evaluated[key],
+                        marker=marker,
+                        color=colors[key],
+                        linestyle="none",
+                        label=f"{label}, {moment}, held-out seeds"
+                        if key == "success_rate"
+                        else None,
+                    )
     for axis, title in zip(axes, CURVES.values(), strict=True):
         axis.set_ylabel(title, fontsize=8)
         axis.grid(alpha=0.3)
-    axes[0].legend()
-    axes[0].set_title("training episodes (moving mean over 5 % of each run's episodes)")
+    axes[0].legend(fontsize=7)
+    if evaluations:
+        axes[list(CURVES).index("success_rate")].legend(fontsize=7)
+    axes[-1].set_xscale("log")
+    axes[0].set_title(
+        "training episodes (mean over the last 5 % of each run's episodes); markers: evaluation",
+        fontsize=9,
+    )
     axes[-1].set_xlabel("env steps")
     figure.tight_layout()
     figure.savefig(path, dpi=100)
