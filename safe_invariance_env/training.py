@@ -26,7 +26,6 @@ ends at the same step count as one that ran through.
 
 from __future__ import annotations
 
-import copy
 import json
 import re
 import shutil
@@ -112,11 +111,16 @@ SCHEMA: dict[str, Any] = {
 
 
 def resolve_config(
-    config_path: Path | None, overrides: Sequence[str], **flags: Any
+    config_path: Path | None,
+    overrides: Sequence[str],
+    defaults: Mapping[str, Any] | None = None,
+    **flags: Any,
 ) -> dict[str, Any]:
-    """Defaults ← config file ← ``--set`` overrides ← flags (top-level keys; None: not
-    given), checked by :func:`check_config`."""
-    config = merge(DEFAULTS, load_yaml(config_path)) if config_path else copy.deepcopy(DEFAULTS)
+    """Defaults ← ``defaults`` (a command's own, e.g. ``--no-shield``'s run name) ← config
+    file ← ``--set`` overrides ← flags (top-level keys; None: not given), checked by
+    :func:`check_config`."""
+    config = merge(DEFAULTS, defaults or {})
+    config = merge(config, load_yaml(config_path)) if config_path else config
     config = merge(config, parse_overrides(overrides))
     config = merge(config, {key: value for key, value in flags.items() if value is not None})
     return check_config(config)

@@ -398,6 +398,18 @@ def test_resume_refuses_options_that_belong_to_the_run_config(capsys) -> None:
     assert "--resume takes the run's own config; drop --set" in capsys.readouterr().err
 
 
+def test_no_shield_names_its_run_unless_the_user_does(tmp_path) -> None:
+    # --no-shield's run name is a default: a config file or --set name=... wins over it.
+    no_shield = {"name": "ppo_unshielded"}
+    assert train.resolve_config(None, [], no_shield)["name"] == "ppo_unshielded"
+    assert train.resolve_config(None, ["name=mine"], no_shield)["name"] == "mine"
+    assert train.resolve_config(None, ["name=mine"], no_shield, name="flag")["name"] == "flag"
+    config_file = tmp_path / "config.yaml"
+    config_file.write_text("name: from_file\n")
+    assert train.resolve_config(config_file, [], no_shield)["name"] == "from_file"
+    assert train.resolve_config(None, [])["name"] == "ppo_shielded"
+
+
 def test_compare_unshielded_needs_a_shielded_run(capsys) -> None:
     with pytest.raises(SystemExit) as exit_info:
         train.parse_args(["--no-shield", "--compare-unshielded"])

@@ -130,7 +130,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             config = resolve_config(
                 args.config,
                 args.set,
-                name=args.name or ("ppo_unshielded" if args.no_shield else None),
+                {"name": "ppo_unshielded"} if args.no_shield else None,
+                name=args.name,
                 seed=args.seed,
                 total_timesteps=args.total_timesteps,
                 n_envs=args.n_envs,
