@@ -445,6 +445,28 @@ def test_evaluate_run_of_an_interrupted_or_checkpoint_only_run(interrupted_run, 
     assert line in capsys.readouterr().out
 
 
+def test_evaluate_names_two_models_apart(interrupted_run, tmp_path, capsys) -> None:
+    # Two models are two rows per setting and two plots, not one "ppo" written twice.
+    from safe_invariance_env.scripts.evaluate import policy_labels
+
+    run = tmp_path / "tiny"
+    shutil.copytree(interrupted_run[0], run)
+    checkpoint = min(run.glob("checkpoints/*.zip"), key=lambda p: int(p.stem.split("_")[1]))
+    argv = ["--run", str(run), "--policy", str(checkpoint), "zero", "--episodes", "1"]
+    out, plots = tmp_path / "result.json", tmp_path / "plots"
+    options = ["--workers", "1", "--only", "shielded", "--json", str(out), "--plots", str(plots)]
+    assert evaluate.main([*argv, *options]) == 0
+    labels = [row["policy"] for row in json.loads(out.read_text())["results"]]
+    assert labels == [f"ppo:tiny/{checkpoint.stem}", "zero", "ppo:tiny"]
+    assert (plots / f"episode_ppo_tiny_{checkpoint.stem}.png").is_file()
+    assert (plots / "episode_ppo_tiny.png").is_file()
+    assert policy_labels(["a/model.zip", "zero"]) == {"a/model.zip": "ppo", "zero": "zero"}
+    assert policy_labels(["a/model.zip", "b/a/model.zip"]) == {
+        "a/model.zip": "ppo:a/model.zip",
+        "b/a/model.zip": "ppo:b/a/model.zip",
+    }
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from collections.abc import Sequence
@@ -82,7 +83,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--run",
         type=Path,
         help="a train.py run folder: adds its model as 'ppo' (an unfinished run's newest "
-        "checkpoint)",
+        "checkpoint; 'ppo:<run>' beside other models)",
     )
     parser.add_argument("--preset", choices=["paper-experiment"], help="the paper's Sec. V")
     parser.add_argument(
@@ -176,9 +177,10 @@ def _evaluate_cli(args: argparse.Namespace) -> int:
         address=args.address,
     )
     seconds = time.perf_counter() - start
+    labels = policy_labels([*policies, video_policy])
     for row in rows:
-        row["policy"] = _short(row["policy"])
-    grouped = {(_short(p), s): v for (p, s), v in grouped.items()}
+        row["policy"] = labels[row["policy"]]
+    grouped = {(labels[p], s): v for (p, s), v in grouped.items()}
     table = markdown_table(rows, COLUMNS if args.wide else COMPACT_COLUMNS)
     print(table)
     print(f"({seconds:.0f} s, seeds {args.seed}…{args.seed + args.episodes - 1})")
@@ -204,7 +206,8 @@ def _evaluate_cli(args: argparse.Namespace) -> int:
 
         args.plots.mkdir(parents=True, exist_ok=True)
         for policy in dict.fromkeys(p for p, _ in grouped):
-            plot_episode(grouped, policy, args.plots / f"episode_{policy}.png")
+            file_name = re.sub(r"[^\w.-]+", "_", policy)
+            plot_episode(grouped, policy, args.plots / f"episode_{file_name}.png")
         plot_clearance_histograms(grouped, args.plots / "clearance_histograms.png")
         print(f"wrote plots to {args.plots}/")
     if args.video:
@@ -219,13 +222,36 @@ def _evaluate_cli(args: argparse.Namespace) -> int:
         )
         write_video(job, args.video)
         print(
-            f"wrote {args.video} ({_short(video_policy)}, shield {'on' if settings[0] else 'off'})"
+            f"wrote {args.video} ({labels[video_policy]}, shield {'on' if settings[0] else 'off'})"
         )
     return 0
 
 
-def _short(policy: str) -> str:
-    return "ppo" if policy.endswith(".zip") or policy.startswith("ppo:") else policy
+def policy_labels(policies: Sequence[str]) -> dict[str, str]:
+    """The table's name of each policy spec: a trained model is ``ppo`` if it is the only
+    one, else ``ppo:<its run folder>`` (``ppo:<run>/<file>`` for a checkpoint), or its
+    full spec where those names would still collide."""
+    models = list(dict.fromkeys(p for p in policies if _is_model(p)))
+    labels = {p: p for p in policies if not _is_model(p)}
+    if len(models) == 1:
+        return {**labels, models[0]: "ppo"}
+    named = {m: f"ppo:{_model_name(m)}" for m in models}
+    if len(set(named.values())) < len(named):
+        named = {m: m if m.startswith("ppo:") else f"ppo:{m}" for m in models}
+    return {**labels, **named}
+
+
+def _is_model(policy: str) -> bool:
+    return policy.endswith(".zip") or policy.startswith("ppo:")
+
+
+def _model_name(policy: str) -> str:
+    path = Path(policy.removeprefix("ppo:"))
+    if path.name == "model.zip":
+        return path.parent.name
+    if path.parent.name == "checkpoints":
+        return f"{path.parent.parent.name}/{path.stem}"
+    return path.stem
 
 
 def _jsonable(value: Any) -> Any:
