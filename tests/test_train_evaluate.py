@@ -212,7 +212,7 @@ def test_trailing_means_start_at_the_first_episode() -> None:
     assert curves.trailing_means(values, 1) == pytest.approx(values)
     assert curves.trailing_means(values, 100) == pytest.approx(np.cumsum(values) / np.arange(1, 7))
     assert len(curves.trailing_means([], 3)) == 0
-    with pytest.raises(ValueError, match="window: expected an integer >= 1, got 0"):
+    with pytest.raises(InvalidInputError, match="window: expected an integer >= 1, got 0"):
         curves.trailing_means(values, 0)
 
 

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from safe_invariance_env.errors import InvalidInputError
+
 #: What :func:`episode_means` averages over episodes (and ``curves.png`` plots).
 CURVES = {
     "return": "return",
@@ -37,7 +39,7 @@ def trailing_means(values: Sequence[float], window: int) -> np.ndarray:
     that starts at the first episode (its first points average fewer episodes), so a curve
     shows what the policy did before the first updates."""
     if window < 1:
-        raise ValueError(f"window: expected an integer >= 1, got {window}")
+        raise InvalidInputError(f"window: expected an integer >= 1, got {window}")
     sums = np.concatenate([[0.0], np.cumsum(np.asarray(values, dtype=float))])
     end = np.arange(1, len(sums))
     start = np.maximum(end - window, 0)
