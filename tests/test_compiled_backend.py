@@ -69,17 +69,21 @@ def panda():
 
 
 def _every_type(env) -> list:
-    """Every built-in constraint type, twice for spheres, with a Python row in between.
+    """Every built-in constraint type, twice for spheres, with a Python row in between, and
+    any other registered compiled type's ``example`` (so a new type is here without an edit);
+    the per-type parity of each registered type's own rows is ``tests/test_compiled_rows.py``.
 
     Some rows are parallel (a joint's position and velocity limits both have c = e_j): a
     guessed set holding both has a singular Gram matrix in (42), and round-off decides
     whether its Cholesky factor exists, so the backends may take different paths (solver
     iterations) to the same minimiser.
     """
+    from safe_invariance_env.shield.compiled.registry import COMPILED_TYPES
+
     points = env.config.protected_points
     rng = np.random.default_rng(5)
     limits = env.limits
-    return [
+    constraints = [
         MovingSpheres(points, env.human_state, env.human_radii + 1e-3),
         FunctionConstraint(below_ceiling, relative_degree=2, points=["ee"]),
         HalfSpaces(points[:3], [[0.0, 0.0, -1.0], [1.0, 0.2, 0.0]], [0.0, 0.9]),
@@ -88,7 +92,14 @@ def _every_type(env) -> list:
         JointPositionLimits(limits.position_lower + 0.02, limits.position_upper - 0.02),
         JointVelocityLimits(limits.velocity - 0.01),
         CartesianSpeedLimit(["ee", "hand"], 1.2),
+        InsideCylinder(["link3", "link4"], 0.6, (0.02, -0.01)),
     ]
+    listed = {type(c) for c in constraints}
+    lower, upper = limits.position_lower, limits.position_upper
+    constraints += [
+        kind.example(points, lower, upper) for kind in COMPILED_TYPES if kind not in listed
+    ]
+    return constraints
 
 
 def _pair(env, constraints, **options) -> tuple[TorqueShield, TorqueShield]:
@@ -635,7 +646,7 @@ def test_exact_chain_in_the_compiled_env_step_is_the_python_loops(monkeypatch) -
     checks Lemma 2's invariant). Not against a numpy-driven env in lockstep: the chain input
     (y⁺ − 2y + y⁻)/Δt² turns the envs' 1e-10 round-off apart into 1e-4 m/s², enough to
     decide an edge case differently after a few thousand physics steps."""
-    env_kernels = pytest.importorskip("safe_invariance_env.envs.kernels")
+    env_kernels = pytest.importorskip("safe_invariance_env.envs.panda_kernels")
     yields = collections.Counter()
     substeps = env_kernels.env_substeps
 

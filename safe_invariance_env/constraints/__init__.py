@@ -16,11 +16,13 @@ from safe_invariance_env.constraints.cartesian import (
 )
 from safe_invariance_env.constraints.custom import FunctionConstraint
 from safe_invariance_env.constraints.joint_limits import JointPositionLimits, JointVelocityLimits
+from safe_invariance_env.constraints.motions import CircularMotion, StaticCenters
 from safe_invariance_env.constraints.sphere import MovingSpheres, static_centers
 
 __all__ = [
     "Box",
     "CartesianSpeedLimit",
+    "CircularMotion",
     "Constraint",
     "ConstraintRows",
     "ConstraintSet",
@@ -31,6 +33,7 @@ __all__ = [
     "JointVelocityLimits",
     "KinematicRows",
     "MovingSpheres",
+    "StaticCenters",
     "constraint_rows",
     "required_points",
     "static_centers",

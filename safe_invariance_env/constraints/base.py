@@ -15,12 +15,15 @@ joint torque, ‖τ_unmeasured‖₂ ≤ δ, adds the robust margin ‖a‖ δ t
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections import namedtuple
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from safe_invariance_env._jit import kernel
 from safe_invariance_env.core.torque_problem import LinearRows
 from safe_invariance_env.core.validation import (
     InvalidInputError,
@@ -67,6 +70,51 @@ class ConstraintRows:
     b_dot: FloatArray | None = None
 
 
+RowInputs = namedtuple(
+    "RowInputs", ["q", "qdot", "positions", "jacobians", "jacobian_dots", "jdot_qdot", "centers"]
+)
+"""What a compiled rows kernel reads: q, q̇ (n,); the block's robot points' p (k, 3), J and
+J̇ (k, 3, n) and J̇q̇ (k, 3); the sphere centres c, ċ, c̈ (3, spheres, 3). A values kernel
+gets the same at the predicted next state (J̇ and J̇q̇ then unused, J only where
+``CompiledRows.next_jacobians``)."""
+
+RowOutputs = namedtuple("RowOutputs", ["y", "ydot", "c", "c_dot", "d"])
+"""Where a compiled rows kernel writes its rows: y, ẏ, d (m,) and c, ċ (m, n) of the stack."""
+
+
+@dataclass(frozen=True)
+class CompiledRows:
+    """A constraint type's rows as compiled kernels, for the compiled shield backend.
+
+    ``rows(first_row, ints, values, inputs, out)`` writes the block's rows of
+    :class:`RowOutputs` from :class:`RowInputs`, as the type's numpy ``rows`` does;
+    ``values(first_row, ints, values, inputs, y)`` writes only y, at the predicted state of
+    the exact-chain check (``Constraint.next_values``). ``ints`` and ``values`` start at the
+    block's own data, laid out by ``Constraint.compiled_data``. ``unit_rows``: every row's
+    c is ±e_j of joint ``ints[1 + r]`` and ċ = 0 (the stacking then skips the product with
+    M⁻¹). ``next_jacobians``: ``values`` needs J at the predicted state. ``sphere_centers``:
+    the block reads sphere centres (its data then names its first sphere, see
+    ``MovingSpheres.compiled_data``). The types that have compiled rows are listed in
+    ``shield.compiled.registry``.
+    """
+
+    rows: Callable[..., None]
+    values: Callable[..., None]
+    unit_rows: bool = False
+    next_jacobians: bool = False
+    sphere_centers: bool = False
+
+
+@kernel
+def point_velocity(jacobians: Any, point: int, qdot: Any, out: Any) -> None:
+    """ṗ = J q̇ of robot point ``point`` (m/s) into ``out`` (3,) (for compiled kernels)."""
+    for j in range(3):
+        total = 0.0
+        for i in range(qdot.shape[0]):
+            total += jacobians[point, j, i] * qdot[i]
+        out[j] = total
+
+
 #: Priority levels of the infeasible fallback, most important first: when no torque meets
 #: every row, the fallback meets the levels in this order and gives up the least important
 #: rows first (``core.solvers.minimum_violation_solution``, ``docs/guarantee.md`` §5).
@@ -108,6 +156,24 @@ class Constraint(ABC):
     default_gamma: float | None = None
     #: Which rows an infeasible fallback gives up last (a name in :data:`PRIORITY_LEVELS`).
     priority: str = "keep_out"
+    #: The type's rows as compiled kernels (None: computed in Python on every backend).
+    compiled_rows: ClassVar[CompiledRows | None] = None
+
+    def compiled_data(
+        self, point_row: Mapping[str, int], first_sphere: int
+    ) -> tuple[list[int], list[float]]:
+        """The block's integers and reals for :attr:`compiled_rows` (``point_row``: each
+        robot point's row in the kernels' point arrays; ``first_sphere``: where the block's
+        spheres start in the centre arrays)."""
+        raise NotImplementedError(f"{type(self).__name__} has no compiled rows")
+
+    @classmethod
+    def example(cls, points: Sequence[str], lower: FloatArray, upper: FloatArray) -> Constraint:
+        """An instance on robot ``points`` of a model with joint limits ``lower``, ``upper``
+        (rad), whose rows are neither trivially satisfied nor violated at the middle of the
+        range; the parity tests of the compiled rows run on it (types with compiled rows
+        must provide one)."""
+        raise NotImplementedError(f"{cls.__name__} has no example")
 
     def preference_room(self) -> FloatArray | None:
         """Per row, how far y may rise above 0 before the true constraint behind the row is

@@ -18,15 +18,18 @@ then y = −v_max with c = 0, d = 0 (far from active).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from safe_invariance_env._jit import kernel
 from safe_invariance_env.constraints.base import (
     PRIORITY_LEVELS,
+    CompiledRows,
     Constraint,
     KinematicRows,
+    point_velocity,
     require_priority,
 )
 from safe_invariance_env.core.validation import (
@@ -36,6 +39,10 @@ from safe_invariance_env.core.validation import (
     require_real,
 )
 from safe_invariance_env.robots.model import RobotState
+from safe_invariance_env.type_aliases import FloatArray
+
+#: m/s: a point slower than this is at rest (its speed row's direction is undefined).
+_AT_REST = 1e-9
 
 
 def _point_names(points: Sequence[str] | str) -> tuple[str, ...]:
@@ -45,12 +52,151 @@ def _point_names(points: Sequence[str] | str) -> tuple[str, ...]:
     return names
 
 
+# -- the compiled rows (kernels of the compiled backend, shield.compiled.registry) ---------
+
+
+@kernel
+def _half_space_rows(row, ints, values, inputs, out):
+    """:meth:`HalfSpaces.rows` compiled: y = nᵀp − o, c = nᵀJ, d = nᵀJ̇q̇ (relative degree 2)."""
+    jacobians, jacobian_dots, positions = inputs.jacobians, inputs.jacobian_dots, inputs.positions
+    jdot_qdot, q_dot, c, c_dot = inputs.jdot_qdot, inputs.qdot, out.c, out.c_dot
+    n = q_dot.shape[0]
+    count_points, count_planes = ints[0], ints[1]
+    for pp in range(count_points):
+        point = ints[2 + pp]
+        for plane in range(count_planes):
+            n0, n1, n2 = values[3 * plane], values[3 * plane + 1], values[3 * plane + 2]
+            rate = 0.0
+            for i in range(n):
+                ci = (
+                    n0 * jacobians[point, 0, i]
+                    + n1 * jacobians[point, 1, i]
+                    + n2 * jacobians[point, 2, i]
+                )
+                c[row, i] = ci
+                c_dot[row, i] = (
+                    n0 * jacobian_dots[point, 0, i]
+                    + n1 * jacobian_dots[point, 1, i]
+                    + n2 * jacobian_dots[point, 2, i]
+                )
+                rate += ci * q_dot[i]
+            height = positions[point, 0] * n0 + positions[point, 1] * n1 + positions[point, 2] * n2
+            out.y[row] = height - values[3 * count_planes + plane]
+            out.ydot[row] = rate
+            out.d[row] = (
+                jdot_qdot[point, 0] * n0 + jdot_qdot[point, 1] * n1 + jdot_qdot[point, 2] * n2
+            )
+            row += 1
+
+
+@kernel
+def _half_space_values(row, ints, values, inputs, y):
+    """y = nᵀp − o of every row (compiled)."""
+    positions, planes = inputs.positions, ints[1]
+    for pp in range(ints[0]):
+        point = ints[2 + pp]
+        for plane in range(planes):
+            height = (
+                positions[point, 0] * values[3 * plane]
+                + positions[point, 1] * values[3 * plane + 1]
+                + positions[point, 2] * values[3 * plane + 2]
+            )
+            y[row] = height - values[3 * planes + plane]
+            row += 1
+
+
+@kernel
+def _cylinder_rows(row, ints, values, inputs, out):
+    """:meth:`InsideCylinder.rows` compiled: y = (‖Δ‖² − R²)/(2R), c = ΔᵀJ/R,
+    d = (ΔᵀJ̇q̇ + ‖Sṗ‖²)/R, Δ = S(p − a)."""
+    jacobians, jacobian_dots, positions = inputs.jacobians, inputs.jacobian_dots, inputs.positions
+    jdot_qdot, q_dot, c, c_dot = inputs.jdot_qdot, inputs.qdot, out.c, out.c_dot
+    n = q_dot.shape[0]
+    axis0, axis1, radius = values[0], values[1], values[2]
+    scale = 1.0 / radius
+    p_dot = np.empty(3)
+    for pp in range(ints[0]):
+        point = ints[1 + pp]
+        point_velocity(jacobians, point, q_dot, p_dot)
+        v0, v1 = p_dot[0], p_dot[1]
+        delta0 = positions[point, 0] - axis0
+        delta1 = positions[point, 1] - axis1
+        for i in range(n):
+            j0, j1 = jacobians[point, 0, i], jacobians[point, 1, i]
+            c[row, i] = (delta0 * j0 + delta1 * j1) * scale
+            c_dot[row, i] = (
+                (v0 * j0 + v1 * j1)
+                + (delta0 * jacobian_dots[point, 0, i] + delta1 * jacobian_dots[point, 1, i])
+            ) * scale
+        toward = delta0 * jdot_qdot[point, 0] + delta1 * jdot_qdot[point, 1]
+        out.d[row] = (toward + (v0 * v0 + v1 * v1)) * scale
+        out.y[row] = ((delta0 * delta0 + delta1 * delta1) - radius * radius) * 0.5 * scale
+        out.ydot[row] = (delta0 * v0 + delta1 * v1) * scale
+        row += 1
+
+
+@kernel
+def _cylinder_values(row, ints, values, inputs, y):
+    """y = (‖S(p − a)‖² − R²)/(2R) of every row (compiled)."""
+    positions = inputs.positions
+    for pp in range(ints[0]):
+        point = ints[1 + pp]
+        delta0 = positions[point, 0] - values[0]
+        delta1 = positions[point, 1] - values[1]
+        square, radius = delta0 * delta0 + delta1 * delta1, values[2]
+        y[row] = (square - radius * radius) * 0.5 * (1.0 / radius)
+        row += 1
+
+
+@kernel
+def _speed_rows(row, ints, values, inputs, out):
+    """:meth:`CartesianSpeedLimit.rows` compiled: y = ‖ṗ‖ − v_max, c = ûᵀJ, d = ûᵀJ̇q̇
+    (relative degree 1)."""
+    jacobians, jdot_qdot, q_dot, c, c_dot = (
+        inputs.jacobians, inputs.jdot_qdot, inputs.qdot, out.c, out.c_dot
+    )  # fmt: skip
+    n = q_dot.shape[0]
+    p_dot = np.empty(3)
+    for pp in range(ints[0]):
+        point = ints[1 + pp]
+        point_velocity(jacobians, point, q_dot, p_dot)
+        speed = np.sqrt(p_dot[0] * p_dot[0] + p_dot[1] * p_dot[1] + p_dot[2] * p_dot[2])
+        scale = speed if speed >= _AT_REST else 1.0
+        moving = speed >= _AT_REST
+        u0 = p_dot[0] / scale if moving else 0.0
+        u1 = p_dot[1] / scale if moving else 0.0
+        u2 = p_dot[2] / scale if moving else 0.0
+        for i in range(n):
+            c[row, i] = (
+                u0 * jacobians[point, 0, i]
+                + u1 * jacobians[point, 1, i]
+                + u2 * jacobians[point, 2, i]
+            )
+            c_dot[row, i] = 0.0
+        out.d[row] = u0 * jdot_qdot[point, 0] + u1 * jdot_qdot[point, 1] + u2 * jdot_qdot[point, 2]
+        out.y[row] = speed - values[0]
+        out.ydot[row] = 0.0
+        row += 1
+
+
+@kernel
+def _speed_values(row, ints, values, inputs, y):
+    """y = ‖J(q⁺) v⁺‖ − v_max of every row (compiled)."""
+    p_dot = np.empty(3)
+    for pp in range(ints[0]):
+        point_velocity(inputs.jacobians, ints[1 + pp], inputs.qdot, p_dot)
+        speed = np.sqrt(p_dot[0] * p_dot[0] + p_dot[1] * p_dot[1] + p_dot[2] * p_dot[2])
+        y[row] = speed - values[0]
+        row += 1
+
+
 class HalfSpaces(Constraint):
     """Keep every point in ``points`` on the allowed side of planes nᵢᵀp ≤ oᵢ (m)."""
 
     kind = "half_space"
     priority = "workspace"
     default_gamma = -6.0  # m/s²
+    compiled_rows = CompiledRows(_half_space_rows, _half_space_values)
 
     def __init__(
         self,
@@ -93,6 +239,19 @@ class HalfSpaces(Constraint):
             c_dot=c_dot,
         )
 
+    def compiled_data(
+        self, point_row: Mapping[str, int], first_sphere: int
+    ) -> tuple[list[int], list[float]]:
+        """ints: P, K, the P point rows; values: the K unit normals (3 each), the K offsets."""
+        rows = [point_row[p] for p in self.points]
+        planes = self.normals.shape[0]
+        return [len(rows), planes, *rows], [*self.normals.ravel().tolist(), *self.offsets.tolist()]
+
+    @classmethod
+    def example(cls, points: Sequence[str], lower: FloatArray, upper: FloatArray) -> Constraint:
+        """A table below and a slanted wall beside the arm."""
+        return cls(points, [[0.0, 0.0, -1.0], [1.0, 1.0, 0.0]], [-0.2, 0.9])
+
 
 class Box(HalfSpaces):
     """Keep every point inside the axis-aligned box lower ≤ p ≤ upper (m); ±inf = open side."""
@@ -128,6 +287,11 @@ class Box(HalfSpaces):
             raise InvalidInputError("box: every side is open, so there is nothing to constrain")
         super().__init__(points, normals, offsets, gamma=gamma)
 
+    @classmethod
+    def example(cls, points: Sequence[str], lower: FloatArray, upper: FloatArray) -> Constraint:
+        """A box with one open side around the arm."""
+        return cls(points, [-0.9, -0.9, 0.05], [0.9, np.inf, 1.2])
+
 
 class InsideCylinder(Constraint):
     """Keep every point in ``points`` inside the vertical cylinder of ``radius`` (m) whose
@@ -142,6 +306,7 @@ class InsideCylinder(Constraint):
     kind = "cylinder"
     priority = "workspace"
     default_gamma = -6.0  # m/s²
+    compiled_rows = CompiledRows(_cylinder_rows, _cylinder_values)
 
     def __init__(
         self,
@@ -184,6 +349,18 @@ class InsideCylinder(Constraint):
             * scale,
         )
 
+    def compiled_data(
+        self, point_row: Mapping[str, int], first_sphere: int
+    ) -> tuple[list[int], list[float]]:
+        """ints: P, the P point rows; values: axis x, axis y, radius."""
+        rows = [point_row[p] for p in self.points]
+        return [len(rows), *rows], [*self.axis.tolist(), self.radius]
+
+    @classmethod
+    def example(cls, points: Sequence[str], lower: FloatArray, upper: FloatArray) -> Constraint:
+        """A cylinder beside the base axis."""
+        return cls(points, 0.5, (0.1, -0.05))
+
 
 class CartesianSpeedLimit(Constraint):
     """‖ṗ‖ ≤ v_max (m/s) for each point, relative degree 1."""
@@ -192,6 +369,7 @@ class CartesianSpeedLimit(Constraint):
     priority = "speed"
     relative_degree = 1
     default_gamma = -10.0  # m/s²
+    compiled_rows = CompiledRows(_speed_rows, _speed_values, next_jacobians=True)
 
     def __init__(
         self, points: Sequence[str] | str, max_speed: float, *, gamma: float | None = None
@@ -216,7 +394,7 @@ class CartesianSpeedLimit(Constraint):
         jdot_qdot = state.jdot_qdot[index]
         p_dot = J @ state.qdot
         speed = np.linalg.norm(p_dot, axis=1)
-        moving = speed >= 1e-9
+        moving = speed >= _AT_REST
         u = np.where(moving[:, None], p_dot / np.where(moving, speed, 1.0)[:, None], 0.0)
         return KinematicRows(
             y=speed - self.max_speed,
@@ -225,3 +403,15 @@ class CartesianSpeedLimit(Constraint):
             d=np.einsum("pj,pj->p", u, jdot_qdot),
             relative_degree=np.ones(len(self.points), dtype=np.int64),
         )
+
+    def compiled_data(
+        self, point_row: Mapping[str, int], first_sphere: int
+    ) -> tuple[list[int], list[float]]:
+        """ints: P, the P point rows; values: v_max."""
+        rows = [point_row[p] for p in self.points]
+        return [len(rows), *rows], [self.max_speed]
+
+    @classmethod
+    def example(cls, points: Sequence[str], lower: FloatArray, upper: FloatArray) -> Constraint:
+        """A speed limit of 0.4 m/s."""
+        return cls(points, 0.4)

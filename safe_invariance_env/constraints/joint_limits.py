@@ -12,7 +12,13 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from safe_invariance_env.constraints.base import Constraint, KinematicRows, require_gamma
+from safe_invariance_env._jit import kernel
+from safe_invariance_env.constraints.base import (
+    CompiledRows,
+    Constraint,
+    KinematicRows,
+    require_gamma,
+)
 from safe_invariance_env.core.validation import InvalidInputError, require_vector
 from safe_invariance_env.robots.model import RobotState
 from safe_invariance_env.type_aliases import BoolArray, FloatArray, IntArray
@@ -20,6 +26,57 @@ from safe_invariance_env.type_aliases import BoolArray, FloatArray, IntArray
 
 def _limits(value: ArrayLike, name: str) -> FloatArray:
     return require_vector(value, name, finite=False)
+
+
+# -- the compiled rows (kernels of the compiled backend, shield.compiled.registry) ---------
+
+
+@kernel
+def _signed_rows(row, ints, values, source, rate, out):
+    """y = s x_j − bound, ẏ = s ẋ_j (x = ``source``, ẋ = ``rate``, or 0 where ``rate`` is
+    empty), c = s e_j, ċ = 0, d = 0 of a block of signed joint rows."""
+    count = ints[0]
+    for r in range(count):
+        joint, sign, bound = ints[1 + r], values[r], values[count + r]
+        for i in range(out.c.shape[1]):
+            out.c[row, i] = 0.0
+            out.c_dot[row, i] = 0.0
+        out.c[row, joint] = sign
+        out.y[row] = sign * source[joint] - bound
+        out.ydot[row] = sign * rate[joint] if rate.shape[0] else 0.0
+        out.d[row] = 0.0
+        row += 1
+
+
+@kernel
+def _signed_values(row, ints, values, source, y):
+    """y = s x_j − bound of every row of a block of signed joint rows."""
+    count = ints[0]
+    for r in range(count):
+        y[row] = values[r] * source[ints[1 + r]] - values[count + r]
+        row += 1
+
+
+@kernel
+def _position_rows(row, ints, values, inputs, out):
+    """:meth:`JointPositionLimits.rows` compiled: y = s q_j − bound, ẏ = s q̇_j (r = 2)."""
+    _signed_rows(row, ints, values, inputs.q, inputs.qdot, out)
+
+
+@kernel
+def _position_values(row, ints, values, inputs, y):
+    _signed_values(row, ints, values, inputs.q, y)
+
+
+@kernel
+def _velocity_rows(row, ints, values, inputs, out):
+    """:meth:`JointVelocityLimits.rows` compiled: y = s q̇_j − bound, ẏ = 0 (r = 1)."""
+    _signed_rows(row, ints, values, inputs.qdot, inputs.qdot[:0], out)
+
+
+@kernel
+def _velocity_values(row, ints, values, inputs, y):
+    _signed_values(row, ints, values, inputs.qdot, y)
 
 
 class _SignedJointRows(Constraint):
@@ -64,6 +121,13 @@ class _SignedJointRows(Constraint):
         """Bound of each row, y = s x_j − bound (read-only; rad, m, rad/s or m/s)."""
         return _frozen(self._bounds.copy())
 
+    def compiled_data(
+        self, point_row: Mapping[str, int], first_sphere: int
+    ) -> tuple[list[int], list[float]]:
+        """ints: k, the k joints; values: the k signs, the k bounds."""
+        joints = self._joints.tolist()
+        return [len(joints), *joints], [*self._signs.tolist(), *self._bounds.tolist()]
+
     def _c(self, n: int) -> FloatArray:
         """±e_j rows for n joints; constant, so built once per n (read-only)."""
         c = self._c_by_n.get(n)
@@ -101,6 +165,7 @@ class JointPositionLimits(_SignedJointRows):
 
     kind = "joint_position"
     priority = "joint_position"
+    compiled_rows = CompiledRows(_position_rows, _position_values, unit_rows=True)
     #: rad/s²; at −8 the Panda's shoulder joints often lack the torque to brake in time.
     default_gamma = -4.0
 
@@ -154,6 +219,12 @@ class JointPositionLimits(_SignedJointRows):
             for name, value in (joint_gamma or {}).items()
         }
         self._stops = None if stops is None else self._signed_stops(stops, low, high)
+
+    @classmethod
+    def example(cls, points: Sequence[str], lower: FloatArray, upper: FloatArray) -> Constraint:
+        """Rows a tenth of the range inside the limits, with a preferred range inside them."""
+        inset = 0.1 * (upper - lower)
+        return cls(lower + inset, upper - inset, preferred=(lower + 2 * inset, upper - 2 * inset))
 
     @staticmethod
     def _signed_preferred(
@@ -239,6 +310,7 @@ class JointVelocityLimits(_SignedJointRows):
     kind = "joint_velocity"
     priority = "speed"
     relative_degree = 1
+    compiled_rows = CompiledRows(_velocity_rows, _velocity_values, unit_rows=True)
     #: rad/s² (r = 1: the rate at which an excess speed is removed).
     default_gamma = -20.0
 
@@ -291,6 +363,11 @@ class JointVelocityLimits(_SignedJointRows):
                     f"got {actuator.tolist()}"
                 )
             self._actuator = actuator[self._joints]
+
+    @classmethod
+    def example(cls, points: Sequence[str], lower: FloatArray, upper: FloatArray) -> Constraint:
+        """Speed rows at 1.5 rad/s with a preferred 1 rad/s."""
+        return cls(np.full(lower.shape, 1.5), preferred_limit=np.full(lower.shape, 1.0))
 
     def physical_bounds(self, q: FloatArray, qdot: FloatArray, dt: float) -> FloatArray:
         """s q̈ ≤ (v_act − s q̇)/Δt: no speed beyond the actuator's at the next step."""

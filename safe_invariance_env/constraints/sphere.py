@@ -14,12 +14,20 @@ the curvature term, and y = c_r reports the deepest possible violation.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from safe_invariance_env.constraints.base import Constraint, KinematicRows
+from safe_invariance_env._jit import kernel
+from safe_invariance_env.constraints.base import (
+    CompiledRows,
+    Constraint,
+    KinematicRows,
+    point_velocity,
+)
+from safe_invariance_env.constraints.motions import StaticCenters
 from safe_invariance_env.core.validation import InvalidInputError, as_vector, require_real
 from safe_invariance_env.robots.model import RobotState
 from safe_invariance_env.type_aliases import FloatArray
@@ -38,10 +46,9 @@ _ROUND_OFF = 1e-9
 
 
 def static_centers(centers: ArrayLike) -> SphereCenters:
-    """Sphere centres that do not move."""
-    c = np.atleast_2d(np.asarray(centers, dtype=np.float64))
-    zeros = np.zeros_like(c)
-    return lambda t: (c, zeros, zeros)
+    """Sphere centres that do not move (a :class:`~.motions.StaticCenters`, which compiled
+    env steps evaluate without returning to Python)."""
+    return StaticCenters(centers)
 
 
 def _optional_bound(value: float | None, name: str, unit: str) -> float | None:
@@ -145,7 +152,7 @@ class MovingSpheres(Constraint):
     def sphere_states(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(c, ċ, c̈) of shape (S, 3) at time t, checked."""
         count = self.radii.shape[0]
-        states = self.centers(t)
+        states: Any = self.centers(t)
         if (  # fast path: the checks below, for arrays that already have the right form
             type(states) is tuple
             and len(states) == 3
@@ -158,16 +165,16 @@ class MovingSpheres(Constraint):
             if np.isfinite(c.sum() + c_dot.sum() + c_ddot.sum()):
                 self.note_centers(t, c)
                 return c, c_dot, c_ddot
-        states = tuple(np.asarray(v, dtype=np.float64) for v in states)
+        arrays = tuple(np.asarray(v, dtype=np.float64) for v in states)
         if (
-            len(states) != 3
-            or any(v.size != 3 * count for v in states)
-            or not np.isfinite(states[0].sum() + states[1].sum() + states[2].sum())
+            len(arrays) != 3
+            or any(v.size != 3 * count for v in arrays)
+            or not np.isfinite(arrays[0].sum() + arrays[1].sum() + arrays[2].sum())
         ):
             raise InvalidInputError(
                 f"centers({t}): expected (c, ċ, c̈), each {count} finite 3-vectors, got {states!r}"
             )
-        c, c_dot, c_ddot = (v.reshape(count, 3) for v in states)
+        c, c_dot, c_ddot = (v.reshape(count, 3) for v in arrays)
         self.note_centers(t, c)
         return c, c_dot, c_ddot
 
@@ -238,3 +245,96 @@ class MovingSpheres(Constraint):
             relative_degree=self._degree,
             c_dot=c_dot.reshape(rows, state.n),
         )
+
+    def compiled_data(
+        self, point_row: Mapping[str, int], first_sphere: int
+    ) -> tuple[list[int], list[float]]:
+        """ints: P, S, the first sphere, the P point rows; values: the S radii."""
+        rows = [point_row[p] for p in self.points]
+        return [len(rows), self.radii.shape[0], first_sphere, *rows], self.radii.tolist()
+
+    @classmethod
+    def example(cls, points: Sequence[str], lower: FloatArray, upper: FloatArray) -> Constraint:
+        """Two moving spheres beside the arm."""
+        return cls(points, _example_centers, [0.15, 0.1])
+
+
+def _example_centers(t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    c = np.array([[0.45, 0.2 * np.sin(t), 0.45], [0.3, -0.3, 0.7 + 0.1 * t]])
+    c_dot = np.array([[0.0, 0.2 * np.cos(t), 0.0], [0.0, 0.0, 0.1]])
+    c_ddot = np.array([[0.0, -0.2 * np.sin(t), 0.0], [0.0, 0.0, 0.0]])
+    return c, c_dot, c_ddot
+
+
+@kernel
+def _sphere_rows(row, ints, values, inputs, out):
+    """:meth:`MovingSpheres.rows` compiled: y = c_r − ‖p − c_m‖, ẏ = −uᵀw, c = −uᵀJ, (44)–(46).
+
+    The 3-vectors are scalars: every array here is a view of one workspace, so values kept
+    in arrays would be reloaded after each store to c.
+    """
+    jacobians, jacobian_dots, positions = inputs.jacobians, inputs.jacobian_dots, inputs.positions
+    jdot_qdot, centers, c, c_dot = inputs.jdot_qdot, inputs.centers, out.c, out.c_dot
+    n = inputs.qdot.shape[0]
+    count_points, count_spheres, first_sphere = ints[0], ints[1], ints[2]
+    p_dot = np.empty(3)
+    for pp in range(count_points):
+        point = ints[3 + pp]
+        point_velocity(jacobians, point, inputs.qdot, p_dot)
+        v0, v1, v2 = p_dot[0], p_dot[1], p_dot[2]
+        for s in range(count_spheres):
+            sphere = first_sphere + s
+            delta0 = positions[point, 0] - centers[0, sphere, 0]
+            delta1 = positions[point, 1] - centers[0, sphere, 1]
+            delta2 = positions[point, 2] - centers[0, sphere, 2]
+            distance = np.sqrt(delta0 * delta0 + delta1 * delta1 + delta2 * delta2)
+            coincident = distance < _COINCIDENT
+            if coincident:  # direction undefined: +z, no curvature term
+                safe, u0, u1, u2 = 1.0, 0.0, 0.0, 1.0
+            else:
+                safe = distance
+                u0, u1, u2 = delta0 / distance, delta1 / distance, delta2 / distance
+            w0 = v0 - centers[1, sphere, 0]
+            w1 = v1 - centers[1, sphere, 1]
+            w2 = v2 - centers[1, sphere, 2]
+            u_w = u0 * w0 + u1 * w1 + u2 * w2
+            curvature = 0.0
+            if not coincident:
+                curvature = ((w0 * w0 + w1 * w1 + w2 * w2) - u_w * u_w) / safe
+            ud0, ud1, ud2 = (w0 - u_w * u0) / safe, (w1 - u_w * u1) / safe, (w2 - u_w * u2) / safe
+            for i in range(n):
+                j0, j1, j2 = jacobians[point, 0, i], jacobians[point, 1, i], jacobians[point, 2, i]
+                jd0 = jacobian_dots[point, 0, i]
+                jd1 = jacobian_dots[point, 1, i]
+                jd2 = jacobian_dots[point, 2, i]
+                c[row, i] = -(u0 * j0 + u1 * j1 + u2 * j2)
+                c_dot[row, i] = -(
+                    (ud0 * j0 + ud1 * j1 + ud2 * j2) + (u0 * jd0 + u1 * jd1 + u2 * jd2)
+                )
+            toward = (
+                u0 * (jdot_qdot[point, 0] - centers[2, sphere, 0])
+                + u1 * (jdot_qdot[point, 1] - centers[2, sphere, 1])
+                + u2 * (jdot_qdot[point, 2] - centers[2, sphere, 2])
+            )
+            out.d[row] = -toward - curvature
+            out.y[row] = values[s] - distance
+            out.ydot[row] = -u_w
+            row += 1
+
+
+@kernel
+def _sphere_values(row, ints, values, inputs, y):
+    """y = c_r − ‖p − c_m‖ of every row (compiled)."""
+    positions, centers = inputs.positions, inputs.centers
+    for pp in range(ints[0]):
+        point = ints[3 + pp]
+        for s in range(ints[1]):
+            sphere = ints[2] + s
+            delta0 = positions[point, 0] - centers[0, sphere, 0]
+            delta1 = positions[point, 1] - centers[0, sphere, 1]
+            delta2 = positions[point, 2] - centers[0, sphere, 2]
+            y[row] = values[s] - np.sqrt(delta0 * delta0 + delta1 * delta1 + delta2 * delta2)
+            row += 1
+
+
+MovingSpheres.compiled_rows = CompiledRows(_sphere_rows, _sphere_values, sphere_centers=True)

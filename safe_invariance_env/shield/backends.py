@@ -14,6 +14,7 @@ import functools
 import importlib
 import os
 import warnings
+from types import ModuleType
 
 from safe_invariance_env.core.validation import InvalidInputError
 
@@ -32,6 +33,12 @@ def compiled_unavailable() -> str | None:
     except (ImportError, OSError) as error:
         return f"{type(error).__name__}: {error}"
     return None
+
+
+def requested_backend(backend: str | None) -> str:
+    """The backend asked for: ``backend``, or the process default when None (whether or
+    not it can run here)."""
+    return os.environ.get(BACKEND_VARIABLE, DEFAULT_BACKEND) if backend is None else backend
 
 
 def resolve_backend(backend: str | None) -> str:
@@ -61,3 +68,34 @@ def resolve_backend(backend: str | None) -> str:
                 _warned = True
             return "numpy"
     return name
+
+
+@functools.cache
+def compiled_module(name: str, first_kernel: str) -> ModuleType | None:
+    """The numba kernel module ``name`` (its stale caches dropped, keyed on
+    ``first_kernel``), or None if numba cannot run here. Modules of every layer load their
+    kernels through this one switch (``shield.compiled``, ``wrappers.shield_loop_kernels``,
+    ``envs.panda_kernels``)."""
+    if compiled_unavailable() is not None:
+        return None
+    try:
+        return importlib.import_module(name)
+    except (ImportError, OSError):
+        return None
+
+
+def kernels_of(name: str, first_kernel: str) -> ModuleType:
+    """:func:`compiled_module` for code that runs only where the compiled kernels can run
+    (its object was built with :func:`use_compiled` true)."""
+    module = compiled_module(name, first_kernel)
+    assert module is not None, f"{name}: the compiled kernels are unavailable here"
+    return module
+
+
+def use_compiled() -> bool:
+    """Whether new envs, humans and premise monitors run compiled kernels (else numpy):
+    numba works here and ``SAFE_INVARIANCE_BACKEND`` is not ``numpy`` (the same switch as the
+    shields' default backend, so one variable runs everything on the numpy reference; both
+    give bitwise the same results). Objects keep the answer, not the module, so that they
+    stay picklable and copyable."""
+    return os.environ.get(BACKEND_VARIABLE) != "numpy" and compiled_unavailable() is None
