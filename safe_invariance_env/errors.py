@@ -5,18 +5,23 @@ its problems. Each class also derives from the builtin exception a caller would 
 (``ValueError`` for a bad value, ``KeyError`` for an unknown name, …), so code written
 against the builtin types keeps working.
 
-This module is the lowest layer: it imports nothing from the package.
+This module is the lowest layer: it imports nothing from the package (only Gymnasium's
+error types, which two of these also derive from).
 """
 
 from __future__ import annotations
 
+from gymnasium.error import ClosedEnvironmentError, ResetNeeded
+
 __all__ = [
+    "ClosedShieldError",
     "ConfigError",
     "InfeasibleProblemError",
     "InvalidInputError",
     "InvalidTypeError",
     "JobsFailedError",
     "MissingFileError",
+    "ResetNeededError",
     "SafeInvarianceError",
     "SolverNotFoundError",
     "UnknownNameError",
@@ -87,3 +92,12 @@ class JobsFailedError(SafeInvarianceError, RuntimeError):
             results,
             failures,
         )
+
+
+class ClosedShieldError(SafeInvarianceError, ClosedEnvironmentError):
+    """A closed :class:`~safe_invariance_env.wrappers.InvarianceShield` was asked to step or
+    reset."""
+
+
+class ResetNeededError(SafeInvarianceError, ResetNeeded):
+    """An env's ``step()`` was called before its first ``reset()``."""

@@ -18,7 +18,7 @@ import pytest
 
 import safe_invariance_env
 from safe_invariance_env import errors
-from safe_invariance_env.config import merge, parse_overrides
+from safe_invariance_env.cli.config import merge, parse_overrides
 from safe_invariance_env.core import get_solver
 from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.robots import PANDA_HOME, PANDA_XML, MujocoRobotModel
@@ -30,7 +30,10 @@ PACKAGE = Path(safe_invariance_env.__file__).parent
 #: condition a caller handles; the stale-entry check below asks for an entry to go once
 #: its raise is gone.
 ALLOWED_BUILTIN_RAISES = {
-    ("agents/controllers.py", "NotImplementedError"),
+    ("controllers/nominal.py", "NotImplementedError"),
+    ("constraints/base.py", "NotImplementedError"),
+    # a module's __getattr__ must raise AttributeError (hasattr, import machinery)
+    ("_compat.py", "AttributeError"),
 }
 
 
@@ -88,7 +91,7 @@ def test_every_package_error_is_exported_under_the_base(name: str) -> None:
 
 
 def test_the_old_import_paths_give_the_same_classes() -> None:
-    from safe_invariance_env import config
+    from safe_invariance_env.cli import config
     from safe_invariance_env.core import solvers, validation
     from safe_invariance_env.robots import model
 

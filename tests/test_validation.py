@@ -385,17 +385,17 @@ SHIELD_PROBES = [
     (
         {"torque_limits": "big"},
         InvalidTypeError,
-        "torque_limits: expected 7 finite numbers > 0, in N·m, got str 'big'",
+        "torque_limits: expected one or more finite numbers > 0, in N·m, got str 'big'",
     ),
     (
         {"torque_limits": np.inf},
         InvalidInputError,
-        "torque_limits: expected 7 finite numbers > 0, in N·m, got inf",
+        "torque_limits: expected one or more finite numbers > 0, in N·m, got inf",
     ),
     (
         {"torque_limits": [np.inf] * 7},
         InvalidInputError,
-        "torque_limits: expected 7 finite numbers > 0, in N·m, got [inf,",
+        "torque_limits: expected one or more finite numbers > 0, in N·m, got [inf,",
     ),
     (
         {"torque_limits": [1.0, 2.0, 3.0]},

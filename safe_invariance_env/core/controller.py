@@ -113,9 +113,9 @@ class InvarianceController:
             (int(np.size(b)) for b in (tau_max, tau_min) if b is not None and np.ndim(b) > 0),
             None,
         )
-        if tau_min is not None or tau_max is not None:
-            n = int(np.size(tau_max if tau_max is not None else tau_min))
-            self._bounds = torque_bounds(tau_min, tau_max, n)
+        given = tau_max if tau_max is not None else tau_min  # None: both unbounded
+        if given is not None:
+            self._bounds = torque_bounds(tau_min, tau_max, int(np.size(given)))
         self.drift = checked_drift(drift, self.m)
         self.priority = None if priority is None else as_priority(priority, self.m)
         self.preference_room: FloatArray | None = None

@@ -21,6 +21,7 @@ import functools
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import qpsolvers
@@ -286,7 +287,7 @@ def _bound_rows(lower_bytes: bytes, upper_bytes: bytes) -> tuple[FloatArray, Flo
 
 def _qpsolvers_solver(name: str) -> Solver:
     """Adapter for one qpsolvers back end; finite torque bounds are passed as rows."""
-    options: dict[str, float] = {}
+    options: dict[str, Any] = {}  # the back end's own keyword options
     sparse = name in qpsolvers.sparse_solvers
     if name == "clarabel":
         options = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
@@ -395,7 +396,7 @@ def solve_torque_problem(
     )
 
 
-_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_ROWS: IntArray = np.zeros(0, dtype=np.int64)
 _NO_ROWS.flags.writeable = False
 _NO_SHORTFALL = np.zeros(0)
 _NO_SHORTFALL.flags.writeable = False

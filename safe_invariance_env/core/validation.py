@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from numbers import Integral, Real
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -264,7 +264,8 @@ def _scalar(value: object) -> object:
     return value[()] if isinstance(value, np.ndarray) and value.ndim == 0 else value
 
 
-def _is_real(value: object) -> bool:
+def _is_real(value: object) -> TypeGuard[Real | np.integer | np.floating]:
+    """A real number of Python's or numpy's types, not a bool."""
     return isinstance(value, Real | np.integer | np.floating) and not isinstance(
         value, bool | np.bool_
     )

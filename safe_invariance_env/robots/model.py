@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -96,7 +96,8 @@ class RobotState:
         """
         inverse = self._mass_inverse
         if inverse is None:
-            return np.linalg.solve(self.mass_matrix, rhs)
+            # float64 in, float64 out (numpy's stubs say floating[Any])
+            return cast(FloatArray, np.linalg.solve(self.mass_matrix, rhs))
         return inverse @ rhs
 
     @functools.cached_property

@@ -25,13 +25,15 @@ class StepSummary(NamedTuple):
     """The numbers a wrapper records per physics step, known before ``control``/``rows``.
 
     ``correction_norm`` is ‖τ_c − τ_no‖₂ (N·m), ``phi_max`` the largest Φ (−inf for no
-    rows), ``active_rows`` the row ids binding at τ_c.
+    rows), ``active_rows`` the row ids binding at τ_c, ``y`` every row's value at the step's
+    state (the rows' own y, before any chain adjustment).
     """
 
     feasible: bool
     correction_norm: float
     phi_max: float
     active_rows: IntArray
+    y: FloatArray
 
 
 class ShieldStep:
@@ -43,9 +45,20 @@ class ShieldStep:
     leaves it True.
     ``control`` (the invariance step: solution, Φ, z_c, z_no) and ``rows`` (the stacked
     rows) may be built on first access (:meth:`deferred`); read-only attributes.
+    ``python_reason`` says why (part of) the step ran in Python on the compiled backend
+    (None: all of it ran compiled, or the shield runs the numpy backend).
     """
 
-    __slots__ = ("_build", "_control", "_rows", "_summary", "solve_time", "tau", "tau_nominal")
+    __slots__ = (
+        "_build",
+        "_control",
+        "_rows",
+        "_summary",
+        "python_reason",
+        "solve_time",
+        "tau",
+        "tau_nominal",
+    )
 
     def __init__(
         self,
@@ -56,6 +69,7 @@ class ShieldStep:
         solve_time: float,
     ) -> None:
         self.tau, self.tau_nominal, self.solve_time = tau, tau_nominal, solve_time
+        self.python_reason: str | None = None
         self._control: InvarianceStep | None = control
         self._rows: ConstraintRows | None = rows
         self._build: Callable[[], tuple[InvarianceStep, ConstraintRows]] | None = None
@@ -73,6 +87,7 @@ class ShieldStep:
         """A step whose ``control`` and ``rows`` come from ``build()`` when first read."""
         step = cls.__new__(cls)
         step.tau, step.tau_nominal, step.solve_time = tau, tau_nominal, solve_time
+        step.python_reason = None
         step._control = step._rows = None
         step._build, step._summary = build, summary
         return step
@@ -109,6 +124,13 @@ class ShieldStep:
         if self._summary is not None:  # a solved step met every row
             return _NO_ROWS
         return self.control.solution.relaxed_rows
+
+    @property
+    def y(self) -> FloatArray:
+        """Every row's value y = h at the step's state (read-only use)."""
+        if self._summary is not None:
+            return self._summary.y
+        return self.rows.y
 
     @property
     def corrected(self) -> bool:
