@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from safe_invariance_env import InvarianceShield
-from safe_invariance_env.envs.safety_monitor import SafetyMonitor, SafetyTotals
 from safe_invariance_env.robots.panda import PANDA_EE_SITE
+from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor, SafetyTotals
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 SCENARIO = {"conflict_probability": 1.0, "pushes": {"rate": 0.0}}

@@ -1,4 +1,4 @@
-"""PandaHuman-v0's compiled env step (``envs.kernels.env_substeps``) is its Python loop.
+"""PandaHuman-v0's compiled env step (``envs.panda_kernels.env_substeps``) is its Python loop.
 
 Each scenario runs twice from the same seed and actions: once as the env chooses (the
 compiled loop), once forced onto the Python loop (``physics_step`` per physics step, with

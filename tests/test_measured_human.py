@@ -12,9 +12,9 @@ from controllers import CONTROLLERS
 
 from safe_invariance_env import InvarianceShield
 from safe_invariance_env.constraints import MovingSpheres
-from safe_invariance_env.envs.safety_monitor import SafetyMonitor
 from safe_invariance_env.errors import InvalidInputError
 from safe_invariance_env.robots.model import RobotState
+from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 SCENARIO = {"conflict_probability": 1.0, "pushes": {"rate": 1.0}}

@@ -358,7 +358,7 @@ def test_a_recording_that_starts_mid_motion_next_to_the_arm_is_no_silent_breach(
     any breach must follow a flagged premise break.
     """
     from safe_invariance_env import InvarianceShield
-    from safe_invariance_env.envs.safety_monitor import SafetyMonitor
+    from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor
 
     options = {
         "frame_skip": 1,

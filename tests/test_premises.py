@@ -9,9 +9,9 @@ import pytest
 
 from safe_invariance_env import InvarianceShield
 from safe_invariance_env.constraints import MovingSpheres, static_centers
-from safe_invariance_env.envs.premises import PREMISE_REASONS
-from safe_invariance_env.envs.safety_monitor import SafetyMonitor
 from safe_invariance_env.errors import InvalidInputError
+from safe_invariance_env.wrappers.premises import PREMISE_REASONS
+from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 QUIET = {"conflict_probability": 0.0, "pushes": {"rate": 0.0}}
@@ -187,10 +187,12 @@ def test_a_shield_wrapped_mid_episode_checks_the_state_it_takes_over() -> None:
 
 
 def test_compiled_human_check_equals_the_reference() -> None:
-    from safe_invariance_env.envs.acceleration import loaded_kernels
-    from safe_invariance_env.envs.premises import humans_within_bounds
+    from safe_invariance_env.shield.backends import compiled_module
+    from safe_invariance_env.wrappers.premises import humans_within_bounds
 
-    kernels = loaded_kernels()
+    kernels = compiled_module(
+        "safe_invariance_env.wrappers.shield_loop_kernels", "humans_within_bounds"
+    )
     if kernels is None:
         pytest.skip("numba is not available: only the reference runs")
     rng = np.random.default_rng(0)

@@ -118,7 +118,7 @@ def test_recorded_cylinder_corners_stay_feasible_within_the_torque_budget(
 ) -> None:
     """The default speed rows (0.8 of the limits: Coriolis torque × 0.64) and γ = −0.5 m/s²
     (half the braking) leave joint 2 the torque these corners lacked."""
-    import safe_invariance_env.envs.panda_human as panda_human
+    import safe_invariance_env.envs.panda_constraints as panda_constraints
 
     steps = int(np.ceil(time / 0.02)) + 25
 
@@ -130,7 +130,7 @@ def test_recorded_cylinder_corners_stay_feasible_within_the_torque_budget(
         return report["infeasible_episodes"][controller]
 
     with monkeypatch.context() as patch:
-        patch.setattr(panda_human, "RETREAT_GAMMA", -1.0)
+        patch.setattr(panda_constraints, "RETREAT_GAMMA", -1.0)
         assert infeasible(shield_speed_fraction=1.0) == 1
     assert infeasible() == 0
 

@@ -13,11 +13,12 @@ from safe_invariance_env import InvarianceShield
 from safe_invariance_env.constraints import MovingSpheres
 from safe_invariance_env.constraints.sphere import static_centers
 from safe_invariance_env.core import InvalidInputError
-from safe_invariance_env.envs.invariance_shield import ClosedShieldError
 from safe_invariance_env.envs.pusher import PUSHER_ARM_JOINTS, make_shielded_pusher
-from safe_invariance_env.envs.stepping import JointMotors, install_torque_filter
 from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
+from safe_invariance_env.wrappers.invariance_shield import ClosedShieldError
+from safe_invariance_env.wrappers.shieldable import MujocoArm
+from safe_invariance_env.wrappers.stepping import JointMotors
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 REACHER_JOINTS = ("joint0", "joint1")
@@ -67,8 +68,12 @@ def test_an_installed_filter_runs_once_per_physics_step(env_id: str, frame_skip:
         times.append(float(data.time))
         return tau_nominal
 
-    joints = PUSHER_ARM_JOINTS if env_id == "Pusher-v5" else base.unwrapped.limits.names
-    install_torque_filter(base.unwrapped, count, joints)
+    if env_id == "Pusher-v5":
+        model = MujocoRobotModel(base.unwrapped.model, joints=PUSHER_ARM_JOINTS)
+        target = MujocoArm(base.unwrapped, model, [])
+    else:
+        target = base.unwrapped  # PandaHuman-v0 is Shieldable itself
+    target.torque_filter = count
     base.reset(seed=0)
     start = float(base.unwrapped.data.time)
     for _ in range(3):
@@ -85,7 +90,7 @@ def test_close_removes_the_filter_and_the_env_steps_unshielded_again() -> None:
     active = [shielded.step(rng.uniform(-2.0, 2.0, 7))[4]["shield_active"] for _ in range(100)]
     assert max(active) > 0  # the shield did correct before close
     shielded.close()
-    assert base.torque_filter is None
+    assert getattr(base, "torque_filter", None) is None  # Gymnasium's own stepping again
     raw = gym.make("Pusher-v5").unwrapped
     raw.reset(seed=0)
     raw.set_state(base.data.qpos.copy(), base.data.qvel.copy())
@@ -178,10 +183,11 @@ def test_a_refused_wrap_leaves_the_integrator_as_it_was() -> None:
     model = MujocoRobotModel(base.unwrapped.model, joints=REACHER_JOINTS)
     refused = pytest.raises(SafeInvarianceError, match="torque_limits: expected 2 finite numbers")
     with pytest.warns(UserWarning, match="mjINT_RK4 switched"), refused:
-        InvarianceShield(
-            base, model=model, constraints=far_sphere("fingertip"), torque_limits="big"
+        InvarianceShield(  # three limits for two joints: refused after the switch
+            base, model=model, constraints=far_sphere("fingertip"), torque_limits=[1.0] * 3
         )
     assert base.unwrapped.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    assert getattr(base.unwrapped, "torque_filter", None) is None  # and its stepping too
 
 
 def test_implicitfast_is_switched_to_euler_too() -> None:

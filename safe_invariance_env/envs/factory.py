@@ -8,12 +8,11 @@ from typing import Any
 import gymnasium as gym
 
 from safe_invariance_env.core.validation import InvalidInputError
-from safe_invariance_env.envs.invariance_shield import InvarianceShield
-from safe_invariance_env.envs.safety_monitor import SafetyMonitor
+from safe_invariance_env.shield.settings import ShieldSettings
+from safe_invariance_env.wrappers.invariance_shield import InvarianceShield
+from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
-#: Shield options a config may give (InvarianceShield keywords), besides ``enabled``.
-SHIELD_OPTIONS = ("solver", "mode", "margin", "gamma", "disturbance_bound", "exact_chain")
 
 
 class InterventionPenalty(gym.Wrapper):
@@ -41,18 +40,15 @@ def make_env(
     intervention_penalty: float = 0.0,
     render_mode: str | None = None,
 ) -> gym.Env:
-    """PandaHuman-v0 with ``env_options``, shielded when ``shield["enabled"]``, and always a
-    :class:`SafetyMonitor` (its totals in ``info["safety_episode"]`` at each episode end)."""
+    """PandaHuman-v0 with ``env_options``, shielded when ``shield["enabled"]`` (its other
+    keys are :class:`~safe_invariance_env.shield.settings.ShieldSettings` fields), and always
+    a :class:`SafetyMonitor` (its totals in ``info["safety_episode"]`` at each episode end)."""
     env = gym.make(ENV_ID, render_mode=render_mode, **dict(env_options))
-    shielded = bool(shield) and shield.get("enabled", True)
+    shielded = shield is not None and bool(shield) and shield.get("enabled", True)
     if shielded:
-        unknown = sorted(set(shield) - {"enabled", *SHIELD_OPTIONS})
-        if unknown:
-            raise InvalidInputError(
-                f"shield: unknown option(s) {unknown}; valid: {['enabled', *SHIELD_OPTIONS]}"
-            )
-        options = {k: v for k, v in shield.items() if k in SHIELD_OPTIONS and v is not None}
-        env = InvarianceShield(env, **options)
+        assert shield is not None
+        settings = ShieldSettings.from_mapping({k: v for k, v in shield.items() if k != "enabled"})
+        env = InvarianceShield(env, settings)
     env = SafetyMonitor(env)
     if shielded and intervention_penalty:
         env = InterventionPenalty(env, intervention_penalty)

@@ -25,9 +25,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safe_invariance_env.core.validation import FieldCheck
-from safe_invariance_env.envs.acceleration import loaded_kernels, use_env_kernels
 from safe_invariance_env.errors import InvalidInputError, MissingFileError
+from safe_invariance_env.shield.backends import kernels_of, use_compiled
 from safe_invariance_env.type_aliases import FloatArray
+
+_PANDA_KERNELS = ("safe_invariance_env.envs.panda_kernels", "env_substeps")
+"""The compiled kernels this module runs (``compiled_module``)."""
 
 #: max over s ∈ [0, 1] of |60s − 180s² + 120s³|, at s = (3 ± √3)/6: c̈ peaks at this · d/T².
 _PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
@@ -101,7 +104,7 @@ class MinimumJerkHuman:
         self._last = 0
         self._cached_time = np.nan
         self._cached: tuple[FloatArray, FloatArray, FloatArray] = (first, first, first)
-        self._compiled = use_env_kernels()
+        self._compiled = use_compiled()
         self._table = np.zeros((0, 8))
 
     def segment_table(self) -> FloatArray:
@@ -137,7 +140,7 @@ class MinimumJerkHuman:
         t0, duration, a, b = self._segments[k]
         if self._compiled:
             out = tuple(np.empty((3, *self.offsets.shape)))
-            loaded_kernels().minimum_jerk(t, t0, duration, a, b, self.offsets, *out)
+            kernels_of(*_PANDA_KERNELS).minimum_jerk(t, t0, duration, a, b, self.offsets, *out)
         else:
             out = self._segment_numpy(t, t0, duration, a, b)
         for array in out:

@@ -3,11 +3,11 @@
 The robot should reach a goal while a human hand (one or more spheres) moves through its
 workspace and a second person pushes its links. The action is a *nominal* torque; every
 physics step (1 kHz) can pass it through a torque filter (``env.torque_filter``, a
-:class:`~safe_invariance_env.envs.stepping.TorqueFilter` — where a safety shield plugs in)
+:class:`~safe_invariance_env.wrappers.stepping.TorqueFilter` — where a safety shield plugs in)
 and the env applies what the filter returns, clipped to the Panda's torque limits.
 
 Physics: Δt = 1 ms, the policy acts every ``frame_skip`` steps (default 20, i.e. 50 Hz).
-Each physics step is :func:`~safe_invariance_env.envs.stepping.physics_step`:
+Each physics step is :func:`~safe_invariance_env.wrappers.stepping.physics_step`:
 ``mj_step1`` (kinematics and dynamics at the current state), the push of that step and
 its measured joint torque, the filter, then ``mj_step2``; the safety telemetry checks the
 state after every step. When everything in it is compiled, an env step runs all its
@@ -79,39 +79,45 @@ import dataclasses
 import os
 import re
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from types import ModuleType
-from typing import Any, ClassVar, Literal
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
-from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike, NDArray
 
-from safe_invariance_env.constraints import (
-    HalfSpaces,
-    InsideCylinder,
-    JointPositionLimits,
-    JointVelocityLimits,
-    MovingSpheres,
-)
+from safe_invariance_env.constraints.base import Constraint
+from safe_invariance_env.constraints.sphere import MovingSpheres
 from safe_invariance_env.core.validation import (
     FieldCheck,
     InvalidInputError,
     require_type,
     require_vector,
 )
-from safe_invariance_env.envs.acceleration import loaded_kernels, use_env_kernels
 from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, ReplayHuman
+from safe_invariance_env.envs.panda_actions import ActionCommand
+from safe_invariance_env.envs.panda_constraints import panda_shield_constraints
+from safe_invariance_env.envs.panda_loop import PandaLoop
+from safe_invariance_env.envs.panda_markers import Markers
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
-from safe_invariance_env.envs.stepping import JointMotors, ShieldLoop, TorqueFilter, physics_step
-from safe_invariance_env.errors import SafeInvarianceError
+from safe_invariance_env.errors import ResetNeededError
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_gravity
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
+from safe_invariance_env.shield.backends import kernels_of, use_compiled
 from safe_invariance_env.type_aliases import FloatArray
+from safe_invariance_env.wrappers.stepping import (
+    JointMotors,
+    ShieldLoop,
+    TorqueFilter,
+    physics_step,
+)
+
+_PANDA_KERNELS = ("safe_invariance_env.envs.panda_kernels", "env_substeps")
+_LOOP_KERNELS = ("safe_invariance_env.wrappers.shield_loop_kernels", "humans_within_bounds")
+"""The compiled kernels this module runs (``compiled_module``)."""
 
 _EULER = int(mujoco.mjtIntegrator.mjINT_EULER)
 #: The compiled env step links the C library's clock_gettime (POSIX) for the solve time.
@@ -127,18 +133,12 @@ WEIGHTS = (
     "weight_progress",
     "weight_precision",
 )
-#: Damping λ (m) of the ``ee_velocity`` action's pseudo-inverse Jᵀ (J Jᵀ + λ² I)⁻¹.
-EE_DAMPING = 0.05
 
 #: Robot points kept out of the human spheres and above the table, by default.
 PROTECTED_POINTS = ("link3", "link4", "link5", "link6", "link7", "hand", "ee")
 #: The protected points the shield keeps inside the human-free cylinder (see
 #: ``PandaHumanEnv.shield_constraints``): the upper arm's, the slowest to evade a human.
 RETREAT_POINTS = ("link3", "link4")
-#: γ (m/s²) of the retreat rows: at the cylinder's edge, braking link 3 or 4 at |γ| takes
-#: joint 2 ≈ |γ| / (0.316 m · cos q₂) ≈ 5 |γ| rad/s² on top of gravity, Coriolis torque and
-#: a push (docs/guarantee.md §5, "The retreat cylinder's torque budget").
-RETREAT_GAMMA = -0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -260,14 +260,12 @@ def _sub_config(kind: type, name: str, options: Mapping[str, Any]) -> Any:
     return kind(**options)
 
 
-class ResetNeededError(SafeInvarianceError, ResetNeeded):
-    """:meth:`PandaHumanEnv.step` was called before the first ``reset()``."""
-
-
 class PandaHumanEnv(MujocoEnv):
     """See the module docstring for spaces, reward and telemetry."""
 
-    metadata: ClassVar[dict[str, Any]] = {
+    #: The env reports its own true constraints in ``info`` (the Shieldable protocol).
+    reports_safety = True
+    metadata: dict[str, Any] = {  # noqa: RUF012 (Gymnasium's Env declares it so)
         "render_modes": ["human", "rgb_array", "depth_array"],
         "render_fps": 50,
     }
@@ -295,23 +293,20 @@ class PandaHumanEnv(MujocoEnv):
                 "distance": 2.6,
                 "azimuth": 135.0,
                 "elevation": -25.0,
-                "lookat": np.array([0.3, 0.0, 0.4]),
+                "lookat": np.array([0.3, 0.0, 0.4]),  # type: ignore[dict-item]  # as Gymnasium's
             },
         )
-        action_size = 3 if self.config.action == "ee_velocity" else 7
-        self.action_space = spaces.Box(-1.0, 1.0, (action_size,), np.float32)
+        self._action_size = 3 if self.config.action == "ee_velocity" else 7
+        self.action_space = spaces.Box(-1.0, 1.0, (self._action_size,), np.float32)
         self._setup_indices()
         self.joint_motors = JointMotors.of(self.model, self.limits.names)
         self._substeps = _SubstepTelemetry()
         self._gravity_data = mujoco.MjData(self.model)
-        self._action_data = mujoco.MjData(self.model)
-        self._inertia = np.zeros((self.model.nv, self.model.nv))
         self._jac = np.zeros((3, self.model.nv))
-        self._ee_jac = np.zeros((3, self.model.nv))
-        self._compiled = use_env_kernels()
+        self._commands = ActionCommand(self)
+        self._compiled = use_compiled()
         self._setup_kernel_inputs()
         self._views_of = (0, 0)
-        self._loop_views_of = (0, 0, 0)
         self.shield_loop: ShieldLoop | None = None
         self.human: MinimumJerkHuman | ReplayHuman | None = None
         self.pushes: PushProcess | None = None
@@ -347,12 +342,7 @@ class PandaHumanEnv(MujocoEnv):
         self._body_rows = np.array([k for k, p in enumerate(points) if p not in sites], dtype=int)
         self._body_ids = np.array([m.body(p).id for p in points if p not in sites], dtype=int)
         self._positions = np.empty((len(points), 3))
-        self._human_mocap = [
-            m.body_mocapid[m.body(f"human{k}").id] for k in range(len(self.config.human.radii))
-        ]
-        self._goal_mocap = m.body_mocapid[m.body("goal").id]
-        self._arrow_mocap = m.body_mocapid[m.body("push_arrow").id]
-        self._arrow_geom = m.geom("push_arrow").id
+        self._markers = Markers(m, len(self.config.human.radii))
         self._radii = np.array(self.config.human.radii, dtype=float)
         # The shield copies the radii when it is built: the env's own must not change under it.
         self._radii.setflags(write=False)
@@ -370,41 +360,7 @@ class PandaHumanEnv(MujocoEnv):
         self._limit_table = np.stack(
             [limits.position_lower, limits.position_upper, limits.velocity]
         ).astype(np.float64)
-        if self._compiled:
-            self._setup_loop()
-
-    def _setup_loop(self) -> None:
-        """The buffers of the compiled env step (``envs.kernels.env_substeps``)."""
-        from safe_invariance_env.shield.compiled.compiled_shield import announce_compile
-
-        k = loaded_kernels()
-        # It holds the shield kernels too: measured 46 s on a fresh cache at load ≈ 6 here.
-        announce_compile(k.env_substeps, "the env step kernel", 45)
-        m, spheres = self.model, self._radii.shape[0]
-        self._loop_ints = np.zeros(k.LOOP_INTS, dtype=np.int64)
-        self._loop_reals = np.zeros(k.LOOP_REALS)
-        self._loop_ints[k.L_GRAVITY] = self.config.gravity_compensation
-        self._loop_ints[k.L_MEASURED] = self.config.pushes.measured
-        self._loop_reals[k.R_DT] = m.opt.timestep
-        self._loop_reals[k.R_TABLE] = self.config.table_height
-        self._loop_action = np.zeros(m.nu)
-        self._loop_tau_nominal = np.zeros(m.nu)
-        self._loop_tau_external = np.zeros(m.nv)
-        self._loop_push_force = np.zeros(3)
-        self._loop_human = np.zeros((3, spheres, 3))
-        self._loop_segments = np.zeros((0, 8))
-        self._loop_env = self._loop_env_arrays()
-        self._no_shield = k.no_shield_arrays(m.nv, spheres)
-
-    def _loop_env_arrays(self) -> tuple[np.ndarray, ...]:
-        offsets = np.asarray(self.config.human.offsets, dtype=np.float64)
-        motors = self.joint_motors
-        return (
-            self._loop_action, self._loop_tau_nominal, self._loop_tau_external,
-            self._loop_push_force, self._jac, self._loop_segments, offsets, self._radii,
-            self._loop_human, self._point_site, self._point_id, self._limit_table,
-            motors.actuators.astype(np.int64), motors.gear,
-        )  # fmt: skip
+        self._loop = PandaLoop(self) if self._compiled else None
 
     def _kernel_views(self) -> tuple[np.ndarray, ...]:
         """(site_xpos, xpos, qpos, qvel) of the live MjData, the scratch data's (qpos, qvel)
@@ -416,21 +372,6 @@ class PandaHumanEnv(MujocoEnv):
             self._views = (data.site_xpos, data.xpos, data.qpos, data.qvel, g.qpos, g.qvel, handles)
             self._views_of = (data._address, g._address)
         return self._views
-
-    def _loop_views(self) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
-        """(mjModel*, mjData*, scratch mjData*) and the MjData arrays ``env_substeps`` reads,
-        made again whenever the MjData objects are new ones (as :meth:`_kernel_views`)."""
-        m, data, g = self.model, self.data, self._gravity_data
-        key = (m._address, data._address, g._address)
-        if self._loop_views_of != key:
-            self._loop_handles = np.array(key, dtype=np.uint64)
-            self._loop_mj = (
-                data.qpos, data.qvel, data.ctrl, data.xfrc_applied, data.xipos, data.site_xpos,
-                data.xpos, data.qfrc_bias, data.qfrc_passive, data.qfrc_constraint,
-                data.qfrc_applied, g.qpos, g.qvel,
-            )  # fmt: skip
-            self._loop_views_of = key
-        return self._loop_handles, self._loop_mj
 
     # -- dynamics pieces used by the loop and by shields ------------------------------------
 
@@ -456,8 +397,25 @@ class PandaHumanEnv(MujocoEnv):
             return compute_gravity(self.model, self._gravity_data, self.data.qpos)
         out = np.empty(self.model.nv)
         _, _, qpos, _, scratch_qpos, scratch_qvel, handles = self._kernel_views()
-        loaded_kernels().gravity_torque(handles, qpos, scratch_qpos, scratch_qvel, out)
+        kernels_of(*_PANDA_KERNELS).gravity_torque(handles, qpos, scratch_qpos, scratch_qvel, out)
         return out
+
+    def ready_to_step(self) -> bool:
+        """Whether ``step()`` may be called (a ``reset()`` has placed the human)."""
+        return self.human is not None
+
+    def compiled_step_for(
+        self, spheres: Sequence[MovingSpheres], monitored: Sequence[MovingSpheres]
+    ) -> int | None:
+        """The human's sphere count if every sphere constraint is the human's
+        (:meth:`human_state`, one centre per human sphere), which this env's compiled env
+        step evaluates itself; None when the env runs the numpy code or a sphere is not."""
+        count = len(self._radii)
+        ours = all(
+            c.centers == self.human_state and c.radii.shape == (count,)
+            for c in (*spheres, *monitored)
+        )
+        return count if self._compiled and ours else None
 
     def robot_model(self) -> MujocoRobotModel:
         """The shield's model of the arm: this env's MjModel, restricted to the 7 joints."""
@@ -465,78 +423,11 @@ class PandaHumanEnv(MujocoEnv):
 
     def shield_constraints(
         self, margin: float = 1e-3, joint_margin: float = 0.02, speed_margin: float = 0.01
-    ) -> list:
-        """Default shield constraints: human spheres, table, joint and speed limits, and the
-        retreat cylinder.
-
-        The human's spheres never enter the vertical cylinder of radius
-        ``human.keep_out_radius`` around the base axis (:class:`MinimumJerkHuman` draws its
-        segments so; declared to the premise monitor as ``free_cylinder``). The
-        ``retreat_points`` (links 3 and 4: the upper arm, slower than the human in most
-        directions, docs/guarantee.md §5) are kept inside that cylinder, shrunk by
-        ``margin``, instead of outside the spheres: inside it a point is at least
-        ``margin`` from every sphere, so those points need no sphere rows — and no
-        evasion.
-
-        ``margin`` (m) enlarges the spheres and raises the table; ``joint_margin`` (rad)
-        keeps the arm off MuJoCo's joint stops, whose forces the shield would not know
-        (the joint rows know the stops: an infeasible step's fallback plans with a joint
-        that reached one held there). The joint position rows keep ``shield_joint_room``
-        more as a preference (``preferred``): a human sphere that pins the arm against
-        them gets the room up to the limits less ``joint_margin`` to evade in, instead of
-        an infeasible step (docs/guarantee.md §5). The joint speed rows sit at the limits less
-        ``speed_margin`` (rad/s, so that round-off at a row does not count as a breach of
-        the true limit), and keep ``shield_speed_fraction`` of them as a preference
-        (``preferred_limit``): Coriolis torque grows with the square of the speeds, and at
-        the full limits it leaves joint 2 too little torque to brake at the cylinder's edge
-        against gravity and a push (docs/guarantee.md §5); where keeping the preference
-        would leave no torque for the other rows, the fallback relaxes the speed rows to
-        the limits, and the step is feasible if they and every other row hold.
-        """
-        config = self.config
-        points = config.protected_points
-        retreat = config.retreat_points
-        limits = self.limits
-        free_radius = config.human.keep_out_radius - margin
-        if retreat and free_radius <= 0.0:
-            raise InvalidInputError(
-                f"margin: the retreat cylinder's radius human.keep_out_radius − margin must be "
-                f"> 0 m; got {config.human.keep_out_radius} − {margin}"
-            )
-        retreat_rows = (
-            [InsideCylinder(retreat, free_radius, gamma=RETREAT_GAMMA, priority="keep_out")]
-            if retreat
-            else []
-        )
-        return [
-            MovingSpheres(
-                [p for p in points if p not in retreat],
-                self.human_state,
-                self._radii + margin,
-                max_speed=config.human.peak_speed,
-                max_acceleration=config.human.max_acceleration,
-                free_cylinder=(0.0, 0.0, free_radius) if retreat else None,
-            ),
-            *retreat_rows,
-            HalfSpaces(points, [0.0, 0.0, -1.0], -(config.table_height + margin)),
-            JointPositionLimits(
-                limits.position_lower + joint_margin,
-                limits.position_upper - joint_margin,
-                limits.names,
-                stops=(limits.position_lower, limits.position_upper),
-                preferred=(
-                    limits.position_lower + joint_margin + config.shield_joint_room,
-                    limits.position_upper - joint_margin - config.shield_joint_room,
-                ),
-            ),
-            # No actuator_limit: MuJoCo's motors have none, and the fallback's order puts
-            # the human before the joint speeds (docs/guarantee.md §5).
-            JointVelocityLimits(
-                limits.velocity - speed_margin,
-                limits.names,
-                preferred_limit=config.shield_speed_fraction * limits.velocity - speed_margin,
-            ),
-        ]
+    ) -> list[Constraint]:
+        """Default shield constraints (:func:`~.panda_constraints.panda_shield_constraints`):
+        human spheres, table, joint and speed limits, and the retreat cylinder; ``margin``
+        (m), ``joint_margin`` (rad), ``speed_margin`` (rad/s)."""
+        return panda_shield_constraints(self, margin, joint_margin, speed_margin)
 
     def protected_positions(self) -> FloatArray:
         """Positions (P, 3) of the protected robot points from the current kinematics."""
@@ -547,7 +438,7 @@ class PandaHumanEnv(MujocoEnv):
 
     # -- gym API ------------------------------------------------------------------------------
 
-    def reset_model(self) -> NDArray[np.float32]:
+    def reset_model(self) -> NDArray[np.float32]:  # type: ignore[override]  # float32 space
         rng = self.np_random
         config = self.config
         noise = rng.uniform(-config.initial_joint_noise, config.initial_joint_noise, 7)
@@ -590,14 +481,16 @@ class PandaHumanEnv(MujocoEnv):
             "reduce the radii or initial_clearance, or enlarge the workspace"
         )
 
-    def step(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
+    def step(  # type: ignore[override]  # a float32 observation space, Gymnasium's float64
+        self, action: ArrayLike
+    ) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
         if self.human is None:
             raise ResetNeededError("PandaHuman-v0: step() before reset(); call reset() first")
-        requested = require_vector(action, "action", self.action_space.shape[0])
+        requested = require_vector(action, "action", self._action_size)
         a = np.clip(requested, -1.0, 1.0)
         self._substeps = _SubstepTelemetry()
         before = float(np.linalg.norm(self.data.site_xpos[self._ee_site] - self.goal))
-        self.do_simulation(self._action_torque(a), self.frame_skip)
+        self.do_simulation(self._commands.torque(a), self.frame_skip)
         data, substeps = self.data, self._substeps
         self._place_markers(float(data.time))
         observation = self._observation()
@@ -640,47 +533,6 @@ class PandaHumanEnv(MujocoEnv):
             return 0.0
         return weight * (1.0 - float(np.tanh(distance / self.config.goal_tolerance)))
 
-    def _action_torque(self, a: FloatArray) -> FloatArray:
-        """The torque (N·m, without g(q) when the env adds it) an action in [−1, 1]ⁿ asks
-        for: a ⊙ τ_max, or the joint- or end-effector-velocity command's (see the module
-        docstring)."""
-        torque = self.limits.torque
-        if self.config.action == "torque":
-            return a * torque
-        data = self._action_data  # a scratch MjData: M(q) and the bias at the current state
-        data.qpos[:], data.qvel[:] = self.data.qpos, self.data.qvel
-        mujoco.mj_forward(self.model, data)
-        mujoco.mj_fullM(self.model, data, self._inertia)
-        speed_limit = self.config.joint_speed_fraction * self.limits.velocity
-        if self.config.action == "ee_velocity":
-            qdot_des = self._ee_velocity_command(a, data, speed_limit)
-        else:
-            qdot_des = a * speed_limit
-        time_constant = 2e-3 * self.frame_skip  # two env steps
-        gravity = self.gravity_torque()
-        tau = self._inertia @ (qdot_des - data.qvel) / time_constant + data.qfrc_bias - gravity
-        if not self.config.gravity_compensation:
-            tau += gravity
-        return np.clip(tau, -torque, torque)
-
-    def _ee_velocity_command(
-        self, a: FloatArray, data: mujoco.MjData, speed_limit: FloatArray
-    ) -> FloatArray:
-        """q̇_des (rad/s) for the end-effector velocity ṗ_des = a · ``ee_speed`` (m/s):
-        J⁺ ṗ_des + (I − J†J) k_n (q_home − q), with J⁺ the damped and J† the exact
-        pseudo-inverse of the ``ee`` site's position Jacobian (the posture term then does
-        not move the hand: a damped projector leaks it into ṗ), scaled down as a whole if
-        a joint would exceed ``speed_limit``. ``data`` holds the kinematics at the current
-        state."""
-        jac = self._ee_jac
-        mujoco.mj_jacSite(self.model, data, jac, None, self._ee_site)
-        damped = jac.T @ np.linalg.inv(jac @ jac.T + EE_DAMPING**2 * np.eye(3))
-        home = self.config.null_space_gain * (PANDA_HOME - data.qpos)
-        posture = home - np.linalg.pinv(jac) @ (jac @ home)
-        qdot_des = damped @ (a * self.config.ee_speed) + posture
-        excess = float(np.max(np.abs(qdot_des) / speed_limit))
-        return qdot_des / excess if excess > 1.0 else qdot_des
-
     def _step_mujoco_simulation(self, ctrl: FloatArray, n_frames: int) -> None:
         """``n_frames`` physics steps from the action torque ``ctrl`` = a ⊙ τ_max (N·m).
 
@@ -688,7 +540,7 @@ class PandaHumanEnv(MujocoEnv):
         then the safety telemetry of the state it reached. Two implementations of that
         loop, chosen per env step:
 
-        * compiled (``envs.kernels.env_substeps``, Python once per env step) when
+        * compiled (``envs.panda_kernels.env_substeps``, Python once per env step) when
           everything in it is compiled: the env's kernels (numba, not
           ``SAFE_INVARIANCE_BACKEND=numpy``, a POSIX C library for the solve-time clock), a
           :class:`MinimumJerkHuman`, an Euler model, and either no torque filter or the
@@ -703,7 +555,8 @@ class PandaHumanEnv(MujocoEnv):
         """
         shield_loop = self._compiled_loop_shield()
         if shield_loop is not False:
-            self._run_compiled(ctrl, n_frames, shield_loop)
+            assert self._loop is not None
+            self._loop.run(ctrl, n_frames, shield_loop)
             return
         m, data, substeps = self.model, self.data, self._substeps
         gravity = self.config.gravity_compensation
@@ -734,70 +587,6 @@ class PandaHumanEnv(MujocoEnv):
             return False
         return loop
 
-    def _run_compiled(
-        self, ctrl: FloatArray, n_frames: int, shield_loop: ShieldLoop | None
-    ) -> None:
-        """The env step's physics steps in ``envs.kernels.env_substeps``."""
-        k = loaded_kernels()
-        ints, reals = self._loop_ints, self._loop_reals
-        ints[k.L_SUBSTEP], ints[k.L_PHASE], ints[k.L_FRAMES] = 0, k.P_BEGIN, n_frames
-        ints[k.L_SHIELDED] = shield_loop is not None
-        ints[k.L_VIOLATIONS] = ints[k.L_LIMIT_VIOLATIONS] = 0
-        ints[k.L_FIRST_VIOLATION] = -1
-        reals[k.R_TIME] = self.data.time
-        reals[k.R_MIN_DISTANCE], reals[k.R_H_MAX], reals[k.R_HUMAN_TIME] = np.inf, -np.inf, np.nan
-        self._loop_action[:] = ctrl
-        self._sync_push(k)
-        self._sync_human(k)
-        handles, mj = self._loop_views()
-        shield = self._no_shield if shield_loop is None else shield_loop.begin()
-        while (
-            code := k.env_substeps(handles, mj, ints, reals, self._loop_env, shield)
-        ) != k.Y_DONE:
-            t = float(reals[k.R_TIME])
-            if code == k.Y_PUSH:
-                self.pushes.force(t)  # draws the next push, as the Python loop would now
-                self._sync_push(k)
-            elif code == k.Y_HUMAN:
-                self.human(t)  # extends the motion past t, as the Python loop would now
-                self._sync_human(k)
-            elif code == k.Y_HUMAN_NEXT:  # the exact chain's centres at t + Δt, likewise
-                self.human(t + float(reals[k.R_DT]))
-                self._sync_human(k)
-            else:
-                assert shield_loop is not None
-                shield_loop.fallback(int(ints[k.L_SUBSTEP]), t)
-        substeps = self._substeps
-        substeps.min_distance = float(reals[k.R_MIN_DISTANCE])
-        substeps.h_max = float(reals[k.R_H_MAX])
-        substeps.violations = int(ints[k.L_VIOLATIONS])
-        substeps.limit_violations = int(ints[k.L_LIMIT_VIOLATIONS])
-        substeps.first_violation = int(ints[k.L_FIRST_VIOLATION])
-        substeps.tau_nominal = self._loop_tau_nominal.copy()
-        substeps.tau_applied = self.data.actuator_force.copy()
-        self._push_force = self._loop_push_force.copy()
-        self._tau_ext = self._loop_tau_external.copy()
-
-    def _sync_push(self, k: ModuleType) -> None:
-        """The push process's current push into the loop's buffers."""
-        pushes = self.pushes
-        assert pushes is not None
-        reals = self._loop_reals
-        # PushProcess keeps its current push in these (envs/pushes.py).
-        reals[k.R_PUSH_START], reals[k.R_PUSH_END] = pushes._start, pushes._end
-        reals[k.R_PUSH_PEAK : k.R_PUSH_PEAK + 3] = pushes._peak
-        self._loop_ints[k.L_PUSH_BODY] = self._push_bodies[pushes.body]
-
-    def _sync_human(self, k: ModuleType) -> None:
-        """The human's segments into the loop's buffers (a new table: new env arrays)."""
-        assert isinstance(self.human, MinimumJerkHuman)
-        table = self.human.segment_table()
-        if table is not self._loop_segments:
-            self._loop_segments = table
-            self._loop_env = self._loop_env_arrays()
-            self._loop_ints[k.L_SEGMENT] = 0
-        self._loop_ints[k.L_SEGMENTS] = table.shape[0]
-
     def _apply_push(self) -> FloatArray:
         """Apply this physics step's push; returns the measured joint torque Jᵀf (N·m).
 
@@ -817,7 +606,7 @@ class PandaHumanEnv(MujocoEnv):
         if self.config.pushes.measured:  # F/T sensor → measured external joint torque Jᵀf
             mujoco.mj_jac(self.model, data, self._jac, None, data.xipos[body], body)
             if self._compiled:  # the compiled loop's sum, so both loops agree bitwise
-                loaded_kernels().joint_torque_of_force(self._jac, force, self._tau_ext)
+                kernels_of(*_PANDA_KERNELS).joint_torque_of_force(self._jac, force, self._tau_ext)
             else:
                 self._tau_ext = self._jac.T @ force
         return self._tau_ext
@@ -827,7 +616,7 @@ class PandaHumanEnv(MujocoEnv):
         if not self._compiled:
             return self._safety_numpy(t)
         site_xpos, xpos, qpos, qvel, *_ = self._kernel_views()
-        return loaded_kernels().safety(
+        return kernels_of(*_PANDA_KERNELS).safety(
             site_xpos,
             xpos,
             self._point_site,
@@ -866,23 +655,8 @@ class PandaHumanEnv(MujocoEnv):
         return np.concatenate(parts).astype(np.float32)
 
     def _place_markers(self, t: float) -> None:
-        data = self.data
-        centers = self.human_state(t)[0]
-        for k, mocap in enumerate(self._human_mocap):
-            data.mocap_pos[mocap] = centers[k]
-        data.mocap_pos[self._goal_mocap] = self.goal
-        force = self._push_force
-        magnitude = float(np.linalg.norm(force))
-        alpha = 0.9 if magnitude > 0 else 0.0
-        self.model.geom_rgba[self._arrow_geom, 3] = alpha
-        if magnitude > 0 and self.pushes is not None:
-            body = self._push_bodies[self.pushes.body]
-            data.mocap_pos[self._arrow_mocap] = (
-                data.xipos[body] - 0.15 * force / magnitude
-            )  # tip on link
-            quat = np.empty(4)
-            mujoco.mju_quatZ2Vec(quat, force / magnitude)
-            data.mocap_quat[self._arrow_mocap] = quat
+        pushed = None if self.pushes is None else int(self._push_bodies[self.pushes.body])
+        self._markers.place(self.data, self.human_state(t)[0], self.goal, self._push_force, pushed)
 
 
 @dataclasses.dataclass

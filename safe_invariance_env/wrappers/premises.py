@@ -1,0 +1,342 @@
+"""Runtime monitors for the premises of the shield's guarantee, checked every physics step.
+
+The guarantee (``docs/guarantee.md``) holds while these premises hold; each reason below
+names one that can be checked against the running simulation. The shield reports a
+break, it never hides one:
+
+``"infeasible"``
+    The torque problem (36) had no solution within the torque box (Assumption 6).
+``"human_acceleration"``
+    A monitored sphere centre (``MovingSpheres`` with declared ``max_speed`` /
+    ``max_acceleration``) moved faster or accelerated more than declared, or jumped
+    between physics steps: ‖ċ(t) − ċ(t − Δt)‖ > a_max Δt or
+    ‖c(t) − c(t − Δt) − Δt ċ(t − Δt)‖ > ½ a_max Δt² (what a bounded c̈ allows).
+``"human_in_cylinder"``
+    A sphere of a ``MovingSpheres`` that declares a ``free_cylinder`` = (x, y, R) came
+    nearer the cylinder's axis than R + its radius: the points an ``InsideCylinder``
+    keeps inside it are no longer clear of it (docs/guarantee.md §5).
+``"human_prediction"``
+    A sphere centre one physics step ahead, as the exact-chain check took it
+    (``MovingSpheres(..., prediction="model")`` asks ``centers(t + Δt)``), was not where
+    ``centers`` put it when that time came — P5′ broken, e.g. a sensor that returns the
+    present whatever time it is asked for (use ``prediction="measured"`` for one).
+    Reported at the physics step whose check trusted it.
+``"external_torque"``
+    External joint torque the shield was not told about — the simulator's applied forces
+    (``qfrc_applied`` and ``xfrc_applied`` mapped by Jᵀ) minus the measured τ_ext — larger
+    than the declared bound δ (``disturbance_bound``, ‖·‖₂ in N·m).
+``"contact"``
+    MuJoCo's constraint solver put force on a controlled joint during the physics step
+    (``qfrc_constraint``: contacts, joint-range stops, equality constraints, dry friction):
+    forces the robot model does not predict.
+``"initial_state"``
+    The episode began outside the shield's invariant set: some row had Φ > 0 at the first
+    physics step after ``reset`` (a start the arm cannot brake from in time with the γ of
+    its rows — e.g. a joint moving fast right at its range end). Checked by the shield.
+``"state_set"``
+    Someone other than the physics step changed the simulation state (``qpos``, ``qvel``,
+    ``time``) between env steps — domain randomisation, ``set_state``, a reset past the
+    shield — to a state outside the invariant set (some row with Φ > 0 at the next physics
+    step). A state set inside the set is a new start of the induction and is not a break.
+    Checked by the shield.
+``"model_changed"``
+    A model field the shield took at wrap time changed since (``WATCHED_MODEL_FIELDS``:
+    the time step, the flags and enabled actuator groups, joint damping, the motors'
+    group, gear, gain, bias, dynamics and ranges): its plant, motors and torque box are
+    those of the model it was built on. Wrap the env anew after changing them. Checked by
+    the shield before every env step.
+``"integrator"``
+    The model no longer integrates with Euler, the plant the shield assumes.
+
+Tolerances are relative to the quantity's own scale (1e-9, round-off), never a margin.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from safe_invariance_env.constraints.sphere import MovingSpheres
+from safe_invariance_env.shield.backends import compiled_module, use_compiled
+from safe_invariance_env.type_aliases import FloatArray
+
+_LOOP_KERNELS = ("safe_invariance_env.wrappers.shield_loop_kernels", "humans_within_bounds")
+"""The compiled kernels this module runs (``compiled_module``)."""
+
+#: Every reason a premise monitor can report, in ``info["premise_broken"]``.
+PREMISE_REASONS = (
+    "contact",
+    "external_torque",
+    "human_acceleration",
+    "human_in_cylinder",
+    "human_prediction",
+    "infeasible",
+    "initial_state",
+    "integrator",
+    "model_changed",
+    "state_set",
+)
+
+#: The MjModel fields the shield derives its plant (Δt, implicit damping), its motors
+#: (gear · gain, ctrl ↦ τ, the groups enabled) and its torque box from when it is built;
+#: the scalar ``opt.*`` fields come first.
+WATCHED_MODEL_FIELDS = (
+    "opt.timestep",
+    "opt.disableflags",
+    "opt.enableflags",
+    "opt.disableactuator",
+    "dof_damping",
+    "actuator_trntype",
+    "actuator_trnid",
+    "actuator_group",
+    "actuator_gear",
+    "actuator_gaintype",
+    "actuator_gainprm",
+    "actuator_biastype",
+    "actuator_biasprm",
+    "actuator_dyntype",
+    "actuator_ctrllimited",
+    "actuator_ctrlrange",
+    "actuator_forcelimited",
+    "actuator_forcerange",
+    "jnt_actfrclimited",
+    "jnt_actfrcrange",
+)
+
+_ROUND_OFF = 1e-9
+#: An undeclared bound (MovingSpheres' None) in the array form the checks take.
+_UNDECLARED = -1.0
+
+
+def humans_within_bounds(
+    c: FloatArray,
+    c_dot: FloatArray,
+    c_ddot: FloatArray,
+    c_before: FloatArray,
+    c_dot_before: FloatArray,
+    consecutive: bool,
+    v_max: float,
+    a_max: float,
+    dt: float,
+) -> bool:
+    """Whether every centre (rows of c, ċ, c̈; m, m/s, m/s²) keeps ‖ċ‖ ≤ v_max and
+    ‖c̈‖ ≤ a_max, and — if the previous state (``c_before``, ``c_dot_before``) is Δt = ``dt``
+    earlier (``consecutive``) — ‖ċ − ċ_before‖ ≤ a_max Δt and
+    ‖c − c_before − Δt ċ_before‖ ≤ ½ a_max Δt². A bound < 0 is not declared.
+
+    The reference for ``wrappers/shield_loop_kernels.py::humans_within_bounds`` (same results).
+    """
+    ok = True
+    if v_max >= 0.0:
+        ok &= _within(float(np.sqrt((c_dot * c_dot).sum(axis=1)).max()), v_max)
+    if a_max >= 0.0:
+        ok &= _within(float(np.sqrt((c_ddot * c_ddot).sum(axis=1)).max()), a_max)
+        if consecutive:
+            change = c_dot - c_dot_before
+            drift = c - c_before - dt * c_dot_before
+            ok &= _within(float(np.sqrt((change * change).sum(axis=1)).max()), a_max * dt)
+            ok &= _within(float(np.sqrt((drift * drift).sum(axis=1)).max()), 0.5 * a_max * dt * dt)
+    return bool(ok)
+
+
+def humans_outside_cylinder(
+    c: FloatArray, axis_x: float, axis_y: float, clearance: FloatArray
+) -> bool:
+    """Whether every centre (rows of c, m) keeps a horizontal distance ≥ ``clearance[s]``
+    (m; R + r_s, < 0: not declared) from the vertical axis through (``axis_x``, ``axis_y``),
+    to round-off: 1e-9 (1 + R + r_s) m, which covers the 1e-9 m to which
+    :class:`~safe_invariance_env.envs.human.MinimumJerkHuman` checks its segments.
+
+    The reference for ``wrappers/shield_loop_kernels.py::humans_outside_cylinder`` (same results).
+    """
+    declared = clearance[: c.shape[0]] >= 0.0
+    if not declared.any():
+        return True
+    distance = np.hypot(c[:, 0] - axis_x, c[:, 1] - axis_y)
+    need = clearance[: c.shape[0]]
+    slack = _ROUND_OFF * (1.0 + need[declared])
+    return bool((distance[declared] >= need[declared] - slack).all())
+
+
+class PremiseMonitor:
+    """The checks of the module docstring for one robot in one MuJoCo model.
+
+    Args:
+        model: the MjModel that runs.
+        dofs: indices of the controlled degrees of freedom in ``qvel``.
+        constraints: the shield's constraints; its ``MovingSpheres`` with declared bounds
+            or a declared free cylinder are monitored.
+        disturbance_bound: δ ≥ 0 (N·m), the unmeasured external torque the shield allows for.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        dofs: Sequence[int],
+        constraints: Sequence[object],
+        disturbance_bound: float,
+    ) -> None:
+        self.model = model
+        self.dofs = np.asarray(dofs, dtype=np.intp)
+        self.dt = float(model.opt.timestep)
+        self.disturbance_bound = float(disturbance_bound)
+        self.spheres = [
+            c
+            for c in constraints
+            if isinstance(c, MovingSpheres)
+            and (
+                c.max_speed is not None
+                or c.max_acceleration is not None
+                or c.free_cylinder is not None
+            )
+        ]
+        self.predicted = [
+            c for c in constraints if isinstance(c, MovingSpheres) and c.prediction == "model"
+        ]
+        self._jacobian = np.zeros((3, model.nv))
+        self._rotation = np.zeros((3, model.nv))
+        # Slicing is cheaper than fancy indexing on the 1 kHz path.
+        every = self.dofs.size == model.nv and (self.dofs == np.arange(model.nv)).all()
+        self._dof_index: slice | np.ndarray = slice(None) if every else self.dofs
+        spheres = max((c.radii.shape[0] for c in self.spheres), default=1)
+        self.bounds = np.full((len(self.spheres), 4 + spheres), _UNDECLARED)
+        """Per monitored constraint: v_max, a_max (m/s, m/s²), then the free cylinder's
+        axis x, y (m) and each sphere's R + r_s (m); < 0: not declared."""
+        for row, c in zip(self.bounds, self.spheres, strict=True):
+            row[0] = _UNDECLARED if c.max_speed is None else c.max_speed
+            row[1] = _UNDECLARED if c.max_acceleration is None else c.max_acceleration
+            if c.free_cylinder is not None:
+                row[2:4] = c.free_cylinder[:2]
+                row[4 : 4 + c.radii.shape[0]] = c.free_cylinder[2] + c.radii
+        # The previous physics step's time and (c, ċ) of each monitored constraint (NaN: none),
+        # in arrays that PandaHuman-v0's compiled env step continues.
+        self.previous_time = np.full(len(self.spheres), np.nan)
+        self.previous = np.full((len(self.spheres), 2, spheres, 3), np.nan)
+        kernels = compiled_module(*_LOOP_KERNELS) if use_compiled() else None
+        self._humans_check = (
+            humans_within_bounds if kernels is None else kernels.humans_within_bounds
+        )
+        self._cylinder_check = (
+            humans_outside_cylinder if kernels is None else kernels.humans_outside_cylinder
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous physics step (a new episode starts)."""
+        self.previous_time.fill(np.nan)
+        self.previous.fill(np.nan)
+        for spheres in self.predicted:
+            spheres.forget_centers()
+
+    def prediction_broken(self, t: float) -> bool:
+        """P5′: whether some ``prediction="model"`` sphere's centres at t (s) differ from
+        what ``centers`` answered for t before — one physics step earlier, when the
+        exact-chain check asked for c(t)."""
+        broken = False
+        for spheres in self.predicted:
+            spheres.sphere_states(t)
+            broken |= spheres.answer_changed
+            spheres.answer_changed = False
+        return broken
+
+    def before_step(
+        self, data: mujoco.MjData, feasible: bool, tau_external: FloatArray | None
+    ) -> list[str]:
+        """Premises broken for the physics step about to run (after ``mj_step1``)."""
+        broken = []
+        if not feasible:
+            broken.append("infeasible")
+        if self.model.opt.integrator != int(mujoco.mjtIntegrator.mjINT_EULER):
+            broken.append("integrator")
+        if (
+            self._unmeasured_torque(data, tau_external)
+            > self.disturbance_bound * (1.0 + _ROUND_OFF) + _ROUND_OFF
+        ):
+            broken.append("external_torque")
+        if self.spheres:
+            within, outside = self._humans_within_bounds(float(data.time))
+            if not within:
+                broken.append("human_acceleration")
+            if not outside:
+                broken.append("human_in_cylinder")
+        return broken
+
+    def contact_in_last_step(self, data: mujoco.MjData) -> bool:
+        """Whether the physics step that just ran put constraint force on a controlled joint."""
+        force = data.qfrc_constraint[self._dof_index]
+        if not force.any():
+            return False
+        bias = data.qfrc_bias[self._dof_index]
+        scale = _ROUND_OFF * (1.0 + float(np.abs(bias).max(initial=0.0)))
+        return bool(np.abs(force).max(initial=0.0) > scale)
+
+    def _unmeasured_torque(self, data: mujoco.MjData, measured: FloatArray | None) -> float:
+        """‖applied external joint torque − measured τ_ext‖₂ on the controlled joints (N·m)."""
+        if not (data.xfrc_applied.any() or data.qfrc_applied.any()):
+            if measured is None or not measured.any():
+                return 0.0
+            return float(np.linalg.norm(measured))
+        applied = data.qfrc_applied[self.dofs].copy()
+        for body in np.flatnonzero(np.any(data.xfrc_applied != 0.0, axis=1)):
+            mujoco.mj_jac(
+                self.model, data, self._jacobian, self._rotation, data.xipos[body], int(body)
+            )
+            wrench = data.xfrc_applied[body]
+            applied += (self._jacobian.T @ wrench[:3] + self._rotation.T @ wrench[3:])[self.dofs]
+        if measured is not None:
+            applied -= measured
+        return float(np.linalg.norm(applied))
+
+    def _humans_within_bounds(self, t: float) -> tuple[bool, bool]:
+        """Whether the monitored centres keep their declared speed and acceleration
+        bounds, and whether they stay out of their declared free cylinders."""
+        ok = outside = True
+        for k, spheres in enumerate(self.spheres):
+            c, c_dot, c_ddot = spheres.sphere_states(t)
+            before = self.previous[k, :, : c.shape[0]]
+            consecutive = abs(t - self.previous_time[k] - self.dt) <= 1e-9 * self.dt
+            v_max, a_max = self.bounds[k, :2]
+            ok &= self._humans_check(
+                c, c_dot, c_ddot, before[0], before[1], consecutive, v_max, a_max, self.dt
+            )
+            axis_x, axis_y = self.bounds[k, 2:4]
+            outside &= self._cylinder_check(c, axis_x, axis_y, self.bounds[k, 4:])
+            self.previous_time[k] = t
+            before[0], before[1] = c, c_dot
+        return bool(ok), bool(outside)
+
+
+def _within(value: float, bound: float) -> bool:
+    return bool(value <= bound * (1.0 + _ROUND_OFF) + _ROUND_OFF * 1e-3)
+
+
+class ModelWatch:
+    """The :data:`WATCHED_MODEL_FIELDS` of a model as they were when the watch was made."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.model = model
+        options = [name for name in WATCHED_MODEL_FIELDS if name.startswith("opt.")]
+        self._options = [name.removeprefix("opt.") for name in options]
+        # Views into the model's own memory, taken once: reading them is a copy of bytes.
+        self._arrays = [getattr(model, name) for name in WATCHED_MODEL_FIELDS[len(options) :]]
+        self._taken = self._values()
+
+    def _values(self) -> list[object]:
+        opt = self.model.opt
+        return [
+            *(getattr(opt, name) for name in self._options),
+            *(array.tobytes() for array in self._arrays),
+        ]
+
+    def changed(self) -> list[str]:
+        """The watched fields that differ from when the watch was made ([] if none)."""
+        values = self._values()
+        if values == self._taken:
+            return []
+        return [
+            name
+            for name, now, then in zip(WATCHED_MODEL_FIELDS, values, self._taken, strict=True)
+            if now != then
+        ]
