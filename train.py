@@ -2,7 +2,7 @@
 
 import sys
 
-from safe_invariance_env.scripts.train import main
+from agents.train import main
 
 if __name__ == "__main__":
     sys.exit(main())

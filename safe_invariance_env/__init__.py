@@ -10,10 +10,10 @@ Layers, each importing only the ones before it (``tests/test_layers.py`` checks 
 4. :mod:`safe_invariance_env.shield` — :class:`TorqueShield`: model + constraints + core → τ_c.
 5. :mod:`safe_invariance_env.envs` — ``SafeInvariance/PandaHuman-v0``, the
    :class:`InvarianceShield` and ``SafetyMonitor`` Gymnasium wrappers.
-6. :mod:`safe_invariance_env.agents` — nominal controllers (impedance (7), random, …, SB3).
-7. :mod:`safe_invariance_env.config` — YAML configs with checked overrides.
+6. :mod:`safe_invariance_env.controllers` — nominal controllers (impedance (7), random, …, SB3).
+7. :mod:`safe_invariance_env.cli.config` — YAML configs with checked overrides.
 8. :mod:`safe_invariance_env.evaluation` — policies shielded vs unshielded: rows, table, plots.
-9. :mod:`safe_invariance_env.training` — PPO behind the shield.
+9. :mod:`agents.training` — PPO behind the shield.
 10. :mod:`safe_invariance_env.scripts` — the command lines ``train.py``, ``evaluate.py``.
 
 :mod:`safe_invariance_env.paper` reproduces the paper's Examples 1–3 on the core;
@@ -26,20 +26,23 @@ import gymnasium
 
 __version__ = "0.1.0"
 
-from safe_invariance_env.envs.invariance_shield import InvarianceShield
 from safe_invariance_env.errors import (
+    ClosedShieldError,
     ConfigError,
     InfeasibleProblemError,
     InvalidInputError,
     InvalidTypeError,
     JobsFailedError,
     MissingFileError,
+    ResetNeededError,
     SafeInvarianceError,
     SolverNotFoundError,
     UnknownNameError,
 )
+from safe_invariance_env.wrappers.invariance_shield import InvarianceShield
 
 __all__ = [
+    "ClosedShieldError",
     "ConfigError",
     "InfeasibleProblemError",
     "InvalidInputError",
@@ -47,6 +50,7 @@ __all__ = [
     "InvarianceShield",
     "JobsFailedError",
     "MissingFileError",
+    "ResetNeededError",
     "SafeInvarianceError",
     "SolverNotFoundError",
     "UnknownNameError",

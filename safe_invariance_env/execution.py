@@ -19,6 +19,7 @@ Backends (:data:`BACKENDS`):
 
 from __future__ import annotations
 
+import logging
 import re
 import socket
 from collections.abc import Callable, Sequence
@@ -82,7 +83,7 @@ def connect_ray(backend: Backend) -> Any:
     if ray.is_initialized():
         return ray
     if backend.address is None:
-        ray.init(num_cpus=backend.workers, include_dashboard=False, logging_level="WARNING")
+        ray.init(num_cpus=backend.workers, include_dashboard=False, logging_level=logging.WARNING)
         return ray
     _check_reachable(backend.address)
     package = Path(__file__).resolve().parent  # this package's source, for the workers
@@ -90,7 +91,7 @@ def connect_ray(backend: Backend) -> Any:
         ray.init(
             address=backend.address,
             runtime_env={"py_modules": [str(package)]},
-            logging_level="WARNING",
+            logging_level=logging.WARNING,
         )
     except (ConnectionError, RuntimeError, ValueError) as error:
         raise ConfigError(
@@ -146,11 +147,11 @@ def run_jobs(
                     pool.submit(function, job): index for index, job in enumerate(jobs)
                 }
                 for future in as_completed(futures):
-                    error = future.exception()
-                    if error is None:
+                    raised = future.exception()
+                    if raised is None:
                         results[futures[future]] = future.result()
                     else:
-                        failures[futures[future]] = _error_text(error)
+                        failures[futures[future]] = _error_text(raised)
                     bar.update()
     if failures:
         described = [(describe(jobs[index]), failures[index]) for index in sorted(failures)]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import safe_invariance_env  # noqa: F401
-from safe_invariance_env.agents import (
+from safe_invariance_env.controllers import (
     AdversarialController,
     ImpedanceController,
     RandomController,

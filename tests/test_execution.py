@@ -6,12 +6,12 @@ import sys
 
 import pytest
 
+from safe_invariance_env.cli.study import main as study_main
 from safe_invariance_env.errors import ConfigError, JobsFailedError, UnknownNameError
 from safe_invariance_env.evaluation import evaluate
 from safe_invariance_env.evaluation import study as study_module
 from safe_invariance_env.evaluation.study import StudyEpisode, StudyJob, run_study
 from safe_invariance_env.execution import Backend, run_jobs
-from safe_invariance_env.study import main as study_main
 
 SHORT_ENV = {"episode_seconds": 0.4}
 

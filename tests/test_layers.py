@@ -14,23 +14,37 @@ PACKAGE = Path(__file__).resolve().parents[1] / "safe_invariance_env"
 LAYERS = {
     "errors": 0,
     "type_aliases": 0,
+    "_compat": 0,
+    "_jit": 0,
     "core": 1,
-    "paper": 2,
     "robots": 2,
     "constraints": 3,
     "shield": 4,
-    "envs": 5,
-    "agents": 6,
-    "config": 7,
+    "wrappers": 5,
+    "envs": 6,
+    "controllers": 7,
     "evaluation": 8,
     "execution": 8,
-    "training": 9,
+    "cli": 9,
+    "paper": 10,
     "bench": 10,
-    "scripts": 10,
-    "study": 10,
-    "census": 10,
-    "sweep": 10,
     "__main__": 11,
+}
+
+#: Deprecated aliases of moved modules (``_compat.forward_module``): they forward to the new
+#: module wherever it now lives, so they have no layer of their own.
+DEPRECATED_ALIASES = {
+    "safe_invariance_env.agents",
+    "safe_invariance_env.agents.controllers",
+    "safe_invariance_env.agents.policies",
+    "safe_invariance_env.census",
+    "safe_invariance_env.config",
+    "safe_invariance_env.envs.invariance_shield",
+    "safe_invariance_env.envs.premises",
+    "safe_invariance_env.envs.safety_monitor",
+    "safe_invariance_env.envs.stepping",
+    "safe_invariance_env.evaluation.paper",
+    "safe_invariance_env.study",
 }
 
 
@@ -43,11 +57,25 @@ def _modules() -> dict[str, Path]:
     return {_module_name(path): path for path in sorted(PACKAGE.rglob("*.py"))}
 
 
-def _imports(path: Path, module: str) -> set[str]:
-    """Package modules that ``path`` imports, at module level or inside functions."""
+def _type_only(tree: ast.Module) -> set[int]:
+    """ids of the import nodes inside ``if TYPE_CHECKING:`` blocks (annotations only)."""
+    hidden: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            hidden |= {id(inner) for inner in ast.walk(node)}
+    return hidden
+
+
+def _imports(path: Path, module: str, runtime_only: bool = False) -> set[str]:
+    """Package modules that ``path`` imports, at module level or inside functions (with
+    ``runtime_only``, not those under ``if TYPE_CHECKING:``, which never run)."""
     found = set()
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-    for node in ast.walk(ast.parse(path.read_text())):
+    tree = ast.parse(path.read_text())
+    hidden = _type_only(tree) if runtime_only else set()
+    for node in ast.walk(tree):
+        if id(node) in hidden:
+            continue
         if isinstance(node, ast.Import):
             found |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom):
@@ -62,12 +90,18 @@ def _imports(path: Path, module: str) -> set[str]:
 
 
 def _layer(module: str) -> int | None:
+    if module in DEPRECATED_ALIASES:
+        return None
     parts = module.split(".")
     return LAYERS.get(parts[1]) if len(parts) > 1 else None
 
 
 def test_every_module_has_a_layer() -> None:
-    missing = sorted(m for m in _modules() if m != "safe_invariance_env" and _layer(m) is None)
+    missing = sorted(
+        m
+        for m in _modules()
+        if m != "safe_invariance_env" and m not in DEPRECATED_ALIASES and _layer(m) is None
+    )
     assert not missing, f"add these to LAYERS: {missing}"
 
 
@@ -87,7 +121,7 @@ def test_imports_point_down_the_layers() -> None:
 
 def test_no_import_cycles() -> None:
     modules = _modules()
-    graph = {module: _imports(path, module) for module, path in modules.items()}
+    graph = {module: _imports(path, module, runtime_only=True) for module, path in modules.items()}
     # A package's __init__ is imported before its submodules: that edge is not a cycle.
     for module in graph:
         graph[module] = {t for t in graph[module] if not module.startswith(f"{t}.")}

@@ -17,7 +17,9 @@ from controllers import CONTROLLERS, untrained_ppo
 
 from safe_invariance_env import InvarianceShield
 from safe_invariance_env.core import InvalidInputError
-from safe_invariance_env.envs.safety_monitor import SafetyMonitor, SafetyTotals
+from safe_invariance_env.errors import InvalidTypeError
+from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor, SafetyTotals
+from safe_invariance_env.wrappers.stepping import JointMotors
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 SCENARIO = {"conflict_probability": 1.0, "pushes": {"rate": 1.0}}
@@ -80,7 +82,6 @@ def test_telemetry_fields_and_nominal_action_is_kept() -> None:
         "feasible",
         "preference_steps",
         "preferences_relaxed",
-        "solve_time_us",
         "tau_nominal",
         "tau_applied",
         "cost",
@@ -89,11 +90,20 @@ def test_telemetry_fields_and_nominal_action_is_kept() -> None:
         assert key in info
     assert 0.0 <= info["shield_active"] <= 1.0
     assert isinstance(info["active_rows"], list)
+    assert "solve_time_us" not in info  # a wall-clock time only on request (below)
     # The nominal torque is the agent's own action (SB3 #607); the executed one differs.
     np.testing.assert_array_equal(info["tau_nominal"], action * env.unwrapped.limits.torque)
     assert info["correction_norm"] > 0 and not np.array_equal(
         info["tau_applied"], info["tau_nominal"]
     )
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_timing_puts_the_measured_shield_time_into_info(backend: str) -> None:
+    env = InvarianceShield(gym.make(ENV_ID, **SCENARIO), timing=True, backend=backend)
+    env.reset(seed=0)
+    info = env.step(np.zeros(7))[4]
+    assert info["solve_time_us"] > 0.0
 
 
 def test_paper_law_sampled_at_1khz_breaches_where_the_sampled_law_does_not() -> None:
@@ -228,6 +238,27 @@ def test_pusher_v5_drop_in() -> None:
     assert raw_inside > 0
 
 
+def test_pushers_joint_rows_brake_within_the_motors_budget() -> None:
+    """Each joint row's γ is at most the stated share of the deceleration the joint's motor
+    has left after gravity and Coriolis, anywhere inside the rows."""
+    from safe_invariance_env.envs import pusher
+    from safe_invariance_env.evaluation.braking_budget import braking_budget
+
+    model = gym.make("Pusher-v5").unwrapped.model
+    joints = pusher.PUSHER_ARM_JOINTS
+    ids = [model.joint(name).id for name in joints]
+    lower, upper = model.jnt_range[ids, 0], model.jnt_range[ids, 1]
+    torque = JointMotors.of(model, joints).torque_limits
+    budget = braking_budget(
+        model, joints, lower + pusher.JOINT_MARGIN, upper - pusher.JOINT_MARGIN,
+        np.full(len(joints), pusher.BRAKING_SPEED), torque, samples=2000,
+    )  # fmt: skip
+    gamma = -np.array([pusher.PUSHER_JOINT_GAMMA[name] for name in joints])
+    assert (gamma <= pusher.BRAKING_SHARE * budget.available_min).all(), (
+        gamma, budget.available_min
+    )  # fmt: skip
+
+
 def test_shield_inside_sb3_and_gymnasium_vector_envs() -> None:
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -319,7 +350,10 @@ def test_prioritised_fallback_gives_up_the_joint_rows_before_the_human_rows() ->
             unmet = step.control.solution.unmet_rows
             if not np.isin(unmet, np.flatnonzero(human_rows)).any():
                 return
-            state = shield._compiled._state_from_work()
+            from safe_invariance_env.shield.compiled.compiled_shield import state_from_views
+
+            compiled = shield._compiled
+            state = state_from_views(compiled._state, compiled._point_index)
             rows = step.rows
             physical = shield.constraints.physical_rows(
                 state.q, state.qdot, shield.dt, rows.a, rows.b
@@ -391,7 +425,7 @@ def test_braking_while_the_curvature_term_falls_does_not_enter_the_sphere() -> N
     hand sphere while the velocity term κ of ÿ fell 7 → 0 m/s². With u = ẏ − ½Δt κ the
     shield promised a stopping distance 0.7 mm shorter than the arm's, and the end effector
     ended 0.46 mm inside the true sphere with every torque problem feasible."""
-    from safe_invariance_env.agents import AdversarialController
+    from safe_invariance_env.controllers import AdversarialController
 
     env = SafetyMonitor(InvarianceShield(gym.make(ENV_ID)))
     controller = AdversarialController()
@@ -506,8 +540,8 @@ def test_exact_chain_iterations_is_checked() -> None:
     from safe_invariance_env.shield import TorqueShield
 
     base = gym.make(ENV_ID).unwrapped
-    for bad in (-1, 2.5, True):
-        with pytest.raises(InvalidInputError, match=r"exact_chain_iterations: expected an integer"):
+    for bad, error in ((-1, InvalidInputError), (2.5, InvalidTypeError), (True, InvalidTypeError)):
+        with pytest.raises(error, match=r"exact_chain_iterations: expected an integer"):
             TorqueShield(
                 base.robot_model(), base.shield_constraints(), tau_min=-base.limits.torque,
                 tau_max=base.limits.torque, exact_chain_iterations=bad,

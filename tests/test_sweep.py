@@ -7,9 +7,9 @@ import csv
 import pytest
 import yaml
 
+from agents.sweep import RECORD_KEYS, load_sweep
+from agents.sweep.__main__ import main as sweep_main
 from safe_invariance_env.errors import ConfigError
-from safe_invariance_env.sweep import RECORD_KEYS, load_sweep
-from safe_invariance_env.sweep.__main__ import main as sweep_main
 
 #: Every trial: one env, one rollout of 64 steps, 0.5 s episodes.
 TINY = {
@@ -60,7 +60,7 @@ def test_bad_sweep_files_are_refused_naming_the_key(tmp_path, sweep, message) ->
 
 
 def test_random_search_draws_within_the_bounds_and_repeats_with_its_seed(tmp_path) -> None:
-    from safe_invariance_env.sweep.search import _local_variants
+    from agents.sweep.search import _local_variants
 
     path = write_sweep(
         tmp_path,

@@ -15,10 +15,13 @@ import numpy as np
 import pytest
 import yaml
 
-from safe_invariance_env import evaluation, training
+import agents.evaluate as evaluate
+import agents.train as train
+from agents import training
+from safe_invariance_env import evaluation
 from safe_invariance_env.core.validation import InvalidInputError
-from safe_invariance_env.evaluation import curves, paper
-from safe_invariance_env.scripts import evaluate, train
+from safe_invariance_env.evaluation import curves
+from safe_invariance_env.paper import experiment as paper
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT_ENV = {"episode_seconds": 0.4}
@@ -79,7 +82,7 @@ def test_tiny_ppo_run_behind_the_shield_saves_model_config_and_summary(tmp_path,
     assert safety["violations"] == 0
     assert safety["limit_violations"] == 0
     # the trained model loads back as a policy for the same env
-    from safe_invariance_env.agents import make_controller
+    from safe_invariance_env.controllers import make_controller
     from safe_invariance_env.envs.factory import make_env
 
     policy = make_controller(str(run), make_env(config["env"], None))
@@ -144,8 +147,8 @@ def test_summary_has_the_evaluation_and_the_unshielded_twin(compared_run, capsys
 def test_vecnormalize_statistics_are_saved_and_used_by_evaluation(compared_run) -> None:
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from safe_invariance_env.agents import make_controller
-    from safe_invariance_env.agents.policies import normalization_path
+    from safe_invariance_env.controllers import make_controller
+    from safe_invariance_env.controllers.sb3 import normalization_path
     from safe_invariance_env.envs.factory import make_env
 
     run, _ = compared_run
@@ -217,8 +220,8 @@ def test_trailing_means_start_at_the_first_episode() -> None:
 
 
 def test_learning_curves_mark_the_untrained_and_trained_evaluation(tmp_path) -> None:
+    from agents.training import evaluation_points
     from safe_invariance_env.evaluation.plots import plot_learning_curves
-    from safe_invariance_env.training import evaluation_points
 
     summary = {
         "eval_success_rate": 0.7,
@@ -255,7 +258,10 @@ def test_learning_curves_mark_the_untrained_and_trained_evaluation(tmp_path) -> 
         (["--set", "n_envs"], "expected KEY=VALUE"),
         (["--set", "shield.solver=simplex"], "shield: unknown solver 'simplex'"),
         (["--set", "shield.gamma={sphre: -5}"], "gamma: unknown constraint kind(s) ['sphre']"),
-        (["--set", "shield.gama=-5"], "shield: unknown option(s) ['gama']"),
+        (
+            ["--set", "shield.gama=-5"],
+            "shield: unknown setting(s) ['gama'] (did you mean 'gamma'?)",
+        ),
         (["--set", "shield.margin=-0.1"], "margin: expected a distance >= 0 m"),
         (
             ["--set", "ppo.learning_rate=abc"],
@@ -447,7 +453,7 @@ def test_evaluate_run_of_an_interrupted_or_checkpoint_only_run(interrupted_run, 
 
 def test_evaluate_names_two_models_apart(interrupted_run, tmp_path, capsys) -> None:
     # Two models are two rows per setting and two plots, not one "ppo" written twice.
-    from safe_invariance_env.scripts.evaluate import policy_labels
+    from agents.evaluate import policy_labels
 
     run = tmp_path / "tiny"
     shutil.copytree(interrupted_run[0], run)
@@ -632,7 +638,7 @@ def test_paper_experiment_no_contact_trial_reproduces_fig8(tmp_path) -> None:
 
 
 def test_safety_totals_count_only_violations_before_the_first_premise_break() -> None:
-    from safe_invariance_env.envs.safety_monitor import SafetyTotals
+    from safe_invariance_env.wrappers.safety_monitor import SafetyTotals
 
     def run(*steps):
         totals = SafetyTotals()

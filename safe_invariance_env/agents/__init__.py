@@ -1,24 +1,8 @@
-"""Nominal controllers (layer 6): impedance eq. (7), zero, random, adversarial, trained SB3.
+"""Deprecated alias of :mod:`safe_invariance_env.controllers`.
 
-All share one interface: ``controller(obs) -> action`` and SB3's ``predict``.
+Moved in 0.2.0 (CHANGELOG.md); importing this module warns once.
 """
 
-from safe_invariance_env.agents.controllers import (
-    AdversarialController,
-    ImpedanceController,
-    NominalController,
-    RandomController,
-    ZeroController,
-)
-from safe_invariance_env.agents.policies import CONTROLLERS, SB3Policy, make_controller
+from safe_invariance_env._compat import forward_module
 
-__all__ = [
-    "CONTROLLERS",
-    "AdversarialController",
-    "ImpedanceController",
-    "NominalController",
-    "RandomController",
-    "SB3Policy",
-    "ZeroController",
-    "make_controller",
-]
+__getattr__ = forward_module(__name__, "safe_invariance_env.controllers")

@@ -4,7 +4,7 @@
 (:data:`RESULT_KEYS`) and the episodes; :func:`markdown_table` formats the rows
 (every column, :data:`COLUMNS`, or the default few, :data:`COMPACT_COLUMNS`);
 :mod:`~safe_invariance_env.evaluation.plots` and :mod:`~safe_invariance_env.evaluation.video`
-draw them; :mod:`~safe_invariance_env.evaluation.paper` is the paper's experiment (Sec. V).
+draw them; :mod:`~safe_invariance_env.paper.experiment` is the paper's experiment (Sec. V).
 ``evaluate.py`` is the command line over this.
 """
 

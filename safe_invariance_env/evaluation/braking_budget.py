@@ -239,6 +239,90 @@ class CylinderEdgeBudget:
     coriolis_max: float
 
 
+def _check_edge_arguments(
+    radius: float, band: float, deceleration: float, joint: str, joint_names: Sequence[str]
+) -> None:
+    """The cylinder, band, deceleration and joint arguments of :func:`cylinder_edge_budget`."""
+    for name, value in (("radius", radius), ("band", band), ("deceleration", deceleration)):
+        if not (np.isfinite(value) and value > 0.0):
+            raise ConfigError(f"{name}: expected a number > 0, got {value!r}")
+    if joint not in joint_names:
+        raise ConfigError(f"joint: expected one of {list(joint_names)}, got {joint!r}")
+
+
+@dataclass(frozen=True)
+class _EdgeTorques:
+    """One joint's torques (N·m) at one sampled configuration near the cylinder's edge."""
+
+    gravity: float  # g_j(q)
+    coriolis: float  # c_j(q, q̇)
+    push: float  # F max_b ‖J_b[:, j]‖, the worst-direction push
+    brake: float  # M̃_jj a / |nᵀ J_j|, stopping the outermost point alone
+
+
+class _EdgeSampler:
+    """Joint ``joint``'s torques at configurations whose outermost point of ``frames`` is
+    near the edge of the cylinder (the samples of :func:`cylinder_edge_budget`)."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        joint_names: tuple[str, ...],
+        joint: str,
+        frames: list[int],
+        pushed: list[int],
+    ) -> None:
+        self.model = model
+        self.qpos = np.array([model.jnt_qposadr[model.joint(name).id] for name in joint_names])
+        self.dofs = np.array([model.jnt_dofadr[model.joint(name).id] for name in joint_names])
+        self.dof = self.dofs[joint_names.index(joint)]
+        self.frames, self.pushed = frames, pushed
+        self.data = mujoco.MjData(model)
+        self._full = np.zeros((model.nv, model.nv))
+        self._jacobian = np.zeros((3, model.nv))
+
+    def outermost(self, q: FloatArray, radius: float, band: float) -> tuple[int, float] | None:
+        """Put the arm at rest at ``q`` (rad); the outermost point's body id and distance
+        from the base axis (m) if every point is inside the cylinder of ``radius`` and that
+        one within ``band`` of its edge, else None."""
+        data = self.data
+        data.qpos[self.qpos] = q
+        data.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, data)
+        radii = np.hypot(data.xpos[self.frames, 0], data.xpos[self.frames, 1])
+        outer = int(np.argmax(radii))
+        if radii[outer] > radius or radii[outer] <= radius - band:
+            return None
+        return self.frames[outer], radii[outer]
+
+    def torques(
+        self,
+        body: int,
+        distance: float,
+        qdot: FloatArray,
+        deceleration: float,
+        push_bound: float,
+    ) -> _EdgeTorques:
+        """At the configuration :meth:`outermost` put the arm at, with ``body`` the outermost
+        point at ``distance`` (m): the torques of braking it at ``deceleration`` (m/s²) at
+        joint speeds ``qdot`` (rad/s) against a push of up to ``push_bound`` (N)."""
+        model, data, jacobian, dof = self.model, self.data, self._jacobian, self.dof
+        g = data.qfrc_bias[dof]
+        mujoco.mj_jacBody(model, data, jacobian, None, body)
+        outward = np.r_[data.xpos[body, :2] / distance, 0.0]
+        lever = abs(outward @ jacobian[:, dof])
+        mujoco.mj_fullM(model, data, self._full)
+        inertia = self._full[dof, dof] + model.opt.timestep * model.dof_damping[dof]
+        push = 0.0
+        for pushed in self.pushed:
+            mujoco.mj_jacBody(model, data, jacobian, None, pushed)
+            push = max(push, push_bound * float(np.linalg.norm(jacobian[:, dof])))
+        data.qvel[self.dofs] = qdot
+        mujoco.mj_forward(model, data)
+        c = data.qfrc_bias[dof] - g
+        return _EdgeTorques(g, c, push, inertia * deceleration / max(lever, 1e-9))
+
+
 def cylinder_edge_budget(
     model: mujoco.MjModel,
     joint_names: tuple[str, ...],
@@ -271,49 +355,27 @@ def cylinder_edge_budget(
     direction. A measurement over samples, not a bound over the box.
     """
     _check_sampling(samples, speed_fraction, push_bound, push_bodies)
-    for name, value in (("radius", radius), ("band", band), ("deceleration", deceleration)):
-        if not (np.isfinite(value) and value > 0.0):
-            raise ConfigError(f"{name}: expected a number > 0, got {value!r}")
-    if joint not in joint_names:
-        raise ConfigError(f"joint: expected one of {list(joint_names)}, got {joint!r}")
+    _check_edge_arguments(radius, band, deceleration, joint, joint_names)
     frames = _body_ids(model, points, "points")
     pushed = _body_ids(model, push_bodies, "push_bodies")
     if not frames:
         raise ConfigError("points: expected at least one body, got none")
-    qpos = np.array([model.jnt_qposadr[model.joint(name).id] for name in joint_names])
-    dofs = np.array([model.jnt_dofadr[model.joint(name).id] for name in joint_names])
-    j = joint_names.index(joint)
-    dof = dofs[j]
-    data = mujoco.MjData(model)
-    full = np.zeros((model.nv, model.nv))
-    jacobian = np.zeros((3, model.nv))
+    sampler = _EdgeSampler(model, joint_names, joint, frames, pushed)
+    limit = torque_limits[joint_names.index(joint)]
     rng = np.random.default_rng(seed)
     needs, gravity, coriolis = [], [], []
     for _ in range(samples):
-        data.qpos[qpos] = rng.uniform(lower, upper)
-        data.qvel[:] = 0.0
-        mujoco.mj_forward(model, data)
-        radii = np.hypot(data.xpos[frames, 0], data.xpos[frames, 1])
-        outer = int(np.argmax(radii))
-        if radii[outer] > radius or radii[outer] <= radius - band:
+        outermost = sampler.outermost(rng.uniform(lower, upper), radius, band)
+        if outermost is None:
             continue
-        g = data.qfrc_bias[dof]
-        mujoco.mj_jacBody(model, data, jacobian, None, frames[outer])
-        outward = np.r_[data.xpos[frames[outer], :2] / radii[outer], 0.0]
-        lever = abs(outward @ jacobian[:, dof])
-        mujoco.mj_fullM(model, data, full)
-        inertia = full[dof, dof] + model.opt.timestep * model.dof_damping[dof]
-        push = 0.0
-        for body in pushed:
-            mujoco.mj_jacBody(model, data, jacobian, None, body)
-            push = max(push, push_bound * float(np.linalg.norm(jacobian[:, dof])))
-        data.qvel[dofs] = rng.choice([-1.0, 1.0], dofs.size) * speed_fraction * speed_limits
-        mujoco.mj_forward(model, data)
-        c = data.qfrc_bias[dof] - g
-        brake = inertia * deceleration / max(lever, 1e-9)
-        needs.append((abs(g) + abs(c) + push + brake) / torque_limits[j])
-        gravity.append(abs(g))
-        coriolis.append(abs(c))
+        signs = rng.choice([-1.0, 1.0], sampler.dofs.size)
+        torques = sampler.torques(
+            *outermost, signs * speed_fraction * speed_limits, deceleration, push_bound
+        )
+        g, c = abs(torques.gravity), abs(torques.coriolis)
+        needs.append((g + c + torques.push + torques.brake) / limit)
+        gravity.append(g)
+        coriolis.append(c)
     if not needs:
         raise ConfigError(
             f"band: no sampled configuration had its outermost point within {band} m of the "

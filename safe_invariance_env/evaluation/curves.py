@@ -1,5 +1,5 @@
 """Learning-curve quantities of training episodes (``episodes.jsonl`` records of
-:mod:`safe_invariance_env.training`): per episode, and averaged over a window of them."""
+:mod:`agents.training`): per episode, and averaged over a window of them."""
 
 from __future__ import annotations
 

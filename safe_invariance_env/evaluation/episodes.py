@@ -1,7 +1,7 @@
 """Policies × {shielded, unshielded} on paired seeds: episodes, result rows, a table.
 
 Every (policy, shielded) pair runs the same episode seeds, in spawned worker processes.
-The safety counts come from :class:`~safe_invariance_env.envs.safety_monitor.SafetyMonitor`
+The safety counts come from :class:`~safe_invariance_env.wrappers.safety_monitor.SafetyMonitor`
 (physics steps of 1 ms; see its docstring for what a violation is and for the number the
 guarantee says is 0). An episode is a success when the end effector ends within
 ``goal_tolerance`` of its target (the goal, or ``p_des``); the tracking error is the mean
@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 
 from safe_invariance_env.core.validation import InvalidInputError
-from safe_invariance_env.envs.safety_monitor import safety_rates
 from safe_invariance_env.execution import Backend, run_jobs
+from safe_invariance_env.type_aliases import FloatArray
+from safe_invariance_env.wrappers.safety_monitor import safety_rates
 
 #: Keys of each result row (:func:`summarize`), in table and JSON order.
 RESULT_KEYS = (
@@ -69,12 +70,12 @@ class Job:
     shield_options: Mapping[str, Any]
     seeds: tuple[int, ...]
     trace: bool = False
-    p_des: tuple[float, float, float] | None = None
+    p_des: tuple[float, ...] | None = None  # the impedance controller's target point, m
 
 
 def controller_for(job: Job, env: Any) -> Any:
     """The job's nominal controller (the impedance controller holds ``p_des`` if given)."""
-    from safe_invariance_env.agents import ImpedanceController, make_controller
+    from safe_invariance_env.controllers import ImpedanceController, make_controller
 
     if job.policy == "impedance" and job.p_des is not None:
         return ImpedanceController(p_des=job.p_des)
@@ -85,7 +86,7 @@ def env_options_for(policy: str, env_options: Mapping[str, Any]) -> dict[str, An
     """The env options a policy runs with: a named controller's torque action and its
     own control rate if it has one (a trained model runs with the options it was trained
     with)."""
-    from safe_invariance_env.agents import CONTROLLERS
+    from safe_invariance_env.controllers import CONTROLLERS
 
     options = dict(env_options)
     kind = CONTROLLERS.get(policy)
@@ -111,12 +112,14 @@ def run_job(job: Job) -> list[Episode]:
     import torch
 
     from safe_invariance_env.envs.factory import find_wrapper, make_env
-    from safe_invariance_env.envs.invariance_shield import InvarianceShield
+    from safe_invariance_env.envs.panda_human import PandaHumanEnv
+    from safe_invariance_env.wrappers.invariance_shield import InvarianceShield
 
     torch.set_num_threads(1)
     env = make_env(job.env_options, {**job.shield_options, "enabled": job.shielded})
     controller = controller_for(job, env)
     base = env.unwrapped
+    assert isinstance(base, PandaHumanEnv)
     shield = find_wrapper(env, InvarianceShield)
     human_rows = (
         None
@@ -134,7 +137,7 @@ def run_job(job: Job) -> list[Episode]:
         while not done:
             obs, reward, terminated, truncated, info = env.step(controller(obs))
             done = terminated or truncated
-            episode.episode_return += reward
+            episode.episode_return += float(reward)
             episode.clearance.append(info["min_distance"])
             distance = (
                 float(np.linalg.norm(obs[14:17] - np.asarray(job.p_des)))
@@ -160,13 +163,18 @@ def _trace(
     shield: Any,
     human_rows: np.ndarray | None,
 ) -> None:
-    from safe_invariance_env.agents.controllers import human_offsets
+    from safe_invariance_env.controllers.nominal import human_offsets
 
     offsets = human_offsets(obs).astype(float)
     nearest = offsets[np.argmin(np.linalg.norm(offsets, axis=1))]  # centre − p
     toward = nearest / max(float(np.linalg.norm(nearest)), 1e-9)
     phi = np.nan
-    if shield is not None and shield.last_step is not None and human_rows.any():
+    if (
+        shield is not None
+        and shield.last_step is not None
+        and human_rows is not None  # None exactly when shield is
+        and human_rows.any()
+    ):
         phi = float(shield.last_step.phi[human_rows].max())
     for key, value in (
         ("time", info["time"]),
@@ -204,7 +212,7 @@ def evaluate(
     settings: Sequence[bool] = (True, False),
     workers: int = 2,
     trace: bool = True,
-    p_des: Sequence[float] | None = None,
+    p_des: Sequence[float] | FloatArray | None = None,
     progress: bool = True,
     backend: str = "local",
     address: str | None = None,

@@ -3,7 +3,7 @@
 Whole 10 s episodes (500 env steps of 20 physics steps) in the hardest scenario (the human
 always heading between hand and goal, a push per second), the nominal controller of
 episode ``seed`` being ``STUDY_CONTROLLERS[seed % 6]``; each episode counts up to its first
-premise break (:class:`~safe_invariance_env.envs.safety_monitor.SafetyTotals`). The study
+premise break (:class:`~safe_invariance_env.wrappers.safety_monitor.SafetyTotals`). The study
 runs episodes 0, 1, 2, … in whole rounds of the 6 controllers until the counted physics
 steps reach the target. Every episode depends only on its seed, so the episodes are cut
 into jobs (:func:`run_study_jobs`) that any backend of :mod:`~safe_invariance_env.execution`
@@ -83,6 +83,7 @@ def untrained_ppo(env_for_spaces: Any) -> Controller:
         with torch.no_grad():
             observation, _ = model.policy.obs_to_tensor(obs)
             gaussian = model.policy.get_distribution(observation).distribution
+            assert isinstance(gaussian, torch.distributions.Normal)  # a Box action space
             mean, std = gaussian.mean.numpy()[0], gaussian.stddev.numpy()[0]
         return np.clip(mean + std * rng.standard_normal(mean.shape), -1.0, 1.0)
 
@@ -133,18 +134,22 @@ def run_study_job(job: StudyJob) -> list[StudyEpisode]:
     import torch
 
     from safe_invariance_env.envs.factory import make_env
+    from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor
 
     torch.set_num_threads(1)
     env = make_env(STUDY_SCENARIO, {"mode": job.mode})
+    assert isinstance(env, SafetyMonitor)  # make_env's outermost wrapper (no penalty)
+    base = env.unwrapped
+    assert isinstance(base, PandaHumanEnv)
     controllers = list(study_controllers(env).items())
-    frame_skip = env.unwrapped.frame_skip
+    frame_skip = base.frame_skip
     episodes = []
     for seed in job.seeds:
         name, controller = controllers[seed % len(controllers)]
         rng = np.random.default_rng(seed)
         obs, _ = env.reset(seed=seed)
         for _ in range(EPISODE_ENV_STEPS):
-            obs, *_ = env.step(controller(env.unwrapped, obs, rng))
+            obs, *_ = env.step(controller(base, obs, rng))
             if env.episode_totals.premise_break_seen:
                 break  # premises broken: the rest of the episode is not counted
         totals = env.episode_totals

@@ -5,10 +5,19 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
+from numpy.typing import NDArray
 
 from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.evaluation.episodes import Job, controller_for
+
+
+def _frame(env: gym.Env) -> NDArray[np.uint8]:
+    """The env's picture now, (height, width, 3) RGB (render_mode ``"rgb_array"``)."""
+    frame = env.render()
+    assert isinstance(frame, np.ndarray)
+    return frame
 
 
 def write_video(job: Job, path: Path, fps: int = 25, progress: bool = True) -> None:
@@ -18,24 +27,26 @@ def write_video(job: Job, path: Path, fps: int = 25, progress: bool = True) -> N
     from tqdm import tqdm
 
     from safe_invariance_env.envs.factory import make_env
+    from safe_invariance_env.envs.panda_human import PandaHumanEnv
 
     env = make_env(
         job.env_options, {**job.shield_options, "enabled": job.shielded}, 0.0, "rgb_array"
     )
     controller = controller_for(job, env)
     base = env.unwrapped
+    assert isinstance(base, PandaHumanEnv)
     every = max(1, round(1.0 / (fps * base.dt)))
     obs, _ = env.reset(seed=job.seeds[0])
     steps = round(base.config.episode_seconds / base.dt)
     bar = tqdm(total=steps, desc=f"video {job.policy}", unit="step", disable=not progress)
-    frames, step, done = [env.render()], 0, False
+    frames, step, done = [_frame(env)], 0, False
     while not done:
         obs, _, terminated, truncated, _ = env.step(controller(obs))
         done = terminated or truncated
         step += 1
         bar.update()
         if step % every == 0:
-            frames.append(env.render())
+            frames.append(_frame(env))
     bar.close()
     env.close()
     if path.suffix.lower() == ".gif":

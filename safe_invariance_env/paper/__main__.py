@@ -1,12 +1,16 @@
 """Reproduce the paper's Examples 1–3 and draw Fig. 3 and Fig. 5.
 
-python -m safe_invariance_env.paper [--out figures] [--duration 60] [--dt 1e-3]
+    python -m safe_invariance_env.paper [--out figures] [--duration 60] [--dt 1e-3]
+
+Prints the table of Examples 2–3 (max h after t_inv, V, |x₂|) and writes three PNGs.
+Installed as ``safe-invariance-paper``.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -39,7 +43,7 @@ LABELS = {
 COLORS = {"nominal": "0.55", "invariance": "tab:red", "theorem3": "tab:blue"}
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m safe_invariance_env.paper",
         description="Reproduce the paper's Examples 1-3 and draw Fig. 3 and Fig. 5.",
@@ -49,8 +53,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dt", type=float, default=1e-3, help="sample period in s")
     parser.add_argument("--mode", choices=MODES, default="sampled", help="pseudo-input law")
     args = parser.parse_args(argv)
-    if args.duration <= 0 or args.dt <= 0 or args.dt > args.duration:
-        parser.error(f"need 0 < dt <= duration, got dt={args.dt}, duration={args.duration}")
+    if not 0 < args.dt <= args.duration:
+        parser.error(
+            f"--dt: expected 0 < dt <= --duration, got dt={args.dt}, duration={args.duration}"
+        )
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run Examples 1–3, print the table and write the figures; exit status 0, 2 on bad
+    input."""
+    args = parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
 
     print(f"Example 1 -> {plot_example1(args.out / 'example1.png', args.dt)}")

@@ -130,7 +130,7 @@ def simulate(
     a = np.array([[-1.0, 0.0]])
     zero = np.zeros(2)
     eye = np.eye(2)
-    t = np.arange(steps + 1) * dt
+    t = np.arange(steps + 1, dtype=np.float64) * dt
     x = np.empty((steps + 1, 2))
     u = np.empty((steps, 2))
     x[0] = x0

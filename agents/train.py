@@ -1,4 +1,4 @@
-"""``train.py``: the command line of :mod:`safe_invariance_env.training`.
+"""``train.py``: the command line of :mod:`agents.training`.
 
     python train.py                                   # configs/train.yaml's values
     python train.py --config my.yaml --set ppo.learning_rate=1e-4 env.frame_skip=10
@@ -6,7 +6,7 @@
     python train.py --compare-unshielded              # and its unshielded twin, same budget
     python train.py --resume runs/ppo_shielded        # after Ctrl-C (or a kill)
 
-Writes ``runs/<name>/`` (see :mod:`safe_invariance_env.training`) and prints the model
+Writes ``runs/<name>/`` (see :mod:`agents.training`) and prints the model
 path and a one-line summary. Ctrl-C (SIGINT) or SIGTERM saves the run and prints one line
 with the command that resumes it; the exit status is then 128 + the signal number.
 """
@@ -21,14 +21,17 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from safe_invariance_env.config import NonNegativeInt, PositiveInt, argument_type
-from safe_invariance_env.errors import SafeInvarianceError
-from safe_invariance_env.training import DEFAULTS, resolve_config, resume, train
+from agents.training import DEFAULTS, resolve_config, resume, train
+from safe_invariance_env.cli.common import add_overrides, add_progress, run, stderr_line
+from safe_invariance_env.cli.config import NonNegativeInt, PositiveInt, argument_type
 
 __all__ = ["DEFAULTS", "main", "parse_args", "summary_line"]
 
+PROG = "train.py"
+
 
 def summary_line(summary: Mapping[str, Any]) -> str:
+    """A run's summary in one line: budget, training-time safety, evaluation."""
     safety = summary["training_safety"]
     text = (
         f"PPO {summary['total_timesteps']} steps "
@@ -67,17 +70,10 @@ def summary_line(summary: Mapping[str, Any]) -> str:
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
-        prog="train.py", description="Train PPO on PandaHuman-v0 behind the invariance shield."
+        prog=PROG, description="Train PPO on PandaHuman-v0 behind the invariance shield."
     )
     parser.add_argument("--config", type=Path, help="YAML config (default: built-in defaults)")
-    parser.add_argument(
-        "--set",
-        nargs="+",
-        action="extend",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override config keys, e.g. ppo.learning_rate=1e-4 env.frame_skip=10",
-    )
+    add_overrides(parser, "override config keys, e.g. ppo.learning_rate=1e-4 env.frame_skip=10")
     parser.add_argument("--no-shield", action="store_true", help="train without the shield")
     parser.add_argument(
         "--compare-unshielded",
@@ -98,8 +94,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         metavar="RUN",
         help="continue runs/<name> from its latest model or checkpoint with its own config",
     )
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_progress(parser, "no progress bars")
     args = parser.parse_args(argv)
+    _check_flags(parser, args)
+    return args
+
+
+def _check_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Exit 2 with usage for flags that contradict each other."""
     if args.no_shield and args.compare_unshielded:
         parser.error("--compare-unshielded trains the unshielded twin of a shielded run; drop one")
     if args.resume is not None:
@@ -118,45 +120,55 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         ]
         if given:
             parser.error(f"--resume takes the run's own config; drop {', '.join(given)}")
-    return args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = parse_args(argv)
+    """Train or resume one run; exit status 0, 2 on bad input, 128 + the signal number
+    when interrupted (the run is saved and can be resumed)."""
+    return run(PROG, _train, parse_args(argv))
+
+
+def _start(args: argparse.Namespace) -> tuple[Path, dict[str, Any]]:
+    """Resume ``--resume``'s run, or train the config of the other flags: (run, summary)."""
+    if args.resume is not None:
+        return resume(args.resume, args.progress, args.total_timesteps)
+    config = resolve_config(
+        args.config,
+        args.set,
+        {"name": "ppo_unshielded"} if args.no_shield else None,
+        name=args.name,
+        seed=args.seed,
+        total_timesteps=args.total_timesteps,
+        n_envs=args.n_envs,
+        compare_unshielded=args.compare_unshielded or None,
+    )
+    if args.no_shield:
+        config["shield"] = {**config["shield"], "enabled": False}
+    return train(config, progress=args.progress)
+
+
+def _train(args: argparse.Namespace) -> int:
+    """Train or resume, then print where the model is and the summary line(s)."""
     try:
-        if args.resume is not None:
-            run, summary = resume(args.resume, not args.quiet, args.total_timesteps)
-        else:
-            config = resolve_config(
-                args.config,
-                args.set,
-                {"name": "ppo_unshielded"} if args.no_shield else None,
-                name=args.name,
-                seed=args.seed,
-                total_timesteps=args.total_timesteps,
-                n_envs=args.n_envs,
-                compare_unshielded=args.compare_unshielded or None,
-            )
-            if args.no_shield:
-                config["shield"] = {**config["shield"], "enabled": False}
-            run, summary = train(config, progress=not args.quiet)
-    except SafeInvarianceError as error:
-        print(f"train.py: error: {error}", file=sys.stderr)
-        return 2
+        run_folder, summary = _start(args)
     except KeyboardInterrupt:  # before training started: train() removed the new run folder
-        print("train.py: interrupted before training started; nothing saved", file=sys.stderr)
+        stderr_line(PROG, "interrupted before training started; nothing saved")
         return 128 + signal.SIGINT
     if summary["interrupted"]:
-        print(
-            f"train.py: interrupted ({summary['signal']}) at {summary['total_timesteps']} steps;"
-            f" saved {run} (model.zip, summary.json, config.yaml); resume with:"
-            f" python train.py --resume {shlex.quote(str(run))}",
-            file=sys.stderr,
+        stderr_line(
+            PROG,
+            f"interrupted ({summary['signal']}) at {summary['total_timesteps']} steps;"
+            f" saved {run_folder} (model.zip, summary.json, config.yaml); resume with:"
+            f" python train.py --resume {shlex.quote(str(run_folder))}",
         )
         return 128 + signal.Signals[summary["signal"]]
-    print(f"saved model: {run / 'model.zip'}")
+    print(f"saved model: {run_folder / 'model.zip'}")
     print(summary_line(summary))
     if "unshielded" in summary:
         print(f"unshielded twin ({summary['unshielded']['run']}): ", end="")
         print(summary_line({**summary["unshielded"], "shielded": False}))
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -3,7 +3,7 @@
 :func:`resolve_config` checks a whole config (defaults ← YAML ← overrides) before anything
 starts; :func:`train` trains, saves and evaluates one run and writes ``runs/<name>/``:
 ``config.yaml`` (the resolved config), ``model.zip`` with ``vecnormalize.pkl`` (the
-``VecNormalize`` statistics, which :class:`~safe_invariance_env.agents.SB3Policy` loads
+``VecNormalize`` statistics, which :class:`~safe_invariance_env.controllers.SB3Policy` loads
 beside the model), ``checkpoints/`` (models and statistics), ``tb/`` (TensorBoard:
 ``safety/*`` running totals, ``episodes/*`` means over each rollout's finished episodes),
 ``initial/`` (the untrained policy and its statistics, evaluated beside the trained one),
@@ -42,7 +42,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
-from safe_invariance_env.config import (
+from agents.ppo_options import check_ppo_options
+from safe_invariance_env.cli.config import (
     ConfigError,
     NonNegativeFloat,
     NonNegativeInt,
@@ -50,16 +51,16 @@ from safe_invariance_env.config import (
     PositiveInt,
     check,
     check_env_options,
-    check_ppo_options,
     check_schema,
     dump,
     load_yaml,
     merge,
     parse_overrides,
 )
-from safe_invariance_env.envs.safety_monitor import safety_rates
 from safe_invariance_env.errors import SafeInvarianceError
 from safe_invariance_env.evaluation.curves import episode_means
+from safe_invariance_env.shield.settings import ShieldSettings
+from safe_invariance_env.wrappers.safety_monitor import safety_rates
 
 #: The default config; ``configs/train.yaml`` holds the same values (tested).
 DEFAULTS: dict[str, Any] = {
@@ -137,9 +138,16 @@ def check_config(config: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def check_shield_options(config: Mapping[str, Any]) -> None:
-    """Build the training env once here, so a bad shield option fails before any run starts."""
+    """The shield's settings checked, then the training env built once here, so a bad shield
+    option fails before any run starts."""
     from safe_invariance_env.envs.factory import make_env
 
+    settings = {key: value for key, value in config["shield"].items() if key != "enabled"}
+    try:
+        ShieldSettings.from_mapping(settings, where="shield")
+    except SafeInvarianceError as error:
+        text = str(error)
+        raise ConfigError(text if text.startswith("shield:") else f"shield: {text}") from None
     try:
         make_env(config["env"], config["shield"], config["intervention_penalty"]).close()
     except SafeInvarianceError as error:
@@ -432,7 +440,7 @@ def _setup(
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
-    from safe_invariance_env.agents.policies import normalization_path
+    from safe_invariance_env.controllers.sb3 import normalization_path
 
     torch.set_num_threads(1)  # the env processes have the cores; the MLP is small
     n_envs = config["n_envs"]

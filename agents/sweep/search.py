@@ -14,7 +14,7 @@ A sweep file (YAML; every key but ``parameters`` optional)::
     seeds: [0, 1]
     evaluation_episodes: 4       # after training: the trained policy, shield as trained
 
-Every trial trains one run (:func:`~safe_invariance_env.training.train`), evaluates its
+Every trial trains one run (:func:`~agents.training.train`), evaluates its
 model on the same seeds (10000, 10001, …) and reports one record (:data:`RECORD_KEYS`).
 On the ``ray`` backend Ray Tune runs the trials (its variant generator, one trial per
 ``n_envs`` CPUs, its result storage under ``runs/<name>/tune/``); on ``local`` they run
@@ -37,7 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from safe_invariance_env.config import (
+from agents.training import DEFAULTS, check_config
+from safe_invariance_env.cli.config import (
     NonNegativeInt,
     PositiveInt,
     check,
@@ -47,7 +48,6 @@ from safe_invariance_env.config import (
 )
 from safe_invariance_env.errors import ConfigError, JobsFailedError
 from safe_invariance_env.execution import Backend, connect_ray
-from safe_invariance_env.training import DEFAULTS, check_config
 
 #: Types of a sweep file's keys.
 SWEEP_SCHEMA: dict[str, Any] = {
@@ -210,8 +210,8 @@ def _short(value: Any) -> str:
 
 def run_trial(sweep: Sweep, params: Mapping[str, Any], seed: int) -> dict[str, Any]:
     """Train and evaluate one trial (in whatever process calls it); its record."""
+    from agents.training import train
     from safe_invariance_env.evaluation import evaluate
-    from safe_invariance_env.training import train
 
     config = trial_config(sweep, params, seed, trial_name(params, seed))
     run, summary = train(config, progress=False)
