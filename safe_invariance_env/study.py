@@ -1,96 +1,13 @@
-"""``python -m safe_invariance_env.study``: the long Remark 6 study as one command.
+"""Deprecated alias of :mod:`safe_invariance_env.cli.study` (moved in 0.2.0; see CHANGELOG.md).
 
-    python -m safe_invariance_env.study --physics-steps 1000000 --json study.json
-    python -m safe_invariance_env.study --physics-steps 100000000 --backend ray --address auto
-
-Runs :func:`~safe_invariance_env.evaluation.study.run_study` per ``--mode`` (the study,
-its scenario and its counts are described there), prints one line per mode and writes the
-reports as JSON (keyed by mode). Exits 1 if the sampled law let a violation through with
-no earlier premise break (what the guarantee says cannot happen), 2 on bad input.
+``python -m safe_invariance_env.study`` still runs the command, with a deprecation warning.
 """
 
-from __future__ import annotations
-
-import argparse
-import json
 import sys
-from collections.abc import Mapping, Sequence
-from pathlib import Path
-from typing import Any
 
-from safe_invariance_env.config import PositiveInt, argument_type
-from safe_invariance_env.errors import SafeInvarianceError
-from safe_invariance_env.evaluation.study import STUDY_MODES, run_study
-from safe_invariance_env.execution import ADDRESS_HELP, BACKENDS, Backend
+from safe_invariance_env._compat import forward_module
 
-
-def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
-        prog="python -m safe_invariance_env.study",
-        description="Shielded physics steps in the hardest scenario until a target: "
-        "violations with no earlier premise break, worst h, premise breaks.",
-    )
-    parser.add_argument(
-        "--physics-steps",
-        type=argument_type(PositiveInt),
-        default=1_000_000,
-        help="counted physics steps (before each episode's first premise break) per mode",
-    )
-    parser.add_argument(
-        "--mode", nargs="+", choices=STUDY_MODES, default=["sampled"], help="shield law(s)"
-    )
-    parser.add_argument("--backend", choices=BACKENDS, default="local", help="where jobs run")
-    parser.add_argument(
-        "--address",
-        help=ADDRESS_HELP,
-    )
-    parser.add_argument(
-        "--workers", type=argument_type(PositiveInt), default=2, help="local parallel jobs"
-    )
-    parser.add_argument(
-        "--episodes-per-job",
-        type=argument_type(PositiveInt),
-        default=6,
-        help="episodes of one job (does not change the report)",
-    )
-    parser.add_argument("--json", type=Path, help="write the reports here")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    return parser.parse_args(argv)
-
-
-def summary_line(report: Mapping[str, Any]) -> str:
-    """One report in one line."""
-    breaks = ", ".join(f"{n} {reason}" for reason, n in report["premise_breaks"].items())
-    worst = "none" if report["worst_h"] is None else f"{report['worst_h']:+.3e}"
-    return (
-        f"{report['mode']}: {report['physics_steps']} physics steps with no premise break in "
-        f"{report['episodes']} episodes; {report['violations_without_premise_break']} "
-        f"violating with no earlier premise break; worst true h {worst}; "
-        f"{report['episodes_cut_by_premise_break']} episodes cut ({breaks or 'none'}), "
-        f"{report['infeasible_episodes']} infeasible; "
-        f"{report['run_dependent']['seconds']:.0f} s on {report['run_dependent']['backend']}"
-    )
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = parse_args(argv)
-    try:
-        backend = Backend(args.backend, args.workers, args.address)
-        reports = {}
-        for mode in args.mode:
-            reports[mode] = run_study(
-                args.physics_steps, mode, backend, args.episodes_per_job, not args.quiet
-            )
-            print(summary_line(reports[mode]))
-    except SafeInvarianceError as error:
-        print(f"study: error: {error}", file=sys.stderr)
-        return 2
-    if args.json:
-        args.json.write_text(json.dumps(reports, indent=2))
-        print(f"wrote {args.json}")
-    sampled = reports.get("sampled")
-    return 1 if sampled and sampled["violations_without_premise_break"] > 0 else 0
-
+__getattr__ = forward_module(__name__, "safe_invariance_env.cli.study")
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(__getattr__("main")())

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from safe_invariance_env import InvarianceShield
-from safe_invariance_env.census import main as census_main
-from safe_invariance_env.census import scenario_with
+from safe_invariance_env.cli.census import main as census_main
+from safe_invariance_env.cli.census import scenario_with
 from safe_invariance_env.core.solvers import irreducible_infeasible_rows
 from safe_invariance_env.core.torque_problem import assemble_unchecked
 from safe_invariance_env.errors import ConfigError, InvalidTypeError

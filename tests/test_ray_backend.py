@@ -11,11 +11,11 @@ import yaml
 from test_execution import SHORT_ENV
 from test_sweep import TINY
 
+import agents.evaluate as evaluate
+from agents.sweep.__main__ import main as sweep_main
 from safe_invariance_env.errors import JobsFailedError
 from safe_invariance_env.evaluation.study import StudyJob, describe_study_job, run_study_job
 from safe_invariance_env.execution import Backend, run_jobs
-from safe_invariance_env.scripts import evaluate
-from safe_invariance_env.sweep.__main__ import main as sweep_main
 
 pytest.importorskip("ray")
 RAY = Backend("ray", 2)

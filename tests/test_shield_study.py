@@ -1,6 +1,6 @@
 """Long Remark 6 study (``pytest -m slow``): ≥ 10⁶ shielded physics steps per mode.
 
-The same library function as ``python -m safe_invariance_env.study``
+The same library function as ``python -m safe_invariance_env.cli.study``
 (:func:`~safe_invariance_env.evaluation.study.run_study`). Prints, per mode, the report's
 line (the numbers of the README's Remark 6 table) and asserts what they show: while every
 premise holds (SafetyMonitor's accounting) the sampled law keeps every true h ≤ 0, while
@@ -20,9 +20,9 @@ from chain_check import ExactChainCheck
 from controllers import CONTROLLERS
 
 from safe_invariance_env import InvarianceShield
-from safe_invariance_env.envs.safety_monitor import SafetyMonitor
+from safe_invariance_env.cli.study import summary_line
 from safe_invariance_env.evaluation.study import run_study
-from safe_invariance_env.study import summary_line
+from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 #: The exact-chain study's scenario: the human heads into the arm, a push per second.
