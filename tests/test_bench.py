@@ -37,6 +37,7 @@ def test_quick_bench_writes_every_documented_key(tmp_path, capsys) -> None:
         "peer",
         "throughput",
         "ppo",
+        "pusher",
         "scaling",
         "targets",
         "meta",
@@ -71,6 +72,7 @@ def test_quick_bench_writes_every_documented_key(tmp_path, capsys) -> None:
         "compiled:approximate_chain",
     }
     assert report["ppo"]["ratio"] > 0.0
+    assert set(report["pusher"]) >= {"unshielded", "compiled_loop", "python_loop"}
     assert {r["dof"] for r in report["scaling"]["dof"]} == {2, 7}
     assert set(report["targets"]) == set(TARGETS)
     times = list(_times(report))

@@ -9,13 +9,14 @@ Measures in one run, on this machine, and prints a table (see the README, "Bench
 3. a peer: the same torque problems as a cvxpy CBF-QP (parameters reused, and rebuilt),
    checked to agree with ours;
 4. PandaHuman-v0 env steps/s unshielded vs shielded per backend and solver, and with the
-   exact chain (interleaved),
-   and SB3 PPO training frames/s with and without the shield;
+   exact chain (interleaved), SB3 PPO training frames/s with and without the shield, and
+   Pusher-v5 env steps/s unshielded vs shielded (the compiled env step of any arm);
 5. scaling: shield time vs rows, and on a 2-DOF arm vs the 7-DOF Panda.
 
 The full run takes ≈ 2 min on this 2-core machine (2026-12-19); ``--quick`` is a
 smoke test with tiny sample counts (its numbers mean nothing). Absolute times vary with the
-machine and its load; compare the ratios, which are measured within one run.
+machine and its load; compare the ratios, which are measured within one run. Installed as
+``safe-invariance-bench``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,9 @@ import datetime
 import json
 import os
 import platform
+import sys
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -46,6 +49,7 @@ TARGETS = {
     "compiled_call_over_model_10_rows": (2.0, False, None),
     "compiled_call_400_rows_p99_us": (1000.0, False, None),
     "ppo_fps_ratio": (0.7, True, None),
+    "pusher_throughput_ratio": (0.5, True, None),
     "peer_speedup_min": (10.0, True, None),
 }
 
@@ -61,6 +65,8 @@ class Budget:
     rounds: int = 5  # interleaved throughput rounds of every variant
     fast_rounds: int = 20  # more rounds of the unshielded env and the compiled variants
     env_steps: int = 100  # per variant and round
+    pusher_rounds: int = 15  # interleaved Pusher-v5 rounds
+    pusher_env_steps: int = 400  # per variant and round (5 physics steps each)
     ppo_timesteps: int = 2048
     ppo_n_steps: int = 256
     dof_steps: int = 2000
@@ -74,6 +80,8 @@ QUICK = Budget(
     rounds=1,
     fast_rounds=1,
     env_steps=2,
+    pusher_rounds=1,
+    pusher_env_steps=5,
     ppo_timesteps=32,
     ppo_n_steps=32,
     dof_steps=60,
@@ -91,6 +99,7 @@ def run(budget: Budget, solvers: tuple[str, ...], progress: bool = True) -> dict
         ("cvxpy peer", "peer"),
         ("env throughput", "throughput"),
         ("PPO fps", "ppo"),
+        ("Pusher-v5", "pusher"),
         ("DOF scaling", "scaling"),
     ]
     bar = tqdm(steps, desc="bench", disable=not progress, unit="section")
@@ -114,6 +123,8 @@ def run(budget: Budget, solvers: tuple[str, ...], progress: bool = True) -> dict
             )
         elif key == "ppo":
             report[key] = sections.ppo_fps(budget.ppo_timesteps, budget.ppo_n_steps)
+        elif key == "pusher":
+            report[key] = sections.pusher_throughput(budget.pusher_rounds, budget.pusher_env_steps)
         else:
             analytic = [
                 r
@@ -167,6 +178,7 @@ def targets(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
         / limit["backend_compute"]["median_us"],
         "compiled_call_400_rows_p99_us": _cell(report, 400, "active_set")["total"]["p99_us"],
         "ppo_fps_ratio": report["ppo"]["ratio"],
+        "pusher_throughput_ratio": report["pusher"]["compiled_loop"]["ratio_to_unshielded"],
     }
     speedups = [
         entry[key]["qp_ratio"]
@@ -197,22 +209,43 @@ def _us(stats: dict[str, float]) -> str:
 
 def print_report(report: dict[str, Any]) -> None:
     """The tables, in the order of the sections."""
-    meta = report["meta"]
+    _print_header(report["meta"])
+    _print_shield_calls(report["shield_call"])
+    _print_physical_limit(report)
+    _print_peer(report["peer"])
+    _print_throughput(report["throughput"], report["ppo"])
+    if "pusher" in report:  # (absent from bench files written before it)
+        _print_pusher(report["pusher"])
+    _print_scaling(report["scaling"])
+    _print_targets(report["targets"])
+
+
+def _print_header(meta: dict[str, Any]) -> None:
+    """When, where and under what load the report was measured."""
     print(
         f"\nsafe_invariance_env benchmark — {meta['date']}, {meta['cpus']} CPUs, "
         f"load {meta['load_average_before'][0]:.1f} → {meta['load_average_after'][0]:.1f}, "
         f"{meta['seconds']:.0f} s. Absolute times vary; compare ratios."
     )
+
+
+def _print_shield_calls(cells: list[dict[str, Any]]) -> None:
+    """Section 1: each (rows, backend, solver) cell's model read, shield and total (µs)."""
     print("\n1. Shield call on the Panda (µs, median / p99)")
     print(
         f"{'rows':>5} {'backend':<9} {'solver':<11} {'model':>19} {'shield':>19} {'total':>19} "
         f"{'corr.':>6}"
     )
-    for r in report["shield_call"]:
+    for r in cells:
         print(
             f"{r['rows']:>5} {r['backend']:<9} {r['solver']:<11} {_us(r['model'])} "
             f"{_us(r['shield'])} {_us(r['total'])} {100 * r['corrected_fraction']:5.0f}%"
         )
+
+
+def _print_physical_limit(report: dict[str, Any]) -> None:
+    """Section 2: MuJoCo's own costs against the compiled 10-row call, and physics steps
+    against one ``mj_step``."""
     limit = report["physical_limit"]
     analytic10 = _cell(report, 10, "active_set")["total"]["median_us"]
     print(f"\n2. Physical limit ({len(limit['points'])} points; µs, median / p99)")
@@ -228,8 +261,12 @@ def print_report(report: dict[str, Any]) -> None:
     ):
         ratio = limit[key]["median_us"] / limit["mj_step"]["median_us"]
         print(f"   {key:<31} {_us(limit[key])}   / mj_step = {ratio:5.1f}×")
+
+
+def _print_peer(peer: list[dict[str, Any]]) -> None:
+    """Section 3: the cvxpy peer's times and ratios to ours, per row count."""
     print("\n3. Peer: cvxpy CBF-QP on the same problems (µs median; ratio = peer / ours)")
-    for entry in report["peer"]:
+    for entry in peer:
         if "skipped" in entry:
             print(f"   skipped: {entry['skipped']}")
             continue
@@ -242,7 +279,10 @@ def print_report(report: dict[str, Any]) -> None:
                     f"rebuilt {value['rebuilt']['median_us']:8.0f}  "
                     f"max |Δτ| {value['max_tau_difference']:.1e}"
                 )
-    throughput = report["throughput"]
+
+
+def _print_throughput(throughput: dict[str, Any], ppo: dict[str, Any]) -> None:
+    """Section 4: env steps/s per variant, and PPO's frames/s with and without the shield."""
     print(
         f"\n4. PandaHuman-v0 throughput (interleaved, median of {throughput['rounds']} rounds;"
         f" unshielded and compiled: {throughput['rounds'] + throughput['fast_rounds']})"
@@ -254,23 +294,42 @@ def print_report(report: dict[str, Any]) -> None:
                 f"({value['us_per_physics_step']:6.1f} µs per physics step), "
                 f"ratio {value['ratio_to_unshielded']:.2f}"
             )
-    ppo = report["ppo"]
     print(
         f"   PPO ({ppo['timesteps']} steps): {ppo['unshielded']['fps']:.0f} fps unshielded, "
         f"{ppo['shielded']['fps']:.0f} fps shielded, ratio {ppo['ratio']:.2f}"
     )
+
+
+def _print_pusher(pusher: dict[str, Any]) -> None:
+    """Section 4c: Pusher-v5 env steps/s per variant."""
+    print(f"\n4c. Pusher-v5 throughput (interleaved, median of {pusher['rounds']} rounds)")
+    for name, value in pusher.items():
+        if isinstance(value, dict):
+            print(
+                f"   {name:<20} {value['steps_per_s']:7.0f} env steps/s, "
+                f"ratio {value['ratio_to_unshielded']:.2f}"
+            )
+
+
+def _print_scaling(scaling: dict[str, Any]) -> None:
+    """Section 5: shield time vs rows, and the 2-DOF arm vs the 7-DOF Panda."""
     print("\n5. Scaling (compiled, active_set; µs median)")
-    for r in report["scaling"]["rows"]:
+    for r in scaling["rows"]:
         print(f"   {r['rows']:>4} rows: shield {r['shield']['median_us']:7.1f}")
-    for r in report["scaling"]["dof"]:
+    for r in scaling["dof"]:
         print(
             f"   {r['robot']:<9} {r['dof']} DOF, {r['rows']} rows: model "
             f"{r['model']['median_us']:6.1f}, shield {r['shield']['median_us']:6.1f} "
             f"(corrected {100 * r['corrected_fraction']:.0f}%, "
             f"infeasible {100 * r['infeasible_fraction']:.1f}%)"
         )
+
+
+def _print_targets(measured: dict[str, dict[str, Any]]) -> None:
+    """Each of :data:`TARGETS`: its value, its limit, and whether it (and its stretch goal)
+    is met."""
     print("\nTargets")
-    for name, value in report["targets"].items():
+    for name, value in measured.items():
         met = "met" if value["met"] else "NOT met"
         if value["stretch"] is not None:
             met += f"; stretch {value['stretch']:g} " + (
@@ -279,22 +338,28 @@ def print_report(report: dict[str, Any]) -> None:
         print(f"   {name:<36} {value['value']:9.2f}  (limit {value['limit']:g}): {met}")
 
 
-def main(argv: list[str] | None = None) -> dict[str, Any]:
+def main(argv: Sequence[str] | None = None) -> int:
+    """Measure, print the tables and write the report as JSON; exit status 0."""
     parser = argparse.ArgumentParser(
         prog="python -m safe_invariance_env.bench",
         description="What the invariance shield costs, measured on this machine.",
     )
-    parser.add_argument("--json", type=Path, default=Path("bench.json"), help="output file")
+    parser.add_argument(
+        "--json", type=Path, default=Path("bench.json"), metavar="PATH", help="output file"
+    )
     parser.add_argument("--quick", action="store_true", help="tiny smoke run (seconds)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    # the options of cli.common.add_json/add_progress (cli is a layer above bench)
+    parser.add_argument(
+        "--no-progress", "--quiet", dest="progress", action="store_false", help="no progress bar"
+    )
     args = parser.parse_args(argv)
     solvers = tuple(s for s in ("active_set", "daqp", "clarabel") if s in available_solvers())
-    report = run(QUICK if args.quick else Budget(), solvers, progress=not args.no_progress)
+    report = run(QUICK if args.quick else Budget(), solvers, progress=args.progress)
     print_report(report)
     args.json.write_text(json.dumps(report, indent=1))
     print(f"\nwrote {args.json}")
-    return report
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -8,7 +8,7 @@ ratios measured within one run are what to compare.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -23,15 +23,15 @@ from safe_invariance_env.bench.setups import (
 )
 from safe_invariance_env.bench.timing import clock, summary_us, time_calls
 from safe_invariance_env.constraints import ConstraintSet
-from safe_invariance_env.core.solvers import solve_torque_problem
+from safe_invariance_env.core.solvers import TorqueSolution, solve_torque_problem
 from safe_invariance_env.core.torque_problem import TorqueProblem, assemble_unchecked
-from safe_invariance_env.envs.invariance_shield import InvarianceShield
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
-from safe_invariance_env.envs.stepping import JointMotors, physics_step
-from safe_invariance_env.robots.mujoco_model import compute_dynamics
+from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_dynamics
 from safe_invariance_env.robots.panda import PANDA_XML
 from safe_invariance_env.shield.torque_shield import TorqueShield
 from safe_invariance_env.type_aliases import FloatArray
+from safe_invariance_env.wrappers.invariance_shield import InvarianceShield
+from safe_invariance_env.wrappers.stepping import JointMotors, TorqueFilter, physics_step
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
 #: Physics steps run before a cell's timing starts (one env step).
@@ -78,6 +78,7 @@ class _Recorder:
 def panda_points(rows: int) -> tuple[str, ...]:
     """Robot points the ``rows``-row Panda set needs."""
     env = gym.make(ENV_ID).unwrapped
+    assert isinstance(env, PandaHumanEnv)
     points = ConstraintSet(panda_constraints(env, rows)).points
     env.close()
     return points
@@ -154,7 +155,8 @@ def _model_read(shield: TorqueShield, robot: Any) -> Any:
     from safe_invariance_env.shield.compiled import kernels
 
     def read(data: mujoco.MjData) -> None:
-        handles, views = compiled._mujoco_views(data)
+        assert compiled._handles is not None  # a MujocoRobotModel's shield
+        handles, views = compiled._handles.live(data)
         kernels.read_mujoco(handles, views, compiled.spec, compiled.consts, compiled.work)
 
     return read
@@ -163,6 +165,7 @@ def _model_read(shield: TorqueShield, robot: Any) -> Any:
 def _run_env(env: gym.Env, env_steps: int, seed: int, per_physics: bool = True) -> float:
     """Random actions for ``env_steps`` env steps (physics steps if per_physics); steps/s."""
     base = env.unwrapped
+    assert isinstance(base, PandaHumanEnv)
     steps = max(1, env_steps // base.frame_skip) if per_physics else env_steps
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
@@ -172,6 +175,137 @@ def _run_env(env: gym.Env, env_steps: int, seed: int, per_physics: bool = True) 
         if terminated or truncated:
             env.reset()
     return steps / (clock() - start)
+
+
+def _point_targets(
+    m: mujoco.MjModel, data: mujoco.MjData, points: Sequence[str]
+) -> list[tuple[int, FloatArray]]:
+    """Per point (a site or a body of ``m``): its body id and its live position in ``data``
+    (a view of ``site_xpos`` or ``xpos``, m)."""
+    sites = {m.site(i).name: i for i in range(m.nsite)}
+    targets = []
+    for name in points:
+        if name in sites:
+            targets.append((int(m.site_bodyid[sites[name]]), data.site_xpos[sites[name]]))
+        else:
+            body = m.body(name).id
+            targets.append((body, data.xpos[body]))
+    return targets
+
+
+class _StateProbe:
+    """Random Panda states on a fresh MjData of the env's model, and the calls section 2
+    times on them (each ``call(i)`` for the i-th state): MuJoCo's own computation and read
+    of the shield's quantities, and physics steps."""
+
+    def __init__(self, env: PandaHumanEnv, points: Sequence[str], repeats: int, seed: int) -> None:
+        m = self.m = env.model
+        self.data = mujoco.MjData(m)
+        self.repeats = repeats
+        rng = np.random.default_rng(seed)
+        self.qs = env.data.qpos[:7] + rng.normal(scale=0.3, size=(repeats, 7))  # rad
+        self.qdots = rng.normal(size=(repeats, 7))  # rad/s
+        self.mass, self.bias = np.zeros((m.nv, m.nv)), np.zeros(m.nv)
+        self.jac, self.jac_dot = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        self.targets = _point_targets(m, self.data, points)
+
+    def set_state(self, i: int) -> None:
+        """(q, q̇) of the Panda's joints from the i-th random state."""
+        self.data.qpos[:7], self.data.qvel[:7] = self.qs[i], self.qdots[i]
+
+    def read(self, i: int) -> None:
+        """M, C q̇ + g and J, J̇ q̇ of every point, read from what MuJoCo computed."""
+        m, data, jac, jac_dot = self.m, self.data, self.jac, self.jac_dot
+        mujoco.mj_fullM(m, data, self.mass)
+        np.subtract(data.qfrc_bias, data.qfrc_passive, out=self.bias)
+        for body, point in self.targets:
+            mujoco.mj_jac(m, data, jac, None, point, body)
+            mujoco.mj_jacDot(m, data, jac_dot, None, point, body)
+            jac_dot @ data.qvel
+
+    def compute(self, i: int) -> None:
+        """The quantities of :meth:`read` computed from the i-th state."""
+        self.set_state(i)
+        compute_dynamics(self.m, self.data)
+        self.read(i)
+
+    def step(self, i: int) -> None:
+        """One ``mj_step``; every 20th call restarts from a random state (keeps it bounded)."""
+        mujoco.mj_step(self.m, self.data)
+        if i % 20 == 19:
+            self.set_state(i)
+
+    def stepping(
+        self, ctrl: FloatArray, motors: JointMotors, torque_filter: TorqueFilter | None
+    ) -> Callable[[int], None]:
+        """``call(i)``: one :func:`physics_step` through ``torque_filter``, restarting from a
+        random state every 20th call."""
+        m, data = self.m, self.data
+
+        def run(i: int) -> None:
+            physics_step(m, data, ctrl, motors, torque_filter)
+            if i % 20 == 19:
+                self.set_state(i)
+
+        return run
+
+
+def _dynamics_costs(
+    probe: _StateProbe, robot: MujocoRobotModel, points: Sequence[str]
+) -> dict[str, Any]:
+    """Per-call times (µs summaries) of ``mj_step``, ``backend_compute``, ``backend_read``
+    and ``evaluate_data`` (see :func:`physical_limit`)."""
+    m, data, repeats = probe.m, probe.data, probe.repeats
+    points_tuple = tuple(points)
+    probe.set_state(0)
+    mujoco.mj_forward(m, data)
+    result = {
+        "points": list(points),
+        "mj_step": summary_us(time_calls(probe.step, repeats)),
+        "backend_compute": summary_us(time_calls(probe.compute, repeats)),
+    }
+    mujoco.mj_forward(m, data)
+    result["backend_read"] = summary_us(time_calls(probe.read, repeats))
+    result["evaluate_data"] = summary_us(
+        time_calls(lambda i: robot.evaluate_data(data, points_tuple), repeats)
+    )
+    return result
+
+
+def _shield_filter(shield: TorqueShield) -> TorqueFilter:
+    """``shield`` as a torque filter: τ_c (N·m) of each physics step."""
+
+    def shielded(
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        tau_nominal: FloatArray,
+        tau_external: FloatArray | None,
+    ) -> FloatArray:
+        return shield.from_data(data, tau_nominal, tau_external).tau
+
+    return shielded
+
+
+def _physics_step_costs(
+    probe: _StateProbe, env: PandaHumanEnv, robot: MujocoRobotModel
+) -> dict[str, Any]:
+    """Per-call times (µs summaries) of :func:`physics_step`, unfiltered
+    (``physics_step``) and through the env's default shield on each backend
+    (``physics_step_shielded_<backend>``)."""
+    m, repeats = probe.m, probe.repeats
+    motors = JointMotors.of(m, robot.joint_names)
+    ctrl = np.zeros(m.nu)
+    shields = {
+        backend: panda_shield(env, env.shield_constraints(), "active_set", backend)
+        for backend in ("compiled", "numpy")
+    }
+    probe.set_state(0)
+    result = {"physics_step": summary_us(time_calls(probe.stepping(ctrl, motors, None), repeats))}
+    for backend, shield in shields.items():
+        probe.set_state(0)
+        filtered = probe.stepping(ctrl, motors, _shield_filter(shield))
+        result[f"physics_step_shielded_{backend}"] = summary_us(time_calls(filtered, repeats))
+    return result
 
 
 def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[str, Any]:
@@ -192,83 +326,12 @@ def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[s
       the shield do around it (the compiled env step when available).
     """
     env = gym.make(ENV_ID).unwrapped
+    assert isinstance(env, PandaHumanEnv)
     env.reset(seed=seed)
-    m = env.model
-    data = mujoco.MjData(m)
-    rng = np.random.default_rng(seed)
-    qs = env.data.qpos[:7] + rng.normal(scale=0.3, size=(repeats, 7))
-    qdots = rng.normal(size=(repeats, 7))
+    probe = _StateProbe(env, points, repeats, seed)
     robot = env.robot_model()
-    mass, bias = np.zeros((m.nv, m.nv)), np.zeros(m.nv)
-    jac, jac_dot = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-    sites = {m.site(i).name: i for i in range(m.nsite)}
-    targets = []
-    for name in points:
-        if name in sites:
-            targets.append((int(m.site_bodyid[sites[name]]), data.site_xpos[sites[name]]))
-        else:
-            body = m.body(name).id
-            targets.append((body, data.xpos[body]))
-
-    def set_state(i: int) -> None:
-        data.qpos[:7], data.qvel[:7] = qs[i], qdots[i]
-
-    def read(i: int) -> None:
-        mujoco.mj_fullM(m, data, mass)
-        np.subtract(data.qfrc_bias, data.qfrc_passive, out=bias)
-        for body, point in targets:
-            mujoco.mj_jac(m, data, jac, None, point, body)
-            mujoco.mj_jacDot(m, data, jac_dot, None, point, body)
-            jac_dot @ data.qvel
-
-    def compute(i: int) -> None:
-        set_state(i)
-        compute_dynamics(m, data)
-        read(i)
-
-    def step(i: int) -> None:
-        mujoco.mj_step(m, data)
-        if i % 20 == 19:  # keep the state bounded: restart from a random one
-            set_state(i)
-
-    points_tuple = tuple(points)
-    set_state(0)
-    mujoco.mj_forward(m, data)
-    result = {
-        "points": list(points),
-        "mj_step": summary_us(time_calls(step, repeats)),
-        "backend_compute": summary_us(time_calls(compute, repeats)),
-    }
-    mujoco.mj_forward(m, data)
-    result["backend_read"] = summary_us(time_calls(read, repeats))
-    result["evaluate_data"] = summary_us(
-        time_calls(lambda i: robot.evaluate_data(data, points_tuple), repeats)
-    )
-    motors = JointMotors.of(m, robot.joint_names)
-    ctrl = np.zeros(m.nu)
-
-    def stepping(torque_filter: Any) -> Any:
-        def run(i: int) -> None:
-            physics_step(m, data, ctrl, motors, torque_filter)
-            if i % 20 == 19:
-                set_state(i)
-
-        return run
-
-    shields = {
-        backend: panda_shield(env, env.shield_constraints(), "active_set", backend)
-        for backend in ("compiled", "numpy")
-    }
-    set_state(0)
-    result["physics_step"] = summary_us(time_calls(stepping(None), repeats))
-    for backend, shield in shields.items():
-        set_state(0)
-        filtered = stepping(
-            lambda model, data, tau, external, shield=shield: (
-                shield.from_data(data, tau, external).tau
-            )
-        )
-        result[f"physics_step_shielded_{backend}"] = summary_us(time_calls(filtered, repeats))
+    result = _dynamics_costs(probe, robot, points)
+    result.update(_physics_step_costs(probe, env, robot))
     env.close()
     unshielded, shielded = _env_physics_steps(max(repeats // 20, 1), seed)
     result["env_physics_step_unshielded"] = summary_us(unshielded)
@@ -282,14 +345,18 @@ def _env_physics_steps(env_steps: int, seed: int) -> tuple[FloatArray, FloatArra
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1.0, 1.0, (env_steps + 1, 7))
     times = np.empty((2, env_steps))
+    frame_skips = []
     for env in envs:
+        base = env.unwrapped
+        assert isinstance(base, PandaHumanEnv)
+        frame_skips.append(base.frame_skip)
         env.reset(seed=seed)
         env.step(actions[-1])  # warm-up
     for i, action in enumerate(actions[:-1]):
         for j, env in enumerate(envs):
             start = clock()
             _, _, terminated, truncated, _ = env.step(action)
-            times[j, i] = (clock() - start) / env.unwrapped.frame_skip
+            times[j, i] = (clock() - start) / frame_skips[j]
             if terminated or truncated:
                 env.reset()
     for env in envs:
@@ -316,11 +383,11 @@ def peer_comparison(
     results = []
     for rows, recorded in problems.items():
         ours = [solve_torque_problem(p, "active_set").tau for p in recorded]
-        ours_qp = summary_us(
-            time_calls(
-                lambda i, ps=recorded: solve_torque_problem(ps[i], "active_set"), len(recorded)
-            )
-        )
+
+        def ours_at(i: int, ps: list[TorqueProblem] = recorded) -> TorqueSolution:
+            return solve_torque_problem(ps[i], "active_set")
+
+        ours_qp = summary_us(time_calls(ours_at, len(recorded)))
         shield = next(
             r
             for r in shield_results
@@ -332,15 +399,20 @@ def peer_comparison(
         for solver in peer.solvers():
             filt = peer.CvxpyCbfQp(rows, recorded[0].n, solver)
             taus = [filt.solve(p) for p in recorded]
-            timing = summary_us(
-                time_calls(lambda i, f=filt, ps=recorded: f.solve(ps[i]), len(recorded))
-            )
+
+            def peer_at(
+                i: int, f: peer.CvxpyCbfQp = filt, ps: list[TorqueProblem] = recorded
+            ) -> FloatArray:
+                return f.solve(ps[i])
+
+            def rebuilt_at(
+                i: int, s: str = solver, ps: list[TorqueProblem] = recorded
+            ) -> FloatArray:
+                return peer.solve_rebuilt(ps[i], s)
+
+            timing = summary_us(time_calls(peer_at, len(recorded)))
             rebuilt = summary_us(
-                time_calls(
-                    lambda i, s=solver, ps=recorded: peer.solve_rebuilt(ps[i], s),
-                    min(rebuilt_calls, len(recorded)),
-                    warmup=2,
-                )
+                time_calls(rebuilt_at, min(rebuilt_calls, len(recorded)), warmup=2)
             )
             diff = max(float(np.abs(a - b).max()) for a, b in zip(ours, taus, strict=True))
             entry[f"cvxpy_{solver.lower()}"] = {
@@ -400,6 +472,53 @@ def env_throughput(
         result[name] = {
             "steps_per_s": median,
             "us_per_physics_step": 1e6 / (20 * median),
+            "ratio_to_unshielded": median / raw,
+            "all_rounds": values,
+        }
+    for env in variants.values():
+        env.close()
+    return result
+
+
+def _run_pusher(env: gym.Env, env_steps: int, seed: int) -> float:
+    """Random actions over Pusher-v5's whole control range for ``env_steps``; steps/s."""
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    start = clock()
+    for _ in range(env_steps):
+        _, _, terminated, truncated, _ = env.step(rng.uniform(-2.0, 2.0, 7))
+        if terminated or truncated:
+            env.reset()
+    return env_steps / (clock() - start)
+
+
+def pusher_throughput(rounds: int, env_steps: int, seed: int = 0) -> dict[str, Any]:
+    """Section 4c: Gymnasium's Pusher-v5 (an env we did not write) env steps/s, unshielded,
+    shielded as ``envs.pusher.make_shielded_pusher`` builds it (every physics step of an
+    env step in one compiled call), and that shield forced onto the Python loop (a compiled
+    shield call per physics step), interleaved; medians over rounds."""
+    from safe_invariance_env.envs.pusher import ArmInsideItsRows, make_shielded_pusher
+
+    shielded, _ = make_shielded_pusher()
+    python_loop, _ = make_shielded_pusher()
+    python_loop._target.shield_loop = None
+    variants = {
+        "unshielded": ArmInsideItsRows(gym.make("Pusher-v5")),
+        "compiled_loop": shielded,
+        "python_loop": python_loop,
+    }
+    rates: dict[str, list[float]] = {name: [] for name in variants}
+    for env in variants.values():  # warm-up
+        _run_pusher(env, 5, seed)
+    for k in range(rounds):
+        for name, env in variants.items():
+            rates[name].append(_run_pusher(env, env_steps, seed + k))
+    raw = float(np.median(rates["unshielded"]))
+    result: dict[str, Any] = {"env_steps_per_round": env_steps, "rounds": rounds}
+    for name, values in rates.items():
+        median = float(np.median(values))
+        result[name] = {
+            "steps_per_s": median,
             "ratio_to_unshielded": median / raw,
             "all_rounds": values,
         }

@@ -30,10 +30,10 @@ from safe_invariance_env.constraints import (
 )
 from safe_invariance_env.constraints.sphere import static_centers
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
-from safe_invariance_env.envs.stepping import PHYSICS_STEP_PLANT, JointMotors, physics_step
 from safe_invariance_env.errors import InvalidInputError
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.shield.torque_shield import ShieldStep, TorqueShield
+from safe_invariance_env.wrappers.stepping import PHYSICS_STEP_PLANT, JointMotors, physics_step
 
 FloatArray = NDArray[np.float64]
 

@@ -15,16 +15,19 @@ guarantee has a start (P0).
 
 from __future__ import annotations
 
+import argparse
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
-from safe_invariance_env.constraints import JointPositionLimits, MovingSpheres
-from safe_invariance_env.envs.invariance_shield import InvarianceShield
+from safe_invariance_env.constraints import CircularMotion, JointPositionLimits, MovingSpheres
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.type_aliases import FloatArray
+from safe_invariance_env.wrappers.invariance_shield import InvarianceShield
 
 PUSHER_ARM_JOINTS = (
     "r_shoulder_pan_joint",
@@ -38,32 +41,45 @@ PUSHER_ARM_JOINTS = (
 PUSHER_POINTS = ("tips_arm", "r_wrist_roll_link")
 
 
-class CirclingSphere:
-    """Centre c(t) = c₀ + ρ (cos ωt, sin ωt, 0), with exact ċ and c̈ (m, s)."""
-
-    def __init__(self, center: FloatArray, radius_of_path: float = 0.05, omega: float = 1.5):
-        self.center = np.asarray(center, dtype=float)
-        self.path = radius_of_path
-        self.omega = omega
-
-    def __call__(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        w, r = self.omega, self.path
-        c, s = np.cos(w * t), np.sin(w * t)
-        return (
-            (self.center + r * np.array([c, s, 0.0]))[None],
-            (r * w * np.array([-s, c, 0.0]))[None],
-            (-r * w * w * np.array([c, s, 0.0]))[None],
-        )
+def _mujoco(env: gym.Env) -> MujocoEnv:
+    """The MuJoCo env under ``env``'s wrappers."""
+    base = env.unwrapped
+    assert isinstance(base, MujocoEnv), f"expected a MujocoEnv, got {type(base).__name__}"
+    return base
 
 
-def pusher_sphere(env: gym.Env, offset=(0.0, 0.15, 0.0)) -> CirclingSphere:
+def CirclingSphere(
+    center: FloatArray, radius_of_path: float = 0.05, omega: float = 1.5
+) -> CircularMotion:
+    """A sphere centre circling c₀ at ``radius_of_path`` (m) and ``omega`` (rad/s): the
+    compiled motion :class:`~safe_invariance_env.constraints.CircularMotion`."""
+    return CircularMotion(center, radius_of_path, omega)
+
+
+def pusher_sphere(
+    env: gym.Env, offset: tuple[float, float, float] = (0.0, 0.15, 0.0)
+) -> CircularMotion:
     """A sphere path in front of the fingertip's position after ``reset``."""
-    tip = env.unwrapped.data.body("tips_arm").xpos.copy()
+    tip = _mujoco(env).data.body("tips_arm").xpos.copy()
     return CirclingSphere(tip + np.asarray(offset))
 
 
 #: rad: the shield's joint rows sit this far inside the arm's ranges.
 JOINT_MARGIN = 0.02
+#: rad/s: the joint speed up to which :data:`PUSHER_JOINT_GAMMA` can brake.
+BRAKING_SPEED = 1.0
+#: The share of a joint's available deceleration its row may assume.
+BRAKING_SHARE = 0.8
+#: rad/s², per arm joint: the braking deceleration its position rows assume. Each is at
+#: most :data:`BRAKING_SHARE` of the smallest deceleration the joint's motor (2 N·m) has
+#: left after gravity and Coriolis at :data:`BRAKING_SPEED` anywhere inside the rows
+#: (``evaluation.braking_budget``: 1.2, 1.6, 7.4, 6.5, 36.9, 37.3, 42.3 rad/s²), and at
+#: most 20 in magnitude; ``tests/test_shield.py`` recomputes the budget. A γ beyond the
+#: budget asks for braking the motor cannot give, and the torque problem turns
+#: infeasible (CHANGELOG.md, 0.2.0).
+PUSHER_JOINT_GAMMA = dict(
+    zip(PUSHER_ARM_JOINTS, (-0.9, -1.2, -5.5, -5.0, -20.0, -20.0, -20.0), strict=True)
+)
 
 
 class ArmInsideItsRows(gym.Wrapper):
@@ -74,7 +90,7 @@ class ArmInsideItsRows(gym.Wrapper):
 
     def __init__(self, env: gym.Env, inset: float = 2.5 * JOINT_MARGIN) -> None:
         super().__init__(env)
-        base = env.unwrapped
+        base = _mujoco(env)
         model = base.model
         self._qpos = np.array([model.joint(name).qposadr[0] for name in PUSHER_ARM_JOINTS])
         ranges = np.array([model.joint(name).range for name in PUSHER_ARM_JOINTS])
@@ -82,11 +98,12 @@ class ArmInsideItsRows(gym.Wrapper):
 
     def reset(self, **kwargs: Any) -> tuple[FloatArray, dict[str, Any]]:
         _, info = self.env.reset(**kwargs)
-        base = self.env.unwrapped
+        base = _mujoco(self.env)
         qpos, qvel = base.data.qpos.copy(), base.data.qvel.copy()
         qpos[self._qpos] = np.clip(qpos[self._qpos], self._lower, self._upper)
         base.set_state(qpos, qvel)
-        return base._get_obs(), info  # Gymnasium's MujocoEnv convention: the observation now
+        obs = base._get_obs()  # type: ignore[attr-defined]  # Pusher-v5 defines it
+        return obs, info  # Gymnasium's MujocoEnv convention: the observation now
 
 
 def make_shielded_pusher(radius: float = 0.12, seed: int = 0, **shield_options):
@@ -98,29 +115,34 @@ def make_shielded_pusher(radius: float = 0.12, seed: int = 0, **shield_options):
     base = ArmInsideItsRows(gym.make("Pusher-v5"))
     base.reset(seed=seed)
     sphere = pusher_sphere(base)
-    model = MujocoRobotModel(
-        base.unwrapped.model, joints=PUSHER_ARM_JOINTS, data=base.unwrapped.data
-    )
+    model = MujocoRobotModel(_mujoco(base).model, joints=PUSHER_ARM_JOINTS, data=_mujoco(base).data)
     lower, upper = model.joint_limits()
     constraints = [
         MovingSpheres(PUSHER_POINTS, sphere, radius + 0.005),
-        JointPositionLimits(lower + JOINT_MARGIN, upper - JOINT_MARGIN, PUSHER_ARM_JOINTS),
+        JointPositionLimits(
+            lower + JOINT_MARGIN,
+            upper - JOINT_MARGIN,
+            PUSHER_ARM_JOINTS,
+            joint_gamma=PUSHER_JOINT_GAMMA,
+        ),
     ]
-    gamma = shield_options.pop("gamma", {"sphere": -3.0, "joint_position": -20.0})
+    gamma = shield_options.pop("gamma", {"sphere": -3.0})
     env = InvarianceShield(
         base, model=model, constraints=constraints, gamma=gamma, **shield_options
     )
     return env, sphere
 
 
-def sphere_clearance(env: gym.Env, sphere: CirclingSphere, radius: float) -> float:
+def sphere_clearance(env: gym.Env, sphere: CircularMotion, radius: float) -> float:
     """Smallest distance of the protected points to the sphere surface now (m)."""
-    data = env.unwrapped.data
+    data = _mujoco(env).data
     centre = sphere(float(data.time))[0][0]
     return min(float(np.linalg.norm(data.body(p).xpos - centre)) - radius for p in PUSHER_POINTS)
 
 
-def random_rollout(env: gym.Env, sphere: CirclingSphere, radius: float, steps: int, seed: int):
+def random_rollout(
+    env: gym.Env, sphere: CircularMotion, radius: float, steps: int, seed: int
+) -> tuple[float, int, int]:
     """Random actions; returns (smallest clearance, steps inside the sphere, infeasible)."""
     rng = np.random.default_rng(seed)
     smallest, inside, infeasible = np.inf, 0, 0
@@ -133,7 +155,13 @@ def random_rollout(env: gym.Env, sphere: CirclingSphere, radius: float, steps: i
     return smallest, inside, infeasible
 
 
-def main() -> int:
+def main(argv: Sequence[str] | None = None) -> int:
+    """Random actions on Pusher-v5 with and without the shield; prints the clearances."""
+    argparse.ArgumentParser(
+        prog="python -m safe_invariance_env.envs.pusher",
+        description="Pusher-v5 behind the invariance shield vs unshielded, random actions "
+        "(300 env steps each): smallest clearance to a circling sphere, steps inside it.",
+    ).parse_args(argv)
     radius = 0.12
     shielded, sphere = make_shielded_pusher(radius)
     result = random_rollout(shielded, sphere, radius, 300, seed=0)
