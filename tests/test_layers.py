@@ -119,6 +119,21 @@ def test_imports_point_down_the_layers() -> None:
     assert not upward, "\n".join(upward)
 
 
+def test_the_library_imports_nothing_from_agents() -> None:
+    """``agents/`` (what learns; not installed) sits above the library: no module of the
+    package may import it, even lazily inside a function."""
+    found = []
+    for module, path in _modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            found += [f"{module}: {name}" for name in names if name.split(".")[0] == "agents"]
+    assert not found, "\n".join(found)
+
+
 def test_no_import_cycles() -> None:
     modules = _modules()
     graph = {module: _imports(path, module, runtime_only=True) for module, path in modules.items()}
