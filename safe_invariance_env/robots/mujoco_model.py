@@ -11,8 +11,9 @@ damping), so that M q̈ = τ + τ_ext − bias. Degrees of freedom outside the c
 are taken from ``data`` (default: at rest in the model's reference pose).
 :meth:`MujocoRobotModel.evaluate_data` reads a live ``MjData`` after ``mj_step1``
 without recomputing anything. MuJoCo's Euler integrator treats joint damping D
-implicitly, (M + Δt D) q̈ = f; for such models the state's mass matrix is M + Δt D, so that
-the rows predict the simulator's velocity update exactly.
+implicitly, (M + Δt D) q̈ = f, unless ``<flag eulerdamp="disable"/>``; for such models
+the state's mass matrix is M + Δt D, so that the rows predict the simulator's velocity
+update exactly.
 """
 
 from __future__ import annotations
@@ -120,10 +121,12 @@ class MujocoRobotModel:
         )
         self._diagonal = np.diag_indices(model.nv)
         self._layouts: dict[tuple[str, ...], _PointLayout] = {}
-        # MuJoCo's Euler integrator treats joint damping D implicitly: the velocity update
-        # solves (M + Δt D) q̈ = f. Using M + Δt D makes a = c M⁻¹ the simulator's own.
+        # MuJoCo's Euler integrator treats joint damping D implicitly unless eulerdamp is
+        # disabled: the velocity update solves (M + Δt D) q̈ = f. Using M + Δt D makes
+        # a = c M⁻¹ the simulator's own.
         euler = model.opt.integrator == int(mujoco.mjtIntegrator.mjINT_EULER)
-        damping_on = not model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_DAMPER)
+        off = int(mujoco.mjtDisableBit.mjDSBL_DAMPER) | int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+        damping_on = not model.opt.disableflags & off
         self._implicit_damping = (
             model.opt.timestep * model.dof_damping if euler and damping_on else np.zeros(model.nv)
         )
