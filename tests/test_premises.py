@@ -113,7 +113,8 @@ def test_contact_with_a_joint_stop_is_reported() -> None:
     env = InvarianceShield(gym.make(ENV_ID, **QUIET), constraints=[far])
     _, infos = _breaks(env, 60, lambda env: np.ones(7))
     first = next(info for info in infos if not info["premise_ok"])
-    assert first["premise_broken"] == ["contact"]
+    # the stop's force is also more than P3 allows the residual (δ = 0 here)
+    assert set(first["premise_broken"]) == {"contact", "unmodelled_force"}
 
 
 def test_an_integrator_changed_after_wrapping_is_reported() -> None:

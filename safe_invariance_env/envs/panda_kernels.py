@@ -42,11 +42,10 @@ from safe_invariance_env.shield.compiled.mujoco_api import (
     mj_step2,
 )
 from safe_invariance_env.shield.compiled.views import borrowed, vec
-from safe_invariance_env.wrappers.loop_layout import BREAK_CONTACT, SI, SR
+from safe_invariance_env.wrappers.loop_layout import SI, SR
 from safe_invariance_env.wrappers.shield_loop_kernels import (
     clock,
-    contact_in_step,
-    record_break,
+    record_breaks_of_step,
     record_shield_step,
     run_shield,
     write_next_centers,
@@ -211,8 +210,8 @@ def _apply_push(t, handles, mj, ints, reals, env):
 
 
 @kernel
-def _begin(substep, handles, mj, ints, env, shield):
-    """τ_no = a ⊙ τ_max (+ g(q)), ``mj_step1``, the contact check of the step before."""
+def _begin(substep, handles, mj, ints, reals, env, shield):
+    """τ_no = a ⊙ τ_max (+ g(q)), ``mj_step1``, the premise checks of the step before."""
     if ints[L.gravity]:
         _gravity_into(handles[0], handles[2], mj.qpos, env.gravity_qpos, env.gravity_qvel,
                       env.tau_nominal)  # fmt: skip
@@ -221,8 +220,8 @@ def _begin(substep, handles, mj, ints, env, shield):
     else:
         env.tau_nominal[:] = env.action
     mj_step1(handles[0], handles[1])
-    if ints[L.shielded] and substep > 0 and contact_in_step(mj, shield.dofs):
-        record_break(shield.ints, substep - 1, BREAK_CONTACT)
+    if ints[L.shielded] and substep > 0:
+        record_breaks_of_step(mj, shield, substep - 1, reals[R.dt])
 
 
 @kernel
@@ -307,7 +306,7 @@ def env_substeps(handles, mj, ints, reals, env, shield):
     while ints[L.substep] < ints[L.frames]:
         substep, t, phase = ints[L.substep], reals[R.time], ints[L.phase]
         if phase == P_BEGIN:
-            _begin(substep, handles, mj, ints, env, shield)
+            _begin(substep, handles, mj, ints, reals, env, shield)
             phase = ints[L.phase] = P_PUSH
         if phase == P_PUSH:
             if t >= reals[R.push_end]:
@@ -333,6 +332,6 @@ def env_substeps(handles, mj, ints, reals, env, shield):
             _record_safety(substep, mj, ints, reals, env)
             ints[L.substep] = substep + 1
             ints[L.phase] = P_BEGIN
-    if ints[L.shielded] and ints[L.frames] > 0 and contact_in_step(mj, shield.dofs):
-        record_break(shield.ints, ints[L.frames] - 1, BREAK_CONTACT)
+    if ints[L.shielded] and ints[L.frames] > 0:
+        record_breaks_of_step(mj, shield, ints[L.frames] - 1, reals[R.dt])
     return Y_DONE

@@ -108,6 +108,7 @@ class TorqueShield:
         )
         self.disturbance_bound = chosen.disturbance_bound
         self.lyapunov = lyapunov
+        self._last_state: RobotState | None = None
         self.dt = float(dt)
         euler = plant == "semi_implicit_euler" and chosen.mode == "sampled"
         self.exact_chain = euler if chosen.exact_chain is None else chosen.exact_chain
@@ -225,6 +226,7 @@ class TorqueShield:
         tau_external: ArrayLike | None = None,
     ) -> ShieldStep:
         """As :meth:`__call__`, for a state the caller has already evaluated."""
+        self._last_state = state
         if self._compiled is not None:
             step = self._compiled.from_state(state, t, tau_nominal, tau_external)
             if self._compiled.checks_exact_chain or not self.exact_chain:
@@ -239,6 +241,15 @@ class TorqueShield:
             if self.exact_chain
             else step
         )
+
+    def last_dynamics(self) -> tuple[FloatArray, FloatArray]:
+        """M̃ = M + Δt D (n, n) and the bias n = C q̇ + g − passive forces (n,) of the state
+        the latest step was computed for: the model's prediction M̃ q̈ = τ + τ_ext − n (read
+        before the next step; the compiled backend's are views of its workspace)."""
+        if self._last_state is not None:
+            return self._last_state.mass_matrix, self._last_state.bias
+        assert self._compiled is not None, "last_dynamics before the first step"
+        return self._compiled.dynamics()
 
     def values_at(self, data: mujoco.MjData) -> FloatArray:
         """y of every row at a live ``data``'s (qpos, qvel) and ``data.time``, forwarded or
@@ -264,6 +275,7 @@ class TorqueShield:
         if self._compiled is not None and (
             not self.exact_chain or self._compiled.checks_exact_chain
         ):
+            self._last_state = None
             return self._compiled.from_data(data, tau_nominal, tau_external)
         state = self.model.evaluate_data(data, self.points)  # type: ignore[attr-defined]
         return self.from_state(state, float(data.time), tau_nominal, tau_external)

@@ -28,11 +28,10 @@ from safe_invariance_env.shield.compiled.layout import (
 )
 from safe_invariance_env.shield.compiled.mujoco_api import mj_step1, mj_step2
 from safe_invariance_env.shield.compiled.views import borrowed, ten, vec
-from safe_invariance_env.wrappers.loop_layout import BREAK_CONTACT, SI, SR
+from safe_invariance_env.wrappers.loop_layout import SI, SR
 from safe_invariance_env.wrappers.shield_loop_kernels import (
     clock,
-    contact_in_step,
-    record_break,
+    record_breaks_of_step,
     record_end_safety,
     record_shield_step,
     run_shield,
@@ -93,8 +92,8 @@ def arm_substeps(handles, mj, ints, reals, arm, shield):
             tau_motor[i] = arm.ctrl[arm.actuators[i]] * arm.gear[i]
         if phase == P_BEGIN:
             mj_step1(handles[0], handles[1])
-            if substep > 0 and contact_in_step(mj, shield.dofs):
-                record_break(shield_ints, substep - 1, BREAK_CONTACT)
+            if substep > 0:
+                record_breaks_of_step(mj, shield, substep - 1, dt)
             shield_reals[SR.step_start] = clock(shield_ints[SI.clock], shield.timespec)
             status = _shield_step(t, dt, handles, mj, shield, arm, tau_motor)
             shield_ints[SI.status] = status
@@ -116,8 +115,8 @@ def arm_substeps(handles, mj, ints, reals, arm, shield):
         mj_step2(handles[0], handles[1])
         reals[AR.time] = t + dt
         ints[A.substep], ints[A.phase] = substep + 1, P_BEGIN
-    if ints[A.frames] > 0 and contact_in_step(mj, shield.dofs):
-        record_break(shield_ints, ints[A.frames] - 1, BREAK_CONTACT)
+    if ints[A.frames] > 0:
+        record_breaks_of_step(mj, shield, ints[A.frames] - 1, dt)
     if ints[A.frames] > 0 and shield.safety_room.shape[0]:
         _write_centers(reals[AR.time], shield, arm, ten(shield.work, shield.spec, S.state_centers))
         record_end_safety(ints[A.frames] - 1, mj, shield)

@@ -59,6 +59,7 @@ class CompiledShieldLoop:
         self._ints_start[SI.clock] = time.CLOCK_MONOTONIC
         self._reals_start[SR.phi_max] = -np.inf
         self._reals_start[SR.disturbance] = premises.disturbance_bound
+        self._reals_start[SR.force_bound] = premises.force_bound
         self.binding_mask = np.zeros(compiled.ws.rows, dtype=np.int64)
         spheres = np.array([span.start for _, span, _ in compiled._sphere_blocks], dtype=np.int64)
         self._arrays = {
@@ -69,6 +70,9 @@ class CompiledShieldLoop:
             "sphere_first": spheres,
             "binding": self.binding_mask,
             "dofs": premises.dofs.astype(np.int64),
+            "friction": premises.friction,
+            "mass": premises.mass,
+            "momentum": premises.momentum,
             "bounds": premises.bounds,
             "previous_time": premises.previous_time,
             "previous": premises.previous,

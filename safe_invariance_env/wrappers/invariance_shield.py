@@ -81,6 +81,7 @@ from safe_invariance_env.shield.torque_shield import LyapunovRow, ShieldStep, To
 from safe_invariance_env.type_aliases import FloatArray
 from safe_invariance_env.wrappers.compiled_loop import CompiledShieldLoop
 from safe_invariance_env.wrappers.constraint_safety import ConstraintSafety
+from safe_invariance_env.wrappers.model_audit import friction_bound, refuse_unmodelled
 from safe_invariance_env.wrappers.premises import ModelWatch, PremiseMonitor
 from safe_invariance_env.wrappers.shieldable import MujocoArm, Shieldable
 from safe_invariance_env.wrappers.stepping import (
@@ -288,10 +289,14 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             defaults = target.shield_constraints(self.settings.margin)
             rows = [*(constraints if constraints is not None else defaults), *extra_constraints]
             self.model = model
-            self.shield = self._build_shield(base, model, rows, lyapunov)
+            dofs = model.dof_index.tolist()
+            motors = JointMotors.of(base.model, model.joint_names)
+            refuse_unmodelled(base.model, dofs, model.joint_names, motors.actuators.tolist())
+            friction = friction_bound(base.model, dofs, model.joint_names)
+            self.shield = self._build_shield(base, model, rows, lyapunov, friction)
             self.premises = PremiseMonitor(
-                base.model, model.dof_index.tolist(), self.shield.constraints.constraints,
-                self.shield.disturbance_bound,
+                base.model, dofs, self.shield.constraints.constraints,
+                self.settings.disturbance_bound, friction,
             )  # fmt: skip
             return target, _checked_motors(target, model.joint_names)
         except SafeInvarianceError:
@@ -306,8 +311,10 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         model: MujocoRobotModel,
         constraints: Sequence[Constraint],
         lyapunov: LyapunovRow | None,
+        friction: FloatArray,
     ) -> TorqueShield:
-        """The TorqueShield of this wrapper: the settings, the motors' torque box, Δt."""
+        """The TorqueShield of this wrapper: the settings, the motors' torque box, Δt, and
+        δ + ‖b‖₂ as its P3 bound (b: the friction-loss bound, ``model_audit.friction_bound``)."""
         chosen = self.settings
         limits = JointMotors.of(base.model, model.joint_names).torque_limits
         given = chosen.torque_limits
@@ -327,7 +334,10 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             tau_max=tau_max,
             dt=float(base.model.opt.timestep),
             lyapunov=lyapunov,
-            settings=chosen.replace(plant=chosen.plant or PHYSICS_STEP_PLANT),
+            settings=chosen.replace(
+                plant=chosen.plant or PHYSICS_STEP_PLANT,
+                disturbance_bound=chosen.disturbance_bound + float(np.linalg.norm(friction)),
+            ),
         )
 
     # -- the hot path ----------------------------------------------------------------------
@@ -342,11 +352,14 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _record_breaks_of_last_step(self, data: mujoco.MjData) -> None:
         """What only the state after a physics step tells of it: constraint forces during it
-        (P2), and whether the sphere centres it was checked with (P5′) came true."""
+        (P2), the torque it really applied (P3), and whether the sphere centres it was
+        checked with (P5′) came true."""
         telemetry = self.telemetry
         last = telemetry.steps - 1
         if self.premises.contact_in_last_step(data):
             telemetry.record_breaks(last, ("contact",))
+        if self.premises.unmodelled_in_last_step(data):
+            telemetry.record_breaks(last, ("unmodelled_force",))
         if self.premises.predicted and self.premises.prediction_broken(float(data.time)):
             telemetry.record_breaks(last, ("human_prediction",))
 
@@ -368,6 +381,7 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         telemetry.record_breaks(
             telemetry.steps - 1, self.premises.before_step(data, step.feasible, tau_external)
         )
+        self.premises.predict(data, self.shield.last_dynamics(), step.tau, tau_external)
         return step.tau
 
     # -- gym API --------------------------------------------------------------------------
@@ -396,6 +410,8 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._refuse_if_closed("step")
         self._reset_telemetry()
         starts = self._episode_begins or self._state_was_set()
+        if starts:
+            self._refuse_non_finite_state()
         start_outside = starts and self._reset_done() and self._starts_outside()
         start_reason = "initial_state" if self._episode_begins else "state_set"
         self._episode_begins = False
@@ -461,6 +477,19 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         bypassed the shield): a new start of the induction, where P0 is checked again."""
         left = self._state_left
         return left is not None and left != self._simulation_state()
+
+    def _refuse_non_finite_state(self) -> None:
+        """A state someone set between env steps must be numbers the physics can step."""
+        data = self._base.data
+        for name in ("qpos", "qvel"):
+            values = getattr(data, name)
+            bad = np.flatnonzero(~np.isfinite(values))
+            if bad.size:
+                raise InvalidInputError(
+                    f"{name}: the simulation state holds {values[bad[0]]} at index "
+                    f"{bad[:8].tolist()} (set since the last env step: set_state, a reset, "
+                    "domain randomisation); expected finite numbers"
+                )
 
     def _starts_outside(self) -> bool:
         """P0: whether some row has Φ > 0 — a preference row: Φ above its room — at the

@@ -28,11 +28,12 @@ the latest torque problem was; steps: shielded physics steps; active: of them co
 the first such physics step (−1: none); broken: the BREAK_* bits; clock: the clock id."""
 #: The real telemetry of an env step (``reals``).
 SR: Any = record_fields(
-    "ShieldReals", "correction phi_max solve_time step_start disturbance last_time"
+    "ShieldReals", "correction phi_max solve_time step_start disturbance last_time force_bound"
 )
 """correction: largest ‖τ_c − τ_no‖ (N·m); phi_max: largest Φ; solve_time: shield time summed
 over the shielded physics steps (s); step_start: clock at the latest shield step's start;
-disturbance: δ (N·m); last_time: shield time of the latest physics step (s)."""
+disturbance: δ (N·m); last_time: shield time of the latest physics step (s); force_bound:
+δ + ‖b‖₂ (N·m), what the force residual may reach (``PremiseMonitor.force_bound``)."""
 
 #: The arrays of the shield's part of a compiled env step (``CompiledShieldLoop.begin``):
 #: the shield's four workspace arrays; each sphere block's first sphere; the binding-row
@@ -42,10 +43,13 @@ disturbance: δ (N·m); last_time: shield time of the latest physics step (s).""
 #: of a state, ``shield.compiled.chain``): its pointers, qpos, site_xpos, xpos and the qpos
 #: its other degrees of freedom are copied from before each use (the robot model's
 #: ``live_data``; empty: none, as ``MujocoHandles.scratch``); ``exact`` (1,): 1 if the loop
-#: checks the exact chain; the human at t + Δt (3, S, 3).
+#: checks the exact chain; the human at t + Δt (3, S, 3); the friction-loss bound b (n,),
+#: and the prediction of the latest physics step, M̃ (n, n) and M̃ q̇/Δt + τ + τ_ext − n (n,)
+#: (``PremiseMonitor.friction``, ``.mass``, ``.momentum``).
 ShieldArrays = namedtuple(
     "ShieldArrays",
-    "spec consts work iwork sphere_first binding dofs bounds previous_time previous timespec "
+    "spec consts work iwork sphere_first binding dofs friction mass momentum bounds "
+    "previous_time previous timespec "
     "jac jac_rotation ints reals scratch_handles scratch_qpos scratch_site_xpos "
     "scratch_xpos scratch_live_qpos exact human_next safety_room safety_keep_out "
     "safety_spheres safety_ints safety_reals",
@@ -76,12 +80,14 @@ BREAK_EXTERNAL_TORQUE = 2
 BREAK_HUMAN_ACCELERATION = 4
 BREAK_INFEASIBLE = 8
 BREAK_HUMAN_IN_CYLINDER = 16
+BREAK_UNMODELLED_FORCE = 32
 BREAK_REASONS = (
     (BREAK_CONTACT, "contact"),
     (BREAK_EXTERNAL_TORQUE, "external_torque"),
     (BREAK_HUMAN_ACCELERATION, "human_acceleration"),
     (BREAK_INFEASIBLE, "infeasible"),
     (BREAK_HUMAN_IN_CYLINDER, "human_in_cylinder"),
+    (BREAK_UNMODELLED_FORCE, "unmodelled_force"),
 )
 
 
@@ -109,6 +115,9 @@ def no_shield_arrays(dofs: int, spheres: int) -> ShieldArrays:
         sphere_first=np.zeros(0, dtype=np.int64),
         binding=np.zeros(0, dtype=np.int64),
         dofs=np.zeros(0, dtype=np.int64),
+        friction=np.zeros(0),
+        mass=np.zeros((0, 0)),
+        momentum=np.zeros(0),
         bounds=np.zeros((0, 2)),
         previous_time=np.zeros(0),
         previous=np.zeros((0, 2, spheres, 3)),

@@ -27,8 +27,18 @@ break, it never hides one:
     than the declared bound δ (``disturbance_bound``, ‖·‖₂ in N·m).
 ``"contact"``
     MuJoCo's constraint solver put force on a controlled joint during the physics step
-    (``qfrc_constraint``: contacts, joint-range stops, equality constraints, dry friction):
-    forces the robot model does not predict.
+    (``qfrc_constraint``: contacts, joint-range and tendon-limit stops, equality
+    constraints switched on at run time) beyond the friction-loss bound b_j the shield
+    allows for (``wrappers.model_audit.friction_bound``; 0 without friction loss): forces
+    the robot model does not predict.
+``"unmodelled_force"``
+    The torque the physics step really applied to the controlled joints differs from the
+    shield's prediction by more than P3 allows, ‖r‖₂ > δ + ‖b‖₂, with
+    r = M̃ (q̇⁺ − q̇)/Δt − (τ_c + τ_ext − n): M̃ = M + Δt D and n the model's at the step's
+    start, q̇⁺ the velocity the step ended with, δ the declared ``disturbance_bound`` and b
+    the friction-loss bound. The general check behind the named ones: whatever MuJoCo
+    applies that the model lacks (an actuator, a constraint, an integrator detail, a
+    feature added to MuJoCo later) shows in r, whatever its source.
 ``"initial_state"``
     The episode began outside the shield's invariant set: some row had Φ > 0 at the first
     physics step after ``reset`` (a start the arm cannot brake from in time with the γ of
@@ -77,11 +87,12 @@ PREMISE_REASONS = (
     "integrator",
     "model_changed",
     "state_set",
+    "unmodelled_force",
 )
 
 #: The MjModel fields the shield derives its plant (Δt, implicit damping), its motors
-#: (gear · gain, ctrl ↦ τ, the groups enabled) and its torque box from when it is built;
-#: the scalar ``opt.*`` fields come first.
+#: (gear · gain, ctrl ↦ τ, the groups enabled), its torque box and its friction-loss bound
+#: from when it is built; the scalar ``opt.*`` fields come first.
 WATCHED_MODEL_FIELDS = (
     "opt.timestep",
     "opt.disableflags",
@@ -103,6 +114,8 @@ WATCHED_MODEL_FIELDS = (
     "actuator_forcerange",
     "jnt_actfrclimited",
     "jnt_actfrcrange",
+    "dof_frictionloss",
+    "tendon_frictionloss",
 )
 
 _ROUND_OFF = 1e-9
@@ -141,6 +154,43 @@ def humans_within_bounds(
     return bool(ok)
 
 
+def predicted_momentum(
+    mass: FloatArray,
+    bias: FloatArray,
+    qdot: FloatArray,
+    tau: FloatArray,
+    tau_external: FloatArray,
+    dt: float,
+    out: FloatArray,
+) -> None:
+    """``out`` = M̃ q̇/Δt + τ + τ_ext − n (N·m): what M̃ q̇⁺/Δt must be after the physics step
+    if the model is right (M̃ (q̇⁺ − q̇)/Δt = τ + τ_ext − n; M̃ (n, n), the rest (n,)).
+
+    The reference for ``wrappers/shield_loop_kernels.py::predicted_momentum`` (same results).
+    """
+    out[:] = mass @ qdot / dt + tau + tau_external - bias
+
+
+def force_residual(
+    mass: FloatArray, momentum: FloatArray, qdot_after: FloatArray, dt: float
+) -> tuple[float, float]:
+    """‖r‖₂ (N·m) for r = M̃ q̇⁺/Δt − ``momentum`` (:func:`predicted_momentum`), and the scale
+    its round-off is relative to, ‖M̃ q̇⁺/Δt‖₂ + ‖momentum‖₂ (N·m).
+
+    The reference for ``wrappers/shield_loop_kernels.py::force_residual`` (same results).
+    """
+    realised = mass @ qdot_after / dt
+    residual = realised - momentum
+    scale = float(np.linalg.norm(realised) + np.linalg.norm(momentum))
+    return float(np.linalg.norm(residual)), scale
+
+
+def residual_exceeds(residual: float, scale: float, bound: float) -> bool:
+    """Whether ‖r‖₂ = ``residual`` exceeds ``bound`` (N·m) by more than round-off, 1e-9 of the
+    bound and of ``scale`` (r is a difference of terms of that size)."""
+    return residual > bound * (1.0 + _ROUND_OFF) + _ROUND_OFF * (1.0 + scale)
+
+
 def humans_outside_cylinder(
     c: FloatArray, axis_x: float, axis_y: float, clearance: FloatArray
 ) -> bool:
@@ -169,6 +219,8 @@ class PremiseMonitor:
         constraints: the shield's constraints; its ``MovingSpheres`` with declared bounds
             or a declared free cylinder are monitored.
         disturbance_bound: δ ≥ 0 (N·m), the unmeasured external torque the shield allows for.
+        friction: b (n,) in N·m, the friction-loss bound per controlled dof (None: zeros;
+            ``wrappers.model_audit.friction_bound``); the shield's rows allow for δ + ‖b‖₂.
     """
 
     def __init__(
@@ -177,11 +229,20 @@ class PremiseMonitor:
         dofs: Sequence[int],
         constraints: Sequence[object],
         disturbance_bound: float,
+        friction: FloatArray | None = None,
     ) -> None:
         self.model = model
         self.dofs = np.asarray(dofs, dtype=np.intp)
         self.dt = float(model.opt.timestep)
         self.disturbance_bound = float(disturbance_bound)
+        n = self.dofs.size
+        self.friction = np.zeros(n) if friction is None else np.array(friction, dtype=float)
+        self.force_bound = self.disturbance_bound + float(np.linalg.norm(self.friction))
+        """δ + ‖b‖₂ (N·m): what P3 allows the unmodelled torque on the controlled joints."""
+        # The prediction of the physics step that ran last: M̃ and M̃ q̇/Δt + τ + τ_ext − n.
+        self.mass = np.zeros((n, n))
+        self.momentum = np.zeros(n)
+        self._predicted = False
         self.spheres = [
             c
             for c in constraints
@@ -221,10 +282,13 @@ class PremiseMonitor:
         self._cylinder_check = (
             humans_outside_cylinder if kernels is None else kernels.humans_outside_cylinder
         )
+        self._predict = predicted_momentum if kernels is None else kernels.predicted_momentum
+        self._residual = force_residual if kernels is None else kernels.force_residual
         self.reset()
 
     def reset(self) -> None:
         """Forget the previous physics step (a new episode starts)."""
+        self._predicted = False
         self.previous_time.fill(np.nan)
         self.previous.fill(np.nan)
         for spheres in self.predicted:
@@ -264,13 +328,45 @@ class PremiseMonitor:
         return broken
 
     def contact_in_last_step(self, data: mujoco.MjData) -> bool:
-        """Whether the physics step that just ran put constraint force on a controlled joint."""
+        """Whether the physics step that just ran put constraint force on a controlled joint
+        beyond its friction-loss bound b_j."""
         force = data.qfrc_constraint[self._dof_index]
         if not force.any():
             return False
         bias = data.qfrc_bias[self._dof_index]
         scale = _ROUND_OFF * (1.0 + float(np.abs(bias).max(initial=0.0)))
-        return bool(np.abs(force).max(initial=0.0) > scale)
+        return bool((np.abs(force) > self.friction * (1.0 + _ROUND_OFF) + scale).any())
+
+    def predict(
+        self,
+        data: mujoco.MjData,
+        dynamics: tuple[FloatArray, FloatArray],
+        tau: FloatArray,
+        tau_external: FloatArray | None,
+    ) -> None:
+        """Keep what the physics step about to run should do to q̇: M̃ and the bias n of
+        ``dynamics`` (the shield's model at this state), the torque τ (N·m) it applies and
+        the measured τ_ext (N·m, None: 0)."""
+        mass, bias = dynamics
+        self.mass[:] = mass
+        external = self._no_external if tau_external is None else tau_external
+        qdot = data.qvel[self._dof_index]
+        self._predict(mass, bias, qdot, tau, external, self.dt, self.momentum)
+        self._predicted = True
+
+    @property
+    def _no_external(self) -> FloatArray:
+        return np.zeros(self.dofs.size)
+
+    def unmodelled_in_last_step(self, data: mujoco.MjData) -> bool:
+        """Whether the physics step that just ran (after :meth:`predict`) applied a torque to
+        the controlled joints that differs from the prediction by more than δ + ‖b‖₂."""
+        if not self._predicted:
+            return False
+        self._predicted = False
+        qdot = data.qvel[self._dof_index]
+        residual, scale = self._residual(self.mass, self.momentum, qdot, self.dt)
+        return residual_exceeds(residual, scale, self.force_bound)
 
     def _unmeasured_torque(self, data: mujoco.MjData, measured: FloatArray | None) -> float:
         """‖applied external joint torque − measured τ_ext‖₂ on the controlled joints (N·m)."""

@@ -6,8 +6,11 @@ runs ``InvarianceShield._filter`` and ``PremiseMonitor``:
 
 * :func:`humans_within_bounds`, :func:`humans_outside_cylinder` — the sphere premises
   (references: ``wrappers.premises.humans_within_bounds``, ``humans_outside_cylinder``);
-* :func:`contact_in_step`, :func:`unmeasured_torque` — P2 and the external-torque premise
-  (``PremiseMonitor.contact_in_last_step``, ``PremiseMonitor._unmeasured_torque``);
+* :func:`breaks_of_step` — what the state after a physics step tells of it: constraint
+  force beyond the friction-loss bound (``PremiseMonitor.contact_in_last_step``) and the
+  force residual (``PremiseMonitor.unmodelled_in_last_step``; :func:`predicted_momentum`,
+  :func:`force_residual`);
+* :func:`unmeasured_torque` — the external-torque premise (``PremiseMonitor._unmeasured_torque``);
 * :func:`record_shield_step` — ``InvarianceShield._record`` and ``PremiseMonitor.before_step``;
 * :func:`run_shield` — the shield kernel, with the exact chain when the loop has it;
 * :func:`record_safety`, :func:`record_end_safety` — ``ConstraintSafety.record``.
@@ -30,12 +33,14 @@ from safe_invariance_env.shield.compiled.kernels import (
 )
 from safe_invariance_env.shield.compiled.layout import STATUS, TELEMETRY, S
 from safe_invariance_env.shield.compiled.mujoco_api import mj_jac
-from safe_invariance_env.shield.compiled.views import head, ten, vec
+from safe_invariance_env.shield.compiled.views import head, mat, ten, vec
 from safe_invariance_env.wrappers.loop_layout import (
+    BREAK_CONTACT,
     BREAK_EXTERNAL_TORQUE,
     BREAK_HUMAN_ACCELERATION,
     BREAK_HUMAN_IN_CYLINDER,
     BREAK_INFEASIBLE,
+    BREAK_UNMODELLED_FORCE,
     SAFETY_INTS,
     SAFETY_REALS,
     SI,
@@ -98,14 +103,73 @@ def clock(clock_id, timespec):
 
 
 @kernel
-def contact_in_step(mj, dofs):
-    """``PremiseMonitor.contact_in_last_step``: constraint force on a controlled joint."""
+def contact_in_step(mj, dofs, friction):
+    """``PremiseMonitor.contact_in_last_step``: constraint force on a controlled joint
+    beyond its friction-loss bound (``friction``, N·m)."""
     qfrc_bias, qfrc_constraint = mj.qfrc_bias, mj.qfrc_constraint
-    force = bias = 0.0
+    bias = 0.0
     for i in dofs:
-        force = max(force, abs(qfrc_constraint[i]))
         bias = max(bias, abs(qfrc_bias[i]))
-    return force > _ROUND_OFF * (1.0 + bias)
+    above = False
+    for j in range(dofs.shape[0]):
+        above |= abs(qfrc_constraint[dofs[j]]) > friction[j] * (1.0 + _ROUND_OFF) + _ROUND_OFF * (
+            1.0 + bias
+        )
+    return above
+
+
+@kernel
+def predicted_momentum(mass, bias, qdot, tau, tau_external, dt, out):
+    """See ``wrappers.premises.predicted_momentum``: M̃ q̇/Δt + τ + τ_ext − n into ``out``."""
+    for i in range(out.shape[0]):
+        total = 0.0
+        for j in range(out.shape[0]):
+            total += mass[i, j] * qdot[j]
+        out[i] = total / dt + tau[i] + tau_external[i] - bias[i]
+
+
+@kernel
+def force_residual(mass, momentum, qdot_after, dt):
+    """See ``wrappers.premises.force_residual``: (‖M̃ q̇⁺/Δt − momentum‖₂, its scale)."""
+    residual = realised = predicted = 0.0
+    for i in range(momentum.shape[0]):
+        total = 0.0
+        for j in range(momentum.shape[0]):
+            total += mass[i, j] * qdot_after[j]
+        total /= dt
+        residual += (total - momentum[i]) * (total - momentum[i])
+        realised += total * total
+        predicted += momentum[i] * momentum[i]
+    return np.sqrt(residual), np.sqrt(realised) + np.sqrt(predicted)
+
+
+@kernel
+def breaks_of_step(mj, shield, dt):
+    """The premise bits the state after a physics step of Δt = ``dt`` (s) tells of it (after
+    :func:`record_shield_step` kept its prediction): ``BREAK_CONTACT`` for constraint force
+    beyond the friction-loss bound, ``BREAK_UNMODELLED_FORCE`` for ‖r‖₂ > δ + ‖b‖₂."""
+    bits = 0
+    if contact_in_step(mj, shield.dofs, shield.friction):
+        bits |= BREAK_CONTACT
+    n = shield.momentum.shape[0]
+    qdot = np.empty(n)
+    for j in range(n):
+        qdot[j] = mj.qvel[shield.dofs[j]]
+    residual, scale = force_residual(shield.mass, shield.momentum, qdot, dt)
+    bound = shield.reals[SR.force_bound]
+    if residual > bound * (1.0 + _ROUND_OFF) + _ROUND_OFF * (1.0 + scale):
+        bits |= BREAK_UNMODELLED_FORCE
+    return bits
+
+
+@kernel
+def record_breaks_of_step(mj, shield, substep, dt):
+    """:func:`breaks_of_step` of physics step ``substep`` (Δt = ``dt``, s), recorded."""
+    bits = breaks_of_step(mj, shield, dt)
+    if bits & BREAK_CONTACT:
+        record_break(shield.ints, substep, BREAK_CONTACT)
+    if bits & BREAK_UNMODELLED_FORCE:
+        record_break(shield.ints, substep, BREAK_UNMODELLED_FORCE)
 
 
 @kernel
@@ -214,6 +278,11 @@ def record_shield_step(substep, t, dt, handles, mj, shield, tau_external, human,
         record_break(shield_ints, substep, BREAK_HUMAN_IN_CYLINDER)
     if shield.safety_room.shape[0] and substep > 0:  # the state the previous step ended in
         record_safety(substep - 1, vec(work, spec, S.y), shield)
+    mass = mat(work, spec, S.mass)
+    shield.mass[:] = mass
+    qdot = vec(work, spec, S.qdot)
+    predicted_momentum(mass, vec(work, spec, S.bias), qdot, vec(work, spec, S.tau),
+                       tau_external, dt, shield.momentum)  # fmt: skip
 
 
 @kernel

@@ -114,8 +114,12 @@ class JointMotors:
                 and model.actuator_trnid[i, 0] == joint
             ]
             if len(found) != 1:
+                labels = [model.actuator(a).name or f"#{a}" for a in found]
                 raise InvalidInputError(
-                    f"joint {name!r}: expected exactly one joint actuator, found {len(found)}"
+                    f"joint {name!r}: expected exactly one joint actuator (its motor), found "
+                    f"{len(found)}{': ' + ', '.join(labels) if labels else ''}; a second one "
+                    "(a position servo, a damper actuator) applies a torque the shield does "
+                    "not plan: remove it or drive the joint through one <motor>"
                 )
             i = found[0]
             if model.actuator_biastype[i] != 0 or model.actuator_gaintype[i] != 0:

@@ -373,6 +373,10 @@ class CompiledShield:
         state = state_from_views(self._state, self._point_index)
         return self._solve(state, t, tau_no, tau_external, start)
 
+    def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
+        """Views of M̃ (n, n) and the bias (n,) of the state the latest step read."""
+        return self._state[2], self._state[3]
+
     def from_state(
         self,
         state: RobotState,
