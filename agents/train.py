@@ -85,14 +85,16 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--total-timesteps",
         type=argument_type(PositiveInt),
-        help="env steps over all envs (with --resume: the run's new total)",
+        help="env steps over all envs (with --resume: the run's new total); PPO trains whole "
+        "rollouts, so it is rounded up to a multiple of n_steps × n_envs (said when it is)",
     )
     parser.add_argument("--n-envs", type=argument_type(PositiveInt))
     parser.add_argument(
         "--resume",
         type=Path,
         metavar="RUN",
-        help="continue runs/<name> from its latest model or checkpoint with its own config",
+        help="continue runs/<name> from its newest intact model or checkpoint with its own "
+        "config (checked first; nothing in the folder changes unless training goes on)",
     )
     add_progress(parser, "no progress bars")
     args = parser.parse_args(argv)
@@ -120,6 +122,16 @@ def _check_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> N
         ]
         if given:
             parser.error(f"--resume takes the run's own config; drop {', '.join(given)}")
+
+
+def python_command() -> str:
+    """The interpreter running this, as a user would type it from the current folder
+    (``.venv/bin/python`` for README's set-up)."""
+    executable = Path(sys.executable)
+    try:
+        return shlex.quote(str(executable.relative_to(Path.cwd())))
+    except ValueError:
+        return shlex.quote(str(executable))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -159,7 +171,7 @@ def _train(args: argparse.Namespace) -> int:
             PROG,
             f"interrupted ({summary['signal']}) at {summary['total_timesteps']} steps;"
             f" saved {run_folder} (model.zip, summary.json, config.yaml); resume with:"
-            f" python train.py --resume {shlex.quote(str(run_folder))}",
+            f" {python_command()} train.py --resume {shlex.quote(str(run_folder))}",
         )
         return 128 + signal.Signals[summary["signal"]]
     print(f"saved model: {run_folder / 'model.zip'}")

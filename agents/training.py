@@ -27,11 +27,15 @@ ends at the same step count as one that ran through.
 from __future__ import annotations
 
 import json
+import os
+import pickle
 import re
 import shutil
 import signal
+import sys
 import threading
 import time
+import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -53,6 +57,7 @@ from safe_invariance_env.cli.config import (
     check_env_options,
     check_schema,
     dump,
+    dumps,
     load_yaml,
     merge,
     parse_overrides,
@@ -196,7 +201,7 @@ class TrainingMonitor(BaseCallback):
         """Forget the episodes that ended after env step ``step`` (here and in the log)."""
         self.records = [r for r in self.records if r["step"] <= step]
         if self.log is not None:
-            self.log.write_text("".join(json.dumps(r) + "\n" for r in self.records))
+            write_atomic(self.log, "".join(json.dumps(r) + "\n" for r in self.records))
 
     def request_stop(self, signum: int) -> None:
         """Stop training at the next env step (a signal handler calls this)."""
@@ -301,20 +306,29 @@ _CHECKPOINT = re.compile(r"ppo_(\d+)_steps\.zip")
 
 
 def read_summary(run: Path) -> dict[str, Any] | None:
-    """A run folder's ``summary.json``, or None if there is none yet."""
+    """A run folder's ``summary.json``, or None if there is none yet (or it is unreadable:
+    a run killed while writing it is resumed from its checkpoints)."""
     file = run / "summary.json"
-    return json.loads(file.read_text()) if file.is_file() else None
+    if not file.is_file():
+        return None
+    try:
+        summary = json.loads(file.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return summary if isinstance(summary, dict) else None
 
 
-def latest_model(run: Path) -> SavedModel:
-    """The newest model of a run folder: ``model.zip`` of a finished or interrupted run,
-    else the newest checkpoint (a run killed without saving)."""
+def saved_models(run: Path) -> list[SavedModel]:
+    """The models of a run folder, newest first: ``model.zip`` of a finished or
+    interrupted run (its step count from ``summary.json``) and the checkpoints (a run
+    killed without saving)."""
     if not (run / "config.yaml").is_file():
         raise ConfigError(f"{run}: not a train.py run folder (no config.yaml)")
     summary = read_summary(run)
     candidates = []
-    if summary is not None and (run / "model.zip").is_file():
-        candidates.append((int(summary["total_timesteps"]), 1, run / "model.zip"))
+    steps = summary.get("total_timesteps") if summary is not None else None
+    if isinstance(steps, int) and (run / "model.zip").is_file():
+        candidates.append((steps, 1, run / "model.zip"))
     for path in (run / "checkpoints").glob("ppo_*_steps.zip"):
         match = _CHECKPOINT.fullmatch(path.name)
         if match:
@@ -323,10 +337,55 @@ def latest_model(run: Path) -> SavedModel:
         raise ConfigError(
             f"{run}: expected model.zip with summary.json, or checkpoints/ppo_<steps>_steps.zip"
         )
-    steps, is_model, path = max(candidates)
     interrupted = summary is not None and bool(summary.get("interrupted", False))
-    finished = bool(is_model) and summary is not None and not interrupted
-    return SavedModel(path, steps, finished, interrupted and bool(is_model))
+    return [
+        SavedModel(path, steps, bool(is_model) and not interrupted, interrupted and bool(is_model))
+        for steps, is_model, path in sorted(candidates, reverse=True)
+    ]
+
+
+def latest_model(run: Path) -> SavedModel:
+    """The newest model of a run folder (:func:`saved_models`)."""
+    return saved_models(run)[0]
+
+
+def damage(saved: SavedModel, vec_normalize: bool) -> str | None:
+    """Why a saved model cannot be resumed from (None: it is intact): not a readable SB3
+    zip (``data`` and ``policy.pth``, every member's CRC), or, for a ``vec_normalize`` run,
+    statistics beside it that are missing or do not unpickle to ``VecNormalize``."""
+    try:
+        with zipfile.ZipFile(saved.path) as archive:
+            missing = {"data", "policy.pth"} - set(archive.namelist())
+            broken = archive.testzip()
+    except (OSError, zipfile.BadZipFile, EOFError) as error:
+        return f"{type(error).__name__}: {error}"
+    if missing or broken:
+        what = f"corrupt member {broken}" if broken else f"no {', '.join(sorted(missing))}"
+        return f"not an SB3 model ({what})"
+    if not vec_normalize:
+        return None
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from safe_invariance_env.controllers.sb3 import normalization_path
+
+    statistics = normalization_path(saved.path)
+    if not statistics.is_file():
+        return f"its VecNormalize statistics {statistics.name} are missing"
+    try:
+        loaded = pickle.loads(statistics.read_bytes())
+    except Exception as error:  # unpickling garbage raises many kinds
+        return f"{statistics.name} does not unpickle ({type(error).__name__})"
+    if not isinstance(loaded, VecNormalize):
+        return f"{statistics.name} holds a {type(loaded).__name__}, not VecNormalize statistics"
+    return None
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename, so that a crash
+    or a kill never leaves a half-written file."""
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(text)
+    os.replace(temporary, path)
 
 
 def learned_steps(num_timesteps: int, per_rollout: int) -> int:
@@ -374,11 +433,17 @@ INITIAL = "initial"
 
 
 def save_model(model: Any, folder: Path) -> None:
-    """``model.zip`` and, under ``VecNormalize``, ``vecnormalize.pkl`` in ``folder``."""
+    """``model.zip`` and, under ``VecNormalize``, ``vecnormalize.pkl`` in ``folder``, each
+    written to a temporary file and renamed (the statistics first: a kill in between
+    leaves the old model with statistics at least as new)."""
     folder.mkdir(exist_ok=True)
-    model.save(folder / "model.zip")
     if model.get_vec_normalize_env() is not None:
-        model.get_vec_normalize_env().save(str(folder / "vecnormalize.pkl"))
+        temporary = folder / ".vecnormalize.tmp.pkl"
+        model.get_vec_normalize_env().save(str(temporary))
+        os.replace(temporary, folder / "vecnormalize.pkl")
+    temporary = folder / ".model.tmp.zip"
+    model.save(temporary)
+    os.replace(temporary, folder / "model.zip")
 
 
 def train(config: Mapping[str, Any], progress: bool = True) -> tuple[Path, dict[str, Any]]:
@@ -409,10 +474,10 @@ def resume(
     (``total_timesteps`` replaces its budget) until it finishes; returns (run, summary)."""
     if not run.is_dir():
         raise ConfigError(f"--resume: no such run folder: {run}")
-    saved = latest_model(run)
-    config = check_config(load_yaml(run / "config.yaml"))
+    config = _run_config(run)
     if total_timesteps is not None:
         config["total_timesteps"] = check("total_timesteps", total_timesteps, PositiveInt)
+    saved = _intact_model(run, config)
     per_rollout = config["ppo"].get("n_steps", 2048) * config["n_envs"]
     # model.zip holds the learned step count; a checkpoint may be taken inside a rollout
     from_model = saved.path == run / "model.zip"
@@ -425,9 +490,45 @@ def resume(
         )
     seconds = (read_summary(run) or {}).get("train_seconds", 0.0) if from_model else 0.0
     records = read_records(run)
-    dump(config, run / "config.yaml")
-    model, vec_env = _setup(run, config, saved.path, start)
+    try:
+        model, vec_env = _setup(run, config, saved.path, start)
+    except (SafeInvarianceError, KeyboardInterrupt):
+        raise
+    except Exception as error:
+        cause = " ".join(str(error).split())[:200]
+        raise ConfigError(
+            f"{saved.path}: cannot be loaded ({type(error).__name__}: {cause})"
+        ) from None
+    write_atomic(run / "config.yaml", dumps(config))  # training continues from here on
     return _learn(run, config, model, vec_env, progress, (records, seconds))
+
+
+def _run_config(run: Path) -> dict[str, Any]:
+    """A run folder's ``config.yaml``, checked as ``--set`` checks (unknown keys refused)."""
+    file = run / "config.yaml"
+    try:
+        return check_config(merge(DEFAULTS, load_yaml(file)))
+    except ConfigError as error:
+        text = str(error)
+        raise ConfigError(text if text.startswith(str(file)) else f"{file}: {text}") from None
+
+
+def _intact_model(run: Path, config: Mapping[str, Any]) -> SavedModel:
+    """The newest model of ``run`` that :func:`damage` finds intact; one line on stderr if
+    newer ones are not, :class:`ConfigError` naming every model and its damage if none is."""
+    damaged: list[str] = []
+    for saved in saved_models(run):
+        why = damage(saved, bool(config["vec_normalize"]))
+        if why is None:
+            if damaged:
+                print(
+                    f"train.py: {'; '.join(damaged)}; resuming from "
+                    f"{saved.path.relative_to(run)} ({saved.steps} steps) instead",
+                    file=sys.stderr,
+                )
+            return saved
+        damaged.append(f"{saved.path.relative_to(run)} is damaged ({why})")
+    raise ConfigError(f"{run}: no intact model to resume from: {'; '.join(damaged)}")
 
 
 def _setup(
@@ -495,6 +596,12 @@ def _learn(
 
     per_rollout = model.n_steps * model.n_envs  # PPO collects whole rollouts
     steps = -(-config["total_timesteps"] // per_rollout) * per_rollout
+    if steps != config["total_timesteps"] and progress:
+        print(
+            f"total_timesteps {config['total_timesteps']} is not a whole number of rollouts "
+            f"(n_steps {model.n_steps} × n_envs {model.n_envs} = {per_rollout}): PPO trains "
+            f"{steps} steps"
+        )
     previous, previous_seconds = resumed or ([], 0.0)
     tolerance = PandaHumanConfig.from_options(config["env"]).goal_tolerance
     monitor = TrainingMonitor(steps, progress, run / "episodes.jsonl", previous, tolerance)
@@ -533,14 +640,14 @@ def _learn(
     }
     if interrupted:
         summary["signal"] = signal.Signals(monitor.stop_signal).name
-    (run / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_atomic(run / "summary.json", json.dumps(summary, indent=2))
     if monitor.stop_signal is not None:
         return run, summary
     if config["eval_episodes"]:
         evaluate_start = time.perf_counter()
         summary.update(evaluate_run(run, config, progress))
         summary["eval_seconds"] = time.perf_counter() - evaluate_start
-        (run / "summary.json").write_text(json.dumps(summary, indent=2))
+        write_atomic(run / "summary.json", json.dumps(summary, indent=2))
     label = "shielded" if summary["shielded"] else "unshielded"
     curves, evaluations = {label: monitor.records}, {label: evaluation_points(summary)}
     if config["compare_unshielded"] and summary["shielded"]:
@@ -548,7 +655,7 @@ def _learn(
         twin["shield"] = {**config["shield"], "enabled": False}
         twin_run, twin_summary = train(twin, progress)
         summary["unshielded"] = {key: twin_summary[key] for key in COMPARED if key in twin_summary}
-        (run / "summary.json").write_text(json.dumps(summary, indent=2))
+        write_atomic(run / "summary.json", json.dumps(summary, indent=2))
         curves["unshielded"] = read_records(twin_run)
         evaluations["unshielded"] = evaluation_points(twin_summary)
     from safe_invariance_env.evaluation.plots import plot_learning_curves
@@ -600,7 +707,21 @@ def evaluation_points(summary: Mapping[str, Any]) -> dict[str, dict[str, float]]
 def read_records(run: Path) -> list[dict[str, Any]]:
     """The episode records of a run folder's ``episodes.jsonl`` (none if it has none)."""
     log = run / "episodes.jsonl"
-    return [json.loads(line) for line in log.read_text().splitlines()] if log.is_file() else []
+    if not log.is_file():
+        return []
+    lines = log.read_text(errors="replace").splitlines()
+    records = []
+    for number, line in enumerate(lines, 1):
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            if number == len(lines):  # the line a kill cut short while it was appended
+                break
+            raise ConfigError(f"{log}: line {number} is not a JSON record") from None
+        if not isinstance(record, dict) or not isinstance(record.get("step"), int):
+            raise ConfigError(f"{log}: line {number}: expected a record with an integer 'step'")
+        records.append(record)
+    return records
 
 
 def _eval_keys(row: Mapping[str, Any]) -> dict[str, Any]:

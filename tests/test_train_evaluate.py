@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pickle
 import shutil
@@ -360,7 +361,8 @@ def test_sigint_saves_model_and_summary_and_prints_the_resume_command(interrupte
     assert "\n" not in line  # one line, no traceback
     assert line.startswith("train.py: interrupted (SIGINT) at ")
     assert str(run) in line
-    assert line.endswith(f"resume with: python train.py --resume {run}")
+    assert line.endswith(f"resume with: {train.python_command()} train.py --resume {run}")
+    assert train.python_command() == ".venv/bin/python" or ".venv" not in sys.executable
     summary = json.loads((run / "summary.json").read_text())
     assert summary["interrupted"] is True
     steps = summary["total_timesteps"]
@@ -395,6 +397,87 @@ def test_resume_continues_the_step_count_to_the_total(interrupted_run, tmp_path,
     assert [p.name for p in (run / "tb").iterdir()] == ["ppo_1"]  # one continued curve
     assert sum(p.stat().st_size for p in (run / "tb").rglob("*")) > copied_logs
     assert {p: p.stat().st_size for p in (interrupted_run[0] / "tb").rglob("*")} == original_logs
+
+
+def _checksums(run: Path) -> dict[str, str]:
+    return {
+        str(path.relative_to(run)): hashlib.sha256(path.read_bytes()).hexdigest()
+        for path in sorted(run.rglob("*"))
+        if path.is_file()
+    }
+
+
+def _garbage(path: Path) -> None:
+    path.write_bytes(bytes(range(256)) * 4)
+
+
+def _add_unknown_key(run: Path) -> None:
+    config = run / "config.yaml"
+    config.write_text(config.read_text() + "learning_rat: 1\n")
+
+
+_NOT_A_ZIP = "model.zip is damaged (BadZipFile"
+_DAMAGES = {
+    "empty model.zip": (lambda run: (run / "model.zip").write_bytes(b""), _NOT_A_ZIP),
+    "garbage model.zip": (lambda run: _garbage(run / "model.zip"), _NOT_A_ZIP),
+    "garbage vecnormalize.pkl": (
+        lambda run: _garbage(run / "vecnormalize.pkl"),
+        "vecnormalize.pkl does not unpickle",
+    ),
+    "no vecnormalize.pkl": (
+        lambda run: (run / "vecnormalize.pkl").unlink(),
+        "its VecNormalize statistics vecnormalize.pkl are missing",
+    ),
+    "unknown config key": (_add_unknown_key, "config.yaml: unknown config key 'learning_rat'"),
+    "garbage episodes.jsonl": (
+        lambda run: (run / "episodes.jsonl").write_text('{"step": 1}\nnot json\n{"step": 2}\n'),
+        "episodes.jsonl: line 2 is not a JSON record",
+    ),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(_DAMAGES))
+def test_resume_of_a_damaged_run_is_one_line_and_changes_no_byte(
+    interrupted_run, tmp_path, capsys, name: str
+) -> None:
+    """With no intact checkpoint to fall back on, each damage ends in one line naming the
+    file and the cause, and every file of the run folder is byte for byte as before."""
+    run = tmp_path / "tiny"
+    shutil.copytree(interrupted_run[0], run)
+    shutil.rmtree(run / "checkpoints")
+    damage, message = _DAMAGES[name]
+    damage(run)
+    before = _checksums(run)
+    done = json.loads((run / "summary.json").read_text())["total_timesteps"]
+    code = train.main(["--quiet", "--resume", str(run), "--total-timesteps", str(done + 128)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert "\n" not in err and message in err, err
+    assert _checksums(run) == before
+
+
+def test_resume_falls_back_to_the_newest_intact_checkpoint_in_one_line(
+    interrupted_run, tmp_path, capsys
+) -> None:
+    run = tmp_path / "tiny"
+    shutil.copytree(interrupted_run[0], run)
+    _garbage(run / "model.zip")
+    newest = training.saved_models(run)[1]  # the newest checkpoint, behind model.zip
+    assert newest.path.parent.name == "checkpoints"
+    start = training.learned_steps(newest.steps, 64)
+    code = train.main(["--resume", str(run), "--total-timesteps", str(start + 100)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    said = [line for line in err.splitlines() if "resuming from" in line]
+    assert said == [
+        f"train.py: model.zip is damaged (BadZipFile: File is not a zip file); resuming from "
+        f"checkpoints/{newest.path.name} ({newest.steps} steps) instead"
+    ]
+    # 100 steps past a whole rollout are not a whole rollout: the rounding is said
+    assert f"total_timesteps {start + 100} is not a whole number of rollouts" in out
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["total_timesteps"] == start + 128 and summary["interrupted"] is False
+    assert training.damage(training.latest_model(run), vec_normalize=True) is None
 
 
 def test_resume_refuses_options_that_belong_to_the_run_config(capsys) -> None:

@@ -339,6 +339,11 @@ def check_env_options(options: Mapping[str, Any]) -> None:
         raise ConfigError(f"env: {error}") from None
 
 
+def dumps(config: Mapping[str, Any]) -> str:
+    """The resolved config as YAML text."""
+    return yaml.safe_dump(dict(config), sort_keys=False)
+
+
 def dump(config: Mapping[str, Any], path: str | Path) -> None:
     """Write the resolved config as YAML."""
-    Path(path).write_text(yaml.safe_dump(dict(config), sort_keys=False))
+    Path(path).write_text(dumps(config))
