@@ -13,6 +13,7 @@ import yaml
 from stable_baselines3.common.env_checker import check_env
 
 import safe_invariance_env  # noqa: F401  (registers the env)
+from safe_invariance_env import InvarianceShield
 from safe_invariance_env.core import InvalidInputError
 from safe_invariance_env.envs import (
     HumanConfig,
@@ -464,3 +465,24 @@ def test_precision_reward_follows_the_goal_distance() -> None:
 def test_ee_velocity_options_are_checked(option: str, value: object, message: str) -> None:
     with pytest.raises((InvalidInputError, TypeError), match=message):
         gym.make(ENV_ID, action="ee_velocity", **{option: value})
+
+
+def test_an_unknown_render_mode_is_refused_naming_the_valid_ones() -> None:
+    with pytest.raises(InvalidInputError, match=r"render_mode: expected None or one of \['human'"):
+        gym.make("SafeInvariance/PandaHuman-v0", render_mode="bogus")
+
+
+@pytest.mark.parametrize("field", ["qpos", "qvel"])
+def test_a_non_finite_state_is_refused_naming_the_field(field: str) -> None:
+    env = gym.make("SafeInvariance/PandaHuman-v0")
+    env.reset(seed=0)
+    base = env.unwrapped
+    state = {"qpos": base.data.qpos.copy(), "qvel": base.data.qvel.copy()}
+    state[field][1] = np.nan
+    with pytest.raises(InvalidInputError, match=f"set_state {field}: expected .* finite numbers"):
+        base.set_state(state["qpos"], state["qvel"])
+    shielded = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v0"), backend="numpy")
+    shielded.reset(seed=0)
+    getattr(shielded.unwrapped.data, field)[2] = np.inf  # set past set_state
+    with pytest.raises(InvalidInputError, match=f"{field}: the simulation state holds inf at"):
+        shielded.step(np.zeros(shielded.action_space.shape))

@@ -273,6 +273,11 @@ class PandaHumanEnv(MujocoEnv):
     def __init__(
         self, render_mode: str | None = None, width: int = 480, height: int = 480, **options: Any
     ) -> None:
+        modes = self.metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:
+            raise InvalidInputError(
+                f"render_mode: expected None or one of {modes}, got {render_mode!r}"
+            )
         self.config = PandaHumanConfig.from_options(options)
         self.limits = panda_limits()
         self.torque_filter: TorqueFilter | None = None
@@ -437,6 +442,14 @@ class PandaHumanEnv(MujocoEnv):
         return positions.copy()
 
     # -- gym API ------------------------------------------------------------------------------
+
+    def set_state(self, qpos: ArrayLike, qvel: ArrayLike) -> None:
+        """Gymnasium's ``set_state`` with the state checked first: ``qpos`` (nq,) and
+        ``qvel`` (nv,) of finite numbers, else :class:`InvalidInputError` naming the field."""
+        super().set_state(
+            require_vector(qpos, "set_state qpos", self.model.nq, unit="rad or m"),
+            require_vector(qvel, "set_state qvel", self.model.nv, unit="rad/s or m/s"),
+        )
 
     def reset_model(self) -> NDArray[np.float32]:  # type: ignore[override]  # float32 space
         rng = self.np_random
