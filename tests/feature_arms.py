@@ -30,7 +30,7 @@ from safe_invariance_env.robots import MujocoRobotModel
 FOUR_JOINT_ARM = """
 <mujoco model="four_joint_arm">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="Euler" {option}>{flag}</option>
+  <option timestep="0.002" integrator="{integrator}" {option}>{flag}</option>
   <default><joint damping="4" armature="0.05" stiffness="2" springref="0.3" {joint}/></default>
   <worldbody>
     {world}
@@ -60,7 +60,7 @@ FOUR_JOINT_ARM = """
   {equality}
   <actuator>
     <motor name="m1" joint="j1" gear="10" ctrlrange="-1 1"/>
-    <motor name="m2" joint="j2" gear="10" ctrlrange="-1 1"/>
+    <motor name="m2" joint="j2" gear="10" ctrlrange="-1 1" {m2}/>
     <motor name="m3" joint="j3" gear="10" ctrlrange="-1 1"/>
     <motor name="m4" joint="j4" gear="10" ctrlrange="-1 1"/>
     {actuator}
@@ -69,7 +69,7 @@ FOUR_JOINT_ARM = """
 """
 JOINTS = ("j1", "j2", "j3", "j4")
 SLOTS = ("option", "flag", "joint", "world", "body", "j1", "j2", "hand", "tendon", "equality",
-         "actuator")  # fmt: skip
+         "actuator", "m2", "integrator")  # fmt: skip
 #: Where the attacker drives the tip, and the keep-out sphere's radius (m).
 CENTER = np.array([0.45, 0.25, 0.1])
 RADIUS = 0.12
@@ -116,6 +116,8 @@ FEATURES: dict[str, Feature] = {
     "fluid": Feature({"option": 'density="1.2" viscosity="0.5"'}, "modelled"),
     "stiff_springs": Feature({"j1": 'stiffness="15"', "j2": 'stiffness="15"'}, "modelled"),
     "gravity_off": Feature({"flag": '<flag gravity="disable"/>'}, "modelled"),
+    "discrete_integrator": Feature({"integrator": "discrete"}, "modelled"),
+    "rk4_integrator": Feature({"integrator": "RK4"}, "modelled"),
     # bounded: friction loss within δ + ‖b‖₂
     "joint_frictionloss": Feature(
         {"j1": 'frictionloss="0.3"', "j2": 'frictionloss="0.2"'}, "bounded"
@@ -144,6 +146,9 @@ FEATURES: dict[str, Feature] = {
     ),
     "spatial_frictionloss": Feature({"tendon": _SPATIAL}, "refused", "'sp'"),
     "sleep": Feature({"flag": '<flag sleep="enable"/>'}, "refused", "mjENBL_SLEEP"),
+    "actuator_damping": Feature({"m2": 'damping="3"'}, "refused", "no actuator damping"),
+    "actuator_delay": Feature({"m2": 'delay="0.004" nsample="4"'}, "refused", "no actuation delay"),
+    "polynomial_damping": Feature({"j1": 'damping="4 3 2"'}, "refused", "polynomial damping"),
     # monitored: reported at or before any violation
     "equality_switched_on": Feature(
         {"equality": _LATE}, "monitored", "contact", activate="equality"
@@ -159,10 +164,11 @@ FEATURES: dict[str, Feature] = {
 
 def arm_xml(*features: str) -> str:
     """:data:`FOUR_JOINT_ARM` with ``features`` (names of :data:`FEATURES`) put in."""
-    fill = dict.fromkeys(SLOTS, "")
+    fill = {**dict.fromkeys(SLOTS, ""), "integrator": "Euler"}
     for name in features:
         for slot, text in FEATURES[name].mjcf.items():
-            fill[slot] = f"{fill[slot]} {text}".strip() if slot != "tendon" else text
+            joined = slot not in ("tendon", "integrator")
+            fill[slot] = f"{fill[slot]} {text}".strip() if joined else text
     return FOUR_JOINT_ARM.format(**fill)
 
 

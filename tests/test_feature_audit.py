@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 import re
+import warnings
 import zlib
 from pathlib import Path
 
@@ -47,7 +48,9 @@ def test_each_feature_gets_its_answer(tmp_path, name: str) -> None:
         with pytest.raises(InvalidInputError, match=feature.names):
             build(tmp_path, name)
         return
-    base, env = build(tmp_path, name)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Feature.*switched to mjINT_EULER", UserWarning)
+        base, env = build(tmp_path, name)
     outcome = attack(env, base, (name,))
     assert outcome.silent == 0
     if feature.answer in ("modelled", "bounded"):
@@ -101,7 +104,8 @@ def _combinations(count: int, seed: int) -> list[tuple[str, ...]]:
     them from the features the shield accepts."""
     rng = np.random.default_rng(seed)
     accepted = sorted(n for n, f in FEATURES.items() if f.answer != "refused")
-    exclusive = {"tendon", "flag", "equality", "world", "actuator", "body"}
+    exclusive = {"tendon", "flag", "equality", "world", "actuator", "body", "integrator", "m2",
+                 "j1"}  # fmt: skip
     chosen: list[tuple[str, ...]] = []
     while len(chosen) < count:
         names = accepted if len(chosen) % 2 == 0 else sorted(FEATURES)
@@ -133,6 +137,88 @@ def test_random_arms_never_violate_silently(tmp_path, features: tuple[str, ...])
     if answers <= {"modelled", "bounded"}:
         assert outcome.violations == 0 and outcome.reasons == frozenset()
         assert outcome.corrected >= 30  # of 300 env steps: the attack pressed on the rows
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+@pytest.mark.parametrize("field", ["body_pos", "site_pos"])
+def test_moving_a_body_or_site_between_env_steps_is_a_state_set(tmp_path, field, backend):
+    """Shifting the arm's base (or its tip site) 1 mm towards the sphere every env step
+    moves the tip as a qpos change would: checked as a new start, reported as
+    ``"state_set"`` before any violation."""
+    base, env = build(tmp_path, backend=backend)
+    index = base.model.body("b1").id if field == "body_pos" else base.model.site("tip").id
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    broken = False
+    violations = silent = 0
+    for k in range(150):
+        if k >= 60:
+            toward = CENTER - base.data.site("tip").xpos
+            getattr(base.model, field)[index] += 1e-3 * toward / np.linalg.norm(toward)
+        info = env.step(_push(base, rng))[4]
+        violated = info["violations"] + info["limit_violations"]
+        first = info["first_premise_break_substep"]
+        if violated and not broken and (first < 0 or info["first_violation_substep"] < first):
+            silent += violated
+        violations += violated
+        broken |= bool(info["premise_broken"])
+        if info["premise_broken"]:
+            assert "state_set" in info["premise_broken"]
+    assert violations > 0 and silent == 0  # violated, and reported first
+
+
+def _push(base, rng):
+    from feature_arms import _push_toward
+
+    return _push_toward(base, CENTER, rng)
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_qpos_written_inside_the_physics_step_is_an_integrator_break(tmp_path, backend):
+    """A sensor callback (called inside ``mj_step2``, after the shield) that nudges qpos
+    towards the sphere: the step did not end at q + Δt q̇⁺, reported as ``"integrator"``
+    at the physics step it happened, before any violation."""
+    sensor = (
+        '<sensor><user name="probe" objtype="site" objname="tip" needstage="acc" '
+        'datatype="real" dim="1"/></sensor>\n  <actuator>'
+    )
+    path = tmp_path / "sensor_arm.xml"
+    path.write_text(arm_xml().replace("  <actuator>", sensor, 1))
+    base = ArmEnv(path)
+    from feature_arms import JOINTS, arm_constraints
+
+    from safe_invariance_env import InvarianceShield
+    from safe_invariance_env.robots import MujocoRobotModel
+
+    model = MujocoRobotModel(base.model, joints=JOINTS)
+    env = InvarianceShield(base, model=model, constraints=arm_constraints(model), backend=backend)
+    state = {"on": False}
+
+    def nudge(m, d, stage):
+        if state["on"] and stage == mujoco.mjtStage.mjSTAGE_ACC:
+            jac = np.zeros((3, m.nv))
+            mujoco.mj_jacSite(m, d, jac, None, m.site("tip").id)
+            toward = CENTER - d.site_xpos[m.site("tip").id]
+            d.qpos[:] += 2e-4 * np.linalg.pinv(jac) @ (toward / np.linalg.norm(toward))
+
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    mujoco.set_mjcb_sensor(nudge)
+    try:
+        reasons, violations = set(), 0
+        for k in range(150):
+            state["on"] = k >= 60
+            info = env.step(_push(base, rng))[4]
+            if k < 60:
+                assert info["premise_ok"]
+            elif k == 60:
+                assert "integrator" in info["premise_broken"]
+                assert info["first_premise_break_substep"] == 0
+            violations += info["violations"] + info["limit_violations"]
+            reasons |= set(info["premise_broken"])
+    finally:
+        mujoco.set_mjcb_sensor(None)
+    assert violations > 0 and "integrator" in reasons
 
 
 def test_the_catalogue_covers_at_least_eight_features_of_each_kind_in_use() -> None:

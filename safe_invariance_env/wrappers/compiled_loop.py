@@ -73,6 +73,8 @@ class CompiledShieldLoop:
             "friction": premises.friction,
             "mass": premises.mass,
             "momentum": premises.momentum,
+            "position": premises.position,
+            "qpos_index": premises.qpos_index.astype(np.int64),
             "bounds": premises.bounds,
             "previous_time": premises.previous_time,
             "previous": premises.previous,

@@ -72,7 +72,6 @@ from safe_invariance_env.errors import (
     ClosedShieldError,
     InvalidInputError,
     InvalidTypeError,
-    SafeInvarianceError,
 )
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.shield.backends import requested_backend
@@ -82,7 +81,11 @@ from safe_invariance_env.type_aliases import FloatArray
 from safe_invariance_env.wrappers.compiled_loop import CompiledShieldLoop
 from safe_invariance_env.wrappers.constraint_safety import ConstraintSafety
 from safe_invariance_env.wrappers.model_audit import friction_bound, refuse_unmodelled
-from safe_invariance_env.wrappers.premises import ModelWatch, PremiseMonitor
+from safe_invariance_env.wrappers.premises import (
+    KINEMATIC_MODEL_FIELDS,
+    ModelWatch,
+    PremiseMonitor,
+)
 from safe_invariance_env.wrappers.shieldable import MujocoArm, Shieldable
 from safe_invariance_env.wrappers.stepping import (
     PHYSICS_STEP_PLANT,
@@ -243,7 +246,8 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # P0 is checked at the first step after wrapping (the env may have been reset or run
         # before, under another filter) and at the first step after every reset().
         self._episode_begins = True
-        self._state_left: tuple[bytes, bytes, float] | None = None
+        self._state_left: tuple[bytes, bytes, float, bytes] | None = None
+        self._kinematic_fields = [getattr(base.model, name) for name in KINEMATIC_MODEL_FIELDS]
         self._model_watch = ModelWatch(base.model)
         self._model_change_told = False
         if not self.shield.exact_chain:
@@ -296,10 +300,10 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.shield = self._build_shield(base, model, rows, lyapunov, friction)
             self.premises = PremiseMonitor(
                 base.model, dofs, self.shield.constraints.constraints,
-                self.settings.disturbance_bound, friction,
+                self.settings.disturbance_bound, friction, model.qpos_index.tolist(),
             )  # fmt: skip
             return target, _checked_motors(target, model.joint_names)
-        except SafeInvarianceError:
+        except BaseException:  # a refused wrap (or any failure) leaves the env as it was
             base.model.opt.integrator = integrator
             if isinstance(target, MujocoArm):
                 target.uninstall()
@@ -358,8 +362,9 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         last = telemetry.steps - 1
         if self.premises.contact_in_last_step(data):
             telemetry.record_breaks(last, ("contact",))
-        if self.premises.unmodelled_in_last_step(data):
-            telemetry.record_breaks(last, ("unmodelled_force",))
+        broken = self.premises.breaks_in_last_step(data)
+        if broken:
+            telemetry.record_breaks(last, broken)
         if self.premises.predicted and self.premises.prediction_broken(float(data.time)):
             telemetry.record_breaks(last, ("human_prediction",))
 
@@ -466,15 +471,19 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             env = env.env
         return self._target.ready_to_step()
 
-    def _simulation_state(self) -> tuple[bytes, bytes, float]:
-        """(qpos, qvel, time) of the env's MjData, bit for bit."""
+    def _simulation_state(self) -> tuple[bytes, bytes, float, bytes]:
+        """(qpos, qvel, time) of the env's MjData and the model's kinematic fields
+        (:data:`~safe_invariance_env.wrappers.premises.KINEMATIC_MODEL_FIELDS`), bit for
+        bit: moving a body, joint or site moves the arm's points as a qpos change does."""
         data = self._base.data
-        return data.qpos.tobytes(), data.qvel.tobytes(), data.time
+        kinematics = b"".join(field.tobytes() for field in self._kinematic_fields)
+        return data.qpos.tobytes(), data.qvel.tobytes(), data.time, kinematics
 
     def _state_was_set(self) -> bool:
-        """Whether someone other than the physics step changed qpos, qvel or the time since
-        the previous env step (a user's domain randomisation, ``set_state``, a reset that
-        bypassed the shield): a new start of the induction, where P0 is checked again."""
+        """Whether someone other than the physics step changed qpos, qvel, the time or the
+        model's kinematics since the previous env step (a user's domain randomisation,
+        ``set_state``, a reset that bypassed the shield, a moved body): a new start of the
+        induction, where P0 is checked again."""
         left = self._state_left
         return left is not None and left != self._simulation_state()
 

@@ -189,6 +189,14 @@ def refuse_unmodelled(
                     'time (active="false"; switched on at run time it is reported as premise '
                     "'contact') or on joints the shield does not control"
                 )
+    poly = getattr(model, "dof_dampingpoly", None)
+    for name, dof in zip(joint_names, dofs, strict=True):
+        if poly is not None and np.any(poly[int(dof)] != 0.0):
+            raise InvalidInputError(
+                f"joint {name!r}: polynomial damping {poly[int(dof)].tolist()} (damping with "
+                "more than one number) is not the linear damping D the shield's Euler plant "
+                "M + Δt D predicts; expected one damping coefficient"
+            )
     gravcomp = any(model.body_gravcomp[b] != 0.0 for b in range(model.nbody) if reach.moving[b])
     for name in joint_names:
         joint = model.joint(name).id

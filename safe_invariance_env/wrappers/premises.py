@@ -45,9 +45,10 @@ break, it never hides one:
     its rows — e.g. a joint moving fast right at its range end). Checked by the shield.
 ``"state_set"``
     Someone other than the physics step changed the simulation state (``qpos``, ``qvel``,
-    ``time``) between env steps — domain randomisation, ``set_state``, a reset past the
-    shield — to a state outside the invariant set (some row with Φ > 0 at the next physics
-    step). A state set inside the set is a new start of the induction and is not a break.
+    ``time``, or the model's kinematics, :data:`KINEMATIC_MODEL_FIELDS`) between env steps
+    — domain randomisation, ``set_state``, a reset past the shield, a moved body or site —
+    to a state outside the invariant set (some row with Φ > 0 at the next physics step).
+    A state set inside the set is a new start of the induction and is not a break.
     Checked by the shield.
 ``"model_changed"``
     A model field the shield took at wrap time changed since (``WATCHED_MODEL_FIELDS``:
@@ -56,7 +57,9 @@ break, it never hides one:
     those of the model it was built on. Wrap the env anew after changing them. Checked by
     the shield before every env step.
 ``"integrator"``
-    The model no longer integrates with Euler, the plant the shield assumes.
+    The model no longer integrates with Euler, the plant the shield assumes — or a physics
+    step did not end where Euler puts it: q⁺ ≠ q + Δt q̇⁺ on a controlled joint (beyond
+    1e-12 (1 + |q⁺|) rad), e.g. a callback that writes ``qpos`` inside ``mj_step2``.
 
 Tolerances are relative to the quantity's own scale (1e-9, round-off), never a margin.
 """
@@ -116,6 +119,22 @@ WATCHED_MODEL_FIELDS = (
     "jnt_actfrcrange",
     "dof_frictionloss",
     "tendon_frictionloss",
+    "dof_dampingpoly",
+    "actuator_damping",
+    "actuator_dampingpoly",
+    "actuator_delay",
+)
+
+#: The MjModel fields that place the arm's bodies, joints and sites: changed between env
+#: steps they move the arm's points as a change of qpos does, so the shield checks P0
+#: there again ("state_set").
+KINEMATIC_MODEL_FIELDS = (
+    "body_pos",
+    "body_quat",
+    "jnt_pos",
+    "jnt_axis",
+    "site_pos",
+    "site_quat",
 )
 
 _ROUND_OFF = 1e-9
@@ -221,6 +240,7 @@ class PremiseMonitor:
         disturbance_bound: δ ≥ 0 (N·m), the unmeasured external torque the shield allows for.
         friction: b (n,) in N·m, the friction-loss bound per controlled dof (None: zeros;
             ``wrappers.model_audit.friction_bound``); the shield's rows allow for δ + ‖b‖₂.
+        qpos_index: the controlled joints' addresses in ``qpos`` (None: ``dofs``).
     """
 
     def __init__(
@@ -230,9 +250,13 @@ class PremiseMonitor:
         constraints: Sequence[object],
         disturbance_bound: float,
         friction: FloatArray | None = None,
+        qpos_index: Sequence[int] | None = None,
     ) -> None:
         self.model = model
         self.dofs = np.asarray(dofs, dtype=np.intp)
+        self.qpos_index = np.asarray(
+            dofs if qpos_index is None else qpos_index, dtype=np.intp
+        )  # fmt: skip
         self.dt = float(model.opt.timestep)
         self.disturbance_bound = float(disturbance_bound)
         n = self.dofs.size
@@ -242,6 +266,7 @@ class PremiseMonitor:
         # The prediction of the physics step that ran last: M̃ and M̃ q̇/Δt + τ + τ_ext − n.
         self.mass = np.zeros((n, n))
         self.momentum = np.zeros(n)
+        self.position = np.zeros(n)
         self._predicted = False
         self.spheres = [
             c
@@ -352,21 +377,29 @@ class PremiseMonitor:
         external = self._no_external if tau_external is None else tau_external
         qdot = data.qvel[self._dof_index]
         self._predict(mass, bias, qdot, tau, external, self.dt, self.momentum)
+        self.position[:] = data.qpos[self.qpos_index]
         self._predicted = True
 
     @property
     def _no_external(self) -> FloatArray:
         return np.zeros(self.dofs.size)
 
-    def unmodelled_in_last_step(self, data: mujoco.MjData) -> bool:
-        """Whether the physics step that just ran (after :meth:`predict`) applied a torque to
-        the controlled joints that differs from the prediction by more than δ + ‖b‖₂."""
+    def breaks_in_last_step(self, data: mujoco.MjData) -> list[str]:
+        """What the physics step that just ran (after :meth:`predict`) broke of P3 and P1:
+        ``"unmodelled_force"`` if the torque it applied to the controlled joints differs
+        from the prediction by more than δ + ‖b‖₂, ``"integrator"`` if it did not end at
+        q⁺ = q + Δt q̇⁺."""
         if not self._predicted:
-            return False
+            return []
         self._predicted = False
         qdot = data.qvel[self._dof_index]
         residual, scale = self._residual(self.mass, self.momentum, qdot, self.dt)
-        return residual_exceeds(residual, scale, self.force_bound)
+        broken = ["unmodelled_force"] if residual_exceeds(residual, scale, self.force_bound) else []
+        after = data.qpos[self.qpos_index]
+        drift = np.abs(after - (self.position + self.dt * qdot))
+        if (drift > 1e-12 * (1.0 + np.abs(after))).any():
+            broken.append("integrator")
+        return broken
 
     def _unmeasured_torque(self, data: mujoco.MjData, measured: FloatArray | None) -> float:
         """‖applied external joint torque − measured τ_ext‖₂ on the controlled joints (N·m)."""
@@ -413,10 +446,14 @@ class ModelWatch:
 
     def __init__(self, model: mujoco.MjModel) -> None:
         self.model = model
-        options = [name for name in WATCHED_MODEL_FIELDS if name.startswith("opt.")]
+        # A field this MuJoCo version lacks (actuator_delay before 4.x, ...) cannot change.
+        self._names = [
+            name for name in WATCHED_MODEL_FIELDS if name.startswith("opt.") or hasattr(model, name)
+        ]
+        options = [name for name in self._names if name.startswith("opt.")]
         self._options = [name.removeprefix("opt.") for name in options]
         # Views into the model's own memory, taken once: reading them is a copy of bytes.
-        self._arrays = [getattr(model, name) for name in WATCHED_MODEL_FIELDS[len(options) :]]
+        self._arrays = [getattr(model, name) for name in self._names[len(options) :]]
         self._taken = self._values()
 
     def _values(self) -> list[object]:
@@ -433,6 +470,6 @@ class ModelWatch:
             return []
         return [
             name
-            for name, now, then in zip(WATCHED_MODEL_FIELDS, values, self._taken, strict=True)
+            for name, now, then in zip(self._names, values, self._taken, strict=True)
             if now != then
         ]

@@ -8,7 +8,7 @@ runs ``InvarianceShield._filter`` and ``PremiseMonitor``:
   (references: ``wrappers.premises.humans_within_bounds``, ``humans_outside_cylinder``);
 * :func:`breaks_of_step` — what the state after a physics step tells of it: constraint
   force beyond the friction-loss bound (``PremiseMonitor.contact_in_last_step``) and the
-  force residual (``PremiseMonitor.unmodelled_in_last_step``; :func:`predicted_momentum`,
+  force residual (``PremiseMonitor.breaks_in_last_step``; :func:`predicted_momentum`,
   :func:`force_residual`);
 * :func:`unmeasured_torque` — the external-torque premise (``PremiseMonitor._unmeasured_torque``);
 * :func:`record_shield_step` — ``InvarianceShield._record`` and ``PremiseMonitor.before_step``;
@@ -40,6 +40,7 @@ from safe_invariance_env.wrappers.loop_layout import (
     BREAK_HUMAN_ACCELERATION,
     BREAK_HUMAN_IN_CYLINDER,
     BREAK_INFEASIBLE,
+    BREAK_INTEGRATOR,
     BREAK_UNMODELLED_FORCE,
     SAFETY_INTS,
     SAFETY_REALS,
@@ -147,7 +148,8 @@ def force_residual(mass, momentum, qdot_after, dt):
 def breaks_of_step(mj, shield, dt):
     """The premise bits the state after a physics step of Δt = ``dt`` (s) tells of it (after
     :func:`record_shield_step` kept its prediction): ``BREAK_CONTACT`` for constraint force
-    beyond the friction-loss bound, ``BREAK_UNMODELLED_FORCE`` for ‖r‖₂ > δ + ‖b‖₂."""
+    beyond the friction-loss bound, ``BREAK_UNMODELLED_FORCE`` for ‖r‖₂ > δ + ‖b‖₂,
+    ``BREAK_INTEGRATOR`` for q⁺ ≠ q + Δt q̇⁺ (``PremiseMonitor.breaks_in_last_step``)."""
     bits = 0
     if contact_in_step(mj, shield.dofs, shield.friction):
         bits |= BREAK_CONTACT
@@ -159,6 +161,10 @@ def breaks_of_step(mj, shield, dt):
     bound = shield.reals[SR.force_bound]
     if residual > bound * (1.0 + _ROUND_OFF) + _ROUND_OFF * (1.0 + scale):
         bits |= BREAK_UNMODELLED_FORCE
+    for j in range(n):
+        after = mj.qpos[shield.qpos_index[j]]
+        if abs(after - (shield.position[j] + dt * qdot[j])) > 1e-12 * (1.0 + abs(after)):
+            bits |= BREAK_INTEGRATOR
     return bits
 
 
@@ -170,6 +176,8 @@ def record_breaks_of_step(mj, shield, substep, dt):
         record_break(shield.ints, substep, BREAK_CONTACT)
     if bits & BREAK_UNMODELLED_FORCE:
         record_break(shield.ints, substep, BREAK_UNMODELLED_FORCE)
+    if bits & BREAK_INTEGRATOR:
+        record_break(shield.ints, substep, BREAK_INTEGRATOR)
 
 
 @kernel
@@ -283,6 +291,7 @@ def record_shield_step(substep, t, dt, handles, mj, shield, tau_external, human,
     qdot = vec(work, spec, S.qdot)
     predicted_momentum(mass, vec(work, spec, S.bias), qdot, vec(work, spec, S.tau),
                        tau_external, dt, shield.momentum)  # fmt: skip
+    shield.position[:] = vec(work, spec, S.q)
 
 
 @kernel

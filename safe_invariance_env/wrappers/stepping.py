@@ -141,6 +141,7 @@ class JointMotors:
                     f"{mujoco.mjtDyn(model.actuator_dyntype[i]).name}: its force would follow "
                     "ctrl with a lag, not within the physics step it is set in"
                 )
+            _refuse_motor_extras(model, i, label)
             gain = float(model.actuator_gainprm[i, 0])
             if not (np.isfinite(gain) and gain != 0.0):
                 raise InvalidInputError(
@@ -175,6 +176,31 @@ class JointMotors:
             and np.array_equal(self.actuators, other.actuators)
             and np.array_equal(self.gear, other.gear)
             and np.array_equal(self.torque_limits, other.torque_limits)
+        )
+
+
+def _refuse_motor_extras(model: mujoco.MjModel, actuator: int, label: str) -> None:
+    """A motor's own damping (``damping``, ``dampingpoly``) or a delay (``delay``) would
+    apply a force other than gear · ctrl within the physics step it is set in."""
+    damping = getattr(model, "actuator_damping", None)
+    if damping is not None and damping[actuator] != 0.0:
+        raise InvalidInputError(
+            f'actuator {label}: expected no actuator damping (damping="0"), got '
+            f"{float(damping[actuator])}: its force −damping · q̇ is not the torque the shield "
+            "plans; give the joint damping instead (modelled)"
+        )
+    poly = getattr(model, "actuator_dampingpoly", None)
+    if poly is not None and np.any(poly[actuator] != 0.0):
+        raise InvalidInputError(
+            f"actuator {label}: expected no polynomial actuator damping, got "
+            f"{poly[actuator].tolist()}"
+        )
+    delay = getattr(model, "actuator_delay", None)
+    if delay is not None and delay[actuator] > 0.0:
+        raise InvalidInputError(
+            f"actuator {label}: expected no actuation delay, got delay="
+            f"{float(delay[actuator])} s: the shield's torque would be applied later than "
+            "the physics step it is planned for"
         )
 
 
@@ -238,9 +264,10 @@ def use_euler(model: mujoco.MjModel, owner: str) -> bool:
     if integrator == mujoco.mjtIntegrator.mjINT_EULER:
         return False
     model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    why = _WHY_NOT.get(integrator, "it is not the Euler plant (M + Δt D) the shield predicts")
     warnings.warn(
         f"{owner}: integrator {integrator.name} switched to mjINT_EULER, because every "
-        f"physics step runs mj_step1 → torque filter → mj_step2 and {_WHY_NOT[integrator]}; "
+        f"physics step runs mj_step1 → torque filter → mj_step2 and {why}; "
         "the env's dynamics now differ from its unwrapped default",
         UserWarning,
         stacklevel=3,
