@@ -103,6 +103,11 @@ _LATE = (
     'polycoef="0 1 0 0 0"/></equality>'
 )
 _WELD = '<equality><weld name="hold" body1="holder" body2="b4"/></equality>'
+_BOXES = (
+    '<body name="o1" pos="1.5 1.5 0.2"><freejoint/><geom size="0.05" contype="0" '
+    'conaffinity="0"/></body><body name="o2" pos="1.5 1.8 0.2"><freejoint/>'
+    '<geom size="0.05" contype="0" conaffinity="0"/></body>'
+)
 _WALL = '<geom name="wall" type="box" pos="0.79 0.27 0.1" size="0.015 0.015 0.2"/>'
 
 #: Every MuJoCo model feature the audit answers, on the 4-joint arm.
@@ -118,6 +123,10 @@ FEATURES: dict[str, Feature] = {
     "gravity_off": Feature({"flag": '<flag gravity="disable"/>'}, "modelled"),
     "discrete_integrator": Feature({"integrator": "discrete"}, "modelled"),
     "rk4_integrator": Feature({"integrator": "RK4"}, "modelled"),
+    "weld_elsewhere": Feature(  # an active equality that does not reach the arm
+        {"world": _BOXES, "equality": '<equality><weld body1="o1" body2="o2"/></equality>'},
+        "modelled",
+    ),
     # bounded: friction loss within δ + ‖b‖₂
     "joint_frictionloss": Feature(
         {"j1": 'frictionloss="0.3"', "j2": 'frictionloss="0.2"'}, "bounded"

@@ -362,7 +362,9 @@ def test_sigint_saves_model_and_summary_and_prints_the_resume_command(interrupte
     assert line.startswith("train.py: interrupted (SIGINT) at ")
     assert str(run) in line
     assert line.endswith(f"resume with: {train.python_command()} train.py --resume {run}")
-    assert train.python_command() == ".venv/bin/python" or ".venv" not in sys.executable
+    # an interpreter under the current folder (README's .venv) is named relative to it
+    inside = Path(sys.executable).is_relative_to(Path.cwd())
+    assert Path(train.python_command()).is_absolute() != inside
     summary = json.loads((run / "summary.json").read_text())
     assert summary["interrupted"] is True
     steps = summary["total_timesteps"]

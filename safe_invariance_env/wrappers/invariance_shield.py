@@ -297,7 +297,9 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             motors = JointMotors.of(base.model, model.joint_names)
             refuse_unmodelled(base.model, dofs, model.joint_names, motors.actuators.tolist())
             friction = friction_bound(base.model, dofs, model.joint_names)
-            self.shield = self._build_shield(base, model, rows, lyapunov, friction)
+            self.shield = self._build_shield(
+                model, rows, lyapunov, friction, motors.torque_limits, base.model.opt.timestep
+            )
             self.premises = PremiseMonitor(
                 base.model, dofs, self.shield.constraints.constraints,
                 self.settings.disturbance_bound, friction, model.qpos_index.tolist(),
@@ -311,16 +313,17 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _build_shield(
         self,
-        base: MujocoEnv,
         model: MujocoRobotModel,
         constraints: Sequence[Constraint],
         lyapunov: LyapunovRow | None,
         friction: FloatArray,
+        limits: FloatArray,
+        dt: float,
     ) -> TorqueShield:
-        """The TorqueShield of this wrapper: the settings, the motors' torque box, Δt, and
-        δ + ‖b‖₂ as its P3 bound (b: the friction-loss bound, ``model_audit.friction_bound``)."""
+        """The TorqueShield of this wrapper: the settings, the torque box within the motors'
+        ``limits`` (N·m), Δt = ``dt`` (s), and δ + ‖b‖₂ as its P3 bound (b: the friction-loss
+        bound, ``model_audit.friction_bound``)."""
         chosen = self.settings
-        limits = JointMotors.of(base.model, model.joint_names).torque_limits
         given = chosen.torque_limits
         tau_max = require_vector(
             limits if given is None else list(given),
@@ -336,7 +339,7 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             constraints,
             tau_min=-tau_max,
             tau_max=tau_max,
-            dt=float(base.model.opt.timestep),
+            dt=float(dt),
             lyapunov=lyapunov,
             settings=chosen.replace(
                 plant=chosen.plant or PHYSICS_STEP_PLANT,

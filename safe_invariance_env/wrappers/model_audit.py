@@ -142,6 +142,8 @@ def _equality_reaches(reach: _Reach, equality: int) -> bool:
         if int(m.eq_objtype[equality]) == int(mujoco.mjtObj.mjOBJ_SITE):
             return reach.site(first) or reach.site(second)
         return reach.body(first) or reach.body(second)
+    if kind == _EQ.mjEQ_DISTANCE:  # between two geoms
+        return any(g >= 0 and reach.body(int(m.geom_bodyid[g])) for g in (first, second))
     if kind in (_EQ.mjEQ_FLEX, _EQ.mjEQ_FLEXVERT, _EQ.mjEQ_FLEXSTRAIN):
         return reach.flex(first)
     return True  # a type this audit does not know: assume it reaches
