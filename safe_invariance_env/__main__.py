@@ -56,7 +56,8 @@ def overview() -> str:
             for script, target in SCRIPTS.items()
         ),
         "",
-        "docs: README.md in the repository root (quick start, training, evaluation, the paper)",
+        "docs: README.md in the repository root (quick start, examples, results), and docs/ "
+        "(the guarantee, the shield, your own env, training, benchmarks)",
     ]
     return "\n".join(lines)
 

@@ -8,7 +8,7 @@ robot dynamics q̈ = M⁻¹(τ + τ_ext − (C q̇ + g)) this is the I/O-lineari
     y^(r) = a τ + b,   a = c M⁻¹,   b = a (τ_ext − C q̇ − g) + d,
 
 i.e. eqs. (14)–(17) with the torque error e_τ = −τ_ext. A bound δ on unmeasured external
-joint torque, ‖τ_unmeasured‖₂ ≤ δ, adds the robust margin ‖a‖ δ to b (DESIGN §3).
+joint torque, ‖τ_unmeasured‖₂ ≤ δ, adds the robust margin ‖a‖ δ to b (docs/guarantee.md, P3).
 :class:`ConstraintSet` does that for all blocks with one solve against M.
 """
 

@@ -1,0 +1,185 @@
+"""The tables README.md cites, generated from the measurement files in ``results/``.
+
+Every number a table shows comes from a JSON file that a command wrote (the file's
+``"command"`` key, or the list below), never from a hand:
+
+=============================  ==========================================================
+``results/safety.json``        ``evaluate.py --policy impedance zero random adversarial
+                               --episodes 10 --seed 1000 --json results/safety.json``
+``results/training.json``      ``train.py``'s ``runs/<name>/summary.json`` (default config,
+                               ``--compare-unshielded``), copied
+``results/bench.json``         ``python -m safe_invariance_env.bench --json results/bench.json``
+``results/tests.json``         ``python -m safe_invariance_env.cli.results --record-pytest LOG``
+                               (the last line of a ``pytest`` run's output)
+=============================  ==========================================================
+
+``python -m safe_invariance_env.cli.results`` prints each table; ``--write`` puts them into
+README.md between ``<!-- results:NAME -->`` and ``<!-- /results:NAME -->``;
+``tests/test_results_tables.py`` fails when a table there differs from what this prints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from safe_invariance_env.cli.common import program, stderr_line
+from safe_invariance_env.errors import SafeInvarianceError
+
+#: The module ``python -m`` runs.
+MODULE = "safe_invariance_env.cli.results"
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "results"
+#: The documents whose marked tables this module writes.
+DOCUMENTS = (ROOT / "README.md",)
+
+
+class ResultsError(SafeInvarianceError):
+    """A results file is missing or lacks a key a table needs."""
+
+
+def _load(folder: Path, name: str) -> dict[str, Any]:
+    path = folder / name
+    if not path.is_file():
+        raise ResultsError(f"{path}: missing (its command is in cli/results.py's docstring)")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ResultsError(f"{path}: not JSON ({error.msg}, line {error.lineno})") from None
+    if not isinstance(data, dict):
+        raise ResultsError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.1f} min"
+
+
+def summary_table(folder: Path = RESULTS) -> str:
+    """README's results table: safety (scripted nominal controllers, shielded and not), RL
+    (the default PPO run and its unshielded twin) and speed (the benchmark's ratios)."""
+    safety = _load(folder, "safety.json")["results"]
+    training = _load(folder, "training.json")
+    bench = _load(folder, "bench.json")["targets"]
+    tests = _load(folder, "tests.json")
+    on = [row for row in safety if row["shielded"]]
+    off = [row for row in safety if not row["shielded"]]
+    policies = ", ".join(row["policy"] for row in on)
+    episodes = on[0]["episodes"]
+
+    def total(rows: list[dict[str, Any]], key: str) -> int:
+        return sum(int(row[key]) for row in rows)
+
+    twin = training.get("unshielded", {})
+    steps = training["total_timesteps"]
+    rows = [
+        ("**Safety**: violating physics steps, true constraints "
+         f"({policies}; {episodes} episodes each)",
+         f"{total(on, 'violations') + total(on, 'limit_violations'):,}",
+         f"{total(off, 'violations') + total(off, 'limit_violations'):,}",
+         "`results/safety.json`"),
+        ("of them with no earlier premise break (the guarantee says 0)",
+         f"{total(on, 'violations_without_premise_break'):,}",
+         f"{total(off, 'violations_without_premise_break'):,}", ""),
+        ("closest approach to the human (m; < 0: inside)",
+         f"{min(row['min_clearance'] for row in on):+.3f}",
+         f"{min(row['min_clearance'] for row in off):+.3f}", ""),
+        (f"**RL**: PPO success on {training['eval_episodes']} held-out goals "
+         f"({steps:,} env steps)",
+         f"{training['eval_success_rate']:.2f}",
+         f"{twin['eval_success_rate']:.2f}" if twin else "—",
+         "`results/training.json`"),
+        ("violating physics steps in training",
+         f"{int(training['training_safety']['violations']):,}",
+         f"{int(twin['training_safety']['violations']):,}" if twin else "—", ""),
+        ("training time (2 cores; conditions in `results/README.md`)",
+         _minutes(training["train_seconds"]),
+         _minutes(twin["train_seconds"]) if twin else "—", ""),
+        ("**Speed**: PandaHuman-v0 env steps/s, shielded ÷ unshielded",
+         f"{bench['shielded_throughput_ratio']['value']:.2f}", "1", "`results/bench.json`"),
+        ("shielded physics step ÷ bare `mj_step`",
+         f"{bench['shielded_physics_step_over_mj_step']['value']:.1f}×", "", ""),
+        ("**Tests**: how long the default suite takes (numba compile included)",
+         f"{tests['passed'] + tests['failed']} tests, {_minutes(tests['seconds'])}", "",
+         "`results/tests.json`"),
+    ]  # fmt: skip
+    lines = ["| | shielded | unshielded | from |", "|---|---|---|---|"]
+    lines += [f"| {what} | {a} | {b} | {source} |" for what, a, b, source in rows]
+    return "\n".join(lines)
+
+
+#: Every generated table by the name its markers carry.
+TABLES: dict[str, Callable[[Path], str]] = {"summary": summary_table}
+
+_BLOCK = re.compile(r"(<!-- results:(\w+) -->\n)(.*?)(<!-- /results:\2 -->)", re.DOTALL)
+
+
+def rewrite(text: str, folder: Path = RESULTS) -> str:
+    """``text`` with every marked table replaced by what :data:`TABLES` makes of ``folder``."""
+
+    def fill(match: re.Match[str]) -> str:
+        name = match.group(2)
+        if name not in TABLES:
+            raise ResultsError(f"unknown results table {name!r}; known: {sorted(TABLES)}")
+        return f"{match.group(1)}{TABLES[name](folder)}\n{match.group(4)}"
+
+    return _BLOCK.sub(fill, text)
+
+
+def record_pytest(log: Path, out: Path) -> dict[str, Any]:
+    """The counts and seconds of a pytest run's last summary line, written to ``out``."""
+    lines = [line for line in log.read_text().splitlines() if " in " in line and "passed" in line]
+    if not lines:
+        raise ResultsError(f"{log}: no pytest summary line ('N passed ... in S s') found")
+    last = lines[-1]
+    passed = re.search(r"(\d+) passed", last)
+    seconds = re.search(r" in ([\d.]+)s", last)
+    if passed is None or seconds is None:
+        raise ResultsError(f"{log}: cannot read the summary line {last!r}")
+    record = {
+        "command": ".venv/bin/python -m pytest",
+        "passed": int(passed.group(1)),
+        "failed": int(m.group(1)) if (m := re.search(r"(\d+) failed", last)) else 0,
+        "seconds": float(seconds.group(1)),
+    }
+    out.write_text(json.dumps(record, indent=1) + "\n")
+    return record
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog=program(MODULE),
+        description="Print (or --write into README.md) the tables generated from results/.",
+    )
+    parser.add_argument("--results", type=Path, default=RESULTS, help="the results folder")
+    parser.add_argument("--write", action="store_true", help="rewrite the marked tables")
+    parser.add_argument("--record-pytest", type=Path, metavar="LOG",
+                        help="write results/tests.json from a pytest run's output")  # fmt: skip
+    return parser.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        if args.record_pytest is not None:
+            print(json.dumps(record_pytest(args.record_pytest, args.results / "tests.json")))
+            return 0
+        for document in DOCUMENTS:
+            text = document.read_text()
+            if args.write:
+                document.write_text(rewrite(text, args.results))
+        for name, table in TABLES.items():
+            print(f"{name}:\n{table(args.results)}\n")
+    except SafeInvarianceError as error:
+        stderr_line(program(MODULE), f"error: {error}")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
