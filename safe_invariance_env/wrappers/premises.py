@@ -267,6 +267,7 @@ class PremiseMonitor:
         self.mass = np.zeros((n, n))
         self.momentum = np.zeros(n)
         self.position = np.zeros(n)
+        self._zeros = np.zeros(n)  # τ_ext of an env that measures none
         self._predicted = False
         self.spheres = [
             c
@@ -374,15 +375,11 @@ class PremiseMonitor:
         the measured τ_ext (N·m, None: 0)."""
         mass, bias = dynamics
         self.mass[:] = mass
-        external = self._no_external if tau_external is None else tau_external
+        external = self._zeros if tau_external is None else tau_external
         qdot = data.qvel[self._dof_index]
         self._predict(mass, bias, qdot, tau, external, self.dt, self.momentum)
         self.position[:] = data.qpos[self.qpos_index]
         self._predicted = True
-
-    @property
-    def _no_external(self) -> FloatArray:
-        return np.zeros(self.dofs.size)
 
     def breaks_in_last_step(self, data: mujoco.MjData) -> list[str]:
         """What the physics step that just ran (after :meth:`predict`) broke of P3 and P1:
