@@ -14,11 +14,14 @@ MuJoCo can put on a controlled degree of freedom is one of four things
 * **refused** here (:func:`refuse_unmodelled`), naming the element and what would be
   accepted: another actuator reaching the joints, gravity compensation routed through the
   actuators (``actuatorgravcomp``), an active equality constraint on the arm, friction
-  loss on a spatial tendon over the arm, sleeping islands;
+  loss on a spatial tendon over the arm, polynomial joint damping, sleeping islands (a
+  motor's own damping or delay is refused with the motors, ``JointMotors.of``);
 * **monitored** at every physics step (``wrappers.premises``): contacts, joint and tendon
-  limits, equality constraints switched on at run time ("contact"), and — the general
-  answer — the torque the step really applied against the one the shield predicted
-  ("unmodelled_force"), which catches a feature nobody listed.
+  limits, equality constraints switched on at run time ("contact"), a step that does not
+  end at q + Δt q̇⁺ ("integrator"), and — the general answer — the torque the step really
+  applied against the one the shield predicted ("unmodelled_force"), which catches a
+  feature nobody listed; bodies, joints or sites moved between env steps are a new start
+  of the induction ("state_set").
 """
 
 from __future__ import annotations
