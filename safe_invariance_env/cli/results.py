@@ -169,10 +169,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.record_pytest is not None:
             print(json.dumps(record_pytest(args.record_pytest, args.results / "tests.json")))
             return 0
-        for document in DOCUMENTS:
-            text = document.read_text()
-            if args.write:
-                document.write_text(rewrite(text, args.results))
+        if args.write:
+            for document in DOCUMENTS:
+                document.write_text(rewrite(document.read_text(), args.results))
         for name, table in TABLES.items():
             print(f"{name}:\n{table(args.results)}\n")
     except SafeInvarianceError as error:

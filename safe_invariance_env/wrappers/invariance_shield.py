@@ -120,9 +120,12 @@ def _refuse_above_the_motors(
         )
 
 
-def _checked_motors(target: Shieldable, joint_names: Sequence[str]) -> JointMotors:
-    """The motors ``target``'s stepping drives, which must be those of ``joint_names`` as
-    the model has them now (an env that read them when it was built may be out of date)."""
+def _checked_motors(
+    target: Shieldable, joint_names: Sequence[str], current: JointMotors
+) -> JointMotors:
+    """The motors ``target``'s stepping drives, which must be ``current``, those of
+    ``joint_names`` as the model has them now (an env that read them when it was built
+    may be out of date)."""
     motors = target.joint_motors
     name = type(target).__name__
     if motors.joint_names != tuple(joint_names):
@@ -130,7 +133,7 @@ def _checked_motors(target: Shieldable, joint_names: Sequence[str]) -> JointMoto
             f"{name}: the shield's joints {tuple(joint_names)} differ from the joints the env "
             f"drives {motors.joint_names}"
         )
-    if not motors.same_as(JointMotors.of(target.model, joint_names)):
+    if not motors.same_as(current):
         raise InvalidInputError(
             f"{name}: its motors (gear · gain, torque limits) were read from the model when "
             "its stepping was built, and the model's actuators have changed since; build the "
@@ -304,7 +307,7 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 base.model, dofs, self.shield.constraints.constraints,
                 self.settings.disturbance_bound, friction, model.qpos_index.tolist(),
             )  # fmt: skip
-            return target, _checked_motors(target, model.joint_names)
+            return target, _checked_motors(target, model.joint_names, motors)
         except BaseException:  # a refused wrap (or any failure) leaves the env as it was
             base.model.opt.integrator = integrator
             if isinstance(target, MujocoArm):
