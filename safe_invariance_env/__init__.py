@@ -24,7 +24,7 @@ Importing the package registers the environments.
 
 import gymnasium
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 from safe_invariance_env.errors import (
     ClosedShieldError,
