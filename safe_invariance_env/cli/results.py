@@ -14,8 +14,9 @@ Every number a table shows comes from a JSON file that a command wrote (the file
 =============================  ==========================================================
 
 ``python -m safe_invariance_env.cli.results`` prints each table; ``--write`` puts them into
-README.md between ``<!-- results:NAME -->`` and ``<!-- /results:NAME -->``;
-``tests/test_results_tables.py`` fails when a table there differs from what this prints.
+README.md and the pages of ``docs/`` between ``<!-- results:NAME -->`` and
+``<!-- /results:NAME -->``; ``tests/test_docs.py`` fails when a table there differs from
+what this prints from the committed files.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ MODULE = "safe_invariance_env.cli.results"
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "results"
 #: The documents whose marked tables this module writes.
-DOCUMENTS = (ROOT / "README.md",)
+DOCUMENTS = (ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")))
 
 
 class ResultsError(SafeInvarianceError):
@@ -113,8 +114,115 @@ def summary_table(folder: Path = RESULTS) -> str:
     return "\n".join(lines)
 
 
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def safety_table(folder: Path = RESULTS) -> str:
+    """Each scripted nominal controller, shielded and not: violating physics steps (true
+    constraints: human and joint/speed limits), those with no earlier premise break, the
+    closest approach, how often the shield corrected, success."""
+    rows = []
+    for row in _load(folder, "safety.json")["results"]:
+        rows.append((
+            f"`{row['policy']}`", "on" if row["shielded"] else "off",
+            f"{row['episodes']}", f"{row['physics_steps']:,}",
+            f"{row['violations']:,}", f"{row['limit_violations']:,}",
+            f"{row['violations_without_premise_break']:,}",
+            f"{row['episodes_with_violation']}", f"{row['min_clearance']:+.4f}",
+            f"{row['mean_shield_active']:.3f}" if row["shielded"] else "—",
+            f"{row['success_rate']:.2f}",
+        ))  # fmt: skip
+    header = ("policy", "shield", "episodes", "physics steps", "violating steps (human)",
+              "limit violations", "all violating steps with no earlier premise break",
+              "episodes violated", "closest approach (m)", "shield active", "success")  # fmt: skip
+    return _table(header, rows)
+
+
+def training_table(folder: Path = RESULTS) -> str:
+    """The default ``train.py`` run: training budget and safety, evaluation on held-out
+    goals, against its untrained policy."""
+    run = _load(folder, "training.json")
+    train, initial = run["training_safety"], run.get("eval_initial", {})
+    first, last = run["eval_seeds"]
+    held_out = f"{run['eval_episodes']} goals, seeds {first}–{last}"
+    rows = [
+        ("env steps (policy steps of 20 ms)", f"{run['total_timesteps']:,}", "—"),
+        ("training episodes / physics steps",
+         f"{train['episodes']:,} / {train['physics_steps']:,}", "—"),
+        ("violating physics steps in training (no earlier premise break)",
+         f"{train['violations'] + train['limit_violations']:,} "
+         f"({train['violations_without_premise_break']:,})", "—"),
+        ("training time (conditions in `results/README.md`)",
+         _minutes(run["train_seconds"]), "—"),
+        (f"eval success ({held_out})", f"{run['eval_success_rate']:.2f}",
+         f"{initial['success_rate']:.2f}" if "success_rate" in initial else "—"),
+        ("eval return (a random policy's)",
+         f"{run['eval_return_trained']:.0f} ({run['eval_return_random']:.0f})",
+         f"{initial['return']:.0f}" if "return" in initial else "—"),
+        ("eval violating physics steps (no earlier premise break)",
+         f"{run['eval_violations']:,} ({run['eval_violations_without_premise_break']:,})",
+         f"{initial['violations']:,}" if "violations" in initial else "—"),
+        ("fraction of physics steps the shield corrected (eval)",
+         f"{run['eval_shield_active']:.3f}",
+         f"{initial['shield_active']:.3f}" if "shield_active" in initial else "—"),
+    ]  # fmt: skip
+    return _table(("", "trained policy", "untrained policy"), rows)
+
+
+def bench_calls_table(folder: Path = RESULTS) -> str:
+    """The shield's time per call (``TorqueShield.from_data``: MjData → τ_c), by row count,
+    backend and solver: median / p99 µs, and the model read within it."""
+    rows = []
+    for row in _load(folder, "bench.json")["shield_call"]:
+        total, model = row["total"], row["model"]
+        rows.append((
+            f"{row['rows']}", row["backend"], f"`{row['solver']}`",
+            f"{total['median_us']:.1f} / {total['p99_us']:.0f}",
+            f"{model['median_us']:.1f}", f"{row['corrected_fraction']:.2f}",
+        ))  # fmt: skip
+    header = ("rows", "backend", "solver", "call µs, median / p99", "model read µs (median)",
+              "corrected")  # fmt: skip
+    return _table(header, rows)
+
+
+def bench_targets_table(folder: Path = RESULTS) -> str:
+    """Every target the benchmark checks: measured value, limit, stretch, met."""
+    rows = []
+    for name, target in _load(folder, "bench.json")["targets"].items():
+        stretch = target.get("stretch")
+        rows.append((
+            f"`{name}`", f"{target['value']:.3g}", f"{target['limit']:.3g}",
+            "yes" if target["met"] else "**no**",
+            "—" if stretch is None else f"{stretch:.3g}",
+            "—" if target.get("stretch_met") is None else
+            ("yes" if target["stretch_met"] else "no"),
+        ))  # fmt: skip
+    return _table(("target", "measured", "limit", "met", "stretch", "stretch met"), rows)
+
+
+def bench_conditions(folder: Path = RESULTS) -> str:
+    """The machine and budget the benchmark file was measured with."""
+    meta = _load(folder, "bench.json")["meta"]
+    load = meta["load_average_before"]
+    return (
+        f"{meta['cpus']} CPUs, {meta['machine']}, Python {meta['python']}, numpy "
+        f"{meta['numpy']}, MuJoCo {meta['mujoco']}; load average before the run "
+        f"{load[0]:.1f}; the run took {_minutes(meta['seconds'])}."
+    )
+
+
 #: Every generated table by the name its markers carry.
-TABLES: dict[str, Callable[[Path], str]] = {"summary": summary_table}
+TABLES: dict[str, Callable[[Path], str]] = {
+    "summary": summary_table,
+    "safety": safety_table,
+    "training": training_table,
+    "bench_calls": bench_calls_table,
+    "bench_targets": bench_targets_table,
+    "bench_conditions": bench_conditions,
+}
 
 _BLOCK = re.compile(r"(<!-- results:(\w+) -->\n)(.*?)(<!-- /results:\2 -->)", re.DOTALL)
 
