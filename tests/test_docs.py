@@ -4,6 +4,7 @@ resolve, their generated tables are what the committed measurement files say."""
 from __future__ import annotations
 
 import re
+import runpy
 import warnings
 from pathlib import Path
 
@@ -13,8 +14,9 @@ from safe_invariance_env.cli import results
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+DOCS = sorted((ROOT / "docs").rglob("*.md"))
 #: The documents whose every Python block must run as written.
-RUNNABLE = (README, ROOT / "docs" / "own_env.md")
+RUNNABLE = (README, *DOCS)
 _BLOCK = re.compile(r"```python\n(.*?)```", re.DOTALL)
 _LINK = re.compile(r"\]\(([^)#\s]+)(#[^)\s]*)?\)")
 
@@ -33,21 +35,32 @@ def test_the_quick_start_has_the_two_commands_ci_relies_on() -> None:
 
 def _blocks() -> list:
     return [
-        pytest.param(document.name, k, match.group(1), id=f"{document.name}-{k}")
+        pytest.param(
+            str(document.relative_to(ROOT)),
+            k,
+            match.group(1),
+            id=f"{document.relative_to(ROOT)}-{k}",
+        )
         for document in RUNNABLE
         for k, match in enumerate(_BLOCK.finditer(document.read_text()))
     ]
 
 
 @pytest.mark.parametrize(("document", "index", "code"), _blocks())
-def test_every_python_example_runs_as_written(document: str, index: int, code: str) -> None:
+def test_every_python_example_runs_as_written(
+    document: str, index: int, code: str, tmp_path: Path
+) -> None:
+    # From a file of its own, as a user's script would run: numba caches a kernel the
+    # example defines next to its file.
+    script = tmp_path / f"example_{index}.py"
+    script.write_text(code)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # the RK4 → Euler switch says so
-        exec(compile(code, f"{document}[{index}]", "exec"), {"__name__": "__example__"})
+        runpy.run_path(str(script), run_name="__example__")
 
 
 def test_every_relative_link_of_the_readme_and_docs_resolves() -> None:
-    documents = [README, ROOT / "configs" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    documents = [README, ROOT / "configs" / "README.md", ROOT / "results" / "README.md", *DOCS]
     broken = []
     for document in documents:
         for target, _ in _LINK.findall(document.read_text()):
@@ -58,13 +71,30 @@ def test_every_relative_link_of_the_readme_and_docs_resolves() -> None:
     assert broken == []
 
 
-def test_the_readme_tables_are_what_the_results_files_say() -> None:
-    text = README.read_text()
-    assert "<!-- results:summary -->" in text
+def test_the_readme_has_the_results_table() -> None:
+    assert "<!-- results:summary -->" in README.read_text()
+
+
+@pytest.mark.parametrize("document", results.DOCUMENTS, ids=lambda p: p.name)
+def test_every_generated_table_is_what_the_results_files_say(document: Path) -> None:
+    text = document.read_text()
     assert results.rewrite(text) == text, (
-        "README.md's results table differs from results/: run "
+        f"{document.relative_to(ROOT)}: a table differs from results/: run "
         ".venv/bin/python -m safe_invariance_env.cli.results --write"
     )
+
+
+def test_every_results_table_is_cited_somewhere() -> None:
+    text = "".join(document.read_text() for document in results.DOCUMENTS)
+    assert [name for name in results.TABLES if f"<!-- results:{name} -->" not in text] == []
+
+
+def test_an_edited_number_in_a_table_is_caught() -> None:
+    text = README.read_text()
+    digit = re.compile(r"\d").search(text, text.index("<!-- results:summary -->"))
+    assert digit is not None
+    edited = f"{text[: digit.start()]}{(int(digit.group()) + 1) % 10}{text[digit.end() :]}"
+    assert results.rewrite(edited) != edited
 
 
 def test_the_results_command_names_a_missing_file(tmp_path, capsys) -> None:
