@@ -11,6 +11,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from docutils import nodes
+from sphinx import addnodes
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -38,6 +41,13 @@ autodoc_typehints = "description"
 # A method without a docstring of its own (Gymnasium's step, reset) says nothing here.
 autodoc_inherit_docstrings = False
 autodoc_class_signature = "separated"
+# Array types by their names, not numpy's expansion of them.
+autodoc_type_aliases = {
+    "ArrayLike": "numpy.typing.ArrayLike",
+    "FloatArray": "FloatArray",
+    "IntArray": "IntArray",
+    "BoolArray": "BoolArray",
+}
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_rtype = False
@@ -52,5 +62,23 @@ def _escape_absolute_values(app, what, name, obj, options, lines: list[str]) -> 
     lines[:] = [line.replace("|", r"\|") for line in lines]
 
 
+def _alias_names(app, doctree) -> None:
+    """Sphinx 8 prints an alias inside a generic (``tuple[FloatArray, ...]``) as the
+    nodes ``TypeAliasForwardRef`` ``(`` ``'FloatArray'`` ``)``; the reader wants the name."""
+    for ref in list(doctree.findall(addnodes.pending_xref)):
+        parent = ref.parent
+        if ref.astext() != "TypeAliasForwardRef" or parent is None:
+            continue
+        index = parent.index(ref)
+        parts = parent.children[index : index + 4]
+        if len(parts) < 4 or parts[1].astext() != "(" or parts[3].astext() != ")":
+            continue
+        name = parts[2].astext().strip("'‘’")
+        for part in parts[1:]:
+            parent.remove(part)
+        parent.replace(ref, nodes.Text(name))
+
+
 def setup(app) -> None:
     app.connect("autodoc-process-docstring", _escape_absolute_values)
+    app.connect("doctree-read", _alias_names)
