@@ -19,7 +19,8 @@ Action space: ``Box(-1, 1, (7,), float32)`` (3 for ``ee_velocity``); τ_nominal 
 ``action="joint_velocity"`` the action is a joint-velocity command instead,
 q̇_des = a ⊙ ``joint_speed_fraction`` · q̇_max, and the env turns it into the torque held
 over the env step, τ = M(q) (q̇_des − q̇) / (2 Δt_env) + C(q, q̇) q̇ (clipped to ±τ_max;
-+ g(q) as above): half the velocity error closes per env step. With
++ g(q) after the clip with ``gravity_compensation``, inside the clipped torque without
+it): half the velocity error closes per env step. With
 ``action="ee_velocity"`` the action space is ``Box(-1, 1, (3,))``, an end-effector
 velocity ṗ_des = a · ``ee_speed`` (m/s, world frame); the env turns it into
 q̇_des = J⁺ ṗ_des + (I − J†J) k_n (q_home − q) (J⁺ the damped, J† the exact pseudo-inverse

@@ -43,7 +43,8 @@ constraints know them, ``docs/guarantee.md`` §5; MuJoCo forces it does not mode
 make the arm differ), ``preference_steps`` and ``preferences_relaxed`` (physics steps
 whose fallback relaxed preference rows to the guarantee behind them — feasible if that was
 all it gave up — and those rows' labels), ``solve_time_us`` (mean shield time per physics
-step), ``tau_nominal`` and ``tau_applied`` (unless the env reports its own).
+step), ``tau_nominal`` (the torque the shield was given, in place of an env's own) and
+``tau_applied`` (unless the env reports its own).
 
 Premises of the guarantee, checked at every physics step
 (:mod:`~safe_invariance_env.wrappers.premises`, ``docs/guarantee.md``): ``premise_ok`` (False
@@ -516,7 +517,7 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         room = self.shield.constraints.preference_room
         if room is None:
             return start.phi_max > 0.0
-        return bool((start.phi - room > 0.0).any())  # degree 1 where room > 0: Φ = y
+        return bool((start.phi - room > 0.0).any())  # a preference row: Φ beyond its room r
 
     def close(self) -> None:
         """Remove the torque filter from the env, then close the env; idempotent."""

@@ -1,7 +1,7 @@
 """The exact-chain check of ``docs/guarantee.md`` §4 in compiled code, and row values at
 a state from its kinematics alone.
 
-Reference: ``TorqueShield._exact_chain_step`` and ``_chain_input``: y at the predicted
+Reference: ``NumpyBackend.exact_chain_step`` and ``_chain_input``: y at the predicted
 q⁺ of the Euler step, Lemma 2's condition on every row's chain input, and re-solves of
 (36) with the bounds lowered by the measured model error; :func:`state_values` is
 ``ConstraintSet.values`` at a MjData's (qpos, qvel) on the same scratch MjData.
@@ -87,7 +87,7 @@ def _values_need_jacobians(spec):
 
 @kernel
 def next_outputs(handles, scratch, spec, consts, work):
-    """TorqueShield._chain_input's prediction: y_{k+1} = h(q⁺, t + Δt) of every row for τ_c.
+    """NumpyBackend._chain_input's prediction: y_{k+1} = h(q⁺, t + Δt) of every row for τ_c.
 
     The points at q⁺ from ``mj_kinematics`` (and J(q⁺) from ``mj_comPos`` + ``mj_jac`` when
     a block needs it) on the scratch MjData ``handles`` = (mjModel*, mjData*), whose other
@@ -173,7 +173,7 @@ def _secant_extra(shortfall, previous_shortfall, bound, previous_bound):
 @kernel
 def _lower_bounds(spec, consts, work, attempt):
     """Lower every failing row's bound by its model error, the check's and the QP's
-    tolerance and the secant's extra (TorqueShield._exact_chain_step), into ``z_max``."""
+    tolerance and the secant's extra (NumpyBackend.exact_chain_step), into ``z_max``."""
     feasibility = vec(consts, spec, S.scalars)[SCALARS.feasibility_tol]
     a, b = mat(work, spec, S.a), vec(work, spec, S.b)
     bound, robust = vec(work, spec, S.chain_bound), vec(work, spec, S.chain_robust)
@@ -235,7 +235,7 @@ def _advance_history(spec, consts, work, t):
 
 @kernel
 def exact_chain(handles, scratch, spec, consts, work, iwork, t, result):
-    """TorqueShield._exact_chain_step after ``solve_rows`` returned ``result``: τ_c is
+    """NumpyBackend.exact_chain_step after ``solve_rows`` returned ``result``: τ_c is
     accepted only if every row's exact chain input meets Lemma 2's condition, else (36) is
     solved again with the bounds lowered by the measured model error; the status.
 

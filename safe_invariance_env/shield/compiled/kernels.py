@@ -10,10 +10,10 @@ module                       reference
 :mod:`.reads`                ``MujocoRobotModel._read`` (M + Δt D, bias, p, J, J̇, J̇q̇)
 :mod:`.registry`             every compiled constraint type's ``rows``, eqs. (44)–(46)
 :mod:`.law`                  ``ConstraintSet.rows`` (a = c M⁻¹, b, eqs. (12)–(17)),
-                             ``TorqueShield._euler_chain``, ``PseudoInputLaw`` (Φ, z_c)
+                             ``NumpyBackend.euler_chain``, ``PseudoInputLaw`` (Φ, z_c)
 :mod:`.qp`                   ``assemble_unchecked``, ``stack_rows``, ``solve_torque_problem``
                              with ``solve_active_set`` ((42), then Goldfarb–Idnani)
-:mod:`.chain`                ``TorqueShield._exact_chain_step`` (docs/guarantee.md §4), and
+:mod:`.chain`                ``NumpyBackend.exact_chain_step`` (docs/guarantee.md §4), and
                              ``ConstraintSet.values`` at a state MuJoCo has not forwarded
 ===========================  ===============================================================
 

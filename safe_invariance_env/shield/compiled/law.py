@@ -1,7 +1,7 @@
 """Stacking the rows into y^(r) = a τ + b, the Euler chain and the pseudo-input law Φ, z_c.
 
 References: ``ConstraintSet.rows`` (a = c M⁻¹, b; eqs. (12)–(17)),
-``TorqueShield._euler_chain`` and ``PseudoInputLaw`` (Φ (22)–(23), z_c).
+``NumpyBackend.euler_chain`` and ``PseudoInputLaw`` (Φ (22)–(23), z_c).
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ def euler_bound(y, ydot, gamma, second, dt):
 
 @kernel
 def _chain_and_nominal(spec, consts, work, law):
-    """TorqueShield._euler_chain (Euler law only) into y_chain, ẏ_chain, and z_no = a τ_no + b."""
+    """NumpyBackend.euler_chain (Euler law only) into y_chain, ẏ_chain, and z_no = a τ_no + b."""
     scalars = vec(consts, spec, S.scalars)
     dt, dt3 = scalars[SCALARS.dt], scalars[SCALARS.dt_cubed]
     reach, degree = vec(consts, spec, S.reach), vec(spec, spec, S.degree)
@@ -129,7 +129,7 @@ def _rows_finite(work, spec):
 
 @kernel
 def chain_and_law(spec, consts, work):
-    """TorqueShield._euler_chain (Euler law only), then Φ (22)–(23) and z_c per row; False
+    """NumpyBackend.euler_chain (Euler law only), then Φ (22)–(23) and z_c per row; False
     if a row is not finite."""
     law = spec[HEADER.law]
     _chain_and_nominal(spec, consts, work, law)
