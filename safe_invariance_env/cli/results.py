@@ -9,6 +9,8 @@ Every number a table shows comes from a JSON file that a command wrote (the file
 ``results/training.json``      ``train.py``'s ``runs/<name>/summary.json`` (default config,
                                ``--compare-unshielded``), copied
 ``results/bench.json``         ``python -m safe_invariance_env.bench --json results/bench.json``
+``results/study.json``         ``python -m safe_invariance_env.cli.study --physics-steps 1000000
+                               --mode sampled paper --json results/study.json``
 ``results/tests.json``         ``python -m safe_invariance_env.cli.results --record-pytest LOG``
                                (the last line of a ``pytest`` run's output)
 =============================  ==========================================================
@@ -172,6 +174,25 @@ def training_table(folder: Path = RESULTS) -> str:
     return _table(("", "trained policy", "untrained policy"), rows)
 
 
+def study_table(folder: Path = RESULTS) -> str:
+    """The long study, one row per shield law: physics steps counted before each episode's
+    first premise break, violations among them, the worst true h, the episodes cut."""
+    rows = []
+    for mode, report in _load(folder, "study.json").items():
+        breaks = ", ".join(f"{n} {reason}" for reason, n in report["premise_breaks"].items())
+        worst = "—" if report["worst_h"] is None else f"{report['worst_h']:+.3e}"
+        rows.append((
+            f"`{mode}`", f"{report['physics_steps']:,}", f"{report['episodes']}",
+            f"{report['violations_without_premise_break']:,}", worst,
+            f"{report['episodes_cut_by_premise_break']} ({breaks or 'none'})",
+            f"{report['infeasible_episodes']}",
+        ))  # fmt: skip
+    header = ("mode", "physics steps, no premise break", "episodes",
+              "violating steps, no earlier premise break", "worst true h",
+              "episodes cut by a premise break", "episodes with an infeasible step")  # fmt: skip
+    return _table(header, rows)
+
+
 def bench_calls_table(folder: Path = RESULTS) -> str:
     """The shield's time per call (``TorqueShield.from_data``: MjData → τ_c), by row count,
     backend and solver: median / p99 µs, and the model read within it."""
@@ -219,6 +240,7 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "summary": summary_table,
     "safety": safety_table,
     "training": training_table,
+    "study": study_table,
     "bench_calls": bench_calls_table,
     "bench_targets": bench_targets_table,
     "bench_conditions": bench_conditions,
