@@ -1,9 +1,9 @@
 """Reproduce the paper's Examples 1–3 and draw Fig. 3 and Fig. 5.
 
-    python -m safe_invariance_env.paper [--out figures] [--duration 60] [--dt 1e-3]
+    python -m safe_invariance_env.paper [--out figures] [--duration 60] [--dt 1e-3] [--json PATH]
 
-Prints the table of Examples 2–3 (max h after t_inv, V, |x₂|) and writes three PNGs.
-Installed as ``safe-invariance-paper``.
+Prints the table of Examples 2–3 (max h after t_inv, V, |x₂|), writes three PNGs and, with
+``--json``, the table's rows. Installed as ``safe-invariance-paper``.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
+from safe_invariance_env.cli.common import add_json, write_json
 from safe_invariance_env.core.invariance import (
     MODES,
     corrective_pseudo_input,
@@ -52,6 +53,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--duration", type=float, default=60.0, help="simulated time in s")
     parser.add_argument("--dt", type=float, default=1e-3, help="sample period in s")
     parser.add_argument("--mode", choices=MODES, default="sampled", help="pseudo-input law")
+    add_json(parser, "write the table's rows here")
     args = parser.parse_args(argv)
     if not 0 < args.dt <= args.duration:
         parser.error(
@@ -73,23 +75,43 @@ def main(argv: Sequence[str] | None = None) -> int:
         runs[example.name, variant] = simulate(
             example, variant, mode=args.mode, dt=args.dt, duration=args.duration
         )
+    rows = [table_row(name, variant, run) for (name, variant), run in runs.items()]
     print(
         f"\n{'example':<10} {'control':<24} {'max h (t>=t_inv)':>17} {'max V':>9} "
         f"{'V, last 10 s':>18} {'max |x2|':>9}"
     )
-    for (name, variant), run in runs.items():
-        entry = run.entry_index()
-        late = run.V[-min(len(run.V), round(10.0 / run.dt)) :]
+    for row in rows:
+        late = f"[{row['V_last_10s_min']:.0f}, {row['V_last_10s_max']:.0f}]"
         print(
-            f"{name:<10} {LABELS[variant]:<24} {run.h_between_samples()[entry:].max():>+17.3e} "
-            f"{run.V.max():>9.1f} {f'[{late.min():.0f}, {late.max():.0f}]':>18} "
-            f"{np.abs(run.x[:, 1]).max():>9.2f}"
+            f"{row['example']:<10} {row['control']:<24} {row['max_h_after_entry']:>+17.3e} "
+            f"{row['max_V']:>9.1f} {late:>18} {row['max_abs_x2']:>9.2f}"
         )
     for example in (EXAMPLE2, EXAMPLE3):
         path = args.out / f"{example.name.lower().replace(' ', '')}.png"
         plot_integrator_example(example, runs, path)
         print(f"{example.name} -> {path}")
+    if args.json is not None:
+        settings = {"mode": args.mode, "dt": args.dt, "duration": args.duration}
+        write_json(args.json, {"command": "python -m safe_invariance_env.paper", **settings,
+                               "rows": rows})  # fmt: skip
     return 0
+
+
+def table_row(name: str, variant: str, run: IntegratorRun) -> dict[str, float | str]:
+    """One row of the printed table: the largest h after the trajectory entered the
+    admissible set (checked between samples), V's maximum and range over the last 10 s,
+    and max |x₂|."""
+    late = run.V[-min(len(run.V), round(10.0 / run.dt)) :]
+    return {
+        "example": name,
+        "variant": variant,
+        "control": LABELS[variant],
+        "max_h_after_entry": float(run.h_between_samples()[run.entry_index() :].max()),
+        "max_V": float(run.V.max()),
+        "V_last_10s_min": float(late.min()),
+        "V_last_10s_max": float(late.max()),
+        "max_abs_x2": float(np.abs(run.x[:, 1]).max()),
+    }
 
 
 def plot_example1(path: Path, dt: float, gamma: float = -2.0) -> Path:
