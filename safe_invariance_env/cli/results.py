@@ -1,19 +1,19 @@
 """The tables README.md cites, generated from the measurement files in ``results/``.
 
-Every number a table shows comes from a JSON file that a command wrote (the file's
-``"command"`` key, or the list below), never from a hand:
+Every number a table shows comes from a JSON file of ``results/`` that a command wrote,
+never from a hand (the commands and conditions: ``results/README.md``):
 
-=============================  ==========================================================
-``results/safety.json``        ``evaluate.py --policy impedance zero random adversarial
-                               --episodes 10 --seed 1000 --json results/safety.json``
-``results/training.json``      ``train.py``'s ``runs/<name>/summary.json`` (default config,
-                               ``--compare-unshielded``), copied
-``results/bench.json``         ``python -m safe_invariance_env.bench --json results/bench.json``
-``results/study.json``         ``python -m safe_invariance_env.cli.study --physics-steps 1000000
-                               --mode sampled paper --json results/study.json``
-``results/tests.json``         ``python -m safe_invariance_env.cli.results --record-pytest LOG``
-                               (the last line of a ``pytest`` run's output)
-=============================  ==========================================================
+* ``safety.json``: ``evaluate.py --policy impedance zero random adversarial --episodes 10
+  --seed 1000 --json results/safety.json``;
+* ``training.json``: ``train.py``'s ``runs/<name>/summary.json`` (the default config), copied;
+* ``bench.json``: ``python -m safe_invariance_env.bench --json results/bench.json``;
+* ``study.json``: ``python -m safe_invariance_env.cli.study --physics-steps 1000000 --mode
+  sampled paper --json results/study.json``;
+* ``paper_examples.json``, ``paper_examples_paper_law.json``: ``python -m
+  safe_invariance_env.paper --json PATH`` (the second with ``--mode paper``);
+* ``paper_experiment.json``: ``evaluate.py --preset paper-experiment --json PATH``;
+* ``tests.json``: ``python -m safe_invariance_env.cli.results --record-pytest LOG`` (the
+  last line of a ``pytest`` run's output).
 
 ``python -m safe_invariance_env.cli.results`` prints each table; ``--write`` puts them into
 README.md and the pages of ``docs/`` between ``<!-- results:NAME -->`` and
@@ -79,6 +79,12 @@ def summary_table(folder: Path = RESULTS) -> str:
         return sum(int(row[key]) for row in rows)
 
     twin = training.get("unshielded", {})
+
+    def violating(run: dict[str, Any]) -> int:
+        return int(
+            run["training_safety"]["violations"] + run["training_safety"]["limit_violations"]
+        )
+
     steps = training["total_timesteps"]
     rows = [
         ("**Safety**: violating physics steps, true constraints "
@@ -97,9 +103,8 @@ def summary_table(folder: Path = RESULTS) -> str:
          f"{training['eval_success_rate']:.2f}",
          f"{twin['eval_success_rate']:.2f}" if twin else "—",
          "`results/training.json`"),
-        ("violating physics steps in training",
-         f"{int(training['training_safety']['violations']):,}",
-         f"{int(twin['training_safety']['violations']):,}" if twin else "—", ""),
+        ("violating physics steps in training (human and limits)",
+         f"{violating(training):,}", f"{violating(twin):,}" if twin else "—", ""),
         ("training time (2 cores; conditions in `results/README.md`)",
          _minutes(training["train_seconds"]),
          _minutes(twin["train_seconds"]) if twin else "—", ""),
@@ -130,16 +135,19 @@ def safety_table(folder: Path = RESULTS) -> str:
     for row in _load(folder, "safety.json")["results"]:
         rows.append((
             f"`{row['policy']}`", "on" if row["shielded"] else "off",
-            f"{row['episodes']}", f"{row['physics_steps']:,}",
+            f"{row['control_hz']:.0f}", f"{row['episodes']}", f"{row['physics_steps']:,}",
             f"{row['violations']:,}", f"{row['limit_violations']:,}",
             f"{row['violations_without_premise_break']:,}",
             f"{row['episodes_with_violation']}", f"{row['min_clearance']:+.4f}",
             f"{row['mean_shield_active']:.3f}" if row["shielded"] else "—",
-            f"{row['success_rate']:.2f}",
+            f"{row['episodes_with_infeasible']}", f"{row['success_rate']:.2f}",
+            f"{row['mean_return']:.0f}",
         ))  # fmt: skip
-    header = ("policy", "shield", "episodes", "physics steps", "violating steps (human)",
-              "limit violations", "all violating steps with no earlier premise break",
-              "episodes violated", "closest approach (m)", "shield active", "success")  # fmt: skip
+    header = ("policy", "shield", "control Hz", "episodes", "physics steps",
+              "violating steps (human)", "limit violations",
+              "all violating steps with no earlier premise break", "episodes violated",
+              "closest approach (m)", "shield active", "episodes with an infeasible step",
+              "success", "return")  # fmt: skip
     return _table(header, rows)
 
 
@@ -157,6 +165,11 @@ def training_table(folder: Path = RESULTS) -> str:
         ("violating physics steps in training (no earlier premise break)",
          f"{train['violations'] + train['limit_violations']:,} "
          f"({train['violations_without_premise_break']:,})", "—"),
+        ("training episodes with an infeasible step / a premise break",
+         f"{train['episodes_with_infeasible']} / {train['episodes_with_premise_break']}", "—"),
+        ("training success, first → last 10 % of episodes",
+         f"{run['training_first_10pct']['success_rate']:.2f} → "
+         f"{run['training_last_10pct']['success_rate']:.2f}", "—"),
         ("training time (conditions in `results/README.md`)",
          _minutes(run["train_seconds"]), "—"),
         (f"eval success ({held_out})", f"{run['eval_success_rate']:.2f}",
@@ -190,6 +203,44 @@ def study_table(folder: Path = RESULTS) -> str:
     header = ("mode", "physics steps, no premise break", "episodes",
               "violating steps, no earlier premise break", "worst true h",
               "episodes cut by a premise break", "episodes with an infeasible step")  # fmt: skip
+    return _table(header, rows)
+
+
+def paper_examples_table(folder: Path = RESULTS) -> str:
+    """Examples 2–3 of the paper (ẋ = u, h = 9 + cos 2πt − x₁ ≤ 0), by law: the largest h
+    after the trajectory entered the admissible set, V and max |x₂| (Fig. 5)."""
+    rows = []
+    for name in ("paper_examples.json", "paper_examples_paper_law.json"):
+        run = _load(folder, name)
+        for row in run["rows"]:
+            rows.append((
+                row["example"].removeprefix("Example "), f"`{run['mode']}`", row["control"],
+                f"{row['max_h_after_entry']:+.2e}", f"{row['max_V']:.0f}",
+                f"[{row['V_last_10s_min']:.0f}, {row['V_last_10s_max']:.0f}]",
+                f"{row['max_abs_x2']:.1f}",
+            ))  # fmt: skip
+    header = ("example", "law", "control", "max h after entry", "max V", "V over last 10 s",
+              "max \\|x₂\\|")  # fmt: skip
+    return _table(header, rows)
+
+
+def paper_experiment_table(folder: Path = RESULTS) -> str:
+    """The paper's experiment (Sec. V, Figs. 8–9) on the Panda: both trials, shielded and
+    not."""
+    rows = []
+    for row in _load(folder, "paper_experiment.json")["results"]:
+        trial = row["policy"].removeprefix("impedance (").removesuffix(")").replace("_", " ")
+        seconds = row["physics_steps"] / row["control_hz"]
+        rows.append((
+            f"{trial} ({seconds:.0f} s)", "on" if row["shielded"] else "off",
+            f"{row['violations']:,}", f"{row['limit_violations']:,}",
+            f"{row['min_clearance']:+.4f}",
+            f"{row['max_phi']:+.1e}" if "max_phi" in row else "—",
+            f"{row['max_deviation']:.3f}",
+        ))  # fmt: skip
+    header = ("trial", "shield", "human-sphere violations (physics steps)",
+              "joint/speed-limit violations", "min clearance (m)", "max Φ",
+              "max ‖p − p_des‖ after 1 s (m)")  # fmt: skip
     return _table(header, rows)
 
 
@@ -241,6 +292,8 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "safety": safety_table,
     "training": training_table,
     "study": study_table,
+    "paper_examples": paper_examples_table,
+    "paper_experiment": paper_experiment_table,
     "bench_calls": bench_calls_table,
     "bench_targets": bench_targets_table,
     "bench_conditions": bench_conditions,
