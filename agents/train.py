@@ -86,7 +86,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--total-timesteps",
         type=argument_type(PositiveInt),
         help="env steps over all envs (with --resume: the run's new total); PPO trains whole "
-        "rollouts, so it is rounded up to a multiple of n_steps × n_envs (said when it is)",
+        "rollouts, so it is rounded up to a multiple of n_steps × n_envs (said when it is, "
+        "unless --quiet)",
     )
     parser.add_argument("--n-envs", type=argument_type(PositiveInt))
     parser.add_argument(

@@ -1,7 +1,7 @@
 # Example sweep: two learning rates × two seeds at train.yaml's budget (4 runs of ~5 min).
 #   python -m agents.sweep configs/sweep.yaml                # one after another
 #   python -m agents.sweep configs/sweep.yaml --backend ray  # Ray Tune
-# The format (grid or random search) is in safe_invariance_env/sweep/search.py.
+# The format (grid or random search) is in agents/sweep/search.py.
 name: lr_sweep              # runs/lr_sweep/<trial>/ and runs/lr_sweep/trials.{csv,md,png}
 config: train.yaml          # every trial starts from this train.py config
 parameters:

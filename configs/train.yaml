@@ -1,5 +1,5 @@
 # Default config of `python train.py` (the same values as
-# agents.train.DEFAULTS; tested). Override any key on the command
+# agents.training.DEFAULTS; tested). Override any key on the command
 # line: `python train.py --set total_timesteps=200000 ppo.learning_rate=1e-4 env.frame_skip=10`.
 name: ppo_shielded          # run folder: runs/<name>/ (-2, -3, ... if it exists)
 seed: 0

@@ -298,8 +298,8 @@ COLUMNS = (
         "viol. w/o break",
         _key("violations_without_premise_break"),
         "{}",
-        "violations with no earlier premise break in their episode (today: before the"
-        " shield's first infeasible step); the guarantee says 0",
+        "violations with no earlier premise break in their episode (info['premise_broken']"
+        " names each break); the guarantee says 0",
     ),
     Column("eps w/ viol.", _key("episodes_with_violation"), "{}", "episodes with a violation"),
     Column(
