@@ -1,6 +1,7 @@
 """Robot models: the :class:`RobotModel` protocol, MuJoCo and Pinocchio back ends, the Panda."""
 
 from safe_invariance_env.robots.model import (
+    PointCurvature,
     PointKinematics,
     RobotModel,
     RobotState,
@@ -23,6 +24,7 @@ __all__ = [
     "JointLimits",
     "MujocoRobotModel",
     "PinocchioRobotModel",
+    "PointCurvature",
     "PointKinematics",
     "RobotModel",
     "RobotState",

@@ -37,6 +37,27 @@ class PointKinematics:
 
 
 @dataclass(frozen=True)
+class PointCurvature:
+    """Configuration-independent bounds on how a robot point moves with the joints.
+
+    For a point on a chain of hinges, with o_k on joint k's axis ω_k and the chain length
+    L_k = Σ of the distances from anchor k to the next anchors and on to the point (each
+    is fixed in the rigid body between two joints, so L_k does not depend on q):
+
+    * ``lengths`` L (n,), m: ‖∂p/∂q_k‖ = ‖ω_k × (p − o_k)‖ ≤ L_k for every q (0 for a
+      joint that does not move the point);
+    * ``spread`` Λ (n, n), m: ‖∂²p/∂q_i∂q_j‖ = ‖ω_i × (ω_j × (p − o_j))‖ ≤ L_j for i
+      before j on the chain, so ‖∇²p[u, w]‖ ≤ |u|ᵀ Λ |w| with Λ_ij = L_later(i,j) (0 unless
+      both joints move the point).
+
+    Joints are in the model's state order (docs/guarantee.md, P3).
+    """
+
+    lengths: FloatArray
+    spread: FloatArray
+
+
+@dataclass(frozen=True)
 class RobotState:
     """Dynamics and point kinematics at one state (q, q̇).
 

@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from safe_invariance_env.errors import InvalidInputError
 from safe_invariance_env.robots.model import (
+    PointCurvature,
     RobotState,
     check_points,
     check_state,
@@ -154,6 +155,40 @@ class MujocoRobotModel:
         ids[layout.body_rows] = layout.body_ids
         return np.array(layout.bodies, dtype=np.int64), is_site, ids
 
+    def point_curvature(self, points: Sequence[str]) -> dict[str, PointCurvature]:
+        """:class:`PointCurvature` of each point, from the anchors of the hinges that move
+        it (read at ``qpos0``: the chain lengths do not depend on q). Raises for a point
+        moved by a slide joint, whose reach has no such bound."""
+        layout = self._layout(tuple(points))
+        m, data = self.model, mujoco.MjData(self.model)
+        mujoco.mj_kinematics(m, data)
+        column = {int(dof): k for k, dof in enumerate(self.dof_index)}
+        n = len(self.dof_index)
+        bounds = {}
+        for name, body in zip(points, layout.bodies, strict=True):
+            site = self._sites.get(name)
+            point = data.site_xpos[site] if site is not None else data.xpos[body]
+            line = _ancestors(m, body)
+            chain = [d for d in range(m.nv) if int(m.dof_bodyid[d]) in line]  # root first
+            for dof in chain:
+                joint = int(m.dof_jntid[dof])
+                if m.jnt_type[joint] != mujoco.mjtJoint.mjJNT_HINGE or dof not in column:
+                    raise InvalidInputError(
+                        f"point {name!r}: joint {m.joint(joint).name!r} is not a controlled "
+                        "hinge; the curvature bound of P3 (disturbance_bound > 0) covers "
+                        "points moved by hinges only"
+                    )
+            anchors = [data.xanchor[int(m.dof_jntid[dof])] for dof in chain]
+            hops = np.linalg.norm(np.diff(np.array([*anchors, point]), axis=0), axis=1)
+            along = np.cumsum(hops[::-1])[::-1]  # L_k: from anchor k out to the point
+            lengths, spread = np.zeros(n), np.zeros((n, n))
+            for a, dof_a in enumerate(chain):
+                lengths[column[dof_a]] = along[a]
+                for b, dof_b in enumerate(chain):
+                    spread[column[dof_a], column[dof_b]] = along[max(a, b)]
+            bounds[name] = PointCurvature(lengths, spread)
+        return bounds
+
     def joint_limits(self) -> tuple[FloatArray, FloatArray]:
         """Position limits (lower, upper) of the joints; ±inf where a joint is unlimited."""
         ids = [self.model.joint(n).id for n in self._joint_names]
@@ -257,6 +292,15 @@ class MujocoRobotModel:
             jdot_qdot=jdot_qdot,
             jacobian_dots=jacobian_dots,
         )
+
+
+def _ancestors(model: mujoco.MjModel, body: int) -> set[int]:
+    """``body`` and every body above it up to the world (id 0)."""
+    line = {body}
+    while body > 0:
+        body = int(model.body_parentid[body])
+        line.add(body)
+    return line
 
 
 @dataclass(frozen=True, slots=True)
