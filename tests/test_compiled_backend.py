@@ -46,6 +46,7 @@ from safe_invariance_env.core.solvers import (
 )
 from safe_invariance_env.core.torque_problem import TorqueProblem
 from safe_invariance_env.errors import InvalidInputError
+from safe_invariance_env.robots import MujocoRobotModel
 from safe_invariance_env.robots.panda import PANDA_HOME
 from safe_invariance_env.shield import TorqueShield, backends
 
@@ -68,6 +69,12 @@ def panda():
     env.close()
 
 
+def _spread_norm(env, point: str) -> float:
+    """‖Λ‖₂ of ``point`` on the env's arm: a bound on ‖∇²p_z‖₂ (PointCurvature)."""
+    model = MujocoRobotModel(env.model, [f"joint{i}" for i in range(1, 8)])
+    return float(np.linalg.eigvalsh(model.point_curvature([point])[point].spread)[-1])
+
+
 def _every_type(env) -> list:
     """Every built-in constraint type, twice for spheres, with a Python row in between, and
     any other registered compiled type's ``example`` (so a new type is here without an edit);
@@ -85,7 +92,10 @@ def _every_type(env) -> list:
     limits = env.limits
     constraints = [
         MovingSpheres(points, env.human_state, env.human_radii + 1e-3),
-        FunctionConstraint(below_ceiling, relative_degree=2, points=["ee"]),
+        # y = p_z − h: ‖∇²y‖₂ ≤ ‖Λ‖₂ of the ee point (PointCurvature), for δ > 0
+        FunctionConstraint(
+            below_ceiling, relative_degree=2, points=["ee"], curvature=_spread_norm(env, "ee")
+        ),
         HalfSpaces(points[:3], [[0.0, 0.0, -1.0], [1.0, 0.2, 0.0]], [0.0, 0.9]),
         MovingSpheres(["ee", "hand"], static_centers(rng.uniform(-0.8, 0.8, (5, 3))), [0.1] * 5),
         Box(points[-1], [-0.9, -0.9, 0.0], [0.9, 0.9, 1.3]),

@@ -31,8 +31,68 @@ from safe_invariance_env.core.validation import (
     require_nonnegative_scalar,
     require_real,
 )
-from safe_invariance_env.robots.model import RobotState
+from safe_invariance_env.robots.model import PointCurvature, RobotState
 from safe_invariance_env.type_aliases import FloatArray, IntArray
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """What unmeasured joint torque ‖τ_u‖₂ ≤ δ can do over one Euler step (P3).
+
+    τ_u moves the step's end by v⁺ → v⁺ + e/Δt and q⁺ → q⁺ + e, e = Δt² M̃⁻¹ τ_u, so
+    |e_i| ≤ ē_i = Δt² ‖(M̃⁻¹)_i‖₂ δ (:attr:`reach`). A row's
+    :meth:`Constraint.disturbance_effect` bounds how much that raises its exact-chain input
+    z_k (units y/s^r): a first-order part at the predicted state, ‖∇y(q⁺) M̃⁻¹‖₂ δ (all
+    there is for rows linear in q), plus a second-order remainder from a point's
+    :class:`~safe_invariance_env.robots.model.PointCurvature`: ‖J e‖ ≤ Lᵀē
+    (:meth:`motion`) and ‖∇²p[e, e]‖ ≤ ēᵀΛē (:meth:`bend`) on the whole segment q⁺ + s e
+    (docs/guarantee.md, P3).
+
+    Attributes:
+        delta: δ, N·m. dt: Δt, s. mass_inverse: M̃⁻¹ (n, n) of the step (the model's
+        M + Δt D at q_k). curvature: each robot point's PointCurvature.
+    """
+
+    delta: float
+    dt: float
+    mass_inverse: FloatArray
+    curvature: Mapping[str, PointCurvature]
+
+    @property
+    def reach(self) -> FloatArray:
+        """ē (n,), rad: |e_i| ≤ Δt² ‖(M̃⁻¹)_i‖₂ δ for every ‖τ_u‖₂ ≤ δ."""
+        rows = np.sqrt((self.mass_inverse * self.mass_inverse).sum(axis=1))
+        return self.dt * self.dt * self.delta * rows
+
+    def first_order(self, c: FloatArray) -> FloatArray:
+        """‖c_i M̃⁻¹‖₂ δ per row c_i of ``c`` (rows, n)."""
+        return np.sqrt(((c @ self.mass_inverse) ** 2).sum(axis=1)) * self.delta
+
+    def point_first_order(self, jacobians: FloatArray) -> FloatArray:
+        """‖J_p M̃⁻¹‖₂ δ per point (the spectral norm: any direction of the point's motion)."""
+        return np.array([np.linalg.norm(J @ self.mass_inverse, 2) for J in jacobians]) * self.delta
+
+    def motion(self, points: Sequence[str]) -> FloatArray:
+        """Per point, Lᵀē ≥ ‖p(q⁺ + e) − p(q⁺)‖ and ≥ ‖J(q) e‖ on the segment (m)."""
+        reach = self.reach
+        return np.array([self.curvature[p].lengths @ reach for p in points])
+
+    def bend(self, points: Sequence[str]) -> FloatArray:
+        """Per point, ēᵀΛē ≥ ‖∇²p(q)[e, e]‖ on the segment (m)."""
+        reach = self.reach
+        return np.array([reach @ self.curvature[p].spread @ reach for p in points])
+
+    def twist(self, points: Sequence[str], w: FloatArray) -> FloatArray:
+        """Per point, ēᵀΛ|w| ≥ ‖(J(q⁺ + e) − J(q⁺)) w‖ (m/s for w in rad/s)."""
+        reach, size = self.reach, np.abs(w)
+        return np.array([reach @ self.curvature[p].spread @ size for p in points])
+
+    def remainder(self, second: FloatArray, first: FloatArray) -> FloatArray:
+        """A position row's remainder y(q⁺ + e) − y(q⁺) − ∇y(q⁺)·e in z units (y/s²):
+        min(½ ``second``, 2 ``first``)/Δt², ``second`` bounding |d²y/ds²| along q⁺ + s e
+        and ``first`` bounding |dy/ds| (Taylor, or |Δy| + |∇y·e| where the curvature has
+        no useful bound, e.g. near a sphere's centre)."""
+        return np.minimum(0.5 * second, 2.0 * first) / (self.dt * self.dt)
 
 
 @dataclass(frozen=True, slots=True)
@@ -237,6 +297,20 @@ class Constraint(ABC):
         with ``prediction="measured"``)."""
         return self.rows(state, t + dt).y
 
+    @property
+    def bounds_disturbance(self) -> bool:
+        """Whether :meth:`disturbance_effect` is stated for this constraint."""
+        return type(self).disturbance_effect is not Constraint.disturbance_effect
+
+    def disturbance_effect(
+        self, state: RobotState, t: float, disturbance: Disturbance
+    ) -> FloatArray:
+        """Per row, how much unmeasured torque within δ can raise the exact chain's input
+        z_k over the step from t to t + Δt (units y/s^r; ``state``: the predicted state at
+        t + Δt, as in :meth:`next_values`). A type without this cannot be used with
+        ``disturbance_bound`` > 0: the shield refuses it (docs/guarantee.md, P3)."""
+        raise NotImplementedError(f"{type(self).__name__} states no bound on its rows' curvature")
+
 
 def required_points(constraints: Sequence[Constraint]) -> tuple[str, ...]:
     """Every point any constraint needs, each once, in first-use order."""
@@ -304,6 +378,18 @@ class ConstraintSet:
     def next_values(self, state: RobotState, t: float, dt: float) -> FloatArray:
         """Every stacked row's :meth:`Constraint.next_values` (``state`` predicted at t + dt)."""
         return np.concatenate([c.next_values(state, t, dt) for c in self.constraints])
+
+    def disturbance_effect(
+        self, state: RobotState, t: float, disturbance: Disturbance
+    ) -> FloatArray:
+        """Every stacked row's :meth:`Constraint.disturbance_effect`."""
+        return np.concatenate(
+            [c.disturbance_effect(state, t, disturbance) for c in self.constraints]
+        )
+
+    def without_disturbance_bounds(self) -> list[str]:
+        """Names of the constraint types that state no :meth:`Constraint.disturbance_effect`."""
+        return sorted({type(c).__name__ for c in self.constraints if not c.bounds_disturbance})
 
     def rows(
         self,

@@ -28,6 +28,7 @@ from safe_invariance_env.constraints.base import (
     PRIORITY_LEVELS,
     CompiledRows,
     Constraint,
+    Disturbance,
     KinematicRows,
     point_velocity,
     require_priority,
@@ -239,6 +240,16 @@ class HalfSpaces(Constraint):
             c_dot=c_dot,
         )
 
+    def disturbance_effect(
+        self, state: RobotState, t: float, disturbance: Disturbance
+    ) -> FloatArray:
+        """y = nᵀp − o with ‖n‖ = 1: d²y/ds² = nᵀ∇²p[e, e], |dy/ds| ≤ ‖J e‖ (Disturbance)."""
+        planes = self.normals.shape[0]
+        first = disturbance.first_order(self.rows(state, t + disturbance.dt).c)
+        bend = np.repeat(disturbance.bend(self.points), planes)
+        motion = np.repeat(disturbance.motion(self.points), planes)
+        return first + disturbance.remainder(bend, motion)
+
     def compiled_data(
         self, point_row: Mapping[str, int], first_sphere: int
     ) -> tuple[list[int], list[float]]:
@@ -349,6 +360,19 @@ class InsideCylinder(Constraint):
             * scale,
         )
 
+    def disturbance_effect(
+        self, state: RobotState, t: float, disturbance: Disturbance
+    ) -> FloatArray:
+        """y = (‖s‖² − R²)/(2R), s = S(p − a): d²y/ds² = (‖S J e‖² + s·S∇²p[e, e])/R and
+        |dy/ds| ≤ ‖s‖ ‖J e‖/R, with ‖s‖ ≤ ‖s(q⁺)‖ + ‖J e‖ on the segment (Disturbance)."""
+        motion, bend = disturbance.motion(self.points), disturbance.bend(self.points)
+        offset = state.positions[state.point_rows(self.points), :2] - self.axis
+        far = np.linalg.norm(offset, axis=1) + motion
+        first = disturbance.first_order(self.rows(state, t + disturbance.dt).c)
+        return first + disturbance.remainder(
+            (motion * motion + far * bend) / self.radius, far * motion / self.radius
+        )
+
     def compiled_data(
         self, point_row: Mapping[str, int], first_sphere: int
     ) -> tuple[list[int], list[float]]:
@@ -403,6 +427,18 @@ class CartesianSpeedLimit(Constraint):
             d=np.einsum("pj,pj->p", u, jdot_qdot),
             relative_degree=np.ones(len(self.points), dtype=np.int64),
         )
+
+    def disturbance_effect(
+        self, state: RobotState, t: float, disturbance: Disturbance
+    ) -> FloatArray:
+        """Relative degree 1, z = (y⁺ − y)/Δt with y = ‖J(q) v‖ − v_max: τ_u adds e/Δt to
+        v⁺ and e to q⁺, and ‖J(q⁺ + e)(v⁺ + e/Δt)‖ − ‖J(q⁺) v⁺‖ ≤ ‖J(q⁺) e‖/Δt +
+        ‖(J(q⁺ + e) − J(q⁺))(v⁺ + e/Δt)‖, in z units ‖J_p M̃⁻¹‖₂ δ + ēᵀΛ(|v⁺| + ē/Δt)/Δt
+        (Disturbance)."""
+        J = state.jacobians[state.point_rows(self.points)]
+        w = np.abs(state.qdot) + disturbance.reach / disturbance.dt
+        twist = disturbance.twist(self.points, w)
+        return disturbance.point_first_order(J) + twist / disturbance.dt
 
     def compiled_data(
         self, point_row: Mapping[str, int], first_sphere: int

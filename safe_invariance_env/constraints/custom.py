@@ -25,11 +25,18 @@ from numpy.typing import ArrayLike
 from safe_invariance_env.constraints.base import (
     PRIORITY_LEVELS,
     Constraint,
+    Disturbance,
     KinematicRows,
     require_priority,
 )
-from safe_invariance_env.core.validation import InvalidInputError, as_matrix, as_vector
+from safe_invariance_env.core.validation import (
+    InvalidInputError,
+    as_matrix,
+    as_vector,
+    require_real,
+)
 from safe_invariance_env.robots.model import RobotState
+from safe_invariance_env.type_aliases import FloatArray
 
 RowFunction = Callable[[RobotState, float], tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike]]
 
@@ -40,7 +47,9 @@ class FunctionConstraint(Constraint):
     ``labels`` names the rows (default: one row called ``name``); the function must
     return that many rows every time. ``priority`` (a name in ``PRIORITY_LEVELS``) says
     when an infeasible fallback may give the rows up; by default they are kept as long as
-    a keep-out row is.
+    a keep-out row is. ``curvature`` H̄ ≥ ‖∇²_q y_i(q, t)‖₂ for every row, q and t (units of
+    y per rad²) lets rows of relative degree 2 be used with ``disturbance_bound`` > 0
+    (docs/guarantee.md, P3); without it a shield with δ > 0 refuses them.
     """
 
     kind = "custom"
@@ -56,8 +65,12 @@ class FunctionConstraint(Constraint):
         *,
         gamma: float | None = None,
         priority: str = "keep_out",
+        curvature: float | None = None,
     ) -> None:
         self.gamma = gamma
+        self.curvature = (
+            None if curvature is None else require_real(curvature, "curvature", low=0.0)
+        )
         self.priority = PRIORITY_LEVELS[require_priority(priority, f"{name}: priority")]
         if relative_degree not in (1, 2):
             raise InvalidInputError(f"relative_degree: expected 1 or 2, got {relative_degree!r}")
@@ -74,6 +87,23 @@ class FunctionConstraint(Constraint):
     @property
     def labels(self) -> tuple[str, ...]:
         return self._labels
+
+    @property
+    def bounds_disturbance(self) -> bool:
+        """Rows of relative degree 2 with a stated ``curvature``."""
+        return self.curvature is not None and self.relative_degree == 2
+
+    def disturbance_effect(
+        self, state: RobotState, t: float, disturbance: Disturbance
+    ) -> FloatArray:
+        """‖c(q⁺) M̃⁻¹‖₂ δ + ½ H̄ ‖ē‖²/Δt² (Disturbance; H̄ the stated ``curvature``)."""
+        if not self.bounds_disturbance:
+            raise InvalidInputError(f"{self.name}: no curvature stated for disturbance_bound > 0")
+        assert self.curvature is not None
+        reach = disturbance.reach
+        first = disturbance.first_order(self.rows(state, t + disturbance.dt).c)
+        second = np.full(first.shape, self.curvature * float(reach @ reach))
+        return first + disturbance.remainder(second, np.full(first.shape, np.inf))
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         y, ydot, c, d = self.function(state, t)

@@ -16,6 +16,7 @@ from safe_invariance_env._jit import kernel
 from safe_invariance_env.constraints.base import (
     CompiledRows,
     Constraint,
+    Disturbance,
     KinematicRows,
     require_gamma,
 )
@@ -127,6 +128,13 @@ class _SignedJointRows(Constraint):
         """ints: k, the k joints; values: the k signs, the k bounds."""
         joints = self._joints.tolist()
         return [len(joints), *joints], [*self._signs.tolist(), *self._bounds.tolist()]
+
+    def disturbance_effect(
+        self, state: RobotState, t: float, disturbance: Disturbance
+    ) -> FloatArray:
+        """y = ±q_j − bound or ±q̇_j − bound is linear in the state, so τ_u raises z_k by
+        exactly ±e_jᵀ M̃⁻¹ τ_u ≤ ‖e_jᵀ M̃⁻¹‖₂ δ: no second-order part."""
+        return disturbance.first_order(self._c(state.n))
 
     def _c(self, n: int) -> FloatArray:
         """±e_j rows for n joints; constant, so built once per n (read-only)."""

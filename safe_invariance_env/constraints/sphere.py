@@ -24,6 +24,7 @@ from safe_invariance_env._jit import kernel
 from safe_invariance_env.constraints.base import (
     CompiledRows,
     Constraint,
+    Disturbance,
     KinematicRows,
     point_velocity,
 )
@@ -209,6 +210,28 @@ class MovingSpheres(Constraint):
         distance = np.linalg.norm(p[:, None, :] - ahead, axis=2)  # (P, S)
         assert self.max_acceleration is not None  # required for "measured"
         return (self.radii - distance).ravel() + 0.5 * self.max_acceleration * dt * dt
+
+    def disturbance_effect(
+        self, state: RobotState, t: float, disturbance: Disturbance
+    ) -> FloatArray:
+        """y = r − ‖p − c‖: |d²y/ds²| ≤ ‖J e‖²/ρ + ‖∇²p[e, e]‖ along q⁺ + s e, with
+        ρ ≥ ‖p⁺ − c‖ − ‖J e‖ there, and |dy/ds| ≤ ‖J e‖; the first-order part is
+        ‖∇y(q⁺) M̃⁻¹‖₂ δ, or ‖J_p M̃⁻¹‖₂ δ with ``prediction="measured"``, whose centre at
+        t + Δt is known only within a ball (Disturbance)."""
+        spheres = self.radii.shape[0]
+        motion = np.repeat(disturbance.motion(self.points), spheres)
+        bend = np.repeat(disturbance.bend(self.points), spheres)
+        if self.prediction == "model":
+            rows = self.rows(state, t + disturbance.dt)
+            first, y_next = disturbance.first_order(rows.c), rows.y
+        else:
+            J = state.jacobians[state.point_rows(self.points)]
+            first = np.repeat(disturbance.point_first_order(J), spheres)
+            y_next = self.next_values(state, t, disturbance.dt)
+        near = np.tile(self.radii, len(self.points)) - y_next - motion  # ρ's lower bound
+        with np.errstate(divide="ignore"):
+            second = np.where(near > 0.0, motion * motion / near, np.inf) + bend
+        return first + disturbance.remainder(second, motion)
 
     def rows(self, state: RobotState, t: float) -> KinematicRows:
         center, center_dot, center_ddot = self.sphere_states(t)

@@ -14,7 +14,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from safe_invariance_env.constraints.base import ConstraintRows, ConstraintSet
+from safe_invariance_env.constraints.base import ConstraintRows, ConstraintSet, Disturbance
 from safe_invariance_env.core.controller import InvarianceController, InvarianceStep
 from safe_invariance_env.core.invariance import (
     EXACT_CHAIN_TOLERANCE,
@@ -27,7 +27,7 @@ from safe_invariance_env.core.solvers import (
     solve_torque_problem,
 )
 from safe_invariance_env.core.torque_problem import assemble_unchecked
-from safe_invariance_env.robots.model import RobotModel, RobotState
+from safe_invariance_env.robots.model import PointCurvature, RobotModel, RobotState
 from safe_invariance_env.shield.step import LyapunovRow, ShieldStep
 from safe_invariance_env.type_aliases import BoolArray, FloatArray
 
@@ -66,6 +66,9 @@ class NumpyBackend:
     ) -> None:
         self.model, self.constraints, self.controller = model, constraints, controller
         self.dt, self.disturbance_bound, self.lyapunov = dt, disturbance_bound, lyapunov
+        #: Each point's curvature bounds, which the exact chain needs when δ > 0 (P3);
+        #: set by the shield that checks the chain.
+        self.curvature: dict[str, PointCurvature] | None = None
         self._euler = euler
         self._c_lookahead = 2.0 * dt if euler else 0.0
         self._second_order = controller.relative_degree == 2
@@ -137,8 +140,10 @@ class NumpyBackend:
         q⁺ = q + Δt v⁺ — and y_{k+1} evaluated there at t + Δt. Its chain input
         z_k = (w_{k+1} − w_k)/Δt (degree 2; (y_{k+1} − y_k)/Δt for degree 1) must satisfy
         z_k + ‖a‖₂ δ ≤ z_c(y_k, w_k) (``euler_pseudo_input``), which is Lemma 2's condition
-        itself. If a row fails, its bound in (36) is lowered by the measured model error
-        e = z_k − (a τ + b − ‖a‖₂ δ) and the problem solved again; if the check still fails
+        itself — with δ > 0, ‖a‖₂ δ is replaced by D, the bound at the predicted state that
+        also covers the rows' curvature (``Constraint.disturbance_effect``, P3). If a row
+        fails, its bound in (36) is lowered by the model error e = z_k + D − (a τ + b) (b
+        holds ‖a‖₂ δ) and the problem solved again; if the check still fails
         after ``exact_chain_iterations`` re-solves, the step is
         reported infeasible (P4) with the failing rows. An infeasible first solve is
         reported as it is; if its fallback gave up only extra rows (Theorem 3's), its torque
@@ -151,7 +156,6 @@ class NumpyBackend:
         w = self._chain_velocities(rows, t, w)
         tau_ext = np.zeros(state.n) if tau_external is None else np.asarray(tau_external, float)
         bounds = _ChainBounds.of(rows.y, w, self.controller, self.dt)
-        robust = np.linalg.norm(rows.a, axis=1) * self.disturbance_bound
         extra = None if self.lyapunov is None else self.lyapunov(state, t, step.tau_nominal)
         control, tau = step.control, step.tau
         for attempt in range(self.exact_chain_iterations + 1):
@@ -160,8 +164,9 @@ class NumpyBackend:
             # a preference row the fallback relaxed is checked against its guarantee's bound
             checked = np.where(relaxed, bounds.z_g, bounds.z_c)
             tolerance = EXACT_CHAIN_TOLERANCE * (1.0 + np.abs(checked))
-            z = self._chain_input(state, t, tau, tau_ext, rows.y, w)
-            shortfall = z + robust - checked
+            z, after = self._chain_input(state, t, tau, tau_ext, rows.y, w)
+            effect = self._disturbance_effect(state, t, after) if self.disturbance_bound else 0.0
+            shortfall = z + effect - checked
             failing = shortfall > tolerance
             if not failing.any() or not _kept_every_constraint_row(control.solution):
                 break
@@ -174,7 +179,9 @@ class NumpyBackend:
                 )
                 control = dataclasses.replace(control, solution=unmet)
                 break
-            error = z - (rows.a @ tau + rows.b - robust)
+            # the model error of the linear rows a τ + b, whose b holds ‖a‖₂ δ: with δ > 0
+            # the check's own bound on τ_u's effect takes that margin's place
+            error = z + effect - (rows.a @ tau + rows.b)
             bounds.lower(failing, shortfall, error, checked, tolerance, relaxed, rows.b)
             solution = self._resolve(state, step, bounds, extra)
             control = InvarianceStep(solution, control.phi, bounds.bound, control.z_nominal)
@@ -224,15 +231,26 @@ class NumpyBackend:
         tau_ext: FloatArray,
         y: FloatArray,
         w: FloatArray,
-    ) -> FloatArray:
-        """z_k of every row's exact chain if τ is applied over the next Euler step."""
+    ) -> tuple[FloatArray, RobotState]:
+        """z_k of every row's exact chain if τ is applied over the next Euler step, and the
+        predicted state at t + Δt."""
         dt = self.dt
         qddot = np.linalg.solve(state.mass_matrix, tau + tau_ext - state.bias)
         v_next = state.qdot + dt * qddot
         q_next = state.q + dt * v_next
         after = self.model.evaluate(q_next, v_next, self.points)
         y_next = self.constraints.next_values(after, t, dt)
-        return np.where(self._second_order, ((y_next - y) / dt - w) / dt, (y_next - y) / dt)
+        z = np.where(self._second_order, ((y_next - y) / dt - w) / dt, (y_next - y) / dt)
+        return z, after
+
+    def _disturbance_effect(self, state: RobotState, t: float, after: RobotState) -> FloatArray:
+        """Per row, what unmeasured torque within δ can add to z_k over the step from
+        ``state`` to the predicted ``after`` (Disturbance, P3)."""
+        assert self.curvature is not None, "δ > 0 on the exact chain needs the curvature"
+        inverse = np.linalg.inv(state.mass_matrix)
+        inverse = 0.5 * (inverse + inverse.T)
+        disturbance = Disturbance(self.disturbance_bound, self.dt, inverse, self.curvature)
+        return self.constraints.disturbance_effect(after, t, disturbance)
 
 
 @dataclasses.dataclass

@@ -34,7 +34,7 @@ from safe_invariance_env.core.invariance import (
 from safe_invariance_env.core.validation import (
     InvalidInputError,
 )
-from safe_invariance_env.robots.model import RobotModel, RobotState
+from safe_invariance_env.robots.model import PointCurvature, RobotModel, RobotState
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
 from safe_invariance_env.shield.backends import (
     compiled_unavailable,
@@ -132,6 +132,8 @@ class TorqueShield:
             tau_reach=tau_reach,
             chain_iterations=self.exact_chain_iterations,
         )
+        if self.exact_chain and self.disturbance_bound > 0.0:
+            self.reference.curvature = self._curvature_for_disturbance()
         self._compiled = (
             self._compiled_backend(euler, tau_reach) if self.backend == "compiled" else None
         )
@@ -168,6 +170,29 @@ class TorqueShield:
         if compiled.checks_exact_chain:  # a step it hands over is checked on its history
             self.reference.history = compiled
         return compiled
+
+    def _curvature_for_disturbance(self) -> dict[str, PointCurvature]:
+        """The points' curvature bounds that the exact chain needs for δ > 0 (P3), after
+        checking that every constraint type and the model can bound their curvature."""
+        missing = self.constraints.without_disturbance_bounds()
+        if missing:
+            raise InvalidInputError(
+                f"disturbance_bound={self.disturbance_bound}: {', '.join(missing)} states no "
+                "bound on its rows' curvature (Constraint.disturbance_effect), which the "
+                "exact chain needs to keep y ≤ 0 under unmeasured torque (docs/guarantee.md, "
+                "P3); use disturbance_bound=0 with it, or state its curvature "
+                "(FunctionConstraint(..., curvature=H̄) for rows of relative degree 2)"
+            )
+        curvature = getattr(self.model, "point_curvature", None)
+        if curvature is None:
+            raise InvalidInputError(
+                f"disturbance_bound={self.disturbance_bound}: the robot model "
+                f"{type(self.model).__name__} gives no point curvature bounds "
+                "(point_curvature, as MujocoRobotModel's), which the exact chain needs under "
+                "unmeasured torque (docs/guarantee.md, P3)"
+            )
+        bounds: dict[str, PointCurvature] = curvature(self.points)
+        return bounds
 
     def _row_gammas(self, gamma: GammaOverride) -> FloatArray:
         """γ of every stacked row: the override's if it names the row's kind, else its own."""

@@ -169,6 +169,7 @@ def _static_reasons(
     model: str | None,
     chain_in_python: bool,
     measured: bool,
+    disturbed: bool = False,
 ) -> tuple[str, ...]:
     """Why every step of a compiled shield runs partly in Python (empty: none does):
     constraint types without compiled rows, a Theorem 3 row, a solver other than
@@ -188,8 +189,13 @@ def _static_reasons(
             "MujocoRobotModel)"
         )
     if chain_in_python:
-        why = " (spheres with prediction='measured')" if measured else ""
-        reasons.append(f"the exact-chain check runs in Python{why}")
+        why = [
+            *(["spheres with prediction='measured'"] if measured else []),
+            *(["disturbance_bound > 0: P3's bound at the predicted state"] if disturbed else []),
+        ]
+        reasons.append(
+            "the exact-chain check runs in Python" + (f" ({'; '.join(why)})" if why else "")
+        )
     return tuple(dict.fromkeys(reasons))
 
 
@@ -255,6 +261,7 @@ class CompiledShield:
         self.points = constraints.points
         law = _LAWS[(controller.mode, controller.plant)]
         self._euler = law == lay.LAW_EULER
+        self._disturbed = disturbance_bound > 0.0
         self._constants = _constants(
             model, constraints, controller, law, dt=dt, lookahead=lookahead,
             tau_reach=tau_reach, disturbance_bound=disturbance_bound,
@@ -301,12 +308,16 @@ class CompiledShield:
         )
         # measured spheres bound their next output in Python (MovingSpheres.next_values)
         measured = any(c.prediction == "measured" for c, _, _ in self._sphere_blocks)
+        # δ > 0: P3's bound at the predicted state (Constraint.disturbance_effect) is
+        # computed in Python
+        disturbed = self._disturbed
         self.checks_exact_chain = (
             self._exact_chain
             and self._one_call
             and self._euler
             and self._constants.compiled_qp
             and not measured
+            and not disturbed
         )
         self.python_reasons = _static_reasons(
             [type(b.constraint).__name__ for b in self._python_blocks],
@@ -315,6 +326,7 @@ class CompiledShield:
             model=None if self._mujoco is not None else type(self._model).__name__,
             chain_in_python=self._exact_chain and not self.checks_exact_chain,
             measured=measured,
+            disturbed=disturbed,
         )
         self._next_centers, self._history = v("next_centers"), v("chain_history")
         self._chain = tuple(v(s) for s in ("chain_z", "chain_robust", "chain_bound", "chain_tol"))
