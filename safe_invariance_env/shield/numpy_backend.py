@@ -139,11 +139,12 @@ class NumpyBackend:
         state for τ is predicted exactly — q̈ = M̃⁻¹(τ + τ_ext − n), v⁺ = v + Δt q̈,
         q⁺ = q + Δt v⁺ — and y_{k+1} evaluated there at t + Δt. Its chain input
         z_k = (w_{k+1} − w_k)/Δt (degree 2; (y_{k+1} − y_k)/Δt for degree 1) must satisfy
-        z_k + ‖a‖₂ δ ≤ z_c(y_k, w_k) (``euler_pseudo_input``), which is Lemma 2's condition
-        itself — with δ > 0, ‖a‖₂ δ is replaced by D, the bound at the predicted state that
-        also covers the rows' curvature (``Constraint.disturbance_effect``, P3). If a row
-        fails, its bound in (36) is lowered by the model error e = z_k + D − (a τ + b) (b
-        holds ‖a‖₂ δ) and the problem solved again; if the check still fails
+        z_k + D ≤ z_c(y_k, w_k) (``euler_pseudo_input``), which is Lemma 2's condition
+        itself; D = 0 for δ = 0, else the bound at the predicted state on what unmeasured
+        torque can add to z_k, the rows' curvature included (``Constraint.disturbance_effect``,
+        P3). If a row fails, its bound in (36) is lowered by the model error
+        e = z_k + D − (a τ + b) (b holds ‖a‖₂ δ) and the problem solved again; if the check
+        still fails
         after ``exact_chain_iterations`` re-solves, the step is
         reported infeasible (P4) with the failing rows. An infeasible first solve is
         reported as it is; if its fallback gave up only extra rows (Theorem 3's), its torque
