@@ -70,17 +70,19 @@ def _every_row_type(robot: MujocoRobotModel) -> ConstraintSet:
     )
 
 
-@pytest.mark.parametrize("arm", ["panda", "three_joint_arm"])
+@pytest.mark.parametrize("arm", ["panda", "pinocchio_panda", "three_joint_arm"])
 def test_chain_lengths_bound_the_point_jacobians_and_their_derivatives(arm: str) -> None:
     """‖∂p/∂q_k‖ ≤ L_k and ‖∇²p[u, w]‖ ≤ |u|ᵀΛ|w| at random configurations (finite
-    differences of MuJoCo's Jacobians)."""
+    differences of the model's own Jacobians)."""
     if arm == "panda":
         robot, points = _panda(), POINTS
+    elif arm == "pinocchio_panda":
+        robot, points = PinocchioRobotModel.from_file(PANDA_XML), POINTS
     else:
         model = mujoco.MjModel.from_xml_string(THREE_JOINT_ARM)
         robot, points = MujocoRobotModel(model), ("fore", "hand", "tip")
     bounds = robot.point_curvature(points)
-    lower, upper = robot.joint_limits()
+    lower, upper = (robot if arm == "three_joint_arm" else _panda()).joint_limits()
     rng = np.random.default_rng(1)
     n, h = len(robot.joint_names), 1e-6
     column, mixed = 0.0, 0.0
@@ -189,13 +191,19 @@ def test_a_disturbance_bound_needs_every_constraint_to_bound_its_curvature() -> 
                      disturbance_bound=5.0)  # fmt: skip
 
 
-def test_a_disturbance_bound_needs_a_model_with_curvature_bounds() -> None:
+def test_pinocchio_gives_the_same_curvature_bounds_as_mujoco() -> None:
+    """The chain lengths from Pinocchio's joint origins are MuJoCo's from its anchors, so a
+    shield on a URDF robot can take δ > 0 too."""
     robot = PinocchioRobotModel.from_file(PANDA_XML)
+    ours, theirs = robot.point_curvature(POINTS), _panda().point_curvature(POINTS)
+    for name in POINTS:
+        np.testing.assert_allclose(ours[name].lengths, theirs[name].lengths, atol=1e-12)
+        np.testing.assert_allclose(ours[name].spread, theirs[name].spread, atol=1e-12)
     box = panda_limits().torque
     table = HalfSpaces(["hand"], [0.0, 0.0, -1.0], -0.1)
-    with pytest.raises(InvalidInputError, match="PinocchioRobotModel gives no point curvature"):
-        TorqueShield(robot, [table], tau_min=-box, tau_max=box, plant="semi_implicit_euler",
-                     disturbance_bound=5.0)  # fmt: skip
+    shield = TorqueShield(robot, [table], tau_min=-box, tau_max=box, plant="semi_implicit_euler",
+                          disturbance_bound=5.0)  # fmt: skip
+    assert shield(0.0, PANDA_HOME, np.zeros(7), np.zeros(7)).feasible
 
 
 def test_a_point_moved_by_a_slide_joint_has_no_curvature_bound() -> None:

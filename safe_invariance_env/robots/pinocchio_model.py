@@ -21,12 +21,17 @@ from numpy.typing import ArrayLike
 
 from safe_invariance_env.errors import InvalidInputError, MissingFileError
 from safe_invariance_env.robots.model import (
+    PointCurvature,
     RobotState,
     check_points,
     check_state,
 )
 
 _WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: Pinocchio's revolute joint models about a frame axis (the unaligned one is matched by name).
+_REVOLUTE = frozenset(
+    f"JointModel{kind}{axis}" for kind in ("R", "RUB") for axis in ("X", "Y", "Z")
+)
 
 
 class PinocchioRobotModel:
@@ -64,6 +69,42 @@ class PinocchioRobotModel:
     @property
     def point_names(self) -> tuple[str, ...]:
         return self._point_names
+
+    def point_curvature(self, points: Sequence[str]) -> dict[str, PointCurvature]:
+        """:class:`PointCurvature` of each frame, from the origins of the revolute joints
+        that move it (on their axes; read at the neutral configuration, as the chain
+        lengths do not depend on q). Raises for a frame moved by a prismatic joint."""
+        check_points(points, self._point_set, self._point_names)
+        model, data = self.model, self.model.createData()
+        pin.forwardKinematics(model, data, pin.neutral(model))
+        pin.updateFramePlacements(model, data)
+        bounds = {}
+        for name in points:
+            fid = self._frames[name]
+            chain, joint = [], int(model.frames[fid].parentJoint)
+            while joint > 0:
+                kind = model.joints[joint].shortname()
+                if not (kind in _REVOLUTE or "RevoluteUnaligned" in kind):
+                    raise InvalidInputError(
+                        f"point {name!r}: joint {model.names[joint]!r} ({kind}) is not "
+                        "revolute; the curvature bound of P3 (disturbance_bound > 0) covers "
+                        "points moved by revolute joints only"
+                    )
+                chain.append(joint)
+                joint = int(model.parents[joint])
+            chain.reverse()  # root first
+            anchors = [data.oMi[j].translation for j in chain]
+            point = data.oMf[fid].translation
+            hops = np.linalg.norm(np.diff(np.array([*anchors, point]), axis=0), axis=1)
+            along = np.cumsum(hops[::-1])[::-1]  # L_k: from joint k's origin out to the point
+            lengths, spread = np.zeros(model.nv), np.zeros((model.nv, model.nv))
+            columns = [int(model.idx_vs[j]) for j in chain]
+            for a, col_a in enumerate(columns):
+                lengths[col_a] = along[a]
+                for b, col_b in enumerate(columns):
+                    spread[col_a, col_b] = along[max(a, b)]
+            bounds[name] = PointCurvature(lengths, spread)
+        return bounds
 
     def evaluate(self, q: ArrayLike, qdot: ArrayLike, points: Sequence[str] = ()) -> RobotState:
         q_arr, qdot_arr = check_state(q, qdot, self.model.nv)
