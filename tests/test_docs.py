@@ -103,6 +103,15 @@ def test_the_results_command_names_a_missing_file(tmp_path, capsys) -> None:
     assert "\n" not in err and "safety.json: missing" in err
 
 
+def test_the_results_command_names_a_missing_key(tmp_path, capsys) -> None:
+    for path in (ROOT / "results").glob("*.json"):
+        (tmp_path / path.name).write_text(path.read_text())
+    (tmp_path / "study.json").write_text('{"sampled": {"mode": "sampled"}}')
+    assert results.main(["--results", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "table 'study'" in err and "lacks the key" in err
+
+
 def test_record_pytest_reads_the_summary_line(tmp_path) -> None:
     log = tmp_path / "log"
     log.write_text("....\n== 3 failed, 640 passed, 43 warnings in 1248.10s (0:20:48) ==\n")

@@ -302,14 +302,25 @@ TABLES: dict[str, Callable[[Path], str]] = {
 _BLOCK = re.compile(r"(<!-- results:(\w+) -->\n)(.*?)(<!-- /results:\2 -->)", re.DOTALL)
 
 
+def table(name: str, folder: Path = RESULTS) -> str:
+    """The table ``name`` of :data:`TABLES` made from ``folder``; a results file that lacks a
+    key the table needs is a :class:`ResultsError` naming the table and the key."""
+    if name not in TABLES:
+        raise ResultsError(f"unknown results table {name!r}; known: {sorted(TABLES)}")
+    try:
+        return TABLES[name](folder)
+    except KeyError as missing:
+        raise ResultsError(
+            f"table {name!r}: a file in {folder} lacks the key {missing.args[0]!r} (written by "
+            "another version of its command? re-run it: results/README.md)"
+        ) from None
+
+
 def rewrite(text: str, folder: Path = RESULTS) -> str:
     """``text`` with every marked table replaced by what :data:`TABLES` makes of ``folder``."""
 
     def fill(match: re.Match[str]) -> str:
-        name = match.group(2)
-        if name not in TABLES:
-            raise ResultsError(f"unknown results table {name!r}; known: {sorted(TABLES)}")
-        return f"{match.group(1)}{TABLES[name](folder)}\n{match.group(4)}"
+        return f"{match.group(1)}{table(match.group(2), folder)}\n{match.group(4)}"
 
     return _BLOCK.sub(fill, text)
 
@@ -355,8 +366,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.write:
             for document in DOCUMENTS:
                 document.write_text(rewrite(document.read_text(), args.results))
-        for name, table in TABLES.items():
-            print(f"{name}:\n{table(args.results)}\n")
+        for name in TABLES:
+            print(f"{name}:\n{table(name, args.results)}\n")
     except SafeInvarianceError as error:
         stderr_line(program(MODULE), f"error: {error}")
         return 2
