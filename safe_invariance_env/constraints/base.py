@@ -14,6 +14,7 @@ joint torque, ‖τ_unmeasured‖₂ ≤ δ, adds the robust margin ‖a‖ δ t
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from collections import namedtuple
 from collections.abc import Callable, Mapping, Sequence
@@ -58,7 +59,7 @@ class Disturbance:
     mass_inverse: FloatArray
     curvature: Mapping[str, PointCurvature]
 
-    @property
+    @functools.cached_property
     def reach(self) -> FloatArray:
         """ē (n,), rad: |e_i| ≤ Δt² ‖(M̃⁻¹)_i‖₂ δ for every ‖τ_u‖₂ ≤ δ."""
         rows = np.sqrt((self.mass_inverse * self.mass_inverse).sum(axis=1))

@@ -56,6 +56,21 @@ class PointCurvature:
     lengths: FloatArray
     spread: FloatArray
 
+    @classmethod
+    def of_chain(
+        cls, anchors: Sequence[FloatArray], point: FloatArray, columns: Sequence[int], n: int
+    ) -> PointCurvature:
+        """The bounds of a point moved by the hinges whose axis points (``anchors``, m, root
+        first, at any one configuration) are the state's joints ``columns`` of ``n``."""
+        hops = np.linalg.norm(np.diff(np.array([*anchors, point]), axis=0), axis=1)
+        along = np.cumsum(hops[::-1])[::-1]  # L_k: from anchor k out to the point
+        lengths, spread = np.zeros(n), np.zeros((n, n))
+        index = np.asarray(columns, dtype=np.int64)
+        lengths[index] = along
+        later = np.maximum.outer(np.arange(len(index)), np.arange(len(index)))
+        spread[np.ix_(index, index)] = along[later]
+        return cls(lengths, spread)
+
 
 @dataclass(frozen=True)
 class RobotState:

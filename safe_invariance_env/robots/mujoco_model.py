@@ -179,14 +179,8 @@ class MujocoRobotModel:
                         "points moved by hinges only"
                     )
             anchors = [data.xanchor[int(m.dof_jntid[dof])] for dof in chain]
-            hops = np.linalg.norm(np.diff(np.array([*anchors, point]), axis=0), axis=1)
-            along = np.cumsum(hops[::-1])[::-1]  # L_k: from anchor k out to the point
-            lengths, spread = np.zeros(n), np.zeros((n, n))
-            for a, dof_a in enumerate(chain):
-                lengths[column[dof_a]] = along[a]
-                for b, dof_b in enumerate(chain):
-                    spread[column[dof_a], column[dof_b]] = along[max(a, b)]
-            bounds[name] = PointCurvature(lengths, spread)
+            columns = [column[dof] for dof in chain]
+            bounds[name] = PointCurvature.of_chain(anchors, point, columns, n)
         return bounds
 
     def joint_limits(self) -> tuple[FloatArray, FloatArray]:

@@ -94,16 +94,10 @@ class PinocchioRobotModel:
                 joint = int(model.parents[joint])
             chain.reverse()  # root first
             anchors = [data.oMi[j].translation for j in chain]
-            point = data.oMf[fid].translation
-            hops = np.linalg.norm(np.diff(np.array([*anchors, point]), axis=0), axis=1)
-            along = np.cumsum(hops[::-1])[::-1]  # L_k: from joint k's origin out to the point
-            lengths, spread = np.zeros(model.nv), np.zeros((model.nv, model.nv))
             columns = [int(model.idx_vs[j]) for j in chain]
-            for a, col_a in enumerate(columns):
-                lengths[col_a] = along[a]
-                for b, col_b in enumerate(columns):
-                    spread[col_a, col_b] = along[max(a, b)]
-            bounds[name] = PointCurvature(lengths, spread)
+            bounds[name] = PointCurvature.of_chain(
+                anchors, data.oMf[fid].translation, columns, model.nv
+            )
         return bounds
 
     def evaluate(self, q: ArrayLike, qdot: ArrayLike, points: Sequence[str] = ()) -> RobotState:

@@ -158,6 +158,7 @@ class NumpyBackend:
         tau_ext = np.zeros(state.n) if tau_external is None else np.asarray(tau_external, float)
         bounds = _ChainBounds.of(rows.y, w, self.controller, self.dt)
         extra = None if self.lyapunov is None else self.lyapunov(state, t, step.tau_nominal)
+        disturbance = self._disturbance(state) if self.disturbance_bound else None
         control, tau = step.control, step.tau
         for attempt in range(self.exact_chain_iterations + 1):
             relaxed = np.zeros(rows.y.shape, dtype=bool)
@@ -166,7 +167,11 @@ class NumpyBackend:
             checked = np.where(relaxed, bounds.z_g, bounds.z_c)
             tolerance = EXACT_CHAIN_TOLERANCE * (1.0 + np.abs(checked))
             z, after = self._chain_input(state, t, tau, tau_ext, rows.y, w)
-            effect = self._disturbance_effect(state, t, after) if self.disturbance_bound else 0.0
+            effect = (
+                0.0
+                if disturbance is None
+                else self.constraints.disturbance_effect(after, t, disturbance)
+            )
             shortfall = z + effect - checked
             failing = shortfall > tolerance
             if not failing.any() or not _kept_every_constraint_row(control.solution):
@@ -244,14 +249,12 @@ class NumpyBackend:
         z = np.where(self._second_order, ((y_next - y) / dt - w) / dt, (y_next - y) / dt)
         return z, after
 
-    def _disturbance_effect(self, state: RobotState, t: float, after: RobotState) -> FloatArray:
-        """Per row, what unmeasured torque within δ can add to z_k over the step from
-        ``state`` to the predicted ``after`` (Disturbance, P3)."""
+    def _disturbance(self, state: RobotState) -> Disturbance:
+        """What unmeasured torque within δ can do over the step from ``state`` (P3); the
+        same for every re-solve of the step."""
         assert self.curvature is not None, "δ > 0 on the exact chain needs the curvature"
-        inverse = np.linalg.inv(state.mass_matrix)
-        inverse = 0.5 * (inverse + inverse.T)
-        disturbance = Disturbance(self.disturbance_bound, self.dt, inverse, self.curvature)
-        return self.constraints.disturbance_effect(after, t, disturbance)
+        inverse = state.solve_mass(np.eye(state.n))  # the state's cached M̃⁻¹
+        return Disturbance(self.disturbance_bound, self.dt, inverse, self.curvature)
 
 
 @dataclasses.dataclass
