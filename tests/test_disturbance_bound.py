@@ -222,3 +222,81 @@ def test_the_compiled_backend_says_the_disturbed_chain_runs_in_python() -> None:
     assert any("disturbance_bound > 0" in reason for reason in shield.python_reasons)
     step = shield(0.0, PANDA_HOME, np.zeros(7), np.zeros(7))
     assert step.feasible and np.isfinite(step.tau).all()
+
+
+PLANAR_ARM = """
+<mujoco model="planar_arm">
+  <compiler angle="radian"/>
+  <option timestep="0.01" integrator="Euler" gravity="0 0 0"/>
+  <worldbody>
+    <body name="upper">
+      <joint name="shoulder" type="hinge" axis="0 0 1"/>
+      <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.02" mass="5.0"/>
+      <body name="fore" pos="0.5 0 0">
+        <joint name="elbow" type="hinge" axis="0 0 1"/>
+        <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.02" mass="5.0"/>
+        <site name="tip" pos="0.5 0 0"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor joint="shoulder" ctrlrange="-100 100"/>
+    <motor joint="elbow" ctrlrange="-100 100"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def _curvature_attack(delta: float, sweep: float) -> float:
+    """Largest y = x_w − x_tip of a 2-link arm (5 kg links, 0.5 m, ±100 N·m, Δt = 10 ms)
+    whose nominal presses the tip 0.1 m past the wall x_w = 0.6 m while its target slides
+    along the wall at ``sweep`` rad/s, under τ_u = δ along −M̃⁻¹J_x (the first-order worst
+    direction, so the first-order part of the bound is tight and the wall's curvature,
+    ∇²y[e, e] ≥ 0 here, is what is left), applied through ``qfrc_applied`` on MuJoCo's
+    Euler plant; 600 steps. P4 (a feasible torque problem) is asserted at every step."""
+    model = mujoco.MjModel.from_xml_string(PLANAR_ARM)
+    data = mujoco.MjData(model)
+    robot = MujocoRobotModel(model, ["shoulder", "elbow"])
+    wall = 0.6
+    box = np.array([100.0, 100.0])
+    constraints = [
+        HalfSpaces(["tip"], [-1.0, 0.0, 0.0], -wall),
+        JointVelocityLimits([3.0, 3.0]),
+        JointPositionLimits([-3.0, 0.3], [3.0, 2.6]),  # away from the stretched arm
+    ]
+    shield = TorqueShield(robot, constraints, tau_min=-box, tau_max=box, dt=model.opt.timestep,
+                          plant="semi_implicit_euler", disturbance_bound=delta)  # fmt: skip
+    data.qpos[:] = [0.3, 0.9]
+    mujoco.mj_forward(model, data)
+    tip = model.site("tip").id
+    jacobian = np.zeros((3, 2))
+    worst = -np.inf
+    for k in range(600):
+        mujoco.mj_step1(model, data)
+        mujoco.mj_jacSite(model, data, jacobian, None, tip)
+        target = np.array([wall - 0.1, 0.5 + 0.2 * np.sin(sweep * k * 0.01), 0.0])
+        push = 1000.0 * (target - data.site_xpos[tip]) - 20.0 * (jacobian @ data.qvel)
+        nominal = jacobian.T @ push - 2.0 * data.qvel
+        step = shield.from_data(data, np.clip(nominal, -box, box))
+        assert step.feasible, k
+        mass, _ = shield.last_dynamics()
+        toward_wall = -np.linalg.solve(mass, jacobian[0])
+        data.ctrl[:] = step.tau
+        data.qfrc_applied[:] = delta * (1.0 - 1e-12) * toward_wall / np.linalg.norm(toward_wall)
+        mujoco.mj_step2(model, data)
+        mujoco.mj_kinematics(model, data)
+        worst = max(worst, wall - data.site_xpos[tip][0])
+    return worst
+
+
+@pytest.mark.parametrize("sweep", [5.0, 10.0])
+def test_the_curvature_attacker_at_margin_zero_breaks_the_first_order_bound_only(
+    sweep: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """δ = 12 N·m, margin 0: with the curvature term y ≤ 0 at every step; with the
+    first-order part alone (the remainder set to 0) the same attack reaches y > 0. The
+    remainder grows as Δt² (½ ēᵀΛē/Δt² with ē ∝ Δt²), hence a 10 ms step, where it is large
+    enough to show in the closed loop (docs/guarantee.md, P3)."""
+    assert _curvature_attack(12.0, sweep) <= 0.0
+    monkeypatch.setattr(Disturbance, "remainder", lambda self, second, first: 0.0 * second)
+    assert _curvature_attack(12.0, sweep) > 0.0

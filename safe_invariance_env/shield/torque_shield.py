@@ -33,6 +33,7 @@ from safe_invariance_env.core.invariance import (
 )
 from safe_invariance_env.core.validation import (
     InvalidInputError,
+    require_positive_scalar,
 )
 from safe_invariance_env.robots.model import PointCurvature, RobotModel, RobotState
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel
@@ -52,6 +53,21 @@ if TYPE_CHECKING:
     from safe_invariance_env.shield.compiled.compiled_shield import CompiledShield
 
 
+def _control_period(model: RobotModel, dt: float | None, plant: Plant) -> float:
+    """Δt (s): ``dt``, or a MuJoCo model's timestep; refuses an Euler plant whose step is
+    not the MuJoCo model's (the shield would predict a step the simulator does not take)."""
+    timestep = float(model.model.opt.timestep) if isinstance(model, MujocoRobotModel) else None
+    if dt is None:
+        return 1e-3 if timestep is None else timestep
+    dt = require_positive_scalar(dt, "dt")
+    if plant == "semi_implicit_euler" and timestep is not None and dt != timestep:
+        raise InvalidInputError(
+            f"dt: the semi-implicit Euler plant steps at the MuJoCo model's timestep "
+            f"{timestep} s; got dt={dt} s (leave dt out to take the model's)"
+        )
+    return dt
+
+
 class TorqueShield:
     """Invariance control for a robot model and a set of constraints.
 
@@ -59,7 +75,9 @@ class TorqueShield:
         model: a robot model (``evaluate(q, q̇, points)``).
         constraints: constraint objects; each carries its γ (``Constraint.gamma``).
         tau_min, tau_max: torque bounds in N·m (required: a shield must know its limits).
-        dt: control period Δt in s (the physics step).
+        dt: control period Δt in s, the physics step (None: a ``MujocoRobotModel``'s
+            ``opt.timestep``, else 1e-3). On the semi-implicit Euler plant a MuJoCo model's
+            timestep must equal it: that plant's step is the physics step.
         lyapunov: optional Theorem 3 row from the nominal controller.
         settings: a :class:`~safe_invariance_env.shield.settings.ShieldSettings` (or a
             mapping of its fields); ``overrides`` are more of its fields by name (e.g.
@@ -80,13 +98,14 @@ class TorqueShield:
         *,
         tau_min: ArrayLike,
         tau_max: ArrayLike,
-        dt: float = 1e-3,
+        dt: float | None = None,
         lyapunov: LyapunovRow | None = None,
         settings: ShieldSettings | Mapping[str, Any] | None = None,
         **overrides: Any,
     ) -> None:
         self.settings = chosen = resolve_settings(settings, overrides)
         plant: Plant = chosen.plant or "continuous"
+        dt = _control_period(model, dt, plant)
         self.backend = resolve_backend(chosen.backend)
         self.model = model
         self.constraints = ConstraintSet(constraints)
