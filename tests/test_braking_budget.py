@@ -202,3 +202,37 @@ def test_the_cylinder_edge_budget_names_bad_input() -> None:
         )  # fmt: skip
     with pytest.raises(ConfigError, match=r"band: no sampled configuration"):
         _edge(deceleration=0.5, samples=1, band=1e-9)
+
+
+def test_the_push_certificate_of_the_default_arm_covers_pandahuman_v1() -> None:
+    """certified_push recomputed on fewer samples than the declared budget was taken from:
+    every declared T_j is at most the measured one (a smaller sample's minimum is larger),
+    joint 2's edge budget is what limits, and v1's largest push stays within T at every
+    sampled configuration."""
+    from safe_invariance_env.envs.panda_constraints import RETREAT_GAMMA
+    from safe_invariance_env.envs.panda_human import (
+        V1_EXTERNAL_TORQUE_BUDGET,
+        V1_PUSH_MAGNITUDE,
+    )
+    from safe_invariance_env.evaluation.braking_budget import certified_push
+
+    base = gym.make("SafeInvariance/PandaHuman-v1").unwrapped
+    limits, config = base.limits, base.config
+    certificate = certified_push(
+        base.model, limits.names, limits.position_lower + 0.02, limits.position_upper - 0.02,
+        limits.velocity, limits.torque, config.retreat_points, config.human.keep_out_radius - 1e-3,
+        push_bodies=config.pushes.bodies, edge_joint="joint2", deceleration=-RETREAT_GAMMA,
+        speed_fraction=config.shield_speed_fraction, samples=4000, edge_samples=20000,
+    )  # fmt: skip
+    assert (np.array(V1_EXTERNAL_TORQUE_BUDGET) <= certificate.joint_torque).all()
+    assert certificate.force_joint == "joint2" and certificate.edge < certificate.hold[1]
+    assert 25.0 < certificate.hold[1] < 35.0  # N·m: holding still alone leaves ~30
+    reach = certificate.joint_torque[1] / certificate.force  # max_q ‖J_hand[:, 2]‖, m
+    assert 0.85 < reach < 0.86 and V1_PUSH_MAGNITUDE[1] * reach <= V1_EXTERNAL_TORQUE_BUDGET[1]
+    with pytest.raises(ConfigError, match="torque_limits: the box cannot carry"):
+        certified_push(
+            base.model, limits.names, limits.position_lower, limits.position_upper,
+            limits.velocity, np.full(7, 1.0), config.retreat_points, 0.249,
+            push_bodies=["hand"], edge_joint="joint2", deceleration=0.5, speed_fraction=0.8,
+            samples=50, edge_samples=2000,
+        )  # fmt: skip

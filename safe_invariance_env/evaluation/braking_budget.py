@@ -102,48 +102,65 @@ def braking_budget(
     decelerations = np.broadcast_to(decelerations, (len(joint_names),))
     if not (np.isfinite(decelerations).all() and (decelerations > 0.0).all()):
         raise ConfigError(f"deceleration: expected values > 0 (rad/s²), got {deceleration!r}")
-    bodies = _body_ids(model, push_bodies, "push_bodies")
+    gravity, coriolis, lever, inertia = _joint_samples(
+        model, joint_names, lower, upper, speed_limits,
+        _body_ids(model, push_bodies, "push_bodies"), samples, speed_fraction, seed,
+    )  # fmt: skip
+    held = gravity + coriolis + push_bound * lever
+    available = (torque_limits - held) / inertia.sum(axis=2)
+    needs = (inertia @ decelerations + held) / torque_limits
+    return BrakingBudget(
+        names=tuple(joint_names),
+        gravity=gravity.max(axis=0),
+        coriolis=coriolis.max(axis=0),
+        push=push_bound * lever.max(axis=0),
+        available_min=available.min(axis=0),
+        available_p1=np.percentile(available, 1, axis=0),
+        need_max=needs.max(axis=0),
+        deceleration=decelerations.copy(),
+        failing=float((needs > 1.0).any(axis=1).mean()),
+    )
+
+
+def _joint_samples(
+    model: mujoco.MjModel,
+    joint_names: tuple[str, ...],
+    lower: FloatArray,
+    upper: FloatArray,
+    speed_limits: FloatArray,
+    bodies: list[int],
+    samples: int,
+    speed_fraction: float,
+    seed: int,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Per configuration uniform in [lower, upper] (rows): |g_j(q)|, |c_j(q, q̇)| at speeds
+    ±``speed_fraction`` · speed_limits with random signs (N·m), max_b ‖J_b[:, j]‖ over
+    ``bodies`` (m), and |M̃| (samples, n, n) with M̃ = M + Δt D."""
     qpos = np.array([model.jnt_qposadr[model.joint(name).id] for name in joint_names])
     dofs = np.array([model.jnt_dofadr[model.joint(name).id] for name in joint_names])
     data = mujoco.MjData(model)
     full = np.zeros((model.nv, model.nv))
     jacobian = np.zeros((3, model.nv))
     rng = np.random.default_rng(seed)
-    gravity, coriolis, pushes, available, needs = [], [], [], [], []
-    for _ in range(samples):
+    n = len(dofs)
+    gravity, coriolis = np.empty((samples, n)), np.empty((samples, n))
+    lever, inertia = np.zeros((samples, n)), np.empty((samples, n, n))
+    for k in range(samples):
         data.qpos[qpos] = rng.uniform(lower, upper)
         data.qvel[:] = 0.0
         mujoco.mj_forward(model, data)
         g = data.qfrc_bias[dofs].copy()  # at rest: gravity alone
-        lever = np.zeros(len(dofs))
         for body in bodies:
             mujoco.mj_jacBody(model, data, jacobian, None, body)
-            lever = np.maximum(lever, np.linalg.norm(jacobian[:, dofs], axis=0))
+            lever[k] = np.maximum(lever[k], np.linalg.norm(jacobian[:, dofs], axis=0))
         data.qvel[dofs] = rng.choice([-1.0, 1.0], dofs.size) * speed_fraction * speed_limits
         mujoco.mj_forward(model, data)
-        c = data.qfrc_bias[dofs] - g
+        gravity[k], coriolis[k] = np.abs(g), np.abs(data.qfrc_bias[dofs] - g)
         mujoco.mj_fullM(model, data, full)
-        inertia = np.abs(
+        inertia[k] = np.abs(
             full[np.ix_(dofs, dofs)] + model.opt.timestep * np.diag(model.dof_damping[dofs])
         )
-        held = np.abs(g) + np.abs(c) + push_bound * lever
-        gravity.append(np.abs(g))
-        coriolis.append(np.abs(c))
-        pushes.append(push_bound * lever)
-        available.append((torque_limits - held) / inertia.sum(axis=1))
-        needs.append((inertia @ decelerations + held) / torque_limits)
-    needs_array = np.array(needs)
-    return BrakingBudget(
-        names=tuple(joint_names),
-        gravity=np.max(gravity, axis=0),
-        coriolis=np.max(coriolis, axis=0),
-        push=np.max(pushes, axis=0),
-        available_min=np.min(available, axis=0),
-        available_p1=np.percentile(available, 1, axis=0),
-        need_max=needs_array.max(axis=0),
-        deceleration=decelerations.copy(),
-        failing=float((needs_array > 1.0).any(axis=1).mean()),
-    )
+    return gravity, coriolis, lever, inertia
 
 
 @dataclass(frozen=True)
@@ -360,10 +377,47 @@ def cylinder_edge_budget(
     pushed = _body_ids(model, push_bodies, "push_bodies")
     if not frames:
         raise ConfigError("points: expected at least one body, got none")
-    sampler = _EdgeSampler(model, joint_names, joint, frames, pushed)
+    torques = _edge_samples(
+        model, joint_names, lower, upper, speed_limits, frames, pushed, radius, joint,
+        deceleration, band, samples, speed_fraction, push_bound, seed,
+    )  # fmt: skip
     limit = torque_limits[joint_names.index(joint)]
+    gravity, coriolis = np.abs(torques[:, 0]), np.abs(torques[:, 1])
+    needs = (gravity + coriolis + torques[:, 2] + torques[:, 3]) / limit
+    return CylinderEdgeBudget(
+        joint=joint,
+        samples=needs.size,
+        failing=float((needs > 1.0).mean()),
+        need_median=float(np.median(needs)),
+        need_p95=float(np.percentile(needs, 95)),
+        need_max=float(needs.max()),
+        gravity_max=float(gravity.max()),
+        coriolis_max=float(coriolis.max()),
+    )
+
+
+def _edge_samples(
+    model: mujoco.MjModel,
+    joint_names: tuple[str, ...],
+    lower: FloatArray,
+    upper: FloatArray,
+    speed_limits: FloatArray,
+    frames: list[int],
+    pushed: list[int],
+    radius: float,
+    joint: str,
+    deceleration: float,
+    band: float,
+    samples: int,
+    speed_fraction: float,
+    push_bound: float,
+    seed: int,
+) -> FloatArray:
+    """(edge samples, 4): g_j, c_j, push, brake (N·m, signed g and c) of joint ``joint`` at
+    the sampled configurations of :func:`cylinder_edge_budget` near the cylinder's edge."""
+    sampler = _EdgeSampler(model, joint_names, joint, frames, pushed)
     rng = np.random.default_rng(seed)
-    needs, gravity, coriolis = [], [], []
+    rows = []
     for _ in range(samples):
         outermost = sampler.outermost(rng.uniform(lower, upper), radius, band)
         if outermost is None:
@@ -372,23 +426,104 @@ def cylinder_edge_budget(
         torques = sampler.torques(
             *outermost, signs * speed_fraction * speed_limits, deceleration, push_bound
         )
-        g, c = abs(torques.gravity), abs(torques.coriolis)
-        needs.append((g + c + torques.push + torques.brake) / limit)
-        gravity.append(g)
-        coriolis.append(c)
-    if not needs:
+        rows.append((torques.gravity, torques.coriolis, torques.push, torques.brake))
+    if not rows:
         raise ConfigError(
             f"band: no sampled configuration had its outermost point within {band} m of the "
             f"edge of radius {radius} m; expected a wider band or more samples"
         )
-    need = np.array(needs)
-    return CylinderEdgeBudget(
-        joint=joint,
-        samples=need.size,
-        failing=float((need > 1.0).mean()),
-        need_median=float(np.median(need)),
-        need_p95=float(np.percentile(need, 95)),
-        need_max=float(need.max()),
-        gravity_max=float(max(gravity)),
-        coriolis_max=float(max(coriolis)),
+    return np.array(rows)
+
+
+@dataclass(frozen=True)
+class PushCertificate:
+    """What measured external joint torque the torque box carries beside the rows, per
+    joint (``joint_torque``, T in N·m): holding the arm still against gravity,
+    T_j ≤ τ_max,j − |g_j(q)| at every sampled configuration (``hold``), and for
+    ``edge_joint`` also stopping the outermost retreat point at the cylinder's edge at the
+    retreat rows' deceleration with the joints at ± ``speed_fraction`` of their limits,
+    T ≤ τ_max − |g| − |c| − brake (:func:`cylinder_edge_budget`'s terms; ``edge``).
+    ``force`` (N) is the largest push on any of the push bodies whose torque stays within T
+    at every sampled configuration, min_j T_j / max_q max_b ‖J_b[:, j]‖; ``force_joint``
+    sets it. A measurement over ``samples`` (``edge_samples`` near the edge)
+    configurations, not a bound over the whole box (docs/guarantee.md, P4)."""
+
+    joint_torque: FloatArray
+    force: float
+    force_joint: str
+    hold: FloatArray
+    edge: float
+    edge_joint: str
+    speed_fraction: float
+    samples: int
+    edge_samples: int
+
+
+def certified_push(
+    model: mujoco.MjModel,
+    joint_names: tuple[str, ...],
+    lower: FloatArray,
+    upper: FloatArray,
+    speed_limits: FloatArray,
+    torque_limits: FloatArray,
+    points: Sequence[str],
+    radius: float,
+    *,
+    push_bodies: Sequence[str],
+    edge_joint: str,
+    deceleration: float,
+    speed_fraction: float,
+    samples: int = 4000,
+    edge_samples: int = 20000,
+    band: float = 0.03,
+    seed: int = 0,
+) -> PushCertificate:
+    """:class:`PushCertificate` for the joints ``joint_names`` within [lower, upper] (rad)
+    and pushes on ``push_bodies`` (``points``, ``radius`` in m, ``band``, ``deceleration`` in
+    m/s²: the retreat cylinder of :func:`cylinder_edge_budget`). Raises ConfigError when
+    the box cannot even hold the arm still somewhere (T would be < 0)."""
+    _check_sampling(samples, speed_fraction, 1.0, push_bodies)
+    _check_sampling(edge_samples, speed_fraction, 1.0, push_bodies)
+    _check_edge_arguments(radius, band, deceleration, edge_joint, joint_names)
+    pushed = _body_ids(model, push_bodies, "push_bodies")
+    frames = _body_ids(model, points, "points")
+    if not frames:
+        raise ConfigError("points: expected at least one body, got none")
+    gravity, _, lever, _ = _joint_samples(
+        model, joint_names, lower, upper, speed_limits, pushed, samples, 0.0, seed
+    )
+    hold = (torque_limits - gravity).min(axis=0)
+    edge_samples_taken = _edge_samples(
+        model, joint_names, lower, upper, speed_limits, frames, pushed, radius, edge_joint,
+        deceleration, band, edge_samples, speed_fraction, 0.0, seed,
+    )  # fmt: skip
+    j = joint_names.index(edge_joint)
+    edge = float(
+        (
+            torque_limits[j]
+            - np.abs(edge_samples_taken[:, 0])
+            - np.abs(edge_samples_taken[:, 1])
+            - edge_samples_taken[:, 3]
+        ).min()
+    )
+    budget = hold.copy()
+    budget[j] = min(budget[j], edge)
+    if (budget < 0.0).any():
+        raise ConfigError(
+            f"torque_limits: the box cannot carry the arm itself at some sampled "
+            f"configuration (spare torque {budget.tolist()} N·m); no push is certified"
+        )
+    reach = lever.max(axis=0)
+    forces = np.where(reach > 0.0, budget / np.where(reach > 0.0, reach, 1.0), np.inf)
+    weakest = int(np.argmin(forces))
+    return PushCertificate(
+        joint_torque=budget,
+        force=float(forces[weakest]),
+        force_joint=joint_names[weakest],
+        hold=hold,
+        edge=edge,
+        edge_joint=edge_joint,
+        speed_fraction=float(speed_fraction),
+        samples=samples,
+        edge_samples=int(edge_samples_taken.shape[0]),
     )

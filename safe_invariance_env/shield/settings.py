@@ -48,6 +48,11 @@ class ShieldSettings:
             constraints in ``info`` stay without it); constraints passed explicitly are
             used as given.
         disturbance_bound: δ ≥ 0 on unmeasured external joint torque, ‖·‖₂ in N·m (P3).
+        external_torque_budget: per controlled joint, the largest measured external torque
+            |τ_ext,j| (N·m, > 0, inf: any) the torque box is certified to carry beside the
+            rows (P4's push budget, ``evaluation.braking_budget.certified_push``); a larger
+            one is the premise break ``"external_torque_budget"``. None: the env's own
+            (``Shieldable.external_torque_budget``; PandaHuman-v1 declares one), else none.
         drift: ρ ≥ 0, bound on how fast each row's pseudo input changes within a step.
         torque_limits: symmetric torque bounds (N·m, finite, > 0, one per joint, at most
             the motors' limits); None: the motors' limits.
@@ -70,6 +75,7 @@ class ShieldSettings:
     solver: str = DEFAULT_SOLVER
     margin: float = 1e-3
     disturbance_bound: float = 0.0
+    external_torque_budget: tuple[float, ...] | None = None
     drift: float = 0.0
     torque_limits: tuple[float, ...] | None = None
     plant: Plant | None = None
@@ -88,6 +94,16 @@ class ShieldSettings:
         check.real("margin", low=0.0, what="a distance", unit="m")
         check.real("disturbance_bound", low=0.0)
         check.real("drift", low=0.0)
+        if self.external_torque_budget is not None:
+            budget = require_vector(
+                self.external_torque_budget,
+                "external_torque_budget",
+                low=0.0,
+                low_open=True,
+                finite=False,
+                unit="N·m",
+            )
+            object.__setattr__(self, "external_torque_budget", tuple(budget.tolist()))
         if self.torque_limits is not None:
             limits = require_vector(
                 self.torque_limits, "torque_limits", low=0.0, low_open=True, unit="N·m"

@@ -71,6 +71,7 @@ class CompiledShieldLoop:
             "binding": self.binding_mask,
             "dofs": premises.dofs.astype(np.int64),
             "friction": premises.friction,
+            "external_budget": premises.external_budget,
             "mass": premises.mass,
             "momentum": premises.momentum,
             "position": premises.position,

@@ -307,6 +307,7 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.premises = PremiseMonitor(
                 base.model, dofs, self.shield.constraints.constraints,
                 self.settings.disturbance_bound, friction, model.qpos_index.tolist(),
+                self._external_torque_budget(target, model.joint_names),
             )  # fmt: skip
             return target, _checked_motors(target, model.joint_names, motors)
         except BaseException:  # a refused wrap (or any failure) leaves the env as it was
@@ -314,6 +315,22 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if isinstance(target, MujocoArm):
                 target.uninstall()
             raise
+
+    def _external_torque_budget(
+        self, target: Shieldable, joints: Sequence[str]
+    ) -> FloatArray | None:
+        """T (n,) in N·m: the settings' ``external_torque_budget``, else the env's own
+        (``Shieldable.external_torque_budget``), else None (not monitored)."""
+        given = self.settings.external_torque_budget
+        name = "external_torque_budget"
+        if given is None:
+            given = getattr(target, "external_torque_budget", None)
+            name = f"{type(target).__name__}.external_torque_budget"
+            if given is None:
+                return None
+        return require_vector(
+            list(given), name, len(joints), low=0.0, low_open=True, finite=False, unit="N·m"
+        )
 
     def _build_shield(
         self,

@@ -44,13 +44,14 @@ disturbance: δ (N·m); last_time: shield time of the latest physics step (s); f
 #: its other degrees of freedom are copied from before each use (the robot model's
 #: ``live_data``; empty: none, as ``MujocoHandles.scratch``); ``exact`` (1,): 1 if the loop
 #: checks the exact chain; the human at t + Δt (3, S, 3); the friction-loss bound b (n,),
+#: the certified |τ_ext,j| T (n,; ``PremiseMonitor.external_budget``),
 #: and the prediction of the latest physics step, M̃ (n, n), M̃ q̇/Δt + τ + τ_ext − n (n,) and
 #: q (n,) at its start, with the joints' ``qpos`` addresses (``PremiseMonitor.friction``,
 #: ``.mass``, ``.momentum``, ``.position``, ``.qpos_index``).
 ShieldArrays = namedtuple(
     "ShieldArrays",
-    "spec consts work iwork sphere_first binding dofs friction mass momentum position "
-    "qpos_index bounds "
+    "spec consts work iwork sphere_first binding dofs friction external_budget mass momentum "
+    "position qpos_index bounds "
     "previous_time previous timespec "
     "jac jac_rotation ints reals scratch_handles scratch_qpos scratch_site_xpos "
     "scratch_xpos scratch_live_qpos exact human_next safety_room safety_keep_out "
@@ -84,6 +85,7 @@ BREAK_INFEASIBLE = 8
 BREAK_HUMAN_IN_CYLINDER = 16
 BREAK_UNMODELLED_FORCE = 32
 BREAK_INTEGRATOR = 64
+BREAK_EXTERNAL_TORQUE_BUDGET = 128
 BREAK_REASONS = (
     (BREAK_CONTACT, "contact"),
     (BREAK_EXTERNAL_TORQUE, "external_torque"),
@@ -92,6 +94,7 @@ BREAK_REASONS = (
     (BREAK_HUMAN_IN_CYLINDER, "human_in_cylinder"),
     (BREAK_UNMODELLED_FORCE, "unmodelled_force"),
     (BREAK_INTEGRATOR, "integrator"),
+    (BREAK_EXTERNAL_TORQUE_BUDGET, "external_torque_budget"),
 )
 
 
@@ -120,6 +123,7 @@ def no_shield_arrays(dofs: int, spheres: int) -> ShieldArrays:
         binding=np.zeros(0, dtype=np.int64),
         dofs=np.zeros(0, dtype=np.int64),
         friction=np.zeros(0),
+        external_budget=np.zeros(0),
         mass=np.zeros((0, 0)),
         momentum=np.zeros(0),
         position=np.zeros(0),

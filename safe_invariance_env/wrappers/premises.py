@@ -25,6 +25,11 @@ break, it never hides one:
     External joint torque the shield was not told about — the simulator's applied forces
     (``qfrc_applied`` and ``xfrc_applied`` mapped by Jᵀ) minus the measured τ_ext — larger
     than the declared bound δ (``disturbance_bound``, ‖·‖₂ in N·m).
+``"external_torque_budget"``
+    A measured external joint torque above what the torque box is certified to carry
+    beside the rows, |τ_ext,j| > T_j for some controlled joint j (``external_torque_budget``,
+    N·m; P4's push budget, ``evaluation.braking_budget.certified_push``): a push harder
+    than the design holds, reported before P4 itself may break.
 ``"contact"``
     MuJoCo's constraint solver put force on a controlled joint during the physics step
     (``qfrc_constraint``: contacts, joint-range and tendon-limit stops, equality
@@ -82,6 +87,7 @@ _LOOP_KERNELS = ("safe_invariance_env.wrappers.shield_loop_kernels", "humans_wit
 PREMISE_REASONS = (
     "contact",
     "external_torque",
+    "external_torque_budget",
     "human_acceleration",
     "human_in_cylinder",
     "human_prediction",
@@ -241,6 +247,8 @@ class PremiseMonitor:
         friction: b (n,) in N·m, the friction-loss bound per controlled dof (None: zeros;
             ``wrappers.model_audit.friction_bound``); the shield's rows allow for δ + ‖b‖₂.
         qpos_index: the controlled joints' addresses in ``qpos`` (None: ``dofs``).
+        external_budget: T (n,) in N·m, the certified |τ_ext,j| per controlled dof (None:
+            inf, not monitored).
     """
 
     def __init__(
@@ -251,6 +259,7 @@ class PremiseMonitor:
         disturbance_bound: float,
         friction: FloatArray | None = None,
         qpos_index: Sequence[int] | None = None,
+        external_budget: FloatArray | None = None,
     ) -> None:
         self.model = model
         self.dofs = np.asarray(dofs, dtype=np.intp)
@@ -263,6 +272,10 @@ class PremiseMonitor:
         self.friction = np.zeros(n) if friction is None else np.array(friction, dtype=float)
         self.force_bound = self.disturbance_bound + float(np.linalg.norm(self.friction))
         """δ + ‖b‖₂ (N·m): what P3 allows the unmodelled torque on the controlled joints."""
+        self.external_budget = (
+            np.full(n, np.inf) if external_budget is None else np.array(external_budget, float)
+        )
+        """T (n,) in N·m: the measured |τ_ext,j| the design carries (inf: not monitored)."""
         # The prediction of the physics step that ran last: M̃ and M̃ q̇/Δt + τ + τ_ext − n.
         self.mass = np.zeros((n, n))
         self.momentum = np.zeros(n)
@@ -345,6 +358,8 @@ class PremiseMonitor:
             > self.disturbance_bound * (1.0 + _ROUND_OFF) + _ROUND_OFF
         ):
             broken.append("external_torque")
+        if tau_external is not None and _beyond_budget(tau_external, self.external_budget):
+            broken.append("external_torque_budget")
         if self.spheres:
             within, outside = self._humans_within_bounds(float(data.time))
             if not within:
@@ -432,6 +447,11 @@ class PremiseMonitor:
             self.previous_time[k] = t
             before[0], before[1] = c, c_dot
         return bool(ok), bool(outside)
+
+
+def _beyond_budget(tau_external: FloatArray, budget: FloatArray) -> bool:
+    """Whether some |τ_ext,j| exceeds T_j (to round-off)."""
+    return bool((np.abs(tau_external) > budget * (1.0 + _ROUND_OFF) + _ROUND_OFF).any())
 
 
 def _within(value: float, bound: float) -> bool:

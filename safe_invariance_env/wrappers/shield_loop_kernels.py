@@ -37,6 +37,7 @@ from safe_invariance_env.shield.compiled.views import head, mat, ten, vec
 from safe_invariance_env.wrappers.loop_layout import (
     BREAK_CONTACT,
     BREAK_EXTERNAL_TORQUE,
+    BREAK_EXTERNAL_TORQUE_BUDGET,
     BREAK_HUMAN_ACCELERATION,
     BREAK_HUMAN_IN_CYLINDER,
     BREAK_INFEASIBLE,
@@ -270,6 +271,11 @@ def record_shield_step(substep, t, dt, handles, mj, shield, tau_external, human,
     unmeasured = unmeasured_torque(handles, mj, dofs, tau_external, jac, jac_rotation, applied)
     if unmeasured > bound * (1.0 + _ROUND_OFF) + _ROUND_OFF:
         record_break(shield_ints, substep, BREAK_EXTERNAL_TORQUE)
+    budget = shield.external_budget
+    for j in range(budget.shape[0]):
+        if abs(tau_external[j]) > budget[j] * (1.0 + _ROUND_OFF) + _ROUND_OFF:
+            record_break(shield_ints, substep, BREAK_EXTERNAL_TORQUE_BUDGET)
+            break
     within = outside = True
     for k in range(bounds.shape[0]):
         consecutive = abs(t - previous_time[k] - dt) <= 1e-9 * dt

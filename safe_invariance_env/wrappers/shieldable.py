@@ -51,6 +51,9 @@ class Shieldable(Protocol):
             (``cost``, ``violations``, ``limit_violations``, ``min_distance``, ``h_max``,
             ``first_violation_substep``); otherwise the shield reports them for its own
             constraints (:mod:`~safe_invariance_env.wrappers.constraint_safety`).
+
+    Optional: ``external_torque_budget`` (n,) in N·m, the measured |τ_ext,j| the env's
+    design is certified to carry (the shield's default ``external_torque_budget``).
     """
 
     model: mujoco.MjModel
