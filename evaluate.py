@@ -1,4 +1,4 @@
-"""Evaluate policies shielded vs unshielded on PandaHuman-v0: ``python evaluate.py --help``."""
+"""Evaluate policies shielded vs unshielded on PandaHuman-v1: ``python evaluate.py --help``."""
 
 import sys
 

@@ -1,4 +1,4 @@
-"""Train PPO on PandaHuman-v0 behind the invariance shield: ``python train.py --help``."""
+"""Train PPO on PandaHuman-v1 behind the invariance shield: ``python train.py --help``."""
 
 import sys
 

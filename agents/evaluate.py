@@ -66,7 +66,7 @@ SETTINGS: dict[str | None, tuple[bool, ...]] = {
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog=PROG,
-        description="Evaluate policies shielded vs unshielded on PandaHuman-v0.",
+        description="Evaluate policies shielded vs unshielded on PandaHuman-v1.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="table columns (counts are physics steps of 1 ms):\n"
         + column_help(COMPACT_COLUMNS)
@@ -99,7 +99,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "(pip install -e '.[ray]')",
         workers_help="parallel processes",
     )
-    parser.add_argument("--env-config", type=Path, help="YAML of PandaHuman-v0 options")
+    parser.add_argument("--env-config", type=Path, help="YAML of PandaHuman-v1 options")
     parser.add_argument(
         "--only", choices=["shielded", "unshielded"], help="run one setting instead of both"
     )
@@ -155,7 +155,7 @@ def _paper_experiment(args: argparse.Namespace) -> int:
 @dataclass(frozen=True)
 class _Inputs:
     """What one evaluation runs: the policy specs, the one ``--video`` records, and the
-    PandaHuman-v0 and shield options."""
+    PandaHuman-v1 and shield options."""
 
     policies: list[str]
     video_policy: str

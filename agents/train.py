@@ -70,7 +70,7 @@ def summary_line(summary: Mapping[str, Any]) -> str:
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
-        prog=PROG, description="Train PPO on PandaHuman-v0 behind the invariance shield."
+        prog=PROG, description="Train PPO on PandaHuman-v1 behind the invariance shield."
     )
     parser.add_argument("--config", type=Path, help="YAML config (default: built-in defaults)")
     add_overrides(parser, "override config keys, e.g. ppo.learning_rate=1e-4 env.frame_skip=10")

@@ -1,4 +1,4 @@
-"""PPO (Stable-Baselines3) on PandaHuman-v0 behind the invariance shield, as a library.
+"""PPO (Stable-Baselines3) on PandaHuman-v1 behind the invariance shield, as a library.
 
 :func:`resolve_config` checks a whole config (defaults ← YAML ← overrides) before anything
 starts; :func:`train` trains, saves and evaluates one run and writes ``runs/<name>/``:

@@ -1,6 +1,7 @@
-# Default configuration of SafeInvariance/PandaHuman-v0 (the same values as
-# safe_invariance_env.envs.PandaHumanConfig()). Every key is a gym.make keyword:
-#   gym.make("SafeInvariance/PandaHuman-v0", **yaml.safe_load(open(path)))
+# Default configuration of SafeInvariance/PandaHuman-v1 (the same values as
+# PandaHumanV1Env's config; v0 differs only in pushes.magnitude, [10, 40]). Every key is a
+# gym.make keyword:
+#   gym.make("SafeInvariance/PandaHuman-v1", **yaml.safe_load(open(path)))
 # Units: s, m, N, N·m.
 frame_skip: 20              # physics steps (1 ms) per policy step -> 50 Hz policy
 episode_seconds: 10.0
@@ -39,7 +40,7 @@ human:
   keep_out_radius: 0.25     # free cylinder around the base axis the robot can retreat into
 pushes:
   rate: 0.3                 # pushes per second (Poisson)
-  magnitude: [10.0, 40.0]   # N
+  magnitude: [2.0, 5.5]     # N, peak: within the certified push budget (docs/guarantee.md, P4)
   duration: [0.2, 1.0]      # s
   bodies: [hand]
   measured: true            # expose the push as measured external torque (F/T sensor)

@@ -56,9 +56,10 @@ __all__ = [
     "UnknownNameError",
 ]
 
-if "SafeInvariance/PandaHuman-v0" not in gymnasium.registry:
-    gymnasium.register(
-        id="SafeInvariance/PandaHuman-v0",
-        entry_point="safe_invariance_env.envs.panda_human:PandaHumanEnv",
-        disable_env_checker=False,
-    )
+for _version, _entry in (("v0", "PandaHumanEnv"), ("v1", "PandaHumanV1Env")):
+    if f"SafeInvariance/PandaHuman-{_version}" not in gymnasium.registry:
+        gymnasium.register(
+            id=f"SafeInvariance/PandaHuman-{_version}",
+            entry_point=f"safe_invariance_env.envs.panda_human:{_entry}",
+            disable_env_checker=False,
+        )

@@ -766,8 +766,8 @@ import safe_invariance_env
 from safe_invariance_env import InvarianceShield
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
-    env = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v0"))
-    second = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v0"))
+    env = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v1"))
+    second = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v1"))
 env.reset(seed=0)
 env.step(env.action_space.sample())
 print(env.shield.backend, second.shield.backend, len(caught), caught[0].message)

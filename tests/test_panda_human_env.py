@@ -19,6 +19,7 @@ from safe_invariance_env.envs import (
     HumanConfig,
     MinimumJerkHuman,
     PandaHumanConfig,
+    PandaHumanV1Env,
     PushConfig,
     PushProcess,
     ReplayHuman,
@@ -57,7 +58,9 @@ def test_sb3_check_env_passes() -> None:
 
 def test_default_yaml_is_the_default_config() -> None:
     options = yaml.safe_load(CONFIG.read_text())
-    assert PandaHumanConfig.from_options(options) == PandaHumanConfig()
+    v1 = PandaHumanConfig.from_options({}, PandaHumanV1Env.push_defaults)
+    assert PandaHumanConfig.from_options(options) == v1
+    assert dataclasses.replace(v1, pushes=PushConfig()) == PandaHumanConfig()  # v0: pushes
 
 
 def test_same_seed_same_rollout_and_reward_is_sum_of_terms() -> None:
@@ -486,3 +489,16 @@ def test_a_non_finite_state_is_refused_naming_the_field(field: str) -> None:
     getattr(shielded.unwrapped.data, field)[2] = np.inf  # set past set_state
     with pytest.raises(InvalidInputError, match=f"{field}: the simulation state holds inf at"):
         shielded.step(np.zeros(shielded.action_space.shape))
+
+
+def test_v1_pushes_within_its_declared_budget_and_v0_keeps_its_range() -> None:
+    """PandaHuman-v1's pushes peak within V1_PUSH_MAGNITUDE; v0 (still registered) keeps
+    10–40 N and declares no budget; a v1 push dict keeps v1's range for keys left out."""
+    v1 = gym.make("SafeInvariance/PandaHuman-v1").unwrapped
+    assert v1.config.pushes.magnitude == (2.0, 5.5) and v1.env_id == "PandaHuman-v1"
+    assert v1.external_torque_budget[1] == 5.0
+    pushed = gym.make("SafeInvariance/PandaHuman-v1", pushes={"rate": 2.0}).unwrapped
+    assert pushed.config.pushes.magnitude == (2.0, 5.5)
+    with pytest.warns(DeprecationWarning, match="out of date"):
+        v0 = gym.make("SafeInvariance/PandaHuman-v0").unwrapped
+    assert v0.config.pushes.magnitude == (10.0, 40.0) and v0.external_torque_budget is None

@@ -107,6 +107,31 @@ def test_unmeasured_external_torque_over_the_bound_is_reported() -> None:
     assert "external_torque" not in _breaks(allowed, 60)[0]
 
 
+def test_a_measured_push_above_the_external_torque_budget_is_reported() -> None:
+    """A measured push is P4's business, not P3's: within the budget T no premise breaks;
+    above it ``"external_torque_budget"``, at the same physics step on the compiled env
+    step and in Python."""
+    pushes = {"rate": 5.0, "magnitude": [30.0, 40.0], "measured": True}
+    budget = (87.0, 10.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # joint 2 carries 10 N·m of push
+    firsts = []
+    for backend in ("compiled", "numpy"):
+        ample = InvarianceShield(gym.make(ENV_ID, pushes=pushes), backend=backend,
+                                 external_torque_budget=(1e3,) * 7)  # fmt: skip
+        assert _breaks(ample, 40)[0] == set()
+        tight = InvarianceShield(gym.make(ENV_ID, pushes=pushes), backend=backend,
+                                 external_torque_budget=budget)  # fmt: skip
+        reasons, infos = _breaks(tight, 40)
+        assert reasons == {"external_torque_budget"}
+        first = next(k for k, info in enumerate(infos) if not info["premise_ok"])
+        assert infos[first]["push_force"].any()
+        firsts.append((first, infos[first]["first_premise_break_substep"]))
+    assert firsts[0] == firsts[1]
+    with pytest.raises(InvalidInputError, match=r"external_torque_budget: expected"):
+        InvarianceShield(gym.make(ENV_ID), external_torque_budget=(10.0,) * 6)
+    with pytest.raises(InvalidInputError, match=r"external_torque_budget: expected"):
+        InvarianceShield(gym.make(ENV_ID), external_torque_budget=(0.0,) * 7)
+
+
 def test_contact_with_a_joint_stop_is_reported() -> None:
     """Without the shield's joint rows, full torque drives joints into MuJoCo's stops."""
     far = MovingSpheres(["ee"], static_centers([[3.0, 3.0, 3.0]]), 0.1)
@@ -365,3 +390,16 @@ def test_safety_monitor_names_the_telemetry_an_env_lacks() -> None:
     env.reset(seed=0)
     with pytest.raises(InvalidInputError, match=r"lacks \['violations', 'limit_violations'"):
         env.step(np.zeros(2))
+
+
+def test_v1_declares_its_push_budget_and_reports_v0s_pushes_as_beyond_it() -> None:
+    """PandaHuman-v1's own pushes (a push every 0.2 s here) break no premise; v0's range on
+    it, 10–40 N, is reported as ``"external_torque_budget"``, not left to P4."""
+    v1 = "SafeInvariance/PandaHuman-v1"
+    rng = np.random.default_rng(0)
+    own = InvarianceShield(gym.make(v1, pushes={"rate": 5.0}))
+    assert _breaks(own, 100, lambda env: rng.uniform(-1.0, 1.0, 7))[0] == set()
+    stress = InvarianceShield(gym.make(v1, pushes={"rate": 5.0, "magnitude": (10.0, 40.0)}))
+    assert _breaks(stress, 100, lambda env: rng.uniform(-1.0, 1.0, 7))[0] == {
+        "external_torque_budget"
+    }

@@ -19,6 +19,8 @@ from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman
 from safe_invariance_env.evaluation.census import CENSUS_SCENARIOS, run_census
 
 ENV_ID = "SafeInvariance/PandaHuman-v0"
+#: The census episodes below were recorded on v0 (pushes of 10–40 N), which they replay.
+V0 = ENV_ID
 
 
 def test_a_point_inside_the_free_cylinder_is_clear_of_every_sphere_that_keeps_it_free() -> None:
@@ -89,7 +91,7 @@ def test_recorded_upper_arm_corners_stay_feasible_with_the_retreat_cylinder(
     def census(**options) -> dict:
         return run_census(
             {**scenario, "shield_speed_fraction": 1.0, **AS_RECORDED, **options}, 1, steps,
-            controllers=[controller], progress=False, first_seed=seed,
+            controllers=[controller], progress=False, first_seed=seed, env_id=V0,
         )  # fmt: skip
 
     before = census(retreat_points=[])
@@ -125,7 +127,7 @@ def test_recorded_cylinder_corners_stay_feasible_within_the_torque_budget(
     def infeasible(**options) -> int:
         report = run_census(
             {**CENSUS_SCENARIOS["default"], **AS_RECORDED, **options}, 1, steps,
-            controllers=[controller], progress=False, first_seed=seed,
+            controllers=[controller], progress=False, first_seed=seed, env_id=V0,
         )  # fmt: skip
         return report["infeasible_episodes"][controller]
 
@@ -156,7 +158,7 @@ def test_speed_rows_inside_the_limits_give_way_as_a_preference(
     def census() -> dict:
         return run_census(
             {**CENSUS_SCENARIOS["default"], **AS_RECORDED}, 1, steps, controllers=[controller],
-            progress=False, first_seed=seed,
+            progress=False, first_seed=seed, env_id=V0,
         )  # fmt: skip
 
     report = census()
@@ -201,7 +203,7 @@ def test_joint_rows_inside_the_limits_leave_the_arm_room_to_evade(
     def census(room: float) -> dict:
         return run_census(
             {**CENSUS_SCENARIOS["default"], "shield_joint_room": room}, 1, steps,
-            controllers=[controller], progress=False, first_seed=seed,
+            controllers=[controller], progress=False, first_seed=seed, env_id=V0,
         )  # fmt: skip
 
     before = census(0.0)

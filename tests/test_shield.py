@@ -482,9 +482,10 @@ def test_exact_chain_needs_the_sampled_law() -> None:
 def test_a_shield_without_the_exact_chain_says_it_runs_outside_the_guarantee() -> None:
     with pytest.warns(UserWarning, match="exact_chain is off"):
         InvarianceShield(gym.make(ENV_ID), exact_chain=False)
+    env = gym.make(ENV_ID)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        InvarianceShield(gym.make(ENV_ID))  # the default checks the exact chain: no warning
+        InvarianceShield(env)  # the default checks the exact chain: no warning
 
 
 @pytest.mark.parametrize("backend", ["compiled", "numpy"])
@@ -531,7 +532,7 @@ def test_the_exact_chain_settles_where_plain_re_solves_converged_too_slowly() ->
 
     report = run_census(
         CENSUS_SCENARIOS["default"], 1, 400, controllers=["adversarial"], progress=False,
-        first_seed=86,
+        first_seed=86, env_id="SafeInvariance/PandaHuman-v0",  # recorded on v0's pushes
     )  # fmt: skip
     assert report["infeasible_episodes"] == {"adversarial": 0}, report["cases"]
 

@@ -33,7 +33,7 @@ from safe_invariance_env.type_aliases import FloatArray
 from safe_invariance_env.wrappers.invariance_shield import InvarianceShield
 from safe_invariance_env.wrappers.stepping import JointMotors, TorqueFilter, physics_step
 
-ENV_ID = "SafeInvariance/PandaHuman-v0"
+ENV_ID = "SafeInvariance/PandaHuman-v1"
 #: Physics steps run before a cell's timing starts (one env step).
 WARMUP_STEPS = 20
 

@@ -43,14 +43,14 @@ MODULE = "safe_invariance_env.cli.census"
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog=program(MODULE),
-        description="Infeasible torque problems of shielded PandaHuman-v0 episodes: the "
+        description="Infeasible torque problems of shielded PandaHuman-v1 episodes: the "
         "conflicting rows of each episode's first, and their causes.",
     )
     parser.add_argument(
         "--scenario",
         choices=sorted(CENSUS_SCENARIOS),
         default="study",
-        help="default: PandaHuman-v0's defaults; study: a conflict every episode, a push/s",
+        help="default: PandaHuman-v1's defaults; study: a conflict every episode, a push/s",
     )
     parser.add_argument(
         "--seeds", type=argument_type(PositiveInt), default=20, help="episodes per controller"
@@ -62,7 +62,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="seed of each controller's first episode (e.g. 20 for seeds not used to design)",
     )
     parser.add_argument("--controllers", nargs="+", help="a subset of the study's controllers")
-    add_overrides(parser, "PandaHuman-v0 options over the scenario's, e.g. shield_joint_room=0.3")
+    add_overrides(parser, "PandaHuman-v1 options over the scenario's, e.g. shield_joint_room=0.3")
     add_json(parser, "write the report here")
     parser.add_argument("--markdown", type=Path, metavar="PATH", help="write the table here")
     add_progress(parser)
@@ -70,7 +70,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def scenario_with(name: str, overrides: Sequence[str]) -> dict[str, Any]:
-    """The census scenario ``name``'s PandaHuman-v0 options with ``KEY=VALUE`` overrides
+    """The census scenario ``name``'s PandaHuman-v1 options with ``KEY=VALUE`` overrides
     (values parsed as YAML; ``pushes.rate=2`` sets one key of a section), checked:
     :class:`ConfigError` names an unknown or bad option."""
     scenario = dict(CENSUS_SCENARIOS[name])

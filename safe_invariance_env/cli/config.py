@@ -1,7 +1,7 @@
 """YAML configs with ``key.sub=value`` command-line overrides, checked against a schema.
 
 A config is a nested dict. Overrides may only set keys the default config has, except
-inside the :data:`OPEN_SECTIONS`: ``env`` (any PandaHuman-v0 option), ``shield`` (any
+inside the :data:`OPEN_SECTIONS`: ``env`` (any PandaHuman-v1 option), ``shield`` (any
 InvarianceShield option, both checked by building the env) and ``ppo`` (the trainer's
 keywords, checked by the trainer: ``agents/ppo_options.py`` for SB3 PPO).
 :func:`check_keywords` checks a section against the signature of the function it is
@@ -332,7 +332,7 @@ def parse_overrides(overrides: Sequence[str]) -> dict[str, Any]:
 
 
 def check_env_options(options: Mapping[str, Any]) -> None:
-    """Raise :class:`ConfigError` for an env option PandaHuman-v0 does not have."""
+    """Raise :class:`ConfigError` for an env option PandaHuman-v1 does not have."""
     try:
         PandaHumanConfig.from_options(options)
     except SafeInvarianceError as error:

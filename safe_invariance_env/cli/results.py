@@ -108,7 +108,7 @@ def summary_table(folder: Path = RESULTS) -> str:
         ("training time (2 cores; conditions in `results/README.md`)",
          _minutes(training["train_seconds"]),
          _minutes(twin["train_seconds"]) if twin else "—", ""),
-        ("**Speed**: PandaHuman-v0 env steps/s, shielded ÷ unshielded",
+        ("**Speed**: PandaHuman-v1 env steps/s, shielded ÷ unshielded",
          f"{bench['shielded_throughput_ratio']['value']:.2f}", "1", "`results/bench.json`"),
         ("shielded physics step ÷ bare `mj_step`",
          f"{bench['shielded_physics_step_over_mj_step']['value']:.1f}×", "", ""),
@@ -206,6 +206,22 @@ def study_table(folder: Path = RESULTS) -> str:
     return _table(header, rows)
 
 
+def census_table(folder: Path = RESULTS) -> str:
+    """The infeasibility census of the default env: per nominal controller, episodes and
+    those with an infeasible physics step, with the causes of their first."""
+    report = _load(folder, "census.json")
+    causes = report["causes"]
+    rows = [
+        (f"`{name}`", f"{episodes}", f"{report['infeasible_episodes'][name]}")
+        for name, episodes in report["episodes"].items()
+    ]
+    total = sum(report["episodes"].values())
+    rows.append(("all", f"{total}", f"{sum(report['infeasible_episodes'].values())}"))
+    table = _table(("controller", "episodes", "episodes with an infeasible step"), rows)
+    named = ", ".join(f"{n} {cause}" for cause, n in causes.items()) or "none"
+    return f"{table}\n\nCauses of the first infeasible step: {named}."
+
+
 def paper_examples_table(folder: Path = RESULTS) -> str:
     """Examples 2–3 of the paper (ẋ = u, h = 9 + cos 2πt − x₁ ≤ 0), by law: the largest h
     after the trajectory entered the admissible set, V and max |x₂| (Fig. 5)."""
@@ -292,6 +308,7 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "safety": safety_table,
     "training": training_table,
     "study": study_table,
+    "census": census_table,
     "paper_examples": paper_examples_table,
     "paper_experiment": paper_experiment_table,
     "bench_calls": bench_calls_table,

@@ -9,6 +9,7 @@ from safe_invariance_env.envs.human import HumanConfig, MinimumJerkHuman, Replay
 from safe_invariance_env.envs.panda_human import (
     PandaHumanConfig,
     PandaHumanEnv,
+    PandaHumanV1Env,
     ResetNeededError,
 )
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
@@ -18,6 +19,7 @@ __all__ = [
     "MinimumJerkHuman",
     "PandaHumanConfig",
     "PandaHumanEnv",
+    "PandaHumanV1Env",
     "PushConfig",
     "PushProcess",
     "ReplayHuman",

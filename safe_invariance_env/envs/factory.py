@@ -1,4 +1,4 @@
-"""PandaHuman-v0 built the same way for training, evaluation and tests: shield, monitor, penalty."""
+"""PandaHuman built the same way for training, evaluation and tests: shield, monitor, penalty."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from safe_invariance_env.shield.settings import ShieldSettings
 from safe_invariance_env.wrappers.invariance_shield import InvarianceShield
 from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor
 
-ENV_ID = "SafeInvariance/PandaHuman-v0"
+ENV_ID = "SafeInvariance/PandaHuman-v1"
 
 
 class InterventionPenalty(gym.Wrapper):
@@ -39,11 +39,13 @@ def make_env(
     shield: Mapping[str, Any] | None,
     intervention_penalty: float = 0.0,
     render_mode: str | None = None,
+    env_id: str = ENV_ID,
 ) -> gym.Env:
-    """PandaHuman-v0 with ``env_options``, shielded when ``shield["enabled"]`` (its other
-    keys are :class:`~safe_invariance_env.shield.settings.ShieldSettings` fields), and always
-    a :class:`SafetyMonitor` (its totals in ``info["safety_episode"]`` at each episode end)."""
-    env = gym.make(ENV_ID, render_mode=render_mode, **dict(env_options))
+    """PandaHuman (``env_id``, default v1) with ``env_options``, shielded when
+    ``shield["enabled"]`` (its other keys are
+    :class:`~safe_invariance_env.shield.settings.ShieldSettings` fields), and always a
+    :class:`SafetyMonitor` (its totals in ``info["safety_episode"]`` at each episode end)."""
+    env = gym.make(env_id, render_mode=render_mode, **dict(env_options))
     shielded = shield is not None and bool(shield) and shield.get("enabled", True)
     if shielded:
         assert shield is not None

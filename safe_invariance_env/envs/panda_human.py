@@ -82,6 +82,7 @@ import re
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Literal
 
 import mujoco
@@ -238,15 +239,26 @@ class PandaHumanConfig:
         )
 
     @classmethod
-    def from_options(cls, options: Mapping[str, Any]) -> PandaHumanConfig:
-        """Build from ``gym.make``-style keyword arguments; unknown names are errors."""
+    def from_options(
+        cls,
+        options: Mapping[str, Any],
+        push_defaults: Mapping[str, Any] | None = None,
+        env_id: str = "PandaHuman-v0",
+    ) -> PandaHumanConfig:
+        """Build from ``gym.make``-style keyword arguments; unknown names are errors.
+        ``push_defaults``: :class:`PushConfig` fields that ``pushes`` given as a dict (or
+        left out) starts from, the env version's own."""
         valid = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(options) - valid)
         if unknown:
             raise InvalidInputError(
-                f"PandaHuman-v0: unknown option(s) {unknown}; valid options: {sorted(valid)}"
+                f"{env_id}: unknown option(s) {unknown}; valid options: {sorted(valid)}"
             )
         values = dict(options)
+        if push_defaults and (
+            values.get("pushes") is None or isinstance(values["pushes"], Mapping)
+        ):
+            values["pushes"] = {**push_defaults, **(values.get("pushes") or {})}
         for key, kind in (("human", HumanConfig), ("pushes", PushConfig)):
             if isinstance(values.get(key), Mapping):
                 values[key] = _sub_config(kind, key, values[key])
@@ -266,6 +278,11 @@ class PandaHumanEnv(MujocoEnv):
 
     #: The env reports its own true constraints in ``info`` (the Shieldable protocol).
     reports_safety = True
+    #: This version's id, and the PushConfig fields its pushes start from.
+    env_id = "PandaHuman-v0"
+    push_defaults: Mapping[str, Any] = MappingProxyType({})
+    #: The measured |τ_ext,j| (N·m) the design is certified to carry (Shieldable); v0: none.
+    external_torque_budget: tuple[float, ...] | None = None
     metadata: dict[str, Any] = {  # noqa: RUF012 (Gymnasium's Env declares it so)
         "render_modes": ["human", "rgb_array", "depth_array"],
         "render_fps": 50,
@@ -279,7 +296,7 @@ class PandaHumanEnv(MujocoEnv):
             raise InvalidInputError(
                 f"render_mode: expected None or one of {modes}, got {render_mode!r}"
             )
-        self.config = PandaHumanConfig.from_options(options)
+        self.config = PandaHumanConfig.from_options(options, self.push_defaults, self.env_id)
         self.limits = panda_limits()
         self.torque_filter: TorqueFilter | None = None
         spheres = len(self.config.human.radii)
@@ -499,7 +516,7 @@ class PandaHumanEnv(MujocoEnv):
         self, action: ArrayLike
     ) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
         if self.human is None:
-            raise ResetNeededError("PandaHuman-v0: step() before reset(); call reset() first")
+            raise ResetNeededError(f"{self.env_id}: step() before reset(); call reset() first")
         requested = require_vector(action, "action", self._action_size)
         a = np.clip(requested, -1.0, 1.0)
         self._substeps = _SubstepTelemetry()
@@ -717,3 +734,28 @@ def scene_xml(radii: tuple[float, ...]) -> str:
 {humans}
 """
     return re.sub(r"<worldbody>", "<worldbody>" + scene, robot, count=1)
+
+
+#: PandaHuman-v1's push budget T (N·m per joint) for its default shield design:
+#: ``evaluation.braking_budget.certified_push`` on the default arm (20 000 configurations;
+#: 200 000 drawn for the retreat cylinder's edge, seeds 0–2, joint 2's smallest spare
+#: 5.92 N·m), rounded down (docs/guarantee.md, P4).
+V1_EXTERNAL_TORQUE_BUDGET = (87.0, 5.0, 56.0, 63.0, 8.9, 9.1, 11.9)
+#: PandaHuman-v1's push peak range (N) on the hand: within T at every configuration, since
+#: max_q ‖J_hand[:, 2]‖ = 0.857 m and 5.5 N × 0.857 m < 5 N·m.
+V1_PUSH_MAGNITUDE = (2.0, 5.5)
+
+
+class PandaHumanV1Env(PandaHumanEnv):
+    """``SafeInvariance/PandaHuman-v1``: PandaHuman-v0 whose pushes stay within what the
+    torque box is certified to carry beside the shield's rows (peaks of
+    :data:`V1_PUSH_MAGNITUDE` N on the hand), and which declares that budget,
+    :data:`V1_EXTERNAL_TORQUE_BUDGET`, to the shield: a measured push beyond it (e.g.
+    ``pushes={"magnitude": (10, 40)}``, v0's range, as a stress scenario) is the premise
+    break ``"external_torque_budget"``. The budget is that of the default shield design
+    (``shield_speed_fraction``, ``retreat_points``); for another, compute one with
+    ``certified_push`` and pass it as the shield's ``external_torque_budget``."""
+
+    env_id = "PandaHuman-v1"
+    push_defaults = MappingProxyType({"magnitude": V1_PUSH_MAGNITUDE})
+    external_torque_budget = V1_EXTERNAL_TORQUE_BUDGET

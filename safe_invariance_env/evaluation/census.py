@@ -33,6 +33,7 @@ import numpy as np
 from safe_invariance_env.constraints.base import PRIORITY_LEVELS
 from safe_invariance_env.core.solvers import irreducible_infeasible_rows, torque_scale_needed
 from safe_invariance_env.core.torque_problem import assemble_unchecked
+from safe_invariance_env.envs.factory import ENV_ID
 from safe_invariance_env.envs.panda_human import PandaHumanEnv
 from safe_invariance_env.errors import ConfigError
 from safe_invariance_env.evaluation.study import EPISODE_ENV_STEPS, STUDY_SCENARIO, Controller
@@ -41,7 +42,7 @@ from safe_invariance_env.shield.torque_shield import TorqueShield
 from safe_invariance_env.type_aliases import FloatArray
 from safe_invariance_env.wrappers.invariance_shield import InvarianceShield
 
-#: The census scenarios: PandaHuman-v0's defaults, and the study's (a conflict in every
+#: The census scenarios: PandaHuman-v1's defaults, and the study's (a conflict in every
 #: episode, a push per second).
 CENSUS_SCENARIOS: dict[str, dict[str, Any]] = {"default": {}, "study": STUDY_SCENARIO}
 #: A joint counts as at its torque limit within this fraction of it.
@@ -187,6 +188,7 @@ def _census_env(
     scenario: Mapping[str, Any],
     shield_options: Mapping[str, Any] | None,
     controllers: Sequence[str] | None,
+    env_id: str,
 ) -> tuple[gym.Env, InvarianceShield, dict[str, Controller], list[str]]:
     """The shielded env, its shield, the study's controllers and the names of those to run
     (all of them when ``controllers`` is None)."""
@@ -194,7 +196,7 @@ def _census_env(
     from safe_invariance_env.evaluation.study import study_controllers
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    env = make_env(scenario, {"enabled": True, **(shield_options or {})})
+    env = make_env(scenario, {"enabled": True, **(shield_options or {})}, env_id=env_id)
     shield: InvarianceShield = find_wrapper(env, InvarianceShield)
     available = study_controllers(env)
     names = list(available) if controllers is None else list(controllers)
@@ -300,9 +302,11 @@ def run_census(
     controllers: Sequence[str] | None = None,
     progress: bool = True,
     first_seed: int = 0,
+    env_id: str = ENV_ID,
 ) -> dict[str, Any]:
     """Episodes ``seed = first_seed … first_seed + seeds − 1`` of every controller in
-    ``scenario`` (PandaHuman-v0 options); the JSON-ready report: ``episodes`` and
+    ``scenario`` (options of ``env_id``, default PandaHuman-v1); the JSON-ready report:
+    ``env_id``, ``episodes`` and
     ``infeasible_episodes`` per controller, ``causes`` and ``kinds`` (episodes by cause and
     by kind), ``cases`` (one :class:`InfeasibleCase` per episode that had an infeasible
     step), ``preference_episodes`` per controller (episodes with a step whose fallback
@@ -315,7 +319,7 @@ def run_census(
         raise ConfigError(f"seeds: expected an integer >= 1, got {seeds!r}")
     if not isinstance(first_seed, int) or first_seed < 0:
         raise ConfigError(f"first_seed: expected an integer >= 0, got {first_seed!r}")
-    env, shield, available, names = _census_env(scenario, shield_options, controllers)
+    env, shield, available, names = _census_env(scenario, shield_options, controllers, env_id)
     base = env.unwrapped
     assert isinstance(base, PandaHumanEnv)
     torque_shield = shield.shield
@@ -336,7 +340,7 @@ def run_census(
             totals.add(name, tally, case)
     bar.close()
     env.close()
-    return totals.report(scenario, episode_env_steps * base.dt, names)
+    return {"env_id": base.env_id, **totals.report(scenario, episode_env_steps * base.dt, names)}
 
 
 def census_markdown(report: Mapping[str, Any]) -> str:
