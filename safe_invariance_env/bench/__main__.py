@@ -8,7 +8,7 @@ Measures in one run, on this machine, and prints a table (see the README, "Bench
    physics step unshielded and shielded per backend, and the shield's ratio to them;
 3. a peer: the same torque problems as a cvxpy CBF-QP (parameters reused, and rebuilt),
    checked to agree with ours;
-4. PandaHuman-v0 env steps/s unshielded vs shielded per backend and solver, and with the
+4. PandaHuman-v1 env steps/s unshielded vs shielded per backend and solver, and with the
    exact chain (interleaved), SB3 PPO training frames/s with and without the shield, and
    Pusher-v5 env steps/s unshielded vs shielded (the compiled env step of any arm);
 5. scaling: shield time vs rows, and on a 2-DOF arm vs the 7-DOF Panda.
@@ -284,7 +284,7 @@ def _print_peer(peer: list[dict[str, Any]]) -> None:
 def _print_throughput(throughput: dict[str, Any], ppo: dict[str, Any]) -> None:
     """Section 4: env steps/s per variant, and PPO's frames/s with and without the shield."""
     print(
-        f"\n4. PandaHuman-v0 throughput (interleaved, median of {throughput['rounds']} rounds;"
+        f"\n4. PandaHuman-v1 throughput (interleaved, median of {throughput['rounds']} rounds;"
         f" unshielded and compiled: {throughput['rounds'] + throughput['fast_rounds']})"
     )
     for name, value in throughput.items():

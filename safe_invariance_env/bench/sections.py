@@ -309,7 +309,7 @@ def _physics_step_costs(
 
 
 def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[str, Any]:
-    """Section 2: the unavoidable part, on the Panda of PandaHuman-v0.
+    """Section 2: the unavoidable part, on the Panda of PandaHuman-v1.
 
     * ``mj_step``: one physics step of the env's model (what a simulator costs anyway);
     * ``backend_compute``: M, C q̇ + g and p, J, J̇q̇ of the shield's points computed from
@@ -321,7 +321,7 @@ def physical_limit(points: Sequence[str], repeats: int, seed: int = 0) -> dict[s
     * ``physics_step``: :func:`physics_step` unfiltered (``mj_step1`` + ``mj_step2``), and
       ``physics_step_shielded_<backend>``: with the env's default 42-row shield as filter;
     * ``env_physics_step_unshielded`` and ``env_physics_step_shielded``: one
-      PandaHuman-v0 env step (random action) / its 20 physics steps, unshielded and in the
+      PandaHuman-v1 env step (random action) / its 20 physics steps, unshielded and in the
       default InvarianceShield, alternating: a physics step with everything the env and
       the shield do around it (the compiled env step when available).
     """
@@ -431,7 +431,7 @@ def peer_comparison(
 def env_throughput(
     solvers: Sequence[str], rounds: int, env_steps: int, seed: int = 0, fast_rounds: int = 0
 ) -> dict[str, Any]:
-    """Section 4a: PandaHuman-v0 env steps/s, unshielded and shielded per (backend, solver)
+    """Section 4a: PandaHuman-v1 env steps/s, unshielded and shielded per (backend, solver)
     (the default exact chain), and with the approximate chain on the default backend
     (``exact_chain=False``: what the exact check costs, docs/guarantee.md §4), interleaved
     (keys ``"unshielded"``, ``"<backend>:<solver>"`` and ``"compiled:approximate_chain"``).

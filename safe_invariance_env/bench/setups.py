@@ -1,4 +1,4 @@
-"""The benchmark's robots and constraint sets: the Panda of PandaHuman-v0 and a 2-DOF arm.
+"""The benchmark's robots and constraint sets: the Panda of PandaHuman-v1 and a 2-DOF arm.
 
 Row counts on the Panda (7 protected points, the env's moving human sphere):
 
