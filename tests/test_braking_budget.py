@@ -236,3 +236,26 @@ def test_the_push_certificate_of_the_default_arm_covers_pandahuman_v1() -> None:
             push_bodies=["hand"], edge_joint="joint2", deceleration=0.5, speed_fraction=0.8,
             samples=50, edge_samples=2000,
         )  # fmt: skip
+
+
+def test_the_push_budget_command_writes_its_report_and_refuses_bad_input(tmp_path, capsys) -> None:
+    """`python -m safe_invariance_env.cli.push_budget` (small samples): one certificate per
+    seed, the smallest over them, PandaHuman-v1's declared budget within it."""
+    import json
+
+    from safe_invariance_env.cli import push_budget
+
+    out = tmp_path / "push_budget.json"
+    argv = ["--seeds", "0", "1", "--samples", "300", "--edge-samples", "6000", "--quiet",
+            "--json", str(out)]  # fmt: skip
+    assert push_budget.main(argv) == 0
+    report = json.loads(out.read_text())
+    assert [row["seed"] for row in report["per_seed"]] == [0, 1]
+    assert report["env_id"] == "PandaHuman-v1" and report["declared_within"] is True
+    smallest = np.min([row["joint_torque"] for row in report["per_seed"]], axis=0)
+    np.testing.assert_array_equal(report["joint_torque_min"], smallest)
+    assert report["largest_push_torque"] <= report["declared"][1]
+    assert "smallest over the seeds" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_info:
+        push_budget.main(["--samples", "0"])
+    assert exit_info.value.code == 2

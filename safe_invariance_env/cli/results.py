@@ -222,6 +222,30 @@ def census_table(folder: Path = RESULTS) -> str:
     return f"{table}\n\nCauses of the first infeasible step: {named}."
 
 
+def push_budget_table(folder: Path = RESULTS) -> str:
+    """P4's push budget per seed: T per joint (N·m), joint 2's spare at the cylinder's edge
+    and the configurations near it, the push within T (N); then the smallest T over the
+    seeds and what PandaHuman-v1 declares."""
+    report = _load(folder, "push_budget.json")
+
+    def torques(values: Sequence[float]) -> str:
+        return ", ".join(f"{value:.2f}" for value in values)
+
+    rows = [
+        (f"{row['seed']}", torques(row["joint_torque"]), f"{row['edge']:.2f}",
+         f"{row['edge_samples']:,}", f"{row['force']:.2f}")
+        for row in report["per_seed"]
+    ]  # fmt: skip
+    rows.append(("smallest", torques(report["joint_torque_min"]), "", "", ""))
+    low, high = report["push_magnitude"]
+    rows.append(("PandaHuman-v1 declares", torques(report["declared"]),
+                 f"its pushes put ≤ {report['largest_push_torque']:.2f}", "",
+                 f"pushes {low:g}–{high:g}"))  # fmt: skip
+    header = ("seed", "T per joint (N·m)", "joint 2 at the edge (N·m)",
+              "configurations near the edge", "push within T (N)")  # fmt: skip
+    return _table(header, rows)
+
+
 def paper_examples_table(folder: Path = RESULTS) -> str:
     """Examples 2–3 of the paper (ẋ = u, h = 9 + cos 2πt − x₁ ≤ 0), by law: the largest h
     after the trajectory entered the admissible set, V and max |x₂| (Fig. 5)."""
@@ -309,6 +333,7 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "training": training_table,
     "study": study_table,
     "census": census_table,
+    "push_budget": push_budget_table,
     "paper_examples": paper_examples_table,
     "paper_experiment": paper_experiment_table,
     "bench_calls": bench_calls_table,
