@@ -6,10 +6,13 @@
   (``mj_step1`` → torque filter → ``mj_step2``) and how a filter is installed;
 * :mod:`~safe_invariance_env.wrappers.premises` — runtime monitors of the guarantee's premises;
 * :mod:`~safe_invariance_env.wrappers.safety_monitor` — :class:`SafetyMonitor`, per-episode
-  safety totals.
+  safety totals;
+* :mod:`~safe_invariance_env.wrappers.safety_gymnasium` — :class:`SafetyGymnasiumStep`, the
+  Safety-Gymnasium step ``(obs, reward, cost, terminated, truncated, info)``.
 """
 
 from safe_invariance_env.wrappers.invariance_shield import InvarianceShield
+from safe_invariance_env.wrappers.safety_gymnasium import SafetyGymnasiumStep
 from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor, SafetyTotals
 
-__all__ = ["InvarianceShield", "SafetyMonitor", "SafetyTotals"]
+__all__ = ["InvarianceShield", "SafetyGymnasiumStep", "SafetyMonitor", "SafetyTotals"]
