@@ -32,6 +32,7 @@ from safe_invariance_env.cli.common import (
 from safe_invariance_env.cli.config import (
     ConfigError,
     NonNegativeInt,
+    PositiveFloat,
     PositiveInt,
     argument_type,
     check_env_options,
@@ -47,6 +48,7 @@ from safe_invariance_env.evaluation import (
     env_options_for,
     evaluate,
     markdown_table,
+    separation_table,
 )
 from safe_invariance_env.paper.experiment import run_paper_experiment
 
@@ -104,6 +106,16 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--only", choices=["shielded", "unshielded"], help="run one setting instead of both"
     )
     parser.add_argument("--wide", action="store_true", help="print every column of the table")
+    parser.add_argument(
+        "--iso-15066",
+        nargs="?",
+        const=0.2,
+        default=0.0,
+        type=argument_type(PositiveFloat),
+        metavar="PERIOD",
+        help="also report each robot point's separation against ISO/TS 15066's protective "
+        "separation distance, with a braking probe about every PERIOD s (default 0.2)",
+    )
     add_json(parser, "write the results as JSON here")
     parser.add_argument("--markdown", type=Path, help="write the table as Markdown here")
     parser.add_argument(
@@ -179,6 +191,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         progress=args.progress,
         backend=args.backend,
         address=args.address,
+        separation_period=args.iso_15066,
     )
     seconds = time.perf_counter() - start
     labels = policy_labels([*inputs.policies, inputs.video_policy])
@@ -188,6 +201,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     table = markdown_table(rows, _columns(args))
     print(table)
     print(f"({seconds:.0f} s, seeds {args.seed}…{args.seed + args.episodes - 1})")
+    if args.iso_15066:
+        print(separation_table(rows))
     if args.markdown:
         args.markdown.write_text(table + "\n")
     if args.json:

@@ -632,10 +632,13 @@ def test_evaluate_two_short_episodes_writes_json_with_the_documented_keys(tmp_pa
             str(tmp_path / "table.md"),
             "--plots",
             str(tmp_path / "plots"),
+            "--iso-15066",
+            "0.1",
         ]
     )
     assert code == 0
-    assert "| policy" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "| policy" in printed and "min S − S_p (m)" in printed
     results = json.loads(out_json.read_text())["results"]
     assert [(r["policy"], r["shielded"]) for r in results] == [
         ("zero", True),
@@ -644,7 +647,8 @@ def test_evaluate_two_short_episodes_writes_json_with_the_documented_keys(tmp_pa
         ("adversarial", False),
     ]
     for row in results:
-        assert tuple(row) == evaluation.RESULT_KEYS
+        assert tuple(row) == (*evaluation.RESULT_KEYS, "iso_15066")
+        assert row["iso_15066"]["probes"] == 2 * 4  # 0.4 s episodes, a probe every 0.1 s
         assert row["episodes"] == 2
         assert row["physics_steps"] == 2 * 400
         if row["shielded"]:

@@ -12,6 +12,12 @@ never from a hand (the commands and conditions: ``results/README.md``):
 * ``paper_examples.json``, ``paper_examples_paper_law.json``: ``python -m
   safe_invariance_env.paper --json PATH`` (the second with ``--mode paper``);
 * ``paper_experiment.json``: ``evaluate.py --preset paper-experiment --json PATH``;
+* ``census.json``: ``python -m safe_invariance_env.cli.census --scenario default --seeds 20
+  --first-seed 100 --json results/census.json``;
+* ``push_budget.json``: ``python -m safe_invariance_env.cli.push_budget --seeds 0 1 2 --json
+  results/push_budget.json``;
+* ``iso_15066.json``: ``evaluate.py --policy impedance zero random adversarial --episodes 10
+  --seed 1000 --iso-15066 --json results/iso_15066.json``;
 * ``tests.json``: ``python -m safe_invariance_env.cli.results --record-pytest LOG`` (the
   last line of a ``pytest`` run's output).
 
@@ -246,6 +252,16 @@ def push_budget_table(folder: Path = RESULTS) -> str:
     return _table(header, rows)
 
 
+def iso_15066_table(folder: Path = RESULTS) -> str:
+    """The evaluation's rows in ISO/TS 15066's terms (``evaluation.separation_table``)."""
+    from safe_invariance_env.evaluation.separation import separation_table
+
+    rows = _load(folder, "iso_15066.json")["results"]
+    if not any("iso_15066" in row for row in rows):
+        raise ResultsError("iso_15066.json: no row has the key 'iso_15066'")
+    return separation_table(rows)
+
+
 def paper_examples_table(folder: Path = RESULTS) -> str:
     """Examples 2–3 of the paper (ẋ = u, h = 9 + cos 2πt − x₁ ≤ 0), by law: the largest h
     after the trajectory entered the admissible set, V and max |x₂| (Fig. 5)."""
@@ -334,6 +350,7 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "study": study_table,
     "census": census_table,
     "push_budget": push_budget_table,
+    "iso_15066": iso_15066_table,
     "paper_examples": paper_examples_table,
     "paper_experiment": paper_experiment_table,
     "bench_calls": bench_calls_table,

@@ -4,7 +4,9 @@
 (:data:`RESULT_KEYS`) and the episodes; :func:`markdown_table` formats the rows
 (every column, :data:`COLUMNS`, or the default few, :data:`COMPACT_COLUMNS`);
 :mod:`~safe_invariance_env.evaluation.plots` and :mod:`~safe_invariance_env.evaluation.video`
-draw them; :mod:`~safe_invariance_env.paper.experiment` is the paper's experiment (Sec. V).
+draw them; :mod:`~safe_invariance_env.evaluation.separation` reads the runs in ISO/TS
+15066's terms (:func:`separation_table`); :mod:`~safe_invariance_env.paper.experiment` is
+the paper's experiment (Sec. V).
 ``evaluate.py`` is the command line over this.
 """
 
@@ -22,6 +24,7 @@ from safe_invariance_env.evaluation.episodes import (
     run_job,
     summarize,
 )
+from safe_invariance_env.evaluation.separation import separation_table
 
 __all__ = [
     "COLUMNS",
@@ -35,5 +38,6 @@ __all__ = [
     "evaluate",
     "markdown_table",
     "run_job",
+    "separation_table",
     "summarize",
 ]

@@ -16,13 +16,17 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from safe_invariance_env.core.validation import InvalidInputError
+from safe_invariance_env.evaluation.separation import SeparationTally, separation_probe
 from safe_invariance_env.execution import Backend, run_jobs
 from safe_invariance_env.type_aliases import FloatArray
 from safe_invariance_env.wrappers.safety_monitor import safety_rates
 
+#: PandaHuman's physics step (s).
+PHYSICS_STEP = 1e-3
 #: Keys of each result row (:func:`summarize`), in table and JSON order.
 RESULT_KEYS = (
     "policy",
@@ -58,6 +62,7 @@ class Episode:
     success: bool = False
     clearance: list[float] = field(default_factory=list)
     trace: dict[str, list[float]] = field(default_factory=dict)
+    separation: SeparationTally | None = None  # the ISO/TS 15066 view, when probed
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,7 @@ class Job:
     seeds: tuple[int, ...]
     trace: bool = False
     p_des: tuple[float, ...] | None = None  # the impedance controller's target point, m
+    separation_every: int = 0  # env steps between ISO/TS 15066 probes (0: none)
 
 
 def controller_for(job: Job, env: Any) -> Any:
@@ -134,9 +140,14 @@ def run_job(job: Job) -> list[Episode]:
         tracing = job.trace and index == 0
         distances: list[float] = []
         done = False
+        probe = _SeparationProbe(base) if job.separation_every > 0 else None
+        steps = 0
         while not done:
             obs, reward, terminated, truncated, info = env.step(controller(obs))
             done = terminated or truncated
+            steps += 1
+            if probe is not None and steps % job.separation_every == 0:
+                probe(base)
             episode.episode_return += float(reward)
             episode.clearance.append(info["min_distance"])
             distance = (
@@ -150,9 +161,30 @@ def run_job(job: Job) -> list[Episode]:
         episode.safety = info["safety_episode"]
         episode.tracking_error = float(np.mean(distances))
         episode.success = bool(distances[-1] < base.config.goal_tolerance)
+        episode.separation = None if probe is None else probe.tally
         episodes.append(episode)
     env.close()
     return episodes
+
+
+class _SeparationProbe:
+    """The ISO/TS 15066 probe of an episode (:mod:`~.separation`): every protected point
+    against the human's true spheres, braking from the state after an env step."""
+
+    def __init__(self, base: Any) -> None:
+        self.robot = base.robot_model()
+        self.points = tuple(base.config.protected_points)
+        self.radii = np.asarray(base.config.human.radii, dtype=float)
+        self.tally = SeparationTally(self.points)
+        self.scratch = mujoco.MjData(base.model)
+
+    def __call__(self, base: Any) -> None:
+        centres, velocities, _ = base.human_state(float(base.data.time))
+        separation, required, stop = separation_probe(
+            self.robot, base.data, self.points, centres, velocities, self.radii,
+            base.limits.torque, self.scratch,
+        )  # fmt: skip
+        self.tally.add(separation, required, stop)
 
 
 def _trace(
@@ -200,7 +232,14 @@ def summarize(policy: str, shielded: bool, frame_skip: int, episodes: Sequence[E
         "mean_return": float(np.mean([e.episode_return for e in episodes])),
         "mean_tracking_error": float(np.mean([e.tracking_error for e in episodes])),
     }
-    return {key: row[key] for key in RESULT_KEYS}
+    result = {key: row[key] for key in RESULT_KEYS}
+    tallies = [e.separation for e in episodes if e.separation is not None]
+    if tallies:
+        total = SeparationTally(tallies[0].points)
+        for tally in tallies:
+            total.merge(tally)
+        result["iso_15066"] = total.as_dict()
+    return result
 
 
 def evaluate(
@@ -216,12 +255,15 @@ def evaluate(
     progress: bool = True,
     backend: str = "local",
     address: str | None = None,
+    separation_period: float = 0.0,
 ) -> tuple[list[dict], dict[tuple[str, bool], list[Episode]]]:
     """Result rows and the episodes of every (policy, shielded) pair.
 
     Episodes are split into ``workers`` chunks per pair, run as jobs on ``backend``
     (:mod:`~safe_invariance_env.execution`: ``local`` processes, 1 worker: run here, or
     ``ray`` tasks, ``address``: an existing cluster); every backend gives the same results.
+    ``separation_period`` > 0 (s) adds each row's ISO/TS 15066 view (``"iso_15066"``,
+    :mod:`~safe_invariance_env.evaluation.separation`), probed about that often.
     Local processes are spawned, so a script calling this with ``workers > 1`` needs the
     usual ``if __name__ == "__main__":`` guard.
     """
@@ -231,8 +273,14 @@ def evaluate(
     chunk = max(1, math.ceil(episodes / workers))
     seeds = [seed + k for k in range(episodes)]
     jobs = []
+    if not (np.isfinite(separation_period) and separation_period >= 0.0):
+        raise InvalidInputError(
+            f"separation_period: expected a time >= 0 s, got {separation_period!r}"
+        )
     for policy in policies:
         options = env_options_for(policy, env_options)
+        env_step = int(options.get("frame_skip", 20)) * PHYSICS_STEP
+        every = max(1, round(separation_period / env_step)) if separation_period > 0 else 0
         for shielded in settings:
             for start in range(0, episodes, chunk):
                 jobs.append(
@@ -244,6 +292,7 @@ def evaluate(
                         tuple(seeds[start : start + chunk]),
                         trace=trace and start == 0,
                         p_des=None if p_des is None else tuple(map(float, p_des)),
+                        separation_every=every,
                     )
                 )
     results = run_jobs(run_job, jobs, where, describe_job, progress, "evaluation jobs")
