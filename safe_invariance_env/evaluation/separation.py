@@ -1,8 +1,8 @@
 """Speed and separation monitoring as ISO/TS 15066 reads it: each robot point's separation
 from the human against the protective separation distance S_p.
 
-ISO/TS 15066:2016, 5.5.4.2.3, Eq. (1): a robot may keep moving while the separation S
-between it and a person is at least
+ISO/TS 15066:2016, 5.5.4 (speed and separation monitoring), Eq. (1): a robot may keep
+moving while the separation S between it and a person is at least
 
     S_p = v_h (T_R + T_S) + v_r T_R + S_S + C + Z_d + Z_r,
 
@@ -13,8 +13,9 @@ and the robot (m). Here, per protected point p and human sphere (centre c, radiu
 S = ‖p − c‖ − r (the sphere stands for the body, so C defaults to 0); v_h = max(0, ċ·u)
 and v_r = max(0, −ṗ·u) with u = (p − c)/‖p − c‖; T_R = one physics step (the shield acts at
 the next one); T_S and S_S measured by braking the arm from its current state —
-τ = clip(n − M̃ q̇/Δt) in the torque box, pushes and human ignored, until every joint is
-below ``STOPPED`` rad/s — with S_S the path each point travels. A point "below S_p" is one
+τ = n − s M̃ q̇/Δt with the largest s ≤ 1 the torque box allows (:func:`braking_torque`),
+pushes and human ignored, until every joint is below ``STOPPED`` rad/s — with S_S the path
+each point travels. A point "below S_p" is one
 an SSM controller would have stopped for; invariance control does not stop, it keeps the
 constraints, so the counts say how our runs look to a reader in those terms.
 """
