@@ -103,8 +103,8 @@ def braking_budget(
     if not (np.isfinite(decelerations).all() and (decelerations > 0.0).all()):
         raise ConfigError(f"deceleration: expected values > 0 (rad/s²), got {deceleration!r}")
     gravity, coriolis, lever, inertia = _joint_samples(
-        model, joint_names, lower, upper, speed_limits,
-        _body_ids(model, push_bodies, "push_bodies"), samples, speed_fraction, seed,
+        model, joint_names, lower, upper, speed_limits, push_bodies, samples,
+        speed_fraction, seed,
     )  # fmt: skip
     held = gravity + coriolis + push_bound * lever
     available = (torque_limits - held) / inertia.sum(axis=2)
@@ -128,14 +128,15 @@ def _joint_samples(
     lower: FloatArray,
     upper: FloatArray,
     speed_limits: FloatArray,
-    bodies: list[int],
+    push_bodies: Sequence[str],
     samples: int,
     speed_fraction: float,
     seed: int,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Per configuration uniform in [lower, upper] (rows): |g_j(q)|, |c_j(q, q̇)| at speeds
     ±``speed_fraction`` · speed_limits with random signs (N·m), max_b ‖J_b[:, j]‖ over
-    ``bodies`` (m), and |M̃| (samples, n, n) with M̃ = M + Δt D."""
+    ``push_bodies`` (m), and |M̃| (samples, n, n) with M̃ = M + Δt D."""
+    bodies = _body_ids(model, push_bodies, "push_bodies")
     qpos = np.array([model.jnt_qposadr[model.joint(name).id] for name in joint_names])
     dofs = np.array([model.jnt_dofadr[model.joint(name).id] for name in joint_names])
     data = mujoco.MjData(model)
@@ -373,17 +374,13 @@ def cylinder_edge_budget(
     """
     _check_sampling(samples, speed_fraction, push_bound, push_bodies)
     _check_edge_arguments(radius, band, deceleration, joint, joint_names)
-    frames = _body_ids(model, points, "points")
-    pushed = _body_ids(model, push_bodies, "push_bodies")
-    if not frames:
-        raise ConfigError("points: expected at least one body, got none")
     torques = _edge_samples(
-        model, joint_names, lower, upper, speed_limits, frames, pushed, radius, joint,
+        model, joint_names, lower, upper, speed_limits, points, push_bodies, radius, joint,
         deceleration, band, samples, speed_fraction, push_bound, seed,
     )  # fmt: skip
     limit = torque_limits[joint_names.index(joint)]
     gravity, coriolis = np.abs(torques[:, 0]), np.abs(torques[:, 1])
-    needs = (gravity + coriolis + torques[:, 2] + torques[:, 3]) / limit
+    needs = (_edge_load(torques) + torques[:, 2]) / limit
     return CylinderEdgeBudget(
         joint=joint,
         samples=needs.size,
@@ -402,8 +399,8 @@ def _edge_samples(
     lower: FloatArray,
     upper: FloatArray,
     speed_limits: FloatArray,
-    frames: list[int],
-    pushed: list[int],
+    points: Sequence[str],
+    push_bodies: Sequence[str],
     radius: float,
     joint: str,
     deceleration: float,
@@ -415,6 +412,10 @@ def _edge_samples(
 ) -> FloatArray:
     """(edge samples, 4): g_j, c_j, push, brake (N·m, signed g and c) of joint ``joint`` at
     the sampled configurations of :func:`cylinder_edge_budget` near the cylinder's edge."""
+    frames = _body_ids(model, points, "points")
+    pushed = _body_ids(model, push_bodies, "push_bodies")
+    if not frames:
+        raise ConfigError("points: expected at least one body, got none")
     sampler = _EdgeSampler(model, joint_names, joint, frames, pushed)
     rng = np.random.default_rng(seed)
     rows = []
@@ -433,6 +434,12 @@ def _edge_samples(
             f"edge of radius {radius} m; expected a wider band or more samples"
         )
     return np.array(rows)
+
+
+def _edge_load(torques: FloatArray) -> FloatArray:
+    """|g| + |c| + brake (N·m) per row of :func:`_edge_samples`: the edge joint's need
+    without the push."""
+    return np.abs(torques[:, 0]) + np.abs(torques[:, 1]) + torques[:, 3]
 
 
 @dataclass(frozen=True)
@@ -485,27 +492,16 @@ def certified_push(
     _check_sampling(samples, speed_fraction, 1.0, push_bodies)
     _check_sampling(edge_samples, speed_fraction, 1.0, push_bodies)
     _check_edge_arguments(radius, band, deceleration, edge_joint, joint_names)
-    pushed = _body_ids(model, push_bodies, "push_bodies")
-    frames = _body_ids(model, points, "points")
-    if not frames:
-        raise ConfigError("points: expected at least one body, got none")
     gravity, _, lever, _ = _joint_samples(
-        model, joint_names, lower, upper, speed_limits, pushed, samples, 0.0, seed
+        model, joint_names, lower, upper, speed_limits, push_bodies, samples, 0.0, seed
     )
     hold = (torque_limits - gravity).min(axis=0)
     edge_samples_taken = _edge_samples(
-        model, joint_names, lower, upper, speed_limits, frames, pushed, radius, edge_joint,
-        deceleration, band, edge_samples, speed_fraction, 0.0, seed,
+        model, joint_names, lower, upper, speed_limits, points, push_bodies, radius,
+        edge_joint, deceleration, band, edge_samples, speed_fraction, 0.0, seed,
     )  # fmt: skip
     j = joint_names.index(edge_joint)
-    edge = float(
-        (
-            torque_limits[j]
-            - np.abs(edge_samples_taken[:, 0])
-            - np.abs(edge_samples_taken[:, 1])
-            - edge_samples_taken[:, 3]
-        ).min()
-    )
+    edge = float((torque_limits[j] - _edge_load(edge_samples_taken)).min())
     budget = hold.copy()
     budget[j] = min(budget[j], edge)
     if (budget < 0.0).any():

@@ -121,10 +121,10 @@ class SeparationTally:
 
     points: tuple[str, ...]
     probes: int = 0
-    margin: FloatArray = field(default_factory=lambda: np.zeros(0))
-    below: FloatArray = field(default_factory=lambda: np.zeros(0))
     stop_time: float = 0.0
-    stop_distance: FloatArray = field(default_factory=lambda: np.zeros(0))
+    margin: FloatArray = field(init=False)
+    below: FloatArray = field(init=False)
+    stop_distance: FloatArray = field(init=False)
 
     def __post_init__(self) -> None:
         k = len(self.points)

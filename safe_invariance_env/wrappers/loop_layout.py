@@ -44,7 +44,7 @@ disturbance: δ (N·m); last_time: shield time of the latest physics step (s); f
 #: its other degrees of freedom are copied from before each use (the robot model's
 #: ``live_data``; empty: none, as ``MujocoHandles.scratch``); ``exact`` (1,): 1 if the loop
 #: checks the exact chain; the human at t + Δt (3, S, 3); the friction-loss bound b (n,),
-#: the certified |τ_ext,j| T (n,; ``PremiseMonitor.external_budget``),
+#: the certified |τ_ext,j| T (n, or empty: not monitored; ``PremiseMonitor.external_budget``),
 #: and the prediction of the latest physics step, M̃ (n, n), M̃ q̇/Δt + τ + τ_ext − n (n,) and
 #: q (n,) at its start, with the joints' ``qpos`` addresses (``PremiseMonitor.friction``,
 #: ``.mass``, ``.momentum``, ``.position``, ``.qpos_index``).

@@ -248,7 +248,7 @@ class PremiseMonitor:
             ``wrappers.model_audit.friction_bound``); the shield's rows allow for δ + ‖b‖₂.
         qpos_index: the controlled joints' addresses in ``qpos`` (None: ``dofs``).
         external_budget: T (n,) in N·m, the certified |τ_ext,j| per controlled dof (None:
-            inf, not monitored).
+            not monitored).
     """
 
     def __init__(
@@ -273,9 +273,10 @@ class PremiseMonitor:
         self.force_bound = self.disturbance_bound + float(np.linalg.norm(self.friction))
         """δ + ‖b‖₂ (N·m): what P3 allows the unmodelled torque on the controlled joints."""
         self.external_budget = (
-            np.full(n, np.inf) if external_budget is None else np.array(external_budget, float)
+            np.zeros(0) if external_budget is None else np.array(external_budget, float)
         )
-        """T (n,) in N·m: the measured |τ_ext,j| the design carries (inf: not monitored)."""
+        """T (n,) in N·m: the measured |τ_ext,j| the design carries (empty: not monitored,
+        so neither loop spends a step on it)."""
         # The prediction of the physics step that ran last: M̃ and M̃ q̇/Δt + τ + τ_ext − n.
         self.mass = np.zeros((n, n))
         self.momentum = np.zeros(n)
@@ -358,7 +359,11 @@ class PremiseMonitor:
             > self.disturbance_bound * (1.0 + _ROUND_OFF) + _ROUND_OFF
         ):
             broken.append("external_torque")
-        if tau_external is not None and _beyond_budget(tau_external, self.external_budget):
+        if (
+            self.external_budget.size
+            and tau_external is not None
+            and _beyond_budget(tau_external, self.external_budget)
+        ):
             broken.append("external_torque_budget")
         if self.spheres:
             within, outside = self._humans_within_bounds(float(data.time))
