@@ -49,29 +49,47 @@ class Disturbance:
     (:meth:`motion`) and ‖∇²p[e, e]‖ ≤ ēᵀΛē (:meth:`bend`) on the whole segment q⁺ + s e
     (docs/guarantee.md, P3).
 
+    A model error adds τ_u bounded in the norm of M̃⁻¹, ‖τ_u‖_W = √(τ_uᵀ M̃⁻¹ τ_u) ≤ ρ
+    (``energy``, docs/guarantee.md P1′): M̃⁻¹ τ_u = M̃^{-1/2} w with ‖w‖₂ ≤ ρ, so its
+    |e_i| ≤ Δt² √((M̃⁻¹)_ii) ρ and |c M̃⁻¹ τ_u| ≤ √(c M̃⁻¹ cᵀ) ρ; both bounds add up.
+
     Attributes:
         delta: δ, N·m. dt: Δt, s. mass_inverse: M̃⁻¹ (n, n) of the step (the model's
-        M + Δt D at q_k). curvature: each robot point's PointCurvature.
+        M + Δt D at q_k). curvature: each robot point's PointCurvature. energy: ρ (N·m in
+        the M̃⁻¹ norm), 0 without a model error.
     """
 
     delta: float
     dt: float
     mass_inverse: FloatArray
     curvature: Mapping[str, PointCurvature]
+    energy: float = 0.0
 
     @functools.cached_property
     def reach(self) -> FloatArray:
-        """ē (n,), rad: |e_i| ≤ Δt² ‖(M̃⁻¹)_i‖₂ δ for every ‖τ_u‖₂ ≤ δ."""
-        rows = np.sqrt((self.mass_inverse * self.mass_inverse).sum(axis=1))
-        return self.dt * self.dt * self.delta * rows
+        """ē (n,), rad: |e_i| ≤ Δt² (‖(M̃⁻¹)_i‖₂ δ + √((M̃⁻¹)_ii) ρ) for every such τ_u."""
+        inverse = self.mass_inverse
+        rows = np.sqrt((inverse * inverse).sum(axis=1))
+        own = np.sqrt(np.maximum(np.diag(inverse), 0.0))
+        return self.dt * self.dt * (self.delta * rows + self.energy * own)
 
     def first_order(self, c: FloatArray) -> FloatArray:
-        """‖c_i M̃⁻¹‖₂ δ per row c_i of ``c`` (rows, n)."""
-        return np.sqrt(((c @ self.mass_inverse) ** 2).sum(axis=1)) * self.delta
+        """‖c_i M̃⁻¹‖₂ δ + √(c_i M̃⁻¹ c_iᵀ) ρ per row c_i of ``c`` (rows, n)."""
+        product = c @ self.mass_inverse
+        out = np.sqrt((product**2).sum(axis=1)) * self.delta
+        if self.energy:
+            out = out + np.sqrt(np.maximum((product * c).sum(axis=1), 0.0)) * self.energy
+        return out
 
     def point_first_order(self, jacobians: FloatArray) -> FloatArray:
-        """‖J_p M̃⁻¹‖₂ δ per point (the spectral norm: any direction of the point's motion)."""
-        return np.array([np.linalg.norm(J @ self.mass_inverse, 2) for J in jacobians]) * self.delta
+        """‖J_p M̃⁻¹‖₂ δ + ‖J_p M̃^{-1/2}‖₂ ρ per point (spectral norms: any direction of
+        the point's motion)."""
+        inverse = self.mass_inverse
+        out = np.array([np.linalg.norm(J @ inverse, 2) for J in jacobians]) * self.delta
+        if self.energy:
+            spread = [np.linalg.eigvalsh(J @ inverse @ J.T)[-1] for J in jacobians]
+            out = out + np.sqrt(np.maximum(spread, 0.0)) * self.energy
+        return out
 
     def motion(self, points: Sequence[str]) -> FloatArray:
         """Per point, Lᵀē ≥ ‖p(q⁺ + e) − p(q⁺)‖ and ≥ ‖J(q) e‖ on the segment (m)."""
@@ -399,6 +417,7 @@ class ConstraintSet:
         tau_external: ArrayLike | None = None,
         disturbance_bound: float = 0.0,
         c_lookahead: float = 0.0,
+        model_error_bound: float = 0.0,
     ) -> ConstraintRows:
         """Stack all blocks into y^(r) = a τ + b.
 
@@ -413,6 +432,8 @@ class ConstraintSet:
                 step of Δt moves ẏ by Δt (c q̈ + d) + 2Δt² ċ q̈ + O(Δt³) (c(q⁺) = c + Δt H v⁺,
                 H = ∇²h symmetric): c_lookahead = 2Δt makes ẏ⁺ the simulator's own to second
                 order.
+            model_error_bound: ρ ≥ 0 bounding the unmodelled torque of a model error in the
+                M̃⁻¹ norm (N·m, ``shield.model_error``): b grows by ρ √(a M̃ aᵀ) per row.
         """
         blocks = [constraint.rows(state, t) for constraint in self.constraints]
         n = state.n
@@ -453,6 +474,10 @@ class ConstraintSet:
             b = b + delta * np.sqrt((a * a).sum(axis=1))
         elif disturbance_bound < 0:
             require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
+        if model_error_bound:
+            rho = require_nonnegative_scalar(model_error_bound, "model_error_bound")
+            spread = np.einsum("ij,jk,ik->i", a, state.mass_matrix, a)
+            b = b + rho * np.sqrt(np.maximum(spread, 0.0))
         return ConstraintRows(y, ydot, a, b, degree, self.labels, d, a_dot, b_dot)
 
 

@@ -18,6 +18,8 @@ update exactly.
 
 from __future__ import annotations
 
+import copy
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -36,6 +38,11 @@ from safe_invariance_env.robots.model import (
 from safe_invariance_env.type_aliases import FloatArray, IntArray
 
 _ONE_DOF = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+
+
+def copy_model(model: mujoco.MjModel) -> mujoco.MjModel:
+    """An independent copy of ``model`` (its arrays can be changed without touching it)."""
+    return copy.deepcopy(model)
 
 
 def compute_dynamics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -203,6 +210,55 @@ class MujocoRobotModel:
         compute_dynamics(m, data)
         return self._read(data, q_arr, qdot_arr, points)
 
+    @property
+    def body_parts(self) -> tuple[str, ...]:
+        """Names of the body parts whose share of the bias :meth:`body_bias_terms` gives:
+        ``"<body>.mass"`` (its mass at its centre of mass) and ``"<body>.inertia"`` (its
+        rotational inertia about it) for every body the controlled joints move."""
+        return tuple(name for name, _ in self._part_models)
+
+    def body_bias_terms(self, q: ArrayLike, qdot: ArrayLike) -> FloatArray:
+        """n_b (parts, n), N·m: each body part's share of C q̇ + g at (q, q̇), in the order
+        of :attr:`body_parts`; their sum is the bias without passive forces.
+
+        Each share is MuJoCo's recursive Newton–Euler on a copy of the model in which only
+        that part has mass or inertia (M and the bias are linear in each body's mass and
+        rotational inertia about a fixed centre of mass). The model error bound uses them
+        (``core.robust.model_error_radius``, docs/guarantee.md P1′).
+        """
+        q_arr, qdot_arr = check_state(q, qdot, len(self._joint_names))
+        parts = self._part_models
+        out = np.empty((len(parts), len(self._joint_names)))
+        for row, (_, (model, data)) in enumerate(parts):
+            if self.live_data is not None:
+                data.qpos[:] = self.live_data.qpos
+                data.qvel[:] = self.live_data.qvel
+            data.qpos[self.qpos_index] = q_arr
+            data.qvel[self.dof_index] = qdot_arr
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            mujoco.mj_comVel(model, data)
+            mujoco.mj_rne(model, data, 0, data.qfrc_bias)
+            out[row] = data.qfrc_bias[self.dof_index]
+        return out
+
+    @functools.cached_property
+    def _part_models(self) -> list[tuple[str, tuple[mujoco.MjModel, mujoco.MjData]]]:
+        """Per moved body with mass or inertia: (name, a model copy with only that part)."""
+        m = self.model
+        parts = []
+        for body in bodies_moved_by(m, self.dof_index):
+            name = m.body(body).name or f"body{body}"
+            for part, field in (("mass", "body_mass"), ("inertia", "body_inertia")):
+                if not np.any(getattr(m, field)[body]):
+                    continue
+                copy = copy_model(m)
+                copy.body_mass[:] = 0.0
+                copy.body_inertia[:] = 0.0
+                getattr(copy, field)[body] = getattr(m, field)[body]
+                parts.append((f"{name}.{part}", (copy, mujoco.MjData(copy))))
+        return parts
+
     def evaluate_data(self, data: mujoco.MjData, points: Sequence[str] = ()) -> RobotState:
         """Read the state of a live ``data`` on which ``mj_step1`` or ``mj_forward`` has run.
 
@@ -336,6 +392,18 @@ def _refuse_coupled_dofs(model: mujoco.MjModel, dofs: NDArray[np.int64]) -> None
                     "so the chosen joints' M and bias alone are not their dynamics; choose it "
                     "too, or remove or weld it in the model"
                 )
+
+
+def bodies_moved_by(model: mujoco.MjModel, dofs: ArrayLike) -> IntArray:
+    """Ids of the bodies that one of the degrees of freedom ``dofs`` moves (the bodies
+    below them in the kinematic tree)."""
+    chosen = {int(d) for d in np.asarray(dofs)}
+    moved = np.zeros(model.nbody, dtype=bool)
+    for body in range(1, model.nbody):  # MuJoCo orders parents before their children
+        start, count = int(model.body_dofadr[body]), int(model.body_dofnum[body])
+        own = any(d in chosen for d in range(start, start + count))
+        moved[body] = moved[model.body_parentid[body]] or own
+    return np.flatnonzero(moved)
 
 
 def _bodies_moved_elsewhere(model: mujoco.MjModel, dofs: NDArray[np.int64]) -> NDArray[np.bool_]:

@@ -12,6 +12,7 @@ import does not reproduce MuJoCo's armature or geom-inferred inertia.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -26,6 +27,7 @@ from safe_invariance_env.robots.model import (
     check_points,
     check_state,
 )
+from safe_invariance_env.type_aliases import FloatArray
 
 _WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 #: Pinocchio's revolute joint models about a frame axis (the unaligned one is matched by name).
@@ -99,6 +101,45 @@ class PinocchioRobotModel:
                 anchors, data.oMf[fid].translation, columns, model.nv
             )
         return bounds
+
+    @property
+    def body_parts(self) -> tuple[str, ...]:
+        """Names of the body parts whose share of the bias :meth:`body_bias_terms` gives:
+        ``"<joint>.mass"`` and ``"<joint>.inertia"`` of the rigid body each joint moves
+        (Pinocchio merges links welded together into the body of their joint)."""
+        return tuple(name for name, _ in self._part_models)
+
+    def body_bias_terms(self, q: ArrayLike, qdot: ArrayLike) -> FloatArray:
+        """n_b (parts, n), N·m: each part's share of C q̇ + g at (q, q̇), in the order of
+        :attr:`body_parts` (RNEA on a copy of the model with only that part's mass at its
+        centre of mass, or only its rotational inertia); they sum to the bias."""
+        q_arr, qdot_arr = check_state(q, qdot, self.model.nv)
+        zero = np.zeros(self.model.nv)
+        parts = self._part_models
+        out = np.empty((len(parts), self.model.nv))
+        for row, (_, (model, data)) in enumerate(parts):
+            out[row] = pin.rnea(model, data, q_arr, qdot_arr, zero)
+        return out
+
+    @functools.cached_property
+    def _part_models(self) -> list[tuple[str, tuple[pin.Model, pin.Data]]]:
+        """Per moving joint body: (name, a model copy with only its mass or its inertia)."""
+        parts = []
+        for joint in range(1, self.model.njoints):
+            inertia = self.model.inertias[joint]
+            lever = inertia.lever.copy()
+            for part, piece in (
+                ("mass", pin.Inertia(inertia.mass, lever, np.zeros((3, 3)))),
+                ("inertia", pin.Inertia(0.0, lever, inertia.inertia.copy())),
+            ):
+                if not (piece.mass or np.any(piece.inertia)):
+                    continue
+                copy = pin.Model(self.model)
+                for other in range(copy.njoints):
+                    copy.inertias[other] = pin.Inertia.Zero()
+                copy.inertias[joint] = piece
+                parts.append((f"{self.model.names[joint]}.{part}", (copy, copy.createData())))
+        return parts
 
     def evaluate(self, q: ArrayLike, qdot: ArrayLike, points: Sequence[str] = ()) -> RobotState:
         q_arr, qdot_arr = check_state(q, qdot, self.model.nv)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -31,6 +31,9 @@ from safe_invariance_env.robots.model import PointCurvature, RobotModel, RobotSt
 from safe_invariance_env.shield.step import LyapunovRow, ShieldStep
 from safe_invariance_env.type_aliases import BoolArray, FloatArray
 
+if TYPE_CHECKING:
+    from safe_invariance_env.shield.model_error import ModelErrorBound
+
 
 class ChainHistory(Protocol):
     """Where the exact chain keeps (t_{k−1}, y_{k−1}) of the last checked step."""
@@ -46,6 +49,8 @@ class NumpyBackend:
         model, constraints, controller: the shield's robot model, stacked constraints and
             invariance controller (γ, degrees, law, bounds, solver).
         dt: Δt (s); disturbance_bound: δ (N·m); lyapunov: the Theorem 3 row or None.
+        model_error: ρ(state, τ_ext) of a stated model error (``shield.model_error``), or
+            None: the model is the plant (P1).
         euler: the sampled law on the Euler plant (the chain of :meth:`euler_chain`).
         tau_reach: max(|τ_min|, |τ_max|) (N·m).
         chain_iterations: re-solves the exact-chain check may make.
@@ -63,9 +68,12 @@ class NumpyBackend:
         euler: bool,
         tau_reach: FloatArray,
         chain_iterations: int,
+        model_error: ModelErrorBound | None = None,
     ) -> None:
         self.model, self.constraints, self.controller = model, constraints, controller
         self.dt, self.disturbance_bound, self.lyapunov = dt, disturbance_bound, lyapunov
+        self.model_error = model_error
+        self._model_error_of: tuple[RobotState, float] | None = None
         #: Each point's curvature bounds, which the exact chain needs when δ > 0 (P3);
         #: set by the shield that checks the chain.
         self.curvature: dict[str, PointCurvature] | None = None
@@ -114,14 +122,30 @@ class NumpyBackend:
         """The numpy backend's step (the reference the compiled kernels mirror)."""
         start = time.perf_counter()
         tau_no = np.asarray(tau_nominal, dtype=np.float64)
+        rho = self._model_error_bound(state, tau_external)
         rows = self.constraints.rows(
-            state, t, tau_external, self.disturbance_bound, self._c_lookahead
+            state, t, tau_external, self.disturbance_bound, self._c_lookahead, rho
         )
         extra = None if self.lyapunov is None else self.lyapunov(state, t, tau_no)
         y, ydot = self.euler_chain(rows) if self._euler else (rows.y, rows.ydot)
         physical = self.constraints.physical_rows(state.q, state.qdot, self.dt, rows.a, rows.b)
         control = self.controller(y, ydot, rows.a, rows.b, tau_no, extra, physical)
-        return ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)
+        step = ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)
+        step.model_error_bound = rho
+        return step
+
+    def _model_error_bound(self, state: RobotState, tau_external: ArrayLike | None) -> float:
+        """ρ at ``state`` (0 without a model error), computed once per state: the step and
+        its exact-chain check share it."""
+        if self.model_error is None:
+            return 0.0
+        known = self._model_error_of
+        if known is not None and known[0] is state:
+            return known[1]
+        external = None if tau_external is None else np.asarray(tau_external, dtype=float)
+        rho = self.model_error(state, external)
+        self._model_error_of = (state, rho)
+        return rho
 
     # -- the exact chain (docs/guarantee.md §4) ----------------------------------------------
 
@@ -158,7 +182,8 @@ class NumpyBackend:
         tau_ext = np.zeros(state.n) if tau_external is None else np.asarray(tau_external, float)
         bounds = _ChainBounds.of(rows.y, w, self.controller, self.dt)
         extra = None if self.lyapunov is None else self.lyapunov(state, t, step.tau_nominal)
-        disturbance = self._disturbance(state) if self.disturbance_bound else None
+        rho = self._model_error_bound(state, tau_external)
+        disturbance = self._disturbance(state, rho) if self.disturbance_bound or rho else None
         control, tau = step.control, step.tau
         for attempt in range(self.exact_chain_iterations + 1):
             relaxed = np.zeros(rows.y.shape, dtype=bool)
@@ -194,7 +219,9 @@ class NumpyBackend:
             tau = solution.tau
         if control is step.control:
             return step
-        return ShieldStep(control.tau, step.tau_nominal, control, rows, step.solve_time)
+        resolved = ShieldStep(control.tau, step.tau_nominal, control, rows, step.solve_time)
+        resolved.model_error_bound = rho
+        return resolved
 
     def _chain_velocities(self, rows: ConstraintRows, t: float, w: FloatArray | None) -> FloatArray:
         """w_k = (y_k − y_{k−1})/Δt if the history is from t − Δt, else ẏ (degree 1: ẏ), unless
@@ -249,12 +276,12 @@ class NumpyBackend:
         z = np.where(self._second_order, ((y_next - y) / dt - w) / dt, (y_next - y) / dt)
         return z, after
 
-    def _disturbance(self, state: RobotState) -> Disturbance:
-        """What unmeasured torque within δ can do over the step from ``state`` (P3); the
-        same for every re-solve of the step."""
-        assert self.curvature is not None, "δ > 0 on the exact chain needs the curvature"
+    def _disturbance(self, state: RobotState, rho: float) -> Disturbance:
+        """What unmeasured torque within δ and a model error within ρ can do over the step
+        from ``state`` (P3, P1′); the same for every re-solve of the step."""
+        assert self.curvature is not None, "δ, ρ > 0 on the exact chain need the curvature"
         inverse = state.solve_mass(np.eye(state.n))  # the state's cached M̃⁻¹
-        return Disturbance(self.disturbance_bound, self.dt, inverse, self.curvature)
+        return Disturbance(self.disturbance_bound, self.dt, inverse, self.curvature, rho)
 
 
 @dataclasses.dataclass

@@ -26,6 +26,7 @@ from safe_invariance_env.core.validation import (
 )
 from safe_invariance_env.errors import InvalidInputError, InvalidTypeError, UnknownNameError
 from safe_invariance_env.shield.backends import BACKENDS
+from safe_invariance_env.shield.model_error import ModelError
 
 #: The discretisations a shield can assume (``core.invariance.Plant``).
 PLANTS: tuple[str, ...] = get_args(Plant)
@@ -48,6 +49,11 @@ class ShieldSettings:
             constraints in ``info`` stay without it); constraints passed explicitly are
             used as given.
         disturbance_bound: δ ≥ 0 on unmeasured external joint torque, ‖·‖₂ in N·m (P3).
+        model_error: how far the plant may differ from the shield's model (a
+            :class:`~safe_invariance_env.shield.model_error.ModelError` or a mapping of its
+            fields: mass, inertia, motor_constant, coulomb, viscous); the rows then carry
+            the bound ρ it implies at each state (docs/guarantee.md P1′). None: the model
+            is the plant (P1).
         external_torque_budget: per controlled joint, the largest measured external torque
             |τ_ext,j| (N·m, > 0, inf: any) the torque box is certified to carry beside the
             rows (P4's push budget, ``evaluation.braking_budget.certified_push``); a larger
@@ -75,6 +81,7 @@ class ShieldSettings:
     solver: str = DEFAULT_SOLVER
     margin: float = 1e-3
     disturbance_bound: float = 0.0
+    model_error: ModelError | None = None
     external_torque_budget: tuple[float, ...] | None = None
     drift: float = 0.0
     torque_limits: tuple[float, ...] | None = None
@@ -93,6 +100,7 @@ class ShieldSettings:
         get_solver(self.solver)  # an unknown name: SolverNotFoundError listing the installed
         check.real("margin", low=0.0, what="a distance", unit="m")
         check.real("disturbance_bound", low=0.0)
+        object.__setattr__(self, "model_error", ModelError.of(self.model_error))
         check.real("drift", low=0.0)
         if self.external_torque_budget is not None:
             budget = require_vector(
@@ -145,6 +153,8 @@ class ShieldSettings:
         out = dataclasses.asdict(self)
         if out["torque_limits"] is not None:
             out["torque_limits"] = list(out["torque_limits"])
+        if self.model_error is not None:
+            out["model_error"] = self.model_error.as_dict()
         if isinstance(out["gamma"], Mapping):
             out["gamma"] = dict(out["gamma"])
         return out

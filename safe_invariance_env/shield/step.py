@@ -47,6 +47,8 @@ class ShieldStep:
     rows) may be built on first access (:meth:`deferred`); read-only attributes.
     ``python_reason`` says why (part of) the step ran in Python on the compiled backend
     (None: all of it ran compiled, or the shield runs the numpy backend).
+    ``model_error_bound`` is the ρ (N·m, M̃⁻¹ norm) the step's rows carried for a stated
+    model error (``ShieldSettings.model_error``; 0 without one).
     """
 
     __slots__ = (
@@ -54,6 +56,7 @@ class ShieldStep:
         "_control",
         "_rows",
         "_summary",
+        "model_error_bound",
         "python_reason",
         "solve_time",
         "tau",
@@ -70,6 +73,7 @@ class ShieldStep:
     ) -> None:
         self.tau, self.tau_nominal, self.solve_time = tau, tau_nominal, solve_time
         self.python_reason: str | None = None
+        self.model_error_bound = 0.0
         self._control: InvarianceStep | None = control
         self._rows: ConstraintRows | None = rows
         self._build: Callable[[], tuple[InvarianceStep, ConstraintRows]] | None = None
@@ -88,6 +92,7 @@ class ShieldStep:
         step = cls.__new__(cls)
         step.tau, step.tau_nominal, step.solve_time = tau, tau_nominal, solve_time
         step.python_reason = None
+        step.model_error_bound = 0.0
         step._control = step._rows = None
         step._build, step._summary = build, summary
         return step

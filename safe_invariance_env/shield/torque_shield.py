@@ -28,9 +28,8 @@ from safe_invariance_env.constraints.base import (
     require_gamma,
 )
 from safe_invariance_env.core.controller import InvarianceController
-from safe_invariance_env.core.invariance import (
-    Plant,
-)
+from safe_invariance_env.core.invariance import Plant
+from safe_invariance_env.core.torque_problem import torque_bounds
 from safe_invariance_env.core.validation import (
     InvalidInputError,
     require_positive_scalar,
@@ -42,6 +41,7 @@ from safe_invariance_env.shield.backends import (
     requested_backend,
     resolve_backend,
 )
+from safe_invariance_env.shield.model_error import ModelErrorBound
 from safe_invariance_env.shield.numpy_backend import NumpyBackend
 from safe_invariance_env.shield.settings import GammaOverride, ShieldSettings, resolve_settings
 from safe_invariance_env.shield.step import LyapunovRow, ShieldStep
@@ -140,6 +140,12 @@ class TorqueShield:
         tau_reach = np.maximum(
             np.abs(np.asarray(tau_min, dtype=float)), np.abs(np.asarray(tau_max, dtype=float))
         )
+        lower, upper = torque_bounds(tau_min, tau_max, len(model.joint_names))
+        self.model_error = (
+            None
+            if chosen.model_error is None
+            else ModelErrorBound(model, chosen.model_error, lower, upper)
+        )
         self.reference = NumpyBackend(
             model,
             self.constraints,
@@ -150,11 +156,15 @@ class TorqueShield:
             euler=euler,
             tau_reach=tau_reach,
             chain_iterations=self.exact_chain_iterations,
+            model_error=self.model_error,
         )
-        if self.exact_chain and self.disturbance_bound > 0.0:
+        if self.exact_chain and (self.disturbance_bound > 0.0 or self.model_error is not None):
             self.reference.curvature = self._curvature_for_disturbance()
+        robust = self.backend == "compiled" and self.model_error is not None
         self._compiled = (
-            self._compiled_backend(euler, tau_reach) if self.backend == "compiled" else None
+            self._compiled_backend(euler, tau_reach)
+            if self.backend == "compiled" and not robust
+            else None
         )
         self.python_reasons: tuple[str, ...] = (
             self._compiled.python_reasons if self._compiled is not None else ()
@@ -162,6 +172,8 @@ class TorqueShield:
         """Why this shield's steps run partly in Python although it was asked for the
         compiled backend (empty: they run compiled; steps may still leave the compiled path
         one by one, ``ShieldStep.python_reason``)."""
+        if robust:
+            self.python_reasons = ("model_error: the model-error bound ρ runs in Python",)
         if self.backend == "numpy" and requested_backend(chosen.backend) == "compiled":
             self.python_reasons = (
                 f"the compiled backend is unavailable: {compiled_unavailable()}",
@@ -194,9 +206,14 @@ class TorqueShield:
         """The points' curvature bounds that the exact chain needs for δ > 0 (P3), after
         checking that every constraint type and the model can bound their curvature."""
         missing = self.constraints.without_disturbance_bounds()
+        given = (
+            f"disturbance_bound={self.disturbance_bound}"
+            if self.disturbance_bound > 0.0
+            else "model_error"
+        )
         if missing:
             raise InvalidInputError(
-                f"disturbance_bound={self.disturbance_bound}: {', '.join(missing)} states no "
+                f"{given}: {', '.join(missing)} states no "
                 "bound on its rows' curvature (Constraint.disturbance_effect), which the "
                 "exact chain needs to keep y ≤ 0 under unmeasured torque (docs/guarantee.md, "
                 "P3); use disturbance_bound=0 with it, or state its curvature "
@@ -205,7 +222,7 @@ class TorqueShield:
         curvature = getattr(self.model, "point_curvature", None)
         if curvature is None:
             raise InvalidInputError(
-                f"disturbance_bound={self.disturbance_bound}: the robot model "
+                f"{given}: the robot model "
                 f"{type(self.model).__name__} gives no point curvature bounds "
                 "(point_curvature, as MujocoRobotModel's), which the exact chain needs under "
                 "unmeasured torque (docs/guarantee.md, P3)"
