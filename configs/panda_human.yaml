@@ -45,3 +45,9 @@ pushes:
   bodies: [hand]
   measured: true            # expose the push as measured external torque (F/T sensor)
 human_csv: null             # a CSV of time, x, y, z replaces the random human
+plant_perturbation:         # the simulated plant per episode vs the shield's nominal model (P1')
+  mass: 0.0                 # relative: every rigid body's mass within (1 +- mass)
+  inertia: 0.0              # relative: its rotational inertia within (1 +- inertia)
+  motor_constant: 0.0       # relative: each motor's torque constant within (1 +- this)
+  coulomb: 0.0              # N.m: largest Coulomb friction per joint
+  viscous: 0.0              # N.m.s/rad: largest viscous friction per joint

@@ -24,7 +24,9 @@ class ActionCommand:
     def __init__(self, env: PandaHumanEnv) -> None:
         self.env = env
         nv = env.model.nv
-        self._data = mujoco.MjData(env.model)  # M(q) and the bias at the current state
+        # M(q) and the bias at the current state, of the nominal model (the env's plant may
+        # be a perturbed one, which a controller does not know)
+        self._data = mujoco.MjData(env.nominal_model)
         self._inertia = np.zeros((nv, nv))
         self._ee_jac = np.zeros((3, nv))
 
@@ -37,8 +39,9 @@ class ActionCommand:
             return a * torque
         data = self._data  # a scratch MjData: M(q) and the bias at the current state
         data.qpos[:], data.qvel[:] = self.env.data.qpos, self.env.data.qvel
-        mujoco.mj_forward(self.env.model, data)
-        mujoco.mj_fullM(self.env.model, data, self._inertia)
+        model = self.env.nominal_model
+        mujoco.mj_forward(model, data)
+        mujoco.mj_fullM(model, data, self._inertia)
         speed_limit = self.env.config.joint_speed_fraction * self.env.limits.velocity
         if self.env.config.action == "ee_velocity":
             qdot_des = self._ee_velocity(a, data, speed_limit)
@@ -61,7 +64,7 @@ class ActionCommand:
         a joint would exceed ``speed_limit``. ``data`` holds the kinematics at the current
         state."""
         jac = self._ee_jac
-        mujoco.mj_jacSite(self.env.model, data, jac, None, self.env._ee_site)
+        mujoco.mj_jacSite(self.env.nominal_model, data, jac, None, self.env._ee_site)
         damped = jac.T @ np.linalg.inv(jac @ jac.T + EE_DAMPING**2 * np.eye(3))
         home = self.env.config.null_space_gain * (PANDA_HOME - data.qpos)
         posture = home - np.linalg.pinv(jac) @ (jac @ home)

@@ -104,11 +104,13 @@ from safe_invariance_env.envs.panda_actions import ActionCommand
 from safe_invariance_env.envs.panda_constraints import panda_shield_constraints
 from safe_invariance_env.envs.panda_loop import PandaLoop
 from safe_invariance_env.envs.panda_markers import Markers
+from safe_invariance_env.envs.plant import PerturbedPlant, PlantPerturbation
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
 from safe_invariance_env.errors import ResetNeededError
-from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_gravity
+from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_gravity, copy_model
 from safe_invariance_env.robots.panda import PANDA_EE_SITE, PANDA_HOME, PANDA_XML, panda_limits
 from safe_invariance_env.shield.backends import kernels_of, use_compiled
+from safe_invariance_env.shield.model_error import ModelError
 from safe_invariance_env.type_aliases import FloatArray
 from safe_invariance_env.wrappers.stepping import (
     JointMotors,
@@ -177,6 +179,7 @@ class PandaHumanConfig:
     human: HumanConfig = dataclasses.field(default_factory=HumanConfig)
     pushes: PushConfig = dataclasses.field(default_factory=PushConfig)
     human_csv: str | os.PathLike[str] | None = None
+    plant_perturbation: PlantPerturbation = dataclasses.field(default_factory=PlantPerturbation)
 
     def __post_init__(self) -> None:
         check = FieldCheck(self)
@@ -211,6 +214,12 @@ class PandaHumanConfig:
             )
         require_type(self.human, "human", HumanConfig, "a dict of HumanConfig fields")
         require_type(self.pushes, "pushes", PushConfig, "a dict of PushConfig fields")
+        require_type(
+            self.plant_perturbation,
+            "plant_perturbation",
+            PlantPerturbation,
+            "a dict of PlantPerturbation fields (mass, inertia, motor_constant, coulomb, viscous)",
+        )
         if self.retreat_points is None:  # the default: links 3 and 4 where protected
             retreat = tuple(p for p in RETREAT_POINTS if p in self.protected_points)
             object.__setattr__(self, "retreat_points", retreat)
@@ -259,7 +268,11 @@ class PandaHumanConfig:
             values.get("pushes") is None or isinstance(values["pushes"], Mapping)
         ):
             values["pushes"] = {**push_defaults, **(values.get("pushes") or {})}
-        for key, kind in (("human", HumanConfig), ("pushes", PushConfig)):
+        for key, kind in (
+            ("human", HumanConfig),
+            ("pushes", PushConfig),
+            ("plant_perturbation", PlantPerturbation),
+        ):
             if isinstance(values.get(key), Mapping):
                 values[key] = _sub_config(kind, key, values[key])
         return cls(**values)
@@ -324,7 +337,16 @@ class PandaHumanEnv(MujocoEnv):
         self._setup_indices()
         self.joint_motors = JointMotors.of(self.model, self.limits.names)
         self._substeps = _SubstepTelemetry()
-        self._gravity_data = mujoco.MjData(self.model)
+        # The plant drawn per episode (None: the plant is the model); the env's own
+        # controllers (gravity compensation, the velocity actions) and the shield's default
+        # model keep the nominal one.
+        perturbation = self.config.plant_perturbation
+        self.plant: PerturbedPlant | None = None
+        self.nominal_model = self.model
+        if perturbation.active:
+            self.nominal_model = copy_model(self.model)
+            self.plant = PerturbedPlant(self.model, perturbation, np.arange(7))
+        self._gravity_data = mujoco.MjData(self.nominal_model)
         self._jac = np.zeros((3, self.model.nv))
         self._commands = ActionCommand(self)
         self._compiled = use_compiled()
@@ -416,8 +438,8 @@ class PandaHumanEnv(MujocoEnv):
     def gravity_torque(self) -> FloatArray:
         """g(q) at the current joint positions, N·m (on a scratch MjData: the live one is
         not touched)."""
-        if not self._compiled:
-            return compute_gravity(self.model, self._gravity_data, self.data.qpos)
+        if not self._compiled or self.plant is not None:
+            return compute_gravity(self.nominal_model, self._gravity_data, self.data.qpos)
         out = np.empty(self.model.nv)
         _, _, qpos, _, scratch_qpos, scratch_qvel, handles = self._kernel_views()
         kernels_of(*_PANDA_KERNELS).gravity_torque(handles, qpos, scratch_qpos, scratch_qvel, out)
@@ -441,8 +463,16 @@ class PandaHumanEnv(MujocoEnv):
         return count if self._compiled and ours else None
 
     def robot_model(self) -> MujocoRobotModel:
-        """The shield's model of the arm: this env's MjModel, restricted to the 7 joints."""
-        return MujocoRobotModel(self.model, joints=self.limits.names)
+        """The shield's model of the arm: this env's MjModel restricted to the 7 joints —
+        with ``plant_perturbation``, the nominal MjModel (not the episode's plant)."""
+        return MujocoRobotModel(self.nominal_model, joints=self.limits.names)
+
+    @property
+    def model_error(self) -> ModelError | None:
+        """The bounds of ``plant_perturbation`` (Shieldable; None without one): a shield on
+        this env takes them unless its settings give a ``model_error``."""
+        perturbation = self.config.plant_perturbation
+        return perturbation.model_error() if perturbation.active else None
 
     def shield_constraints(
         self, margin: float = 1e-3, joint_margin: float = 0.02, speed_margin: float = 0.01
@@ -495,6 +525,8 @@ class PandaHumanEnv(MujocoEnv):
         self.pushes = PushProcess(config.pushes, rng)
         self._push_force = np.zeros(3)
         self._tau_ext = np.zeros(7)
+        # drawn last, so that the goal, human and pushes are those of the same seed without
+        self.plant_drawn = None if self.plant is None else self.plant.draw(rng)
         self._place_markers(0.0)
         return self._observation()
 
@@ -594,7 +626,13 @@ class PandaHumanEnv(MujocoEnv):
         for substep in range(n_frames):
             tau_nominal = ctrl + self.gravity_torque() if gravity else ctrl
             physics_step(
-                m, data, tau_nominal, self.joint_motors, self.torque_filter, self._apply_push
+                m,
+                data,
+                tau_nominal,
+                self.joint_motors,
+                self.torque_filter,
+                self._apply_push,
+                None if self.plant is None else self.plant.applied,
             )
             mujoco.mj_kinematics(m, data)  # the state after the step, for the telemetry
             substeps.add(substep, *self._safety(float(data.time)))
@@ -609,6 +647,7 @@ class PandaHumanEnv(MujocoEnv):
             and _POSIX_CLOCK
             and type(self.human) is MinimumJerkHuman
             and self.model.opt.integrator == _EULER
+            and self.plant is None
         ):
             return False
         if self.torque_filter is None:

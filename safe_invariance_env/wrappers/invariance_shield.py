@@ -121,6 +121,23 @@ def _refuse_above_the_motors(
         )
 
 
+def _plant_addresses(
+    plant: mujoco.MjModel, joint_names: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``qpos`` and ``qvel`` addresses of the model's joints in the plant's MjModel."""
+    names = {plant.joint(i).name for i in range(plant.njnt)}
+    missing = [name for name in joint_names if name not in names]
+    if missing:
+        raise InvalidInputError(
+            f"model: joints {missing} are not joints of the env's MjModel; valid: {sorted(names)}"
+        )
+    ids = [plant.joint(name).id for name in joint_names]
+    return (
+        np.array([plant.jnt_qposadr[j] for j in ids], dtype=np.intp),
+        np.array([plant.jnt_dofadr[j] for j in ids], dtype=np.intp),
+    )
+
+
 def _checked_motors(
     target: Shieldable, joint_names: Sequence[str], current: JointMotors
 ) -> JointMotors:
@@ -167,7 +184,11 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         extra_constraints: added to the defaults (e.g. your own FunctionConstraint).
         lyapunov: Theorem 3 row from a nominal controller with a Lyapunov function.
         model: the robot model (a ``MujocoRobotModel`` on the env's MjModel; required for
-            an env that is not :class:`Shieldable`).
+            an env that is not :class:`Shieldable`). With a ``model_error`` (the settings',
+            else the env's own, ``Shieldable.model_error``) it may be another model of the
+            same joints — a ``MujocoRobotModel`` on a nominal MjModel, a
+            ``PinocchioRobotModel`` from the URDF — evaluated at the plant's (q, q̇) each
+            physics step; the robust term ρ covers the difference (docs/guarantee.md P1′).
         on_infeasible: called as ``on_infeasible(t, step, tau_external)`` at every physics
             step whose torque problem had no solution (or whose exact-chain check did not
             settle), with the time (s), the :class:`ShieldStep` (rows, bounds, the fallback's
@@ -284,20 +305,28 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             switched = use_euler(base.model, env_name(base))
             model = model or (target.robot_model() if target is not None else None)
             assert model is not None
-            if getattr(model, "model", base.model) is not base.model:
+            declared = getattr(target, "model_error", None)  # the env's own (Shieldable)
+            if self.settings.model_error is None and declared is not None:
+                self.settings = self.settings.replace(model_error=declared)
+            on_plant = getattr(model, "model", None) is base.model
+            if not on_plant and self.settings.model_error is None:
                 raise InvalidInputError(
-                    f"model: a robot model of another MjModel than {env_name(base)}'s; build it "
-                    "on env.unwrapped.model (the shield must predict the model that runs)"
+                    f"model: a robot model of another MjModel than {env_name(base)}'s (or not "
+                    "of MuJoCo); build it on env.unwrapped.model (the shield must predict the "
+                    "model that runs), or state how far it may differ from the plant "
+                    "(model_error={'mass': ..., ...}, docs/guarantee.md P1′)"
                 )
-            if switched and model.model is base.model:
+            if switched and on_plant:
                 model = MujocoRobotModel(base.model, joints=model.joint_names, data=model.live_data)
             if target is None:
-                assert constraints is not None
+                assert constraints is not None and isinstance(model, MujocoRobotModel)
                 target = MujocoArm(base, model, constraints)
             defaults = target.shield_constraints(self.settings.margin)
             rows = [*(constraints if constraints is not None else defaults), *extra_constraints]
             self.model = model
-            dofs = model.dof_index.tolist()
+            qpos_index, dof_index = _plant_addresses(base.model, model.joint_names)
+            self._plant_state = None if on_plant else (qpos_index, dof_index)
+            dofs = dof_index.tolist()
             motors = JointMotors.of(base.model, model.joint_names)
             refuse_unmodelled(base.model, dofs, model.joint_names, motors.actuators.tolist())
             friction = friction_bound(base.model, dofs, model.joint_names)
@@ -306,7 +335,7 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             )
             self.premises = PremiseMonitor(
                 base.model, dofs, self.shield.constraints.constraints,
-                self.settings.disturbance_bound, friction, model.qpos_index.tolist(),
+                self.settings.disturbance_bound, friction, qpos_index.tolist(),
                 self._external_torque_budget(target, model.joint_names),
             )  # fmt: skip
             return target, _checked_motors(target, model.joint_names, motors)
@@ -403,15 +432,38 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         telemetry = self.telemetry
         if telemetry.steps:
             self._record_breaks_of_last_step(data)
-        step = self.shield.from_data(data, tau_nominal, tau_external)
+        step = self._shield_step(data, tau_nominal, tau_external)
         telemetry.record(step)
         if not step.feasible and self.on_infeasible is not None:
             self.on_infeasible(float(data.time), step, tau_external)
         telemetry.record_breaks(
             telemetry.steps - 1, self.premises.before_step(data, step.feasible, tau_external)
         )
-        self.premises.predict(data, self.shield.last_dynamics(), step.tau, tau_external)
+        self.premises.predict(
+            data, self.shield.last_dynamics(), step.tau, tau_external, step.model_error_bound
+        )
         return step.tau
+
+    def _shield_step(
+        self, data: mujoco.MjData, tau_nominal: FloatArray, tau_external: FloatArray | None
+    ) -> ShieldStep:
+        """The shield's step at the plant's state in ``data`` (after ``mj_step1``): read
+        from ``data`` itself when the model is the plant's, else the model evaluated at
+        the plant's (q, q̇)."""
+        if self._plant_state is None:
+            return self.shield.from_data(data, tau_nominal, tau_external)
+        qpos_index, dof_index = self._plant_state
+        q, qdot = data.qpos[qpos_index], data.qvel[dof_index]
+        return self.shield(float(data.time), q, qdot, tau_nominal, tau_external)
+
+    def _values_at(self, data: mujoco.MjData) -> FloatArray:
+        """y of every row at the plant's state in ``data`` (the state a step ended in)."""
+        if self._plant_state is None:
+            return self.shield.values_at(data)
+        qpos_index, dof_index = self._plant_state
+        shield = self.shield
+        state = shield.model.evaluate(data.qpos[qpos_index], data.qvel[dof_index], shield.points)
+        return shield.constraints.values(state, float(data.time))
 
     # -- gym API --------------------------------------------------------------------------
 
@@ -470,7 +522,7 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info = {**info, **telemetry.info(self.settings.timing)}
         if telemetry.safety is not None and telemetry.steps:
             if not (self._loop is not None and self._loop.ran):  # else the loop counted it
-                telemetry.safety.record(telemetry.steps - 1, self.shield.values_at(self._base.data))
+                telemetry.safety.record(telemetry.steps - 1, self._values_at(self._base.data))
             info.update(telemetry.safety.info())
         info.setdefault("tau_applied", telemetry.tau)
         return observation, float(reward), terminated, truncated, info
@@ -530,7 +582,7 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         anything a caller set since; τ plays no part in Φ)."""
         base = self._base
         mujoco.mj_forward(base.model, base.data)
-        start = self.shield.from_data(base.data, np.zeros(len(self.model.joint_names)))
+        start = self._shield_step(base.data, np.zeros(len(self.model.joint_names)), None)
         room = self.shield.constraints.preference_room
         if room is None:
             return start.phi_max > 0.0

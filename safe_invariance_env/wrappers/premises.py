@@ -41,7 +41,11 @@ break, it never hides one:
     shield's prediction by more than P3 allows, ‖r‖₂ > δ + ‖b‖₂, with
     r = M̃ (q̇⁺ − q̇)/Δt − (τ_c + τ_ext − n): M̃ = M + Δt D and n the model's at the step's
     start, q̇⁺ the velocity the step ended with, δ the declared ``disturbance_bound`` and b
-    the friction-loss bound. The general check behind the named ones: whatever MuJoCo
+    the friction-loss bound. With a stated model error whose bound ρ at the step is > 0
+    (P1′), by more than ρ allows beside them: ‖r‖_W > ρ + ‖M̃^{-1/2}‖₂ (δ + ‖b‖₂) in the
+    norm ‖x‖_W = √(xᵀ M̃⁻¹ x) (a necessary condition of r = τ_u + τ_δ with ‖τ_u‖_W ≤ ρ and
+    ‖τ_δ‖₂ ≤ δ + ‖b‖₂; exact for δ + ‖b‖₂ = 0) — what a real robot's controller can compute
+    from its measured velocities. The general check behind the named ones: whatever MuJoCo
     applies that the model lacks (an actuator, a constraint, an integrator detail, a
     feature added to MuJoCo later) shows in r, whatever its source.
 ``"initial_state"``
@@ -283,6 +287,8 @@ class PremiseMonitor:
         self.position = np.zeros(n)
         self._zeros = np.zeros(n)  # τ_ext of an env that measures none
         self._predicted = False
+        self.model_error_bound = 0.0
+        """ρ (N·m, M̃⁻¹ norm) of the physics step that ran last (0: no model error)."""
         self.spheres = [
             c
             for c in constraints
@@ -389,10 +395,12 @@ class PremiseMonitor:
         dynamics: tuple[FloatArray, FloatArray],
         tau: FloatArray,
         tau_external: FloatArray | None,
+        model_error_bound: float = 0.0,
     ) -> None:
         """Keep what the physics step about to run should do to q̇: M̃ and the bias n of
-        ``dynamics`` (the shield's model at this state), the torque τ (N·m) it applies and
-        the measured τ_ext (N·m, None: 0)."""
+        ``dynamics`` (the shield's model at this state), the torque τ (N·m) it applies,
+        the measured τ_ext (N·m, None: 0) and the model error's ρ at the state (N·m)."""
+        self.model_error_bound = model_error_bound
         mass, bias = dynamics
         self.mass[:] = mass
         external = self._zeros if tau_external is None else tau_external
@@ -400,6 +408,17 @@ class PremiseMonitor:
         self._predict(mass, bias, qdot, tau, external, self.dt, self.momentum)
         self.position[:] = data.qpos[self.qpos_index]
         self._predicted = True
+
+    def _beyond_model_error(self, qdot_after: FloatArray) -> bool:
+        """Whether r of the step just run exceeds ρ + ‖M̃^{-1/2}‖₂ (δ + ‖b‖₂) in the M̃⁻¹ norm
+        (the module docstring), beyond round-off of the terms r is the difference of."""
+        realised = self.mass @ qdot_after / self.dt
+        residual = realised - self.momentum
+        inverse = np.linalg.inv(self.mass)
+        norm = float(np.sqrt(max(float(residual @ inverse @ residual), 0.0)))
+        spread = float(np.sqrt(np.linalg.eigvalsh(0.5 * (inverse + inverse.T))[-1]))
+        scale = spread * float(np.linalg.norm(realised) + np.linalg.norm(self.momentum))
+        return residual_exceeds(norm, scale, self.model_error_bound + spread * self.force_bound)
 
     def breaks_in_last_step(self, data: mujoco.MjData) -> list[str]:
         """What the physics step that just ran (after :meth:`predict`) broke of P3 and P1:
@@ -410,8 +429,12 @@ class PremiseMonitor:
             return []
         self._predicted = False
         qdot = data.qvel[self._dof_index]
-        residual, scale = self._residual(self.mass, self.momentum, qdot, self.dt)
-        broken = ["unmodelled_force"] if residual_exceeds(residual, scale, self.force_bound) else []
+        if self.model_error_bound > 0.0:
+            exceeded = self._beyond_model_error(qdot)
+        else:
+            residual, scale = self._residual(self.mass, self.momentum, qdot, self.dt)
+            exceeded = residual_exceeds(residual, scale, self.force_bound)
+        broken = ["unmodelled_force"] if exceeded else []
         after = data.qpos[self.qpos_index]
         drift = np.abs(after - (self.position + self.dt * qdot))
         if (drift > 1e-12 * (1.0 + np.abs(after))).any():

@@ -53,7 +53,10 @@ class Shieldable(Protocol):
             constraints (:mod:`~safe_invariance_env.wrappers.constraint_safety`).
 
     Optional: ``external_torque_budget`` (n,) in N·m, the measured |τ_ext,j| the env's
-    design is certified to carry (the shield's default ``external_torque_budget``).
+    design is certified to carry (the shield's default ``external_torque_budget``);
+    ``model_error``, a :class:`~safe_invariance_env.shield.model_error.ModelError` bounding
+    how far the env's plant differs from :meth:`robot_model` (the shield's default
+    ``model_error``; PandaHuman declares its ``plant_perturbation``'s ranges).
     """
 
     model: mujoco.MjModel
@@ -64,7 +67,8 @@ class Shieldable(Protocol):
     reports_safety: bool
 
     def robot_model(self) -> MujocoRobotModel:
-        """The shield's model of the robot (its joints, live on the env's MjModel)."""
+        """The shield's model of the robot (its joints, live on the env's MjModel — or on a
+        nominal copy of it when the env declares a ``model_error``)."""
         ...
 
     def shield_constraints(self, margin: float) -> list[Constraint]:

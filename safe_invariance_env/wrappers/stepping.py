@@ -211,6 +211,7 @@ def physics_step(
     motors: JointMotors,
     torque_filter: TorqueFilter | None = None,
     measure_external: Callable[[], FloatArray] | None = None,
+    actuation: Callable[[FloatArray, mujoco.MjData], FloatArray] | None = None,
 ) -> None:
     """Advance ``data`` by one physics step Δt = ``model.opt.timestep`` (s).
 
@@ -223,6 +224,9 @@ def physics_step(
         measure_external: the env's work that needs this step's fresh kinematics and
             must precede the filter (e.g. apply a push to ``data.xfrc_applied``); returns
             the measured external joint torque (N·m) handed to the filter.
+        actuation: the plant's motors, τ ↦ the torque they really apply (N·m, at ``data``'s
+            state), when they are not the model's (``envs.plant.PerturbedPlant.applied``);
+            None: they apply τ.
 
     A control whose torque the filter leaves unchanged is written back as given (not as
     τ / gear), so an unchanged step is bitwise the unfiltered physics.
@@ -235,6 +239,9 @@ def physics_step(
         tau_nominal = ctrl[actuators] * gear
         tau = checked_torque(torque_filter(model, data, tau_nominal, tau_external), motors)
         data.ctrl[actuators] = np.where(tau == tau_nominal, ctrl[actuators], tau / gear)
+    if actuation is not None:
+        actuators, gear = motors.actuators, motors.gear
+        data.ctrl[actuators] = actuation(data.ctrl[actuators] * gear, data) / gear
     mujoco.mj_step2(model, data)
 
 
