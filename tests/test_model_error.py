@@ -62,7 +62,7 @@ def test_settings_with_a_model_error_round_trip() -> None:
     assert again.as_dict()["model_error"]["coulomb"] == [0.5] * 7
 
 
-def test_the_body_shares_sum_to_the_bias() -> None:
+def test_the_body_shares_sum_to_the_bias_and_the_mass_matrix() -> None:
     model, robot = _panda()
     data = mujoco.MjData(model)
     rng = np.random.default_rng(0)
@@ -72,10 +72,14 @@ def test_the_body_shares_sum_to_the_bias() -> None:
         v = rng.uniform(-1.0, 1.0, 7) * limits.velocity
         data.qpos[:], data.qvel[:] = q, v
         mujoco.mj_forward(model, data)
-        shares = robot.body_bias_terms(q, v)
+        shares, masses = robot.body_terms(q, v)
         assert shares.shape == (len(robot.body_parts), 7)
         scale = 1.0 + np.abs(data.qfrc_bias).max()
         assert np.abs(shares.sum(axis=0) - data.qfrc_bias).max() < 1e-12 * scale
+        full = np.zeros((7, 7))
+        mujoco.mj_fullM(model, data, full)
+        assert np.abs(masses.sum(axis=0) - full).max() < 1e-12 * (1.0 + np.abs(full).max())
+        assert all(np.linalg.eigvalsh(m).min() > -1e-12 for m in masses)  # each M_b ⪰ 0
     assert "link7.mass" in robot.body_parts and "hand.inertia" in robot.body_parts
 
 
@@ -120,14 +124,18 @@ def _perturbed(
     return plant
 
 
-def _sampled_ratios(error: ModelError, samples: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per sample ‖τ_u‖_W / ρ, and the same over ρ without its inertial term η B."""
+def _sampled_ratios(
+    error: ModelError, samples: int, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per sample ‖τ_u‖_W / ρ over the box, the same over ρ without its inertial term η B,
+    and the largest over rows a of |a τ_u| / (the bound at the applied torque), the rows
+    being those of M̃⁻¹ (each joint's acceleration) and random ones."""
     model, robot = _panda()
     limits = panda_limits()
     box = limits.torque
     bound = ModelErrorBound(robot, error, -box, box)
     rng = np.random.default_rng(seed)
-    ratios, without = np.empty(samples), np.empty(samples)
+    ratios, without, at_torque = np.empty(samples), np.empty(samples), np.empty(samples)
     for k in range(samples):
         plant = _perturbed(model, error, rng)
         q = rng.uniform(limits.position_lower, limits.position_upper)
@@ -142,27 +150,34 @@ def _sampled_ratios(error: ModelError, samples: int, seed: int) -> tuple[np.ndar
         unmodelled = state.mass_matrix @ qddot + state.bias - tau - external
         inverse = state.solve_mass(np.eye(7))
         norm = float(np.sqrt(unmodelled @ inverse @ unmodelled))
-        rho = bound(state, external)
+        rho = bound(state, external).rho
         eta = error.bodies
         inertial = eta * box_energy_max(inverse, external - state.bias, box) / (1.0 - eta)
         ratios[k], without[k] = norm / rho, norm / (rho - inertial)
-    return ratios, without
+        applied = bound(state, external, tau)
+        rows = np.vstack([inverse, rng.normal(size=(20, 7)) @ inverse])
+        effect = np.abs(rows @ unmodelled) / applied.row_effect(rows)
+        at_torque[k] = max(float(effect.max()), norm / applied.rho)
+    return ratios, without, at_torque
 
 
 def test_the_bound_holds_on_plants_within_it_and_needs_its_inertial_term() -> None:
-    ratios, without = _sampled_ratios(ERROR, samples=150, seed=2)
+    ratios, without, at_torque = _sampled_ratios(ERROR, samples=150, seed=2)
     assert ratios.max() <= 1.0, ratios.max()
     assert without.max() > 1.0, without.max()  # the bound would fail without η B
-    assert ratios.max() > 0.3  # and is not vacuous: measured 0.5–0.6 (module docstring)
+    assert ratios.max() > 0.3  # and is not vacuous
+    assert at_torque.max() <= 1.0 + 1e-9, at_torque.max()  # the set at the applied τ
+    assert at_torque.max() > 0.3
 
 
 def test_the_actuation_bound_is_reached_at_a_vertex() -> None:
     """Motor constant and friction only: ρ = A is the exact maximum, so a plant at the
     box's vertex meets it (to round-off) and never exceeds it."""
     error = ModelError(motor_constant=0.05, coulomb=0.5, viscous=0.2)
-    ratios, _ = _sampled_ratios(error, samples=40, seed=3)
+    ratios, _, at_torque = _sampled_ratios(error, samples=40, seed=3)
     assert ratios.max() <= 1.0 + 1e-9
     assert ratios.max() > 0.5
+    assert at_torque.max() <= 1.0 + 1e-9
 
 
 PLANAR_ARM = """

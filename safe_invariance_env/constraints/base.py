@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safe_invariance_env._jit import kernel
+from safe_invariance_env.core.robust import UnmodelledTorque
 from safe_invariance_env.core.torque_problem import LinearRows
 from safe_invariance_env.core.validation import (
     InvalidInputError,
@@ -49,46 +50,47 @@ class Disturbance:
     (:meth:`motion`) and ‖∇²p[e, e]‖ ≤ ēᵀΛē (:meth:`bend`) on the whole segment q⁺ + s e
     (docs/guarantee.md, P3).
 
-    A model error adds τ_u bounded in the norm of M̃⁻¹, ‖τ_u‖_W = √(τ_uᵀ M̃⁻¹ τ_u) ≤ ρ
-    (``energy``, docs/guarantee.md P1′): M̃⁻¹ τ_u = M̃^{-1/2} w with ‖w‖₂ ≤ ρ, so its
-    |e_i| ≤ Δt² √((M̃⁻¹)_ii) ρ and |c M̃⁻¹ τ_u| ≤ √(c M̃⁻¹ cᵀ) ρ; both bounds add up.
+    A model error adds τ_u within a set (``model_error``, a
+    :class:`~safe_invariance_env.core.robust.UnmodelledTorque`, docs/guarantee.md P1′),
+    whose effect on a row a = c M̃⁻¹ it bounds itself (``row_effect``, ``block_effect``);
+    the reach and the first-order parts add both.
 
     Attributes:
         delta: δ, N·m. dt: Δt, s. mass_inverse: M̃⁻¹ (n, n) of the step (the model's
-        M + Δt D at q_k). curvature: each robot point's PointCurvature. energy: ρ (N·m in
-        the M̃⁻¹ norm), 0 without a model error.
+        M + Δt D at q_k). curvature: each robot point's PointCurvature. model_error: the
+        model error's set, None without one.
     """
 
     delta: float
     dt: float
     mass_inverse: FloatArray
     curvature: Mapping[str, PointCurvature]
-    energy: float = 0.0
+    model_error: UnmodelledTorque | None = None
 
     @functools.cached_property
     def reach(self) -> FloatArray:
-        """ē (n,), rad: |e_i| ≤ Δt² (‖(M̃⁻¹)_i‖₂ δ + √((M̃⁻¹)_ii) ρ) for every such τ_u."""
+        """ē (n,), rad: |e_i| ≤ Δt² (‖(M̃⁻¹)_i‖₂ δ + the model error's on row i of M̃⁻¹)."""
         inverse = self.mass_inverse
-        rows = np.sqrt((inverse * inverse).sum(axis=1))
-        own = np.sqrt(np.maximum(np.diag(inverse), 0.0))
-        return self.dt * self.dt * (self.delta * rows + self.energy * own)
+        out = self.delta * np.sqrt((inverse * inverse).sum(axis=1))
+        if self.model_error is not None:
+            out = out + self.model_error.row_effect(inverse)
+        return self.dt * self.dt * out
 
     def first_order(self, c: FloatArray) -> FloatArray:
-        """‖c_i M̃⁻¹‖₂ δ + √(c_i M̃⁻¹ c_iᵀ) ρ per row c_i of ``c`` (rows, n)."""
+        """‖c_i M̃⁻¹‖₂ δ plus the model error's effect on c_i M̃⁻¹, per row c_i of ``c``."""
         product = c @ self.mass_inverse
         out = np.sqrt((product**2).sum(axis=1)) * self.delta
-        if self.energy:
-            out = out + np.sqrt(np.maximum((product * c).sum(axis=1), 0.0)) * self.energy
+        if self.model_error is not None:
+            out = out + self.model_error.row_effect(product)
         return out
 
     def point_first_order(self, jacobians: FloatArray) -> FloatArray:
-        """‖J_p M̃⁻¹‖₂ δ + ‖J_p M̃^{-1/2}‖₂ ρ per point (spectral norms: any direction of
-        the point's motion)."""
-        inverse = self.mass_inverse
-        out = np.array([np.linalg.norm(J @ inverse, 2) for J in jacobians]) * self.delta
-        if self.energy:
-            spread = [np.linalg.eigvalsh(J @ inverse @ J.T)[-1] for J in jacobians]
-            out = out + np.sqrt(np.maximum(spread, 0.0)) * self.energy
+        """‖J_p M̃⁻¹‖₂ δ plus the model error's on J_p M̃⁻¹ per point (any direction of the
+        point's motion)."""
+        blocks = [J @ self.mass_inverse for J in jacobians]
+        out = np.array([np.linalg.norm(block, 2) for block in blocks]) * self.delta
+        if self.model_error is not None:
+            out = out + np.array([self.model_error.block_effect(block) for block in blocks])
         return out
 
     def motion(self, points: Sequence[str]) -> FloatArray:
@@ -417,7 +419,7 @@ class ConstraintSet:
         tau_external: ArrayLike | None = None,
         disturbance_bound: float = 0.0,
         c_lookahead: float = 0.0,
-        model_error_bound: float = 0.0,
+        model_error: UnmodelledTorque | None = None,
     ) -> ConstraintRows:
         """Stack all blocks into y^(r) = a τ + b.
 
@@ -432,8 +434,8 @@ class ConstraintSet:
                 step of Δt moves ẏ by Δt (c q̈ + d) + 2Δt² ċ q̈ + O(Δt³) (c(q⁺) = c + Δt H v⁺,
                 H = ∇²h symmetric): c_lookahead = 2Δt makes ẏ⁺ the simulator's own to second
                 order.
-            model_error_bound: ρ ≥ 0 bounding the unmodelled torque of a model error in the
-                M̃⁻¹ norm (N·m, ``shield.model_error``): b grows by ρ √(a M̃ aᵀ) per row.
+            model_error: the unmodelled torque a model error allows (``shield.model_error``):
+                b grows by its effect on each row's a (``UnmodelledTorque.row_effect``).
         """
         blocks = [constraint.rows(state, t) for constraint in self.constraints]
         n = state.n
@@ -474,10 +476,8 @@ class ConstraintSet:
             b = b + delta * np.sqrt((a * a).sum(axis=1))
         elif disturbance_bound < 0:
             require_nonnegative_scalar(disturbance_bound, "disturbance_bound")
-        if model_error_bound:
-            rho = require_nonnegative_scalar(model_error_bound, "model_error_bound")
-            spread = np.einsum("ij,jk,ik->i", a, state.mass_matrix, a)
-            b = b + rho * np.sqrt(np.maximum(spread, 0.0))
+        if model_error is not None and rows:
+            b = b + model_error.row_effect(a)
         return ConstraintRows(y, ydot, a, b, degree, self.labels, d, a_dot, b_dot)
 
 

@@ -212,23 +212,25 @@ class MujocoRobotModel:
 
     @property
     def body_parts(self) -> tuple[str, ...]:
-        """Names of the body parts whose share of the bias :meth:`body_bias_terms` gives:
+        """Names of the body parts :meth:`body_terms` splits M and the bias into:
         ``"<body>.mass"`` (its mass at its centre of mass) and ``"<body>.inertia"`` (its
         rotational inertia about it) for every body the controlled joints move."""
         return tuple(name for name, _ in self._part_models)
 
-    def body_bias_terms(self, q: ArrayLike, qdot: ArrayLike) -> FloatArray:
-        """n_b (parts, n), N·m: each body part's share of C q̇ + g at (q, q̇), in the order
-        of :attr:`body_parts`; their sum is the bias without passive forces.
+    def body_terms(self, q: ArrayLike, qdot: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """(n_b (parts, n) in N·m, M_b (parts, n, n)): each body part's share of C q̇ + g
+        and of M at (q, q̇), in the order of :attr:`body_parts`. They sum to the bias
+        without passive forces and to M without armature (and Δt D).
 
-        Each share is MuJoCo's recursive Newton–Euler on a copy of the model in which only
-        that part has mass or inertia (M and the bias are linear in each body's mass and
-        rotational inertia about a fixed centre of mass). The model error bound uses them
-        (``core.robust.model_error_radius``, docs/guarantee.md P1′).
+        Each share is MuJoCo's on a copy of the model in which only that part has mass or
+        inertia (M and the bias are linear in each body's mass and rotational inertia about
+        a fixed centre of mass). The model error bound uses them (``core.robust``,
+        docs/guarantee.md P1′).
         """
         q_arr, qdot_arr = check_state(q, qdot, len(self._joint_names))
-        parts = self._part_models
-        out = np.empty((len(parts), len(self._joint_names)))
+        parts, n = self._part_models, len(self._joint_names)
+        bias, mass = np.empty((len(parts), n)), np.empty((len(parts), n, n))
+        full = np.empty((self.model.nv, self.model.nv))
         for row, (_, (model, data)) in enumerate(parts):
             if self.live_data is not None:
                 data.qpos[:] = self.live_data.qpos
@@ -237,10 +239,13 @@ class MujocoRobotModel:
             data.qvel[self.dof_index] = qdot_arr
             mujoco.mj_kinematics(model, data)
             mujoco.mj_comPos(model, data)
+            mujoco.mj_crb(model, data)
             mujoco.mj_comVel(model, data)
             mujoco.mj_rne(model, data, 0, data.qfrc_bias)
-            out[row] = data.qfrc_bias[self.dof_index]
-        return out
+            mujoco.mj_fullM(model, data, full)
+            bias[row] = data.qfrc_bias[self.dof_index]
+            mass[row] = full[self._dof_block]
+        return bias, mass
 
     @functools.cached_property
     def _part_models(self) -> list[tuple[str, tuple[mujoco.MjModel, mujoco.MjData]]]:
@@ -255,6 +260,7 @@ class MujocoRobotModel:
                 copy = copy_model(m)
                 copy.body_mass[:] = 0.0
                 copy.body_inertia[:] = 0.0
+                copy.dof_armature[:] = 0.0  # the motors' inertia is no body's
                 getattr(copy, field)[body] = getattr(m, field)[body]
                 parts.append((f"{name}.{part}", (copy, mujoco.MjData(copy))))
         return parts

@@ -104,22 +104,25 @@ class PinocchioRobotModel:
 
     @property
     def body_parts(self) -> tuple[str, ...]:
-        """Names of the body parts whose share of the bias :meth:`body_bias_terms` gives:
+        """Names of the body parts :meth:`body_terms` splits M and the bias into:
         ``"<joint>.mass"`` and ``"<joint>.inertia"`` of the rigid body each joint moves
         (Pinocchio merges links welded together into the body of their joint)."""
         return tuple(name for name, _ in self._part_models)
 
-    def body_bias_terms(self, q: ArrayLike, qdot: ArrayLike) -> FloatArray:
-        """n_b (parts, n), N·m: each part's share of C q̇ + g at (q, q̇), in the order of
-        :attr:`body_parts` (RNEA on a copy of the model with only that part's mass at its
-        centre of mass, or only its rotational inertia); they sum to the bias."""
+    def body_terms(self, q: ArrayLike, qdot: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """(n_b (parts, n) in N·m, M_b (parts, n, n)): each part's share of C q̇ + g and of
+        M at (q, q̇), in the order of :attr:`body_parts` (RNEA and CRBA on a copy of the
+        model with only that part's mass at its centre of mass, or only its rotational
+        inertia); they sum to the bias and to M."""
         q_arr, qdot_arr = check_state(q, qdot, self.model.nv)
-        zero = np.zeros(self.model.nv)
+        n, zero = self.model.nv, np.zeros(self.model.nv)
         parts = self._part_models
-        out = np.empty((len(parts), self.model.nv))
+        bias, mass = np.empty((len(parts), n)), np.empty((len(parts), n, n))
         for row, (_, (model, data)) in enumerate(parts):
-            out[row] = pin.rnea(model, data, q_arr, qdot_arr, zero)
-        return out
+            bias[row] = pin.rnea(model, data, q_arr, qdot_arr, zero)
+            upper = pin.crba(model, data, q_arr)
+            mass[row] = np.triu(upper) + np.triu(upper, 1).T
+        return bias, mass
 
     @functools.cached_property
     def _part_models(self) -> list[tuple[str, tuple[pin.Model, pin.Data]]]:
@@ -137,6 +140,7 @@ class PinocchioRobotModel:
                 copy = pin.Model(self.model)
                 for other in range(copy.njoints):
                     copy.inertias[other] = pin.Inertia.Zero()
+                copy.armature[:] = 0.0  # the motors' inertia is no body's
                 copy.inertias[joint] = piece
                 parts.append((f"{self.model.names[joint]}.{part}", (copy, copy.createData())))
         return parts

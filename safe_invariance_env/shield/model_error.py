@@ -1,8 +1,8 @@
 """How far the plant may differ from the shield's robot model: :class:`ModelError`, and the
-per-state bound ρ on the unmodelled torque it implies (:class:`ModelErrorBound`).
+unmodelled torque it allows at a state (:class:`ModelErrorBound`).
 
-The derivation is in ``core.robust`` and docs/guarantee.md (P1′): ρ bounds ‖τ_u‖ in the
-norm of M̃⁻¹, and the rows and the exact chain carry it as they carry δ (P3).
+The derivation is in ``core.robust`` and docs/guarantee.md (P1′); the rows and the exact
+chain carry the set's effect as they carry δ's (P3).
 """
 
 from __future__ import annotations
@@ -14,7 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from safe_invariance_env.core.robust import model_error_radius
+from safe_invariance_env.core.robust import (
+    UnmodelledTorque,
+    model_error_at_torque,
+    model_error_over_box,
+)
 from safe_invariance_env.core.validation import FieldCheck, require_vector
 from safe_invariance_env.errors import InvalidInputError, InvalidTypeError, UnknownNameError
 from safe_invariance_env.robots.model import RobotModel, RobotState
@@ -85,11 +89,12 @@ class ModelError:
 
 
 class ModelErrorBound:
-    """ρ(state, τ_ext) for one shield: the bound on ‖τ_u‖ in the M̃⁻¹ norm that
-    ``error`` implies over the torque box [``tau_min``, ``tau_max``] (N·m).
+    """The unmodelled torque ``error`` allows one shield's steps, as a set
+    (``core.robust.UnmodelledTorque``): for a torque τ, or for every τ of the box
+    [``tau_min``, ``tau_max``] (N·m).
 
-    Needs a robot model with ``body_parts`` and ``body_bias_terms`` (as
-    ``MujocoRobotModel``'s) when the mass or inertia error is not 0.
+    Needs a robot model with ``body_parts`` and ``body_terms`` (as ``MujocoRobotModel``'s
+    and ``PinocchioRobotModel``'s) when the mass or inertia error is not 0.
     """
 
     def __init__(
@@ -100,36 +105,55 @@ class ModelErrorBound:
         self.model = model
         self._center = 0.5 * (tau_max + tau_min)
         self._radius = 0.5 * (tau_max - tau_min)
-        reach = np.maximum(np.abs(tau_min), np.abs(tau_max))
+        self._reach = np.maximum(np.abs(tau_min), np.abs(tau_max))
         self._coulomb = _per_joint(error.coulomb, "model_error.coulomb", n)
         self._viscous = _per_joint(error.viscous, "model_error.viscous", n)
-        self._actuation = error.motor_constant * reach + self._coulomb
         self._body_errors = np.zeros(0)
+        self._terms_of: tuple[RobotState, tuple[FloatArray, FloatArray]] | None = None
         if error.bodies:
             parts = getattr(model, "body_parts", None)
             if parts is None:
                 raise InvalidInputError(
                     f"model_error: mass={error.mass}, inertia={error.inertia} need the robot "
-                    f"model's share of the bias per body (body_bias_terms, as "
+                    f"model's shares of M and the bias per body (body_terms, as "
                     f"MujocoRobotModel's); {type(model).__name__} gives none"
                 )
             self._body_errors = np.array(
                 [error.mass if p.endswith(".mass") else error.inertia for p in parts]
             )
 
-    def __call__(self, state: RobotState, tau_external: FloatArray | None) -> float:
-        """ρ (N·m, M̃⁻¹ norm) at ``state`` with the measured τ_ext (None: 0)."""
+    def __call__(
+        self, state: RobotState, tau_external: FloatArray | None, tau: FloatArray | None = None
+    ) -> UnmodelledTorque:
+        """The set that holds τ_u at ``state`` with the measured τ_ext (N·m, None: 0): for
+        the torque ``tau`` (N·m) the step applies, or, with None, for every torque of the
+        box (``core.robust``)."""
         drive = -state.bias if tau_external is None else tau_external - state.bias
-        terms = (
-            self.model.body_bias_terms(state.q, state.qdot)  # type: ignore[attr-defined]
-            if self._body_errors.size
-            else np.zeros((0, state.n))
+        motors = self._reach if tau is None else np.abs(tau)
+        actuation = (
+            self.error.motor_constant * motors + self._coulomb + self._viscous * np.abs(state.qdot)
         )
-        actuation = self._actuation + self._viscous * np.abs(state.qdot)
+        bias, mass = self._body_terms(state)
         inverse = state.solve_mass(np.eye(state.n))
-        return model_error_radius(
-            inverse, drive, self._center, self._radius, actuation, terms, self._body_errors
+        errors = self._body_errors
+        if tau is None:
+            return model_error_over_box(
+                state.mass_matrix, inverse, drive, self._center, self._radius, actuation,
+                bias, errors,
+            )  # fmt: skip
+        return model_error_at_torque(
+            state.mass_matrix, inverse, drive, tau, actuation, bias, mass, errors
         )
+
+    def _body_terms(self, state: RobotState) -> tuple[FloatArray, FloatArray]:
+        """(n_b, M_b) at ``state``, computed once per state."""
+        if not self._body_errors.size:
+            return np.zeros((0, state.n)), np.zeros((0, state.n, state.n))
+        known = self._terms_of
+        if known is None or known[0] is not state:
+            terms = self.model.body_terms(state.q, state.qdot)  # type: ignore[attr-defined]
+            known = self._terms_of = (state, terms)
+        return known[1]
 
 
 def _per_joint(value: float | tuple[float, ...], name: str, n: int) -> FloatArray:

@@ -32,6 +32,7 @@ from safe_invariance_env.shield.step import LyapunovRow, ShieldStep
 from safe_invariance_env.type_aliases import BoolArray, FloatArray
 
 if TYPE_CHECKING:
+    from safe_invariance_env.core.robust import UnmodelledTorque
     from safe_invariance_env.shield.model_error import ModelErrorBound
 
 
@@ -49,8 +50,11 @@ class NumpyBackend:
         model, constraints, controller: the shield's robot model, stacked constraints and
             invariance controller (γ, degrees, law, bounds, solver).
         dt: Δt (s); disturbance_bound: δ (N·m); lyapunov: the Theorem 3 row or None.
-        model_error: ρ(state, τ_ext) of a stated model error (``shield.model_error``), or
-            None: the model is the plant (P1).
+        model_error: ρ(state, τ_ext, τ) of a stated model error (``shield.model_error``),
+            or None: the model is the plant (P1). Without the exact chain the rows carry ρ
+            over the whole torque box; with it (``checks_torque_bound``, set by the shield
+            that checks the chain) they carry ρ at the nominal torque, and the check holds
+            each torque it tries to that torque's own ρ, re-solving if needed.
         euler: the sampled law on the Euler plant (the chain of :meth:`euler_chain`).
         tau_reach: max(|τ_min|, |τ_max|) (N·m).
         chain_iterations: re-solves the exact-chain check may make.
@@ -73,7 +77,7 @@ class NumpyBackend:
         self.model, self.constraints, self.controller = model, constraints, controller
         self.dt, self.disturbance_bound, self.lyapunov = dt, disturbance_bound, lyapunov
         self.model_error = model_error
-        self._model_error_of: tuple[RobotState, float] | None = None
+        self.checks_torque_bound = False
         #: Each point's curvature bounds, which the exact chain needs when δ > 0 (P3);
         #: set by the shield that checks the chain.
         self.curvature: dict[str, PointCurvature] | None = None
@@ -122,30 +126,32 @@ class NumpyBackend:
         """The numpy backend's step (the reference the compiled kernels mirror)."""
         start = time.perf_counter()
         tau_no = np.asarray(tau_nominal, dtype=np.float64)
-        rho = self._model_error_bound(state, tau_external)
+        unmodelled = self._model_error_bound(state, tau_external, tau_no)
         rows = self.constraints.rows(
-            state, t, tau_external, self.disturbance_bound, self._c_lookahead, rho
+            state, t, tau_external, self.disturbance_bound, self._c_lookahead, unmodelled
         )
         extra = None if self.lyapunov is None else self.lyapunov(state, t, tau_no)
         y, ydot = self.euler_chain(rows) if self._euler else (rows.y, rows.ydot)
         physical = self.constraints.physical_rows(state.q, state.qdot, self.dt, rows.a, rows.b)
         control = self.controller(y, ydot, rows.a, rows.b, tau_no, extra, physical)
         step = ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)
-        step.model_error_bound = rho
+        step.model_error_bound = 0.0 if unmodelled is None else unmodelled.rho
         return step
 
-    def _model_error_bound(self, state: RobotState, tau_external: ArrayLike | None) -> float:
-        """ρ at ``state`` (0 without a model error), computed once per state: the step and
-        its exact-chain check share it."""
+    def _model_error_bound(
+        self, state: RobotState, tau_external: ArrayLike | None, tau: FloatArray
+    ) -> UnmodelledTorque | None:
+        """The model error's set at ``state`` the rows carry (None without one): at ``tau``
+        (N·m, clipped to the box) when the exact chain checks each torque against its own,
+        else over the whole box."""
         if self.model_error is None:
-            return 0.0
-        known = self._model_error_of
-        if known is not None and known[0] is state:
-            return known[1]
+            return None
         external = None if tau_external is None else np.asarray(tau_external, dtype=float)
-        rho = self.model_error(state, external)
-        self._model_error_of = (state, rho)
-        return rho
+        if not self.checks_torque_bound:
+            return self.model_error(state, external)
+        assert self.controller._bounds is not None, "a TorqueShield always has torque bounds"
+        lower, upper = self.controller._bounds
+        return self.model_error(state, external, np.clip(tau, lower, upper))
 
     # -- the exact chain (docs/guarantee.md §4) ----------------------------------------------
 
@@ -182,9 +188,9 @@ class NumpyBackend:
         tau_ext = np.zeros(state.n) if tau_external is None else np.asarray(tau_external, float)
         bounds = _ChainBounds.of(rows.y, w, self.controller, self.dt)
         extra = None if self.lyapunov is None else self.lyapunov(state, t, step.tau_nominal)
-        rho = self._model_error_bound(state, tau_external)
-        disturbance = self._disturbance(state, rho) if self.disturbance_bound or rho else None
+        external = tau_ext if tau_external is not None else None
         control, tau = step.control, step.tau
+        unmodelled: UnmodelledTorque | None = None
         for attempt in range(self.exact_chain_iterations + 1):
             relaxed = np.zeros(rows.y.shape, dtype=bool)
             relaxed[control.solution.relaxed_rows] = True
@@ -192,10 +198,13 @@ class NumpyBackend:
             checked = np.where(relaxed, bounds.z_g, bounds.z_c)
             tolerance = EXACT_CHAIN_TOLERANCE * (1.0 + np.abs(checked))
             z, after = self._chain_input(state, t, tau, tau_ext, rows.y, w)
+            # the model error's set at the torque this attempt applies (P1′)
+            if self.model_error is not None:
+                unmodelled = self.model_error(state, external, tau)
             effect = (
-                0.0
-                if disturbance is None
-                else self.constraints.disturbance_effect(after, t, disturbance)
+                self.constraints.disturbance_effect(after, t, self._disturbance(state, unmodelled))
+                if self.disturbance_bound or unmodelled is not None
+                else 0.0
             )
             shortfall = z + effect - checked
             failing = shortfall > tolerance
@@ -217,7 +226,9 @@ class NumpyBackend:
             solution = self._resolve(state, step, bounds, extra)
             control = InvarianceStep(solution, control.phi, bounds.bound, control.z_nominal)
             tau = solution.tau
+        rho = 0.0 if unmodelled is None else unmodelled.rho
         if control is step.control:
+            step.model_error_bound = rho
             return step
         resolved = ShieldStep(control.tau, step.tau_nominal, control, rows, step.solve_time)
         resolved.model_error_bound = rho
@@ -276,12 +287,12 @@ class NumpyBackend:
         z = np.where(self._second_order, ((y_next - y) / dt - w) / dt, (y_next - y) / dt)
         return z, after
 
-    def _disturbance(self, state: RobotState, rho: float) -> Disturbance:
-        """What unmeasured torque within δ and a model error within ρ can do over the step
-        from ``state`` (P3, P1′); the same for every re-solve of the step."""
-        assert self.curvature is not None, "δ, ρ > 0 on the exact chain need the curvature"
+    def _disturbance(self, state: RobotState, unmodelled: UnmodelledTorque | None) -> Disturbance:
+        """What unmeasured torque within δ and a model error's set can do over the step
+        from ``state`` (P3, P1′)."""
+        assert self.curvature is not None, "δ > 0 or a model error needs the curvature"
         inverse = state.solve_mass(np.eye(state.n))  # the state's cached M̃⁻¹
-        return Disturbance(self.disturbance_bound, self.dt, inverse, self.curvature, rho)
+        return Disturbance(self.disturbance_bound, self.dt, inverse, self.curvature, unmodelled)
 
 
 @dataclasses.dataclass

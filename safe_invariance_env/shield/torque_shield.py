@@ -160,6 +160,8 @@ class TorqueShield:
         )
         if self.exact_chain and (self.disturbance_bound > 0.0 or self.model_error is not None):
             self.reference.curvature = self._curvature_for_disturbance()
+        # with the exact chain, each torque is checked against its own model-error bound
+        self.reference.checks_torque_bound = self.exact_chain
         robust = self.backend == "compiled" and self.model_error is not None
         self._compiled = (
             self._compiled_backend(euler, tau_reach)
