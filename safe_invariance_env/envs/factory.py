@@ -40,17 +40,19 @@ def make_env(
     intervention_penalty: float = 0.0,
     render_mode: str | None = None,
     env_id: str = ENV_ID,
+    model: Any | None = None,
 ) -> gym.Env:
     """PandaHuman (``env_id``, default v1) with ``env_options``, shielded when
     ``shield["enabled"]`` (its other keys are
-    :class:`~safe_invariance_env.shield.settings.ShieldSettings` fields), and always a
-    :class:`SafetyMonitor` (its totals in ``info["safety_episode"]`` at each episode end)."""
+    :class:`~safe_invariance_env.shield.settings.ShieldSettings` fields; ``model``: the
+    shield's robot model, None: the env's), and always a :class:`SafetyMonitor` (its totals
+    in ``info["safety_episode"]`` at each episode end)."""
     env = gym.make(env_id, render_mode=render_mode, **dict(env_options))
     shielded = shield is not None and bool(shield) and shield.get("enabled", True)
     if shielded:
         assert shield is not None
         settings = ShieldSettings.from_mapping({k: v for k, v in shield.items() if k != "enabled"})
-        env = InvarianceShield(env, settings)
+        env = InvarianceShield(env, settings, model=model)
     env = SafetyMonitor(env)
     if shielded and intervention_penalty:
         env = InterventionPenalty(env, intervention_penalty)

@@ -16,8 +16,8 @@ import math
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -107,12 +107,23 @@ def study_controllers(env_for_spaces: Any) -> dict[str, Controller]:
     return {**CONTROLLERS, "untrained PPO": untrained_ppo(env_for_spaces)}
 
 
+#: The shield's robot models a study can run on: the env's own (MuJoCo) or Pinocchio's
+#: from the shipped MJCF.
+STUDY_ROBOTS = ("mujoco", "pinocchio")
+
+
 @dataclass(frozen=True)
 class StudyJob:
-    """Study episodes ``seeds`` with the shield in ``mode``; picklable."""
+    """Study episodes ``seeds`` with the shield in ``mode``; picklable. ``env_options`` and
+    ``shield_options`` add to the scenario and the shield's settings; ``robot`` names the
+    shield's model (:data:`STUDY_ROBOTS`)."""
 
     mode: str
     seeds: tuple[int, ...]
+    env_options: Mapping[str, Any] = field(default_factory=dict)
+    shield_options: Mapping[str, Any] = field(default_factory=dict)
+    robot: str = "mujoco"
+    whole_episodes: bool = False  # run on past a premise break (counting every violation)
 
 
 @dataclass(frozen=True)
@@ -126,6 +137,7 @@ class StudyEpisode:
     h_max_before_premise_break: float
     premise_broken: tuple[str, ...]
     infeasible_steps: int
+    violations: int = 0  # every violating physics step of the part run (also after a break)
 
 
 def run_study_job(job: StudyJob) -> list[StudyEpisode]:
@@ -137,7 +149,16 @@ def run_study_job(job: StudyJob) -> list[StudyEpisode]:
     from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor
 
     torch.set_num_threads(1)
-    env = make_env(STUDY_SCENARIO, {"mode": job.mode})
+    model = None
+    if job.robot == "pinocchio":
+        from safe_invariance_env.robots import PANDA_XML, PinocchioRobotModel
+
+        model = PinocchioRobotModel.from_file(PANDA_XML)
+    env = make_env(
+        {**STUDY_SCENARIO, **job.env_options},
+        {**job.shield_options, "mode": job.mode},
+        model=model,
+    )
     assert isinstance(env, SafetyMonitor)  # make_env's outermost wrapper (no penalty)
     base = env.unwrapped
     assert isinstance(base, PandaHumanEnv)
@@ -150,7 +171,7 @@ def run_study_job(job: StudyJob) -> list[StudyEpisode]:
         obs, _ = env.reset(seed=seed)
         for _ in range(EPISODE_ENV_STEPS):
             obs, *_ = env.step(controller(base, obs, rng))
-            if env.episode_totals.premise_break_seen:
+            if env.episode_totals.premise_break_seen and not job.whole_episodes:
                 break  # premises broken: the rest of the episode is not counted
         totals = env.episode_totals
         kept = totals.first_premise_break_step if totals.premise_break_seen else EPISODE_ENV_STEPS
@@ -163,6 +184,7 @@ def run_study_job(job: StudyJob) -> list[StudyEpisode]:
                 totals.h_max_before_premise_break,
                 tuple(totals.premise_broken),
                 totals.infeasible_steps,
+                totals.violations + totals.limit_violations,
             )
         )
     env.close()
@@ -181,6 +203,9 @@ def run_study(
     backend: Backend | None = None,
     episodes_per_job: int = 6,
     progress: bool = True,
+    env_options: Mapping[str, Any] | None = None,
+    shield_options: Mapping[str, Any] | None = None,
+    robot: str = "mujoco",
 ) -> dict[str, Any]:
     """The study up to ``physics_steps`` counted physics steps; the JSON-ready report:
 
@@ -196,10 +221,16 @@ def run_study(
     Jobs of ``episodes_per_job`` episodes are sent in waves sized to reach the target
     (more follow if premise breaks cut too many steps); the episodes past the target's
     round are dropped, so the report does not depend on the backend or the job size.
+    ``env_options`` (e.g. a ``plant_perturbation``), ``shield_options`` (e.g. a
+    ``model_error``) and ``robot`` (the shield's model, :data:`STUDY_ROBOTS`) change the
+    setting; the report names them.
     """
     backend = backend or Backend()
+    env_options, shield_options = dict(env_options or {}), dict(shield_options or {})
     if mode not in STUDY_MODES:
         raise ConfigError(f"mode: expected one of {STUDY_MODES}, got {mode!r}")
+    if robot not in STUDY_ROBOTS:
+        raise ConfigError(f"robot: expected one of {STUDY_ROBOTS}, got {robot!r}")
     if not isinstance(physics_steps, int) or physics_steps < 1:
         raise ConfigError(f"physics_steps: expected an integer >= 1, got {physics_steps!r}")
     if not isinstance(episodes_per_job, int) or episodes_per_job < 1:
@@ -214,7 +245,13 @@ def run_study(
         wave = max(needed, math.ceil(estimate / rounds) * rounds)
         first = len(episodes)
         jobs = [
-            StudyJob(mode, tuple(range(seed, min(seed + episodes_per_job, first + wave))))
+            StudyJob(
+                mode,
+                tuple(range(seed, min(seed + episodes_per_job, first + wave))),
+                env_options,
+                shield_options,
+                robot,
+            )
             for seed in range(first, first + wave, episodes_per_job)
         ]
         for done in run_jobs(
@@ -222,7 +259,14 @@ def run_study(
         ):
             episodes.extend(done)
     episodes = episodes[: _study_length(episodes, physics_steps)]
-    return _report(episodes, mode, physics_steps, backend, time.perf_counter() - start)
+    report = _report(episodes, mode, physics_steps, backend, time.perf_counter() - start)
+    if env_options or shield_options or robot != "mujoco":
+        report["setting"] = {
+            "env_options": env_options,
+            "shield_options": shield_options,
+            "robot": robot,
+        }
+    return report
 
 
 def _counted(episodes: Sequence[StudyEpisode]) -> int:
