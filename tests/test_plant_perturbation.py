@@ -119,3 +119,10 @@ def test_a_model_of_another_robot_needs_a_stated_model_error() -> None:
             gym.make("SafeInvariance/PandaHuman-v1"),
             model=PinocchioRobotModel.from_file(PANDA_XML),
         )
+
+
+def test_the_model_error_command_refuses_bad_ranges_before_running(capsys) -> None:
+    from safe_invariance_env.cli import model_error
+
+    assert model_error.main(["--mass", "1.5", "--physics-steps", "1"]) == 2
+    assert "plant_perturbation.mass" in capsys.readouterr().err

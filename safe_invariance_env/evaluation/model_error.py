@@ -23,6 +23,7 @@ from dataclasses import asdict
 from typing import Any
 
 from safe_invariance_env.envs.panda_human import PandaHumanConfig
+from safe_invariance_env.envs.plant import PlantPerturbation
 from safe_invariance_env.evaluation.episodes import evaluate
 from safe_invariance_env.evaluation.study import (
     CONTROLLERS,
@@ -60,6 +61,7 @@ def run_model_error_study(
     """The JSON-ready report of the module docstring (``physics_steps`` per robot)."""
     backend = backend or Backend()
     start = time.perf_counter()
+    PlantPerturbation(**perturbation)  # bad ranges fail here, naming the field
     env_options = {"plant_perturbation": dict(perturbation)}
     bounded = {
         robot: run_study(
