@@ -16,6 +16,8 @@ never from a hand (the commands and conditions: ``results/README.md``):
   --first-seed 100 --json results/census.json``;
 * ``push_budget.json``: ``python -m safe_invariance_env.cli.push_budget --seeds 0 1 2 --json
   results/push_budget.json``;
+* ``model_error.json``: ``python -m safe_invariance_env.cli.model_error --json
+  results/model_error.json``;
 * ``iso_15066.json``: ``evaluate.py --policy impedance zero random adversarial --episodes 10
   --seed 1000 --iso-15066 --json results/iso_15066.json``;
 * ``tests.json``: ``python -m safe_invariance_env.cli.results --record-pytest LOG`` (the
@@ -252,6 +254,42 @@ def push_budget_table(folder: Path = RESULTS) -> str:
     return _table(header, rows)
 
 
+def model_error_table(folder: Path = RESULTS) -> str:
+    """P1′ on PandaHuman-v1 with ``plant_perturbation``: per shield model, the bounded
+    study (violations with no earlier premise break) and the same episodes told no model
+    error (every violation, the premise named); then the impedance controller's cost."""
+    report = _load(folder, "model_error.json")
+    rows = []
+    for robot, study in report["bounded"].items():
+        breaks = ", ".join(f"{n} {r}" for r, n in study["premise_breaks"].items()) or "none"
+        rows.append((
+            f"{robot}, with the bound", f"{study['physics_steps']:,}", f"{study['episodes']}",
+            f"{study['violations_without_premise_break']:,}", "—", breaks,
+        ))  # fmt: skip
+    for robot, part in report["unbounded"].items():
+        breaks = ", ".join(f"{n} {r}" for r, n in part["premise_breaks"].items()) or "none"
+        rows.append((
+            f"{robot}, told no model error", f"{part['physics_steps']:,} (whole episodes)",
+            f"{part['episodes']}", f"{part['violations_without_premise_break']:,}",
+            f"{part['violations']:,} in {part['episodes_with_violation']} episodes", breaks,
+        ))  # fmt: skip
+    header = ("shield model", "physics steps", "episodes",
+              "violating steps, no earlier premise break", "violating steps, all",
+              "episodes with a premise break, by reason")  # fmt: skip
+    perturbation = ", ".join(f"{k} {v:g}" for k, v in report["plant_perturbation"].items())
+    cost = report["cost"]
+    lines = [
+        f"{name.replace('_', ' ')}: success {row['success_rate']:.2f} over {row['episodes']} "
+        f"episodes, shield active {row['mean_shield_active']:.3f}, mean tracking error "
+        f"{row['mean_tracking_error'] * 1000:.1f} mm"
+        for name, row in cost.items()
+    ]
+    return (
+        f"Plant perturbation: {perturbation}.\n\n{_table(header, rows)}\n\n"
+        f"Impedance controller, shielded — {'; '.join(lines)}."
+    )
+
+
 def iso_15066_table(folder: Path = RESULTS) -> str:
     """The evaluation's rows in ISO/TS 15066's terms (``evaluation.separation_table``)."""
     from safe_invariance_env.evaluation.separation import separation_table
@@ -350,6 +388,7 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "study": study_table,
     "census": census_table,
     "push_budget": push_budget_table,
+    "model_error": model_error_table,
     "iso_15066": iso_15066_table,
     "paper_examples": paper_examples_table,
     "paper_experiment": paper_experiment_table,
