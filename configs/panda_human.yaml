@@ -51,3 +51,7 @@ plant_perturbation:         # the simulated plant per episode vs the shield's no
   motor_constant: 0.0       # relative: each motor's torque constant within (1 +- this)
   coulomb: 0.0              # N.m: largest Coulomb friction per joint
   viscous: 0.0              # N.m.s/rad: largest viscous friction per joint
+actuation_delay: 0          # physics steps the motors apply a torque late (a shield refuses > 0)
+state_error:                # what the observation makes of the joint state (the shield reads it exact)
+  position: 0.0             # rad: observed q rounded to a multiple of this (an encoder's quantum)
+  velocity: 0.0             # rad/s: observed qdot + U(-velocity, velocity)

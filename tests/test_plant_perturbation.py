@@ -42,7 +42,7 @@ def test_the_plant_is_drawn_per_episode_from_the_seed_and_the_model_kept() -> No
     env.reset(seed=4)
     first = env.plant_drawn
     plain.reset(seed=4)
-    np.testing.assert_array_equal(env.goal, plain.goal)  # drawn last: the same episode
+    np.testing.assert_array_equal(env.goal, plain.goal)  # drawn last at reset: the same goal
     env.reset(seed=5)
     assert env.plant_drawn != first
     env.reset(seed=4)
@@ -126,3 +126,44 @@ def test_the_model_error_command_refuses_bad_ranges_before_running(capsys) -> No
 
     assert model_error.main(["--mass", "1.5", "--physics-steps", "1"]) == 2
     assert "plant_perturbation.mass" in capsys.readouterr().err
+
+
+def test_a_delayed_env_applies_each_torque_late_and_a_shield_refuses_it() -> None:
+    env = gym.make("SafeInvariance/PandaHuman-v1", actuation_delay=1).unwrapped
+    env.reset(seed=0)
+    data, motors = env.data, env.joint_motors
+    applied = []
+    for torque in (np.full(7, 2.0), np.full(7, -1.0)):
+        ctrl = np.zeros(env.model.nu)
+        ctrl[motors.actuators] = torque / motors.gear
+        physics_step(env.model, data, ctrl, motors, None, None, env._motors)
+        applied.append(data.actuator_force[motors.actuators].copy())
+    np.testing.assert_array_equal(applied[0], 0.0)  # nothing commanded before
+    np.testing.assert_allclose(applied[1], 2.0, rtol=1e-12)  # the first command, one step late
+    with pytest.raises(InvalidInputError, match=r"actuation_delay=1.*does not cover"):
+        InvarianceShield(gym.make("SafeInvariance/PandaHuman-v1", actuation_delay=1))
+    with pytest.raises(InvalidInputError, match="actuation_delay"):
+        gym.make("SafeInvariance/PandaHuman-v1", actuation_delay=-1)
+
+
+def test_the_state_error_reaches_the_observation_only() -> None:
+    error = {"position": 1e-3, "velocity": 0.05}
+    env = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v1", state_error=error))
+    base = env.unwrapped
+    obs, _ = env.reset(seed=2)
+    for _ in range(3):
+        obs, _, _, _, info = env.step(env.action_space.sample())
+    q, qdot = base.data.qpos[:7], base.data.qvel[:7]
+    steps = obs[:7] / 1e-3
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-3)  # on the quantum (float32)
+    assert np.abs(obs[:7] - q).max() <= 0.5e-3 + 1e-6
+    noise = obs[7:14] - qdot
+    assert 0.0 < np.abs(noise).max() <= 0.05 + 1e-6
+    assert info["premise_ok"]  # the shield reads the simulator's state, exact
+    again = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v1", state_error=error))
+    again.unwrapped.reset(seed=2)
+    plain = gym.make("SafeInvariance/PandaHuman-v1").unwrapped
+    plain.reset(seed=2)
+    np.testing.assert_array_equal(again.unwrapped.goal, plain.goal)
+    with pytest.raises(InvalidInputError, match=r"state_error\.velocity"):
+        gym.make("SafeInvariance/PandaHuman-v1", state_error={"velocity": -1.0})

@@ -104,7 +104,7 @@ from safe_invariance_env.envs.panda_actions import ActionCommand
 from safe_invariance_env.envs.panda_constraints import panda_shield_constraints
 from safe_invariance_env.envs.panda_loop import PandaLoop
 from safe_invariance_env.envs.panda_markers import Markers
-from safe_invariance_env.envs.plant import PerturbedPlant, PlantPerturbation
+from safe_invariance_env.envs.plant import DelayLine, PerturbedPlant, PlantPerturbation, StateError
 from safe_invariance_env.envs.pushes import PushConfig, PushProcess
 from safe_invariance_env.errors import ResetNeededError
 from safe_invariance_env.robots.mujoco_model import MujocoRobotModel, compute_gravity, copy_model
@@ -180,10 +180,13 @@ class PandaHumanConfig:
     pushes: PushConfig = dataclasses.field(default_factory=PushConfig)
     human_csv: str | os.PathLike[str] | None = None
     plant_perturbation: PlantPerturbation = dataclasses.field(default_factory=PlantPerturbation)
+    actuation_delay: int = 0
+    state_error: StateError = dataclasses.field(default_factory=StateError)
 
     def __post_init__(self) -> None:
         check = FieldCheck(self)
         check.integer("frame_skip", low=1)
+        check.integer("actuation_delay", low=0)
         check.real("episode_seconds", low=0.0, low_open=True, unit="s")
         check.boolean("gravity_compensation")
         if self.action not in ACTIONS:
@@ -220,6 +223,7 @@ class PandaHumanConfig:
             PlantPerturbation,
             "a dict of PlantPerturbation fields (mass, inertia, motor_constant, coulomb, viscous)",
         )
+        require_type(self.state_error, "state_error", StateError, "a dict of StateError fields")
         if self.retreat_points is None:  # the default: links 3 and 4 where protected
             retreat = tuple(p for p in RETREAT_POINTS if p in self.protected_points)
             object.__setattr__(self, "retreat_points", retreat)
@@ -272,6 +276,7 @@ class PandaHumanConfig:
             ("human", HumanConfig),
             ("pushes", PushConfig),
             ("plant_perturbation", PlantPerturbation),
+            ("state_error", StateError),
         ):
             if isinstance(values.get(key), Mapping):
                 values[key] = _sub_config(kind, key, values[key])
@@ -346,6 +351,11 @@ class PandaHumanEnv(MujocoEnv):
         if perturbation.active:
             self.nominal_model = copy_model(self.model)
             self.plant = PerturbedPlant(self.model, perturbation, np.arange(7))
+        delay = self.config.actuation_delay
+        self.delay = DelayLine(delay, 7) if delay else None
+        #: The physics steps the motors apply a torque late (Shieldable: a shield refuses > 0).
+        self.actuation_delay = delay
+        self._sensor_rng: np.random.Generator | None = None
         self._gravity_data = mujoco.MjData(self.nominal_model)
         self._jac = np.zeros((3, self.model.nv))
         self._commands = ActionCommand(self)
@@ -525,8 +535,13 @@ class PandaHumanEnv(MujocoEnv):
         self.pushes = PushProcess(config.pushes, rng)
         self._push_force = np.zeros(3)
         self._tau_ext = np.zeros(7)
-        # drawn last, so that the goal, human and pushes are those of the same seed without
+        # drawn last at reset: the goal and the human's start are the same seed's without it
+        # (the human's later segments and the pushes draw from rng during the episode)
         self.plant_drawn = None if self.plant is None else self.plant.draw(rng)
+        if self.delay is not None:
+            self.delay.reset()
+        # the sensors' noise: a stream of its own (spawning consumes nothing of rng's)
+        self._sensor_rng = rng.spawn(1)[0] if config.state_error.velocity else None
         self._place_markers(0.0)
         return self._observation()
 
@@ -632,12 +647,19 @@ class PandaHumanEnv(MujocoEnv):
                 self.joint_motors,
                 self.torque_filter,
                 self._apply_push,
-                None if self.plant is None else self.plant.applied,
+                self._motors if self.plant is not None or self.delay is not None else None,
             )
             mujoco.mj_kinematics(m, data)  # the state after the step, for the telemetry
             substeps.add(substep, *self._safety(float(data.time)))
             substeps.tau_nominal = tau_nominal
         substeps.tau_applied = data.actuator_force.copy()
+
+    def _motors(self, tau: FloatArray, data: mujoco.MjData) -> FloatArray:
+        """What the motors apply for the commanded τ (N·m): late by ``actuation_delay``
+        physics steps, and as the episode's perturbed plant's motors."""
+        if self.delay is not None:
+            tau = self.delay(tau)
+        return tau if self.plant is None else self.plant.applied(tau, data)
 
     def _compiled_loop_shield(self) -> ShieldLoop | Literal[False] | None:
         """The shield part of the compiled loop (None: unshielded), or False if this env
@@ -648,6 +670,7 @@ class PandaHumanEnv(MujocoEnv):
             and type(self.human) is MinimumJerkHuman
             and self.model.opt.integrator == _EULER
             and self.plant is None
+            and self.delay is None
         ):
             return False
         if self.torque_filter is None:
@@ -718,7 +741,10 @@ class PandaHumanEnv(MujocoEnv):
         ee = data.site_xpos[self._ee_site]
         centers, velocities, _ = self.human_state(float(data.time))
         force = self._push_force if self.config.pushes.measured else np.zeros(3)
-        parts = [data.qpos, data.qvel, ee, self.goal - ee]
+        q, qdot = data.qpos, data.qvel
+        if self.config.state_error != StateError():
+            q, qdot = self.config.state_error.observed(q, qdot, self._sensor_rng)
+        parts = [q, qdot, ee, self.goal - ee]
         for center, velocity in zip(centers, velocities, strict=True):
             parts += [center - ee, velocity]
         parts.append(force)

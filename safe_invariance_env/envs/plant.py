@@ -1,4 +1,5 @@
-"""A simulated plant that is not the shield's model: PandaHuman's ``plant_perturbation``.
+"""A simulated robot that is not the shield's model: PandaHuman's ``plant_perturbation``,
+``actuation_delay`` and ``state_error``.
 
 A real arm's masses, inertias, friction and motor constants differ from its URDF's. With
 ``plant_perturbation`` the env draws, per episode from its seed, a plant within stated
@@ -15,6 +16,10 @@ model — the real-robot situation of docs/guarantee.md P1′:
 
 The motors then apply τ_p = (1 + ε) ⊙ τ − f (clamped by their ranges) for the τ the shield
 or the env asked for. :meth:`PlantPerturbation.model_error` is the bound to give the shield.
+
+A delay (:class:`DelayLine`) and sensor errors (:class:`StateError`) are simulated too; the
+shield covers neither (docs/guarantee.md §6): a shield refuses a delayed env, and the
+sensor errors reach only the observation.
 """
 
 from __future__ import annotations
@@ -119,3 +124,55 @@ class PerturbedPlant:
         """τ_p (N·m) the motors apply for the commanded τ at ``data``'s velocity."""
         qdot = data.qvel[self.dofs]
         return self.gain * tau - self.coulomb * np.sign(qdot) - self.viscous * qdot
+
+
+@dataclass(frozen=True)
+class StateError:
+    """What the env's observation makes of the joint state (``state_error``): an encoder
+    quantum and a bounded velocity-estimate error. Only the observation (the policy and the
+    controllers that read it) sees it; the shield reads the simulator's state, exact.
+
+    Attributes:
+        position: rad (≥ 0): observed q is q rounded to a multiple of it (0: exact).
+        velocity: rad/s (≥ 0): observed q̇ is q̇ + U(−velocity, velocity) per joint and env
+            step, from the env's seed (0: exact).
+    """
+
+    position: float = 0.0
+    velocity: float = 0.0
+
+    def __post_init__(self) -> None:
+        check = FieldCheck(self, "state_error.")
+        check.real("position", low=0.0, unit="rad")
+        check.real("velocity", low=0.0, unit="rad/s")
+
+    def observed(
+        self, q: FloatArray, qdot: FloatArray, rng: np.random.Generator
+    ) -> tuple[FloatArray, FloatArray]:
+        """(q̂, q̂̇) the sensors report for the true (q, q̇)."""
+        q_seen = q if not self.position else np.round(q / self.position) * self.position
+        if not self.velocity:
+            return q_seen, qdot
+        return q_seen, qdot + rng.uniform(-self.velocity, self.velocity, qdot.shape)
+
+
+class DelayLine:
+    """The motors' actuation delay: each torque applied ``steps`` physics steps after it was
+    commanded (zero torque before the first command reaches them)."""
+
+    def __init__(self, steps: int, n: int) -> None:
+        self.steps = steps
+        self._queue = np.zeros((steps, n))
+        self._next = 0
+
+    def reset(self) -> None:
+        """Empty the line (a new episode: nothing commanded yet)."""
+        self._queue.fill(0.0)
+        self._next = 0
+
+    def __call__(self, tau: FloatArray) -> FloatArray:
+        """The torque that reaches the motors now, ``tau`` being commanded now (N·m)."""
+        out = self._queue[self._next].copy()
+        self._queue[self._next] = tau
+        self._next = (self._next + 1) % self.steps
+        return out

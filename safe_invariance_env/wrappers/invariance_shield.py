@@ -302,6 +302,14 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         integrator = base.model.opt.integrator
         target: Shieldable | None = base if isinstance(base, Shieldable) else None
         try:
+            delay = int(getattr(target, "actuation_delay", 0) or 0)
+            if delay:
+                raise InvalidInputError(
+                    f"{env_name(base)}: actuation_delay={delay}: its motors apply each torque "
+                    f"{delay} physics step(s) after the shield computed it, which the guarantee "
+                    "does not cover (docs/guarantee.md §6); make the env with "
+                    "actuation_delay=0 to shield it"
+                )
             switched = use_euler(base.model, env_name(base))
             model = model or (target.robot_model() if target is not None else None)
             assert model is not None

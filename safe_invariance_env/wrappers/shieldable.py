@@ -56,7 +56,9 @@ class Shieldable(Protocol):
     design is certified to carry (the shield's default ``external_torque_budget``);
     ``model_error``, a :class:`~safe_invariance_env.shield.model_error.ModelError` bounding
     how far the env's plant differs from :meth:`robot_model` (the shield's default
-    ``model_error``; PandaHuman declares its ``plant_perturbation``'s ranges).
+    ``model_error``; PandaHuman declares its ``plant_perturbation``'s ranges);
+    ``actuation_delay``, the physics steps the motors apply a torque late (a shield refuses
+    any > 0).
     """
 
     model: mujoco.MjModel
