@@ -16,9 +16,14 @@ import numpy as np
 import pytest
 
 from safe_invariance_env.constraints import HalfSpaces, JointPositionLimits, JointVelocityLimits
-from safe_invariance_env.core.robust import box_energy_max, energy_norms
+from safe_invariance_env.core.robust import UnmodelledTorque, box_energy_max, energy_norms
 from safe_invariance_env.errors import InvalidInputError, InvalidTypeError, UnknownNameError
-from safe_invariance_env.robots import PANDA_XML, MujocoRobotModel, panda_limits
+from safe_invariance_env.robots import (
+    PANDA_XML,
+    MujocoRobotModel,
+    PinocchioRobotModel,
+    panda_limits,
+)
 from safe_invariance_env.robots.mujoco_model import copy_model
 from safe_invariance_env.shield import ShieldSettings, TorqueShield
 from safe_invariance_env.shield.model_error import ModelError, ModelErrorBound
@@ -83,6 +88,21 @@ def test_the_body_shares_sum_to_the_bias_and_the_mass_matrix() -> None:
     assert "link7.mass" in robot.body_parts and "hand.inertia" in robot.body_parts
 
 
+def test_pinocchio_shares_sum_to_its_bias_and_mass_matrix() -> None:
+    robot = PinocchioRobotModel.from_file(PANDA_XML)
+    rng = np.random.default_rng(4)
+    limits = panda_limits()
+    for _ in range(3):
+        q = rng.uniform(limits.position_lower, limits.position_upper)
+        v = rng.uniform(-1.0, 1.0, 7) * limits.velocity
+        shares, masses = robot.body_terms(q, v)
+        state = robot.evaluate(q, v)
+        assert np.abs(shares.sum(axis=0) - state.bias).max() < 1e-10
+        assert np.abs(masses.sum(axis=0) - state.mass_matrix).max() < 1e-10
+        assert all(np.linalg.eigvalsh(m).min() > -1e-12 for m in masses)
+    assert robot.body_parts[-1] == "joint7.inertia"
+
+
 def test_the_box_maximum_is_the_largest_vertex() -> None:
     rng = np.random.default_rng(1)
     root = rng.normal(size=(4, 4))
@@ -93,6 +113,36 @@ def test_the_box_maximum_is_the_largest_vertex() -> None:
     assert energy_norms(weight, inside).max() <= best
     corners = center + np.sign(rng.normal(size=(2000, 4))) * radius
     assert energy_norms(weight, corners).max() == pytest.approx(best)
+    # beyond EXACT_VERTEX_JOINTS the triangle bound: still above every point of the box
+    root = rng.normal(size=(13, 13))
+    weight, center, radius = root @ root.T, rng.normal(size=13), rng.uniform(0.1, 1.0, 13)
+    corners = center + np.sign(rng.normal(size=(5000, 13))) * radius
+    assert energy_norms(weight, corners).max() <= box_energy_max(weight, center, radius)
+
+
+def test_a_point_block_is_bounded_over_the_whole_set() -> None:
+    """block_effect ≥ ‖A τ_u‖₂ for τ_u drawn over the set (box ⊕ Σ ε g ⊕ ball)."""
+    rng = np.random.default_rng(5)
+    root = rng.normal(size=(4, 4))
+    mass = root @ root.T + np.eye(4)
+    vectors, errors = rng.normal(size=(3, 4)), np.array([0.1, 0.05, 0.1])
+    unmodelled = UnmodelledTorque(rng.uniform(0, 1, 4), vectors, errors, 0.3, mass, 1.0)
+    block = rng.normal(size=(3, 4))
+    cholesky = np.linalg.cholesky(mass)
+    worst = 0.0
+    for _ in range(3000):
+        ball = rng.normal(size=4)
+        ball *= 0.3 / np.linalg.norm(ball)
+        tau_u = (
+            np.sign(rng.normal(size=4)) * unmodelled.box
+            + (np.sign(rng.normal(size=3)) * errors) @ vectors
+            + cholesky @ ball  # ‖L w‖_W = ‖w‖ for M̃ = L Lᵀ
+        )
+        worst = max(worst, float(np.linalg.norm(block @ tau_u)))
+        rows = np.abs(block @ tau_u) <= unmodelled.row_effect(block) + 1e-12
+        assert rows.all()
+    assert worst <= unmodelled.block_effect(block)
+    assert worst > 0.5 * unmodelled.block_effect(block)
 
 
 def _plant_step(
@@ -171,13 +221,29 @@ def test_the_bound_holds_on_plants_within_it_and_needs_its_inertial_term() -> No
 
 
 def test_the_actuation_bound_is_reached_at_a_vertex() -> None:
-    """Motor constant and friction only: ρ = A is the exact maximum, so a plant at the
-    box's vertex meets it (to round-off) and never exceeds it."""
+    """Motor constant and friction only: ρ = A is the exact maximum over the box of
+    actuation errors, so random plants never exceed it and the plant at its worst vertex
+    meets it to round-off."""
     error = ModelError(motor_constant=0.05, coulomb=0.5, viscous=0.2)
     ratios, _, at_torque = _sampled_ratios(error, samples=40, seed=3)
-    assert ratios.max() <= 1.0 + 1e-9
-    assert ratios.max() > 0.5
-    assert at_torque.max() <= 1.0 + 1e-9
+    assert ratios.max() <= 1.0 + 1e-9 and at_torque.max() <= 1.0 + 1e-9
+    model, robot = _panda()
+    limits = panda_limits()
+    bound = ModelErrorBound(robot, error, -limits.torque, limits.torque)
+    rng = np.random.default_rng(6)
+    q = rng.uniform(limits.position_lower, limits.position_upper)
+    v = rng.uniform(-1.0, 1.0, 7) * limits.velocity
+    tau = 0.3 * limits.torque * rng.choice([-1.0, 1.0], 7)  # the worst vertex stays unclamped
+    state = robot.evaluate(q, v)
+    inverse = state.solve_mass(np.eye(7))
+    reach = 0.05 * np.abs(tau) + 0.5 + 0.2 * np.abs(v)
+    signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * 7)).reshape(7, -1).T
+    worst = signs[np.argmax(energy_norms(inverse, signs * reach))] * reach
+    qddot = _plant_step(model, q, v, tau + worst, np.zeros(7))
+    unmodelled = state.mass_matrix @ qddot + state.bias - tau
+    np.testing.assert_allclose(unmodelled, worst, atol=1e-8)
+    norm = float(np.sqrt(unmodelled @ inverse @ unmodelled))
+    assert norm / bound(state, None, tau).rho == pytest.approx(1.0, abs=1e-8)
 
 
 PLANAR_ARM = """
@@ -286,3 +352,22 @@ def test_the_compiled_backend_says_the_model_error_runs_in_python() -> None:
     assert any("model_error" in reason for reason in shield.python_reasons)
     step = shield(0.0, np.zeros(7), np.zeros(7), np.zeros(7))
     assert step.feasible and step.model_error_bound > 0.0
+
+
+def test_the_step_reports_the_bound_at_the_torque_it_applies() -> None:
+    """A step the shield corrects is checked, and reported, at its own torque's set."""
+    _, robot = _panda()
+    box = panda_limits().torque
+    table = HalfSpaces(["hand"], [0.0, 0.0, -1.0], -0.45)  # just below the hand's height
+    shield = TorqueShield(robot, [table], tau_min=-box, tau_max=box, model_error=ERROR,
+                          plant="semi_implicit_euler", backend="numpy")  # fmt: skip
+    q = np.array([0.0, 0.3, 0.0, -2.0, 0.0, 2.3, 0.8])
+    v = np.zeros(7)
+    nominal = -box * np.array([0, 1, 0, 1, 0, 1, 0])  # drives the hand down, at full torque
+    step = shield(0.0, q, v, nominal)
+    assert step.corrected
+    state = robot.evaluate(q, v, shield.points)
+    at_tau = ModelErrorBound(robot, ERROR, -box, box)(state, None, step.tau).rho
+    at_nominal = ModelErrorBound(robot, ERROR, -box, box)(state, None, nominal).rho
+    assert step.model_error_bound == pytest.approx(at_tau, rel=1e-12)
+    assert at_tau != pytest.approx(at_nominal)

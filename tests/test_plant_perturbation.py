@@ -47,10 +47,12 @@ def test_the_plant_is_drawn_per_episode_from_the_seed_and_the_model_kept() -> No
     assert env.plant_drawn != first
     env.reset(seed=4)
     assert env.plant_drawn == first
-    for key in ("mass_factor", "inertia_factor"):
-        assert np.all(np.abs(np.array(first[key]) - 1.0) <= RANGES["mass"])
-    assert np.all(np.abs(np.array(first["motor_gain"]) - 1.0) <= RANGES["motor_constant"])
-    assert np.all((np.array(first["coulomb"]) >= 0) & (np.array(first["coulomb"]) <= 0.5))
+    for key, bound in (("mass_factor", "mass"), ("inertia_factor", "inertia"),
+                       ("motor_gain", "motor_constant")):  # fmt: skip
+        assert np.all(np.abs(np.array(first[key]) - 1.0) <= RANGES[bound]), key
+    for key in ("coulomb", "viscous"):
+        drawn = np.array(first[key])
+        assert np.all((drawn >= 0.0) & (drawn <= RANGES[key])) and drawn.any(), key
     np.testing.assert_array_equal(env.nominal_model.body_mass, nominal)
     assert env.robot_model().model is env.nominal_model
     assert not np.array_equal(env.model.body_mass, nominal)
@@ -160,10 +162,17 @@ def test_the_state_error_reaches_the_observation_only() -> None:
     noise = obs[7:14] - qdot
     assert 0.0 < np.abs(noise).max() <= 0.05 + 1e-6
     assert info["premise_ok"]  # the shield reads the simulator's state, exact
-    again = InvarianceShield(gym.make("SafeInvariance/PandaHuman-v1", state_error=error))
-    again.unwrapped.reset(seed=2)
+    # the noise has a stream of its own: the episode (goal, human, pushes) is the same
+    noisy = gym.make("SafeInvariance/PandaHuman-v1", state_error=error).unwrapped
     plain = gym.make("SafeInvariance/PandaHuman-v1").unwrapped
+    noisy.reset(seed=2)
     plain.reset(seed=2)
-    np.testing.assert_array_equal(again.unwrapped.goal, plain.goal)
+    for env in (noisy, plain):
+        for _ in range(100):
+            env.step(np.zeros(7))
+    np.testing.assert_array_equal(noisy.data.qpos, plain.data.qpos)
+    assert noisy.pushes.force(5.0) is None or np.array_equal(
+        noisy.pushes.force(5.0), plain.pushes.force(5.0)
+    )
     with pytest.raises(InvalidInputError, match=r"state_error\.velocity"):
         gym.make("SafeInvariance/PandaHuman-v1", state_error={"velocity": -1.0})

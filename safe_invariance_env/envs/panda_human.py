@@ -475,7 +475,11 @@ class PandaHumanEnv(MujocoEnv):
     def robot_model(self) -> MujocoRobotModel:
         """The shield's model of the arm: this env's MjModel restricted to the 7 joints —
         with ``plant_perturbation``, the nominal MjModel (not the episode's plant)."""
-        return MujocoRobotModel(self.nominal_model, joints=self.limits.names)
+        return MujocoRobotModel(
+            self.nominal_model,
+            joints=self.limits.names,
+            data=None if self.plant is None else self.data,  # the other dofs: the plant's
+        )
 
     @property
     def model_error(self) -> ModelError | None:

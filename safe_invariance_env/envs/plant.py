@@ -147,12 +147,14 @@ class StateError:
         check.real("velocity", low=0.0, unit="rad/s")
 
     def observed(
-        self, q: FloatArray, qdot: FloatArray, rng: np.random.Generator
+        self, q: FloatArray, qdot: FloatArray, rng: np.random.Generator | None
     ) -> tuple[FloatArray, FloatArray]:
-        """(q̂, q̂̇) the sensors report for the true (q, q̇)."""
+        """(q̂, q̂̇) the sensors report for the true (q, q̇); ``rng`` draws the velocity noise
+        (needed only with ``velocity`` > 0)."""
         q_seen = q if not self.position else np.round(q / self.position) * self.position
         if not self.velocity:
             return q_seen, qdot
+        assert rng is not None, "a velocity error needs its generator"
         return q_seen, qdot + rng.uniform(-self.velocity, self.velocity, qdot.shape)
 
 

@@ -135,7 +135,7 @@ class NumpyBackend:
         physical = self.constraints.physical_rows(state.q, state.qdot, self.dt, rows.a, rows.b)
         control = self.controller(y, ydot, rows.a, rows.b, tau_no, extra, physical)
         step = ShieldStep(control.tau, tau_no, control, rows, time.perf_counter() - start)
-        step.model_error_bound = 0.0 if unmodelled is None else unmodelled.rho
+        step.unmodelled = unmodelled
         return step
 
     def _model_error_bound(
@@ -226,12 +226,11 @@ class NumpyBackend:
             solution = self._resolve(state, step, bounds, extra)
             control = InvarianceStep(solution, control.phi, bounds.bound, control.z_nominal)
             tau = solution.tau
-        rho = 0.0 if unmodelled is None else unmodelled.rho
         if control is step.control:
-            step.model_error_bound = rho
+            step.unmodelled = unmodelled
             return step
         resolved = ShieldStep(control.tau, step.tau_nominal, control, rows, step.solve_time)
-        resolved.model_error_bound = rho
+        resolved.unmodelled = unmodelled
         return resolved
 
     def _chain_velocities(self, rows: ConstraintRows, t: float, w: FloatArray | None) -> FloatArray:

@@ -9,6 +9,7 @@ import numpy as np
 
 from safe_invariance_env.constraints.base import ConstraintRows
 from safe_invariance_env.core.controller import InvarianceStep
+from safe_invariance_env.core.robust import UnmodelledTorque
 from safe_invariance_env.core.torque_problem import LinearRows
 from safe_invariance_env.robots.model import RobotState
 from safe_invariance_env.type_aliases import FloatArray, IntArray
@@ -47,8 +48,9 @@ class ShieldStep:
     rows) may be built on first access (:meth:`deferred`); read-only attributes.
     ``python_reason`` says why (part of) the step ran in Python on the compiled backend
     (None: all of it ran compiled, or the shield runs the numpy backend).
-    ``model_error_bound`` is the ρ (N·m, M̃⁻¹ norm) the step's rows carried for a stated
-    model error (``ShieldSettings.model_error``; 0 without one).
+    ``unmodelled`` is the set the unmodelled torque of a stated model error lies in at the
+    torque applied (``ShieldSettings.model_error``, ``core.robust.UnmodelledTorque``; None
+    without one), ``model_error_bound`` its ρ (N·m, M̃⁻¹ norm; 0 without one).
     """
 
     __slots__ = (
@@ -56,11 +58,11 @@ class ShieldStep:
         "_control",
         "_rows",
         "_summary",
-        "model_error_bound",
         "python_reason",
         "solve_time",
         "tau",
         "tau_nominal",
+        "unmodelled",
     )
 
     def __init__(
@@ -73,7 +75,7 @@ class ShieldStep:
     ) -> None:
         self.tau, self.tau_nominal, self.solve_time = tau, tau_nominal, solve_time
         self.python_reason: str | None = None
-        self.model_error_bound = 0.0
+        self.unmodelled: UnmodelledTorque | None = None
         self._control: InvarianceStep | None = control
         self._rows: ConstraintRows | None = rows
         self._build: Callable[[], tuple[InvarianceStep, ConstraintRows]] | None = None
@@ -92,10 +94,15 @@ class ShieldStep:
         step = cls.__new__(cls)
         step.tau, step.tau_nominal, step.solve_time = tau, tau_nominal, solve_time
         step.python_reason = None
-        step.model_error_bound = 0.0
+        step.unmodelled = None
         step._control = step._rows = None
         step._build, step._summary = build, summary
         return step
+
+    @property
+    def model_error_bound(self) -> float:
+        """ρ (N·m, M̃⁻¹ norm) of :attr:`unmodelled`, 0 without a model error."""
+        return 0.0 if self.unmodelled is None else self.unmodelled.rho
 
     def _built(self) -> None:
         assert self._build is not None

@@ -327,7 +327,13 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if switched and on_plant:
                 model = MujocoRobotModel(base.model, joints=model.joint_names, data=model.live_data)
             if target is None:
-                assert constraints is not None and isinstance(model, MujocoRobotModel)
+                assert constraints is not None
+                if not isinstance(model, MujocoRobotModel):
+                    raise InvalidInputError(
+                        f"model: {env_name(base)} is not Shieldable, so the shield steps it "
+                        f"through a MujocoArm, which needs a MujocoRobotModel on its MjModel; "
+                        f"got a {type(model).__name__}"
+                    )
                 target = MujocoArm(base, model, constraints)
             defaults = target.shield_constraints(self.settings.margin)
             rows = [*(constraints if constraints is not None else defaults), *extra_constraints]
@@ -448,7 +454,7 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             telemetry.steps - 1, self.premises.before_step(data, step.feasible, tau_external)
         )
         self.premises.predict(
-            data, self.shield.last_dynamics(), step.tau, tau_external, step.model_error_bound
+            data, self.shield.last_dynamics(), step.tau, tau_external, step.unmodelled
         )
         return step.tau
 

@@ -81,6 +81,7 @@ import mujoco
 import numpy as np
 
 from safe_invariance_env.constraints.sphere import MovingSpheres
+from safe_invariance_env.core.robust import UnmodelledTorque
 from safe_invariance_env.shield.backends import compiled_module, use_compiled
 from safe_invariance_env.type_aliases import FloatArray
 
@@ -287,8 +288,9 @@ class PremiseMonitor:
         self.position = np.zeros(n)
         self._zeros = np.zeros(n)  # τ_ext of an env that measures none
         self._predicted = False
-        self.model_error_bound = 0.0
-        """ρ (N·m, M̃⁻¹ norm) of the physics step that ran last (0: no model error)."""
+        self.unmodelled: UnmodelledTorque | None = None
+        """The model error's set at the torque of the physics step that ran last (None:
+        no model error, or one of ρ = 0)."""
         self.spheres = [
             c
             for c in constraints
@@ -395,12 +397,12 @@ class PremiseMonitor:
         dynamics: tuple[FloatArray, FloatArray],
         tau: FloatArray,
         tau_external: FloatArray | None,
-        model_error_bound: float = 0.0,
+        unmodelled: UnmodelledTorque | None = None,
     ) -> None:
         """Keep what the physics step about to run should do to q̇: M̃ and the bias n of
         ``dynamics`` (the shield's model at this state), the torque τ (N·m) it applies,
-        the measured τ_ext (N·m, None: 0) and the model error's ρ at the state (N·m)."""
-        self.model_error_bound = model_error_bound
+        the measured τ_ext (N·m, None: 0) and the set a model error allows at τ."""
+        self.unmodelled = unmodelled if unmodelled is not None and unmodelled.rho else None
         mass, bias = dynamics
         self.mass[:] = mass
         external = self._zeros if tau_external is None else tau_external
@@ -410,15 +412,27 @@ class PremiseMonitor:
         self._predicted = True
 
     def _beyond_model_error(self, qdot_after: FloatArray) -> bool:
-        """Whether r of the step just run exceeds ρ + ‖M̃^{-1/2}‖₂ (δ + ‖b‖₂) in the M̃⁻¹ norm
-        (the module docstring), beyond round-off of the terms r is the difference of."""
+        """Whether r of the step just run left the set the shield relied on (with room
+        δ + ‖b‖₂ beside it), in necessary conditions: ‖r‖_W ≤ ρ + ‖M̃^{-1/2}‖₂ (δ + ‖b‖₂), and
+        per joint |(M̃⁻¹ r)_j| ≤ the set's effect on row j of M̃⁻¹ + ‖(M̃⁻¹)_j‖₂ (δ + ‖b‖₂)
+        (each joint's acceleration error, what the rows' reach and first-order parts take),
+        beyond round-off of the terms r is the difference of."""
+        unmodelled = self.unmodelled
+        assert unmodelled is not None
         realised = self.mass @ qdot_after / self.dt
         residual = realised - self.momentum
         inverse = np.linalg.inv(self.mass)
+        inverse = 0.5 * (inverse + inverse.T)
         norm = float(np.sqrt(max(float(residual @ inverse @ residual), 0.0)))
-        spread = float(np.sqrt(np.linalg.eigvalsh(0.5 * (inverse + inverse.T))[-1]))
-        scale = spread * float(np.linalg.norm(realised) + np.linalg.norm(self.momentum))
-        return residual_exceeds(norm, scale, self.model_error_bound + spread * self.force_bound)
+        spread = float(np.sqrt(np.linalg.eigvalsh(inverse)[-1]))
+        scale = float(np.linalg.norm(realised) + np.linalg.norm(self.momentum))
+        if residual_exceeds(norm, spread * scale, unmodelled.rho + spread * self.force_bound):
+            return True
+        rows = np.sqrt((inverse * inverse).sum(axis=1))
+        allowed = unmodelled.row_effect(inverse) + rows * self.force_bound
+        acceleration = np.abs(inverse @ residual)
+        slack = _ROUND_OFF * (allowed + rows * (1.0 + scale))
+        return bool((acceleration > allowed + slack).any())
 
     def breaks_in_last_step(self, data: mujoco.MjData) -> list[str]:
         """What the physics step that just ran (after :meth:`predict`) broke of P3 and P1:
@@ -429,7 +443,7 @@ class PremiseMonitor:
             return []
         self._predicted = False
         qdot = data.qvel[self._dof_index]
-        if self.model_error_bound > 0.0:
+        if self.unmodelled is not None:
             exceeded = self._beyond_model_error(qdot)
         else:
             residual, scale = self._residual(self.mass, self.momentum, qdot, self.dt)
