@@ -88,8 +88,12 @@ def test_the_body_shares_sum_to_the_bias_and_the_mass_matrix() -> None:
     assert "link7.mass" in robot.body_parts and "hand.inertia" in robot.body_parts
 
 
-def test_pinocchio_shares_sum_to_its_bias_and_mass_matrix() -> None:
+def test_pinocchio_read_from_a_file_has_mujocos_parts_link_by_link() -> None:
+    """Pinocchio merges the hand into joint 7's body; read again per link, its parts are
+    MuJoCo's (the parallel-axis inertia of link 7 and the hand with the mass parts)."""
     robot = PinocchioRobotModel.from_file(PANDA_XML)
+    _, mujoco_robot = _panda()
+    assert robot.body_parts == mujoco_robot.body_parts
     rng = np.random.default_rng(4)
     limits = panda_limits()
     for _ in range(3):
@@ -99,8 +103,11 @@ def test_pinocchio_shares_sum_to_its_bias_and_mass_matrix() -> None:
         state = robot.evaluate(q, v)
         assert np.abs(shares.sum(axis=0) - state.bias).max() < 1e-10
         assert np.abs(masses.sum(axis=0) - state.mass_matrix).max() < 1e-10
-        assert all(np.linalg.eigvalsh(m).min() > -1e-12 for m in masses)
-    assert robot.body_parts[-1] == "joint7.inertia"
+        theirs, their_masses = mujoco_robot.body_terms(q, v)
+        assert np.abs(shares - theirs).max() < 1e-10
+        assert np.abs(masses - their_masses).max() < 1e-10
+    merged = PinocchioRobotModel(robot.model)  # a pin.Model as it is: merged joint bodies
+    assert merged.body_parts[-1] == "joint7.inertia" and len(merged.body_parts) == 14
 
 
 def test_the_box_maximum_is_the_largest_vertex() -> None:
@@ -371,3 +378,47 @@ def test_the_step_reports_the_bound_at_the_torque_it_applies() -> None:
     at_nominal = ModelErrorBound(robot, ERROR, -box, box)(state, None, nominal).rho
     assert step.model_error_bound == pytest.approx(at_tau, rel=1e-12)
     assert at_tau != pytest.approx(at_nominal)
+
+
+TWO_LINK_URDF = """<?xml version="1.0"?>
+<robot name="two_link">
+  <link name="base"/>
+  <link name="upper">
+    <inertial><origin xyz="0.25 0 0"/><mass value="2.0"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.05" iyz="0" izz="0.05"/></inertial>
+  </link>
+  <link name="fore">
+    <inertial><origin xyz="0.2 0 0"/><mass value="1.0"/>
+      <inertia ixx="0.005" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.02"/></inertial>
+  </link>
+  <link name="tool">
+    <inertial><origin xyz="0.05 0.02 0"/><mass value="0.5"/>
+      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.002" iyz="0" izz="0.002"/></inertial>
+  </link>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="upper"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="50" velocity="3"/></joint>
+  <joint name="elbow" type="revolute"><parent link="upper"/><child link="fore"/>
+    <origin xyz="0.5 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="50" velocity="3"/></joint>
+  <joint name="weld" type="fixed"><parent link="fore"/><child link="tool"/>
+    <origin xyz="0.4 0 0"/></joint>
+</robot>
+"""
+
+
+def test_a_urdf_is_split_link_by_link_welded_links_included(tmp_path) -> None:
+    path = tmp_path / "two_link.urdf"
+    path.write_text(TWO_LINK_URDF)
+    robot = PinocchioRobotModel.from_file(path)
+    assert robot.body_parts == (
+        "upper.mass", "upper.inertia", "fore.mass", "fore.inertia", "tool.mass", "tool.inertia"
+    )  # fmt: skip
+    q, v = np.array([0.4, -0.7]), np.array([1.0, -2.0])
+    shares, masses = robot.body_terms(q, v)
+    state = robot.evaluate(q, v)
+    assert np.abs(shares.sum(axis=0) - state.bias).max() < 1e-12
+    assert np.abs(masses.sum(axis=0) - state.mass_matrix).max() < 1e-12
+    # the welded tool's parts are its own: its mass part alone carries its parallel axis
+    merged = PinocchioRobotModel(robot.model)
+    assert len(merged.body_parts) == 4
+    assert not np.allclose(masses[4], 0.0) and not np.allclose(masses[5], 0.0)

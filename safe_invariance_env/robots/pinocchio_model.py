@@ -12,9 +12,13 @@ import does not reproduce MuJoCo's armature or geom-inferred inertia.
 
 from __future__ import annotations
 
+import copy
 import functools
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
+from xml.etree import ElementTree
 
 import numpy as np
 import pinocchio as pin
@@ -51,6 +55,9 @@ class PinocchioRobotModel:
         self._frames = {frame.name: i for i, frame in enumerate(model.frames)}
         self._point_names = tuple(self._frames)
         self._point_set = frozenset(self._point_names)
+        #: The description file, when the model was read from one (``from_file``): its
+        #: links give :meth:`body_terms` one part per link, not per merged joint body.
+        self._source: Path | None = None
 
     @classmethod
     def from_file(cls, path: str | Path) -> PinocchioRobotModel:
@@ -59,10 +66,15 @@ class PinocchioRobotModel:
         if not file.is_file():
             raise MissingFileError(f"robot description not found: {file}")
         if file.suffix.lower() == ".urdf":
-            return cls(pin.buildModelFromUrdf(str(file)))
-        if file.suffix.lower() in (".xml", ".mjcf"):
-            return cls(pin.buildModelFromMJCF(str(file)))
-        raise InvalidInputError(f"path: expected a .urdf or .xml (MJCF) file, got {file.name!r}")
+            robot = cls(pin.buildModelFromUrdf(str(file)))
+        elif file.suffix.lower() in (".xml", ".mjcf"):
+            robot = cls(pin.buildModelFromMJCF(str(file)))
+        else:
+            raise InvalidInputError(
+                f"path: expected a .urdf or .xml (MJCF) file, got {file.name!r}"
+            )
+        robot._source = file
+        return robot
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -104,9 +116,13 @@ class PinocchioRobotModel:
 
     @property
     def body_parts(self) -> tuple[str, ...]:
-        """Names of the body parts :meth:`body_terms` splits M and the bias into:
-        ``"<joint>.mass"`` and ``"<joint>.inertia"`` of the rigid body each joint moves
-        (Pinocchio merges links welded together into the body of their joint)."""
+        """Names of the body parts :meth:`body_terms` splits M and the bias into: for a
+        model read from a file, ``"<link>.mass"`` (its mass at its centre of mass) and
+        ``"<link>.inertia"`` (its rotational inertia about it) of every link a joint
+        moves; for a ``pin.Model`` given as it is, ``"<joint>.mass"`` and
+        ``"<joint>.inertia"`` of each joint's body, into which Pinocchio merged the links
+        welded to it (its rotational part then holds their parallel-axis inertia, which
+        scales with their masses: docs/guarantee.md P1′)."""
         return tuple(name for name, _ in self._part_models)
 
     def body_terms(self, q: ArrayLike, qdot: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -126,7 +142,9 @@ class PinocchioRobotModel:
 
     @functools.cached_property
     def _part_models(self) -> list[tuple[str, tuple[pin.Model, pin.Data]]]:
-        """Per moving joint body: (name, a model copy with only its mass or its inertia)."""
+        """Per part: (name, a model holding only that part's mass or inertia)."""
+        if self._source is not None:
+            return _link_parts(self._source, self.model.names)
         parts = []
         for joint in range(1, self.model.njoints):
             inertia = self.model.inertias[joint]
@@ -175,3 +193,96 @@ class PinocchioRobotModel:
             jdot_qdot=jdot_qdot,
             jacobian_dots=jacobian_dots,
         )
+
+
+#: Per description format: the link element, its inertial element, and how to read and
+#: zero a mass and a rotational inertia there.
+_ZERO_MJCF_INERTIA = {"fullinertia": "0 0 0 0 0 0", "diaginertia": "0 0 0"}
+_URDF_INERTIA = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _link_parts(
+    source: Path, joint_names: Sequence[str]
+) -> list[tuple[str, tuple[pin.Model, pin.Data]]]:
+    """One model per link part, read from ``source`` with every other link's inertial
+    parameters zeroed (and this link's mass, or its rotational inertia): Pinocchio merges
+    welded links only after reading them, so each model's bodies hold that part alone.
+    Links fixed to the world (no joint moves them) are left out."""
+    urdf = source.suffix.lower() == ".urdf"
+    tree = ElementTree.parse(source)
+    links = [
+        element
+        for element in tree.iter("link" if urdf else "body")
+        if element.find("inertial") is not None
+    ]
+    parts = []
+    for index, link in enumerate(links):
+        name = link.get("name") or f"link{index}"
+        for part in ("mass", "inertia"):
+            variant = copy.deepcopy(tree)
+            chosen = [e for e in variant.iter("link" if urdf else "body")
+                      if e.find("inertial") is not None][index]  # fmt: skip
+            for element in variant.iter("inertial"):
+                _zero_inertial(element, urdf, mass=True, rotation=True)
+            _restore_inertial(chosen.find("inertial"), link.find("inertial"), urdf, part)
+            model = _model_from(variant, source, urdf)
+            if tuple(model.names) != tuple(joint_names):
+                raise InvalidInputError(
+                    f"{source.name}: the model read again for link {name!r} has other joints"
+                )
+            if not any(model.inertias[j].mass or np.any(model.inertias[j].inertia)
+                       for j in range(1, model.njoints)):  # fmt: skip
+                continue  # fixed to the world
+            model.armature[:] = 0.0  # the motors' inertia is no body's
+            parts.append((f"{name}.{part}", (model, model.createData())))
+    return parts
+
+
+def _zero_inertial(element: ElementTree.Element, urdf: bool, mass: bool, rotation: bool) -> None:
+    if urdf:
+        if mass and element.find("mass") is not None:
+            element.find("mass").set("value", "0")  # type: ignore[union-attr]
+        inertia = element.find("inertia")
+        if rotation and inertia is not None:
+            for key in _URDF_INERTIA:
+                inertia.set(key, "0")
+        return
+    if mass:
+        element.set("mass", "0")
+    if rotation:
+        for key, zero in _ZERO_MJCF_INERTIA.items():
+            if element.get(key) is not None:
+                element.set(key, zero)
+
+
+def _restore_inertial(
+    target: ElementTree.Element | None,
+    original: ElementTree.Element | None,
+    urdf: bool,
+    part: str,
+) -> None:
+    """Copy ``original``'s mass (``part`` "mass") or rotational inertia into ``target``."""
+    assert target is not None and original is not None
+    if urdf:
+        child = "mass" if part == "mass" else "inertia"
+        target.remove(target.find(child))  # type: ignore[arg-type]
+        target.append(copy.deepcopy(original.find(child)))  # type: ignore[arg-type]
+        return
+    keys = ("mass",) if part == "mass" else tuple(_ZERO_MJCF_INERTIA)
+    for key in keys:
+        if original.get(key) is not None:
+            target.set(key, original.get(key))  # type: ignore[arg-type]
+
+
+def _model_from(tree: ElementTree.ElementTree[Any], source: Path, urdf: bool) -> pin.Model:
+    """The Pinocchio model of a description tree (an MJCF one is written next to a
+    temporary copy, so that its relative paths are resolved as the original's)."""
+    root = tree.getroot()
+    assert root is not None
+    text = ElementTree.tostring(root, encoding="unicode")
+    if urdf:
+        return pin.buildModelFromXML(text)
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / source.name
+        path.write_text(text)
+        return pin.buildModelFromMJCF(str(path))
