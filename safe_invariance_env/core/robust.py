@@ -73,8 +73,9 @@ def energy_norms(weight: FloatArray, vectors: FloatArray) -> FloatArray:
 
 @dataclass(frozen=True)
 class UnmodelledTorque:
-    """A set that holds τ_u: {u : |u_j| ≤ ``box``_j} ⊕ {Σ_b ε_b g_b : |ε_b| ≤ η_b} ⊕
-    {r : ‖r‖_W ≤ ``energy``}, with g_b the rows of ``vectors`` and η_b ``errors``.
+    """A set that holds τ_u: {u : |u_j| ≤ b_j} ⊕ {Σ_b ε_b g_b : |ε_b| ≤ η_b} ⊕
+    {r : ‖r‖_W ≤ ``energy``}, with b = ``box``, g_b the rows of ``vectors`` and η_b
+    ``errors``.
 
     What a row's input a τ (a = c M̃⁻¹) can gain from it is bounded term by term
     (:meth:`row_effect`), the box and the ε_b exactly, the ball by Cauchy–Schwarz in W:
@@ -157,7 +158,7 @@ def model_error_at_torque(
 
     With q̈_m = M̃⁻¹(τ + τ_ext − n) the model's acceleration, q̈ = q̈_m + M̃⁻¹ τ_u, so
     τ_u = (τ_p − τ) − Σ_b ε_b g_b − E M̃⁻¹ τ_u with g_b = n_b + M_b q̈_m: a box
-    |τ_p,j − τ_j| ≤ ``actuation_error``_j, the ε_b along known vectors, and a remainder of
+    |τ_p,j − τ_j| ≤ ``actuation_error`` (per joint), the ε_b along known vectors, and a remainder of
     ‖·‖_W ≤ η ‖τ_u‖_W. Hence ‖τ_u‖_W ≤ ρ = (A + Σ_b η_b ‖g_b‖_W)/(1 − η).
 
     Args:
