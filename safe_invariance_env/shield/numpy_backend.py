@@ -50,11 +50,12 @@ class NumpyBackend:
         model, constraints, controller: the shield's robot model, stacked constraints and
             invariance controller (γ, degrees, law, bounds, solver).
         dt: Δt (s); disturbance_bound: δ (N·m); lyapunov: the Theorem 3 row or None.
-        model_error: ρ(state, τ_ext, τ) of a stated model error (``shield.model_error``),
-            or None: the model is the plant (P1). Without the exact chain the rows carry ρ
-            over the whole torque box; with it (``checks_torque_bound``, set by the shield
-            that checks the chain) they carry ρ at the nominal torque, and the check holds
-            each torque it tries to that torque's own ρ, re-solving if needed.
+        model_error: the set a stated model error allows the unmodelled torque at a state
+            and torque (``shield.model_error``), or None: the model is the plant (P1).
+            Without the exact chain the rows carry the set over the whole torque box; with
+            it (``checks_torque_bound``, set by the shield that checks the chain) the set at
+            the nominal torque, and the check holds each torque it tries to that torque's
+            own set, re-solving if needed.
         euler: the sampled law on the Euler plant (the chain of :meth:`euler_chain`).
         tau_reach: max(|τ_min|, |τ_max|) (N·m).
         chain_iterations: re-solves the exact-chain check may make.
