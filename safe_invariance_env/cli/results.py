@@ -78,6 +78,7 @@ def summary_table(folder: Path = RESULTS) -> str:
     training = _load(folder, "training.json")
     bench = _load(folder, "bench.json")["targets"]
     tests = _load(folder, "tests.json")
+    perturbed = _load(folder, "model_error.json")
     on = [row for row in safety if row["shielded"]]
     off = [row for row in safety if not row["shielded"]]
     policies = ", ".join(row["policy"] for row in on)
@@ -106,6 +107,18 @@ def summary_table(folder: Path = RESULTS) -> str:
         ("closest approach to the human (m; < 0: inside)",
          f"{min(row['min_clearance'] for row in on):+.3f}",
          f"{min(row['min_clearance'] for row in off):+.3f}", ""),
+        ("**Model error**: a plant off the model by ±10 % in mass and inertia, ±5 % in "
+         "motor constant, with friction (`plant_perturbation`): violating physics steps with "
+         "no earlier premise break, the bound on the MuJoCo / Pinocchio model",
+         " / ".join(f"{study['violations_without_premise_break']:,}"
+                    for study in perturbed["bounded"].values()),
+         "—", "`results/model_error.json`"),
+        ("physics steps counted (each model)",
+         " / ".join(f"{study['physics_steps']:,}" for study in perturbed["bounded"].values()),
+         "", ""),
+        ("the same episodes told no model error: violating physics steps, all",
+         " / ".join(f"{part['violations']:,}" for part in perturbed["unbounded"].values()),
+         "", ""),
         (f"**RL**: PPO success on {training['eval_episodes']} held-out goals "
          f"({steps:,} env steps)",
          f"{training['eval_success_rate']:.2f}",
