@@ -35,6 +35,34 @@ THREE_JOINT_ARM = """
   </actuator>
 </mujoco>
 """
+
+
+def planar_arm(gravity: str = "0 0 0") -> str:
+    """A 2-link arm in the x-y plane (5 kg links of 0.5 m, ±100 N·m, Δt = 10 ms), the
+    closed-loop attackers' plant; ``gravity`` is MuJoCo's option string (m/s²)."""
+    return f"""
+<mujoco model="planar_arm">
+  <compiler angle="radian"/>
+  <option timestep="0.01" integrator="Euler" gravity="{gravity}"/>
+  <worldbody>
+    <body name="upper">
+      <joint name="shoulder" type="hinge" axis="0 0 1"/>
+      <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.02" mass="5.0"/>
+      <body name="fore" pos="0.5 0 0">
+        <joint name="elbow" type="hinge" axis="0 0 1"/>
+        <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.02" mass="5.0"/>
+        <site name="tip" pos="0.5 0 0"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor joint="shoulder" ctrlrange="-100 100"/>
+    <motor joint="elbow" ctrlrange="-100 100"/>
+  </actuator>
+</mujoco>
+"""
+
+
 JOINTS = ("shoulder", "elbow", "wrist")
 
 

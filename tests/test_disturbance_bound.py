@@ -13,7 +13,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-from arms import THREE_JOINT_ARM
+from arms import THREE_JOINT_ARM, planar_arm
 
 from safe_invariance_env.constraints import (
     CartesianSpeedLimit,
@@ -224,27 +224,7 @@ def test_the_compiled_backend_says_the_disturbed_chain_runs_in_python() -> None:
     assert step.feasible and np.isfinite(step.tau).all()
 
 
-PLANAR_ARM = """
-<mujoco model="planar_arm">
-  <compiler angle="radian"/>
-  <option timestep="0.01" integrator="Euler" gravity="0 0 0"/>
-  <worldbody>
-    <body name="upper">
-      <joint name="shoulder" type="hinge" axis="0 0 1"/>
-      <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.02" mass="5.0"/>
-      <body name="fore" pos="0.5 0 0">
-        <joint name="elbow" type="hinge" axis="0 0 1"/>
-        <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.02" mass="5.0"/>
-        <site name="tip" pos="0.5 0 0"/>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    <motor joint="shoulder" ctrlrange="-100 100"/>
-    <motor joint="elbow" ctrlrange="-100 100"/>
-  </actuator>
-</mujoco>
-"""
+PLANAR_ARM = planar_arm("0 0 0")
 
 
 def _curvature_attack(delta: float, sweep: float) -> float:

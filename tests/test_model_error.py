@@ -14,6 +14,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from arms import planar_arm
 
 from safe_invariance_env.constraints import HalfSpaces, JointPositionLimits, JointVelocityLimits
 from safe_invariance_env.core.robust import UnmodelledTorque, box_energy_max, energy_norms
@@ -253,27 +254,7 @@ def test_the_actuation_bound_is_reached_at_a_vertex() -> None:
     assert norm / bound(state, None, tau).rho == pytest.approx(1.0, abs=1e-8)
 
 
-PLANAR_ARM = """
-<mujoco model="planar_arm">
-  <compiler angle="radian"/>
-  <option timestep="0.01" integrator="Euler" gravity="0 -9.81 0"/>
-  <worldbody>
-    <body name="upper">
-      <joint name="shoulder" type="hinge" axis="0 0 1"/>
-      <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.02" mass="5.0"/>
-      <body name="fore" pos="0.5 0 0">
-        <joint name="elbow" type="hinge" axis="0 0 1"/>
-        <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.02" mass="5.0"/>
-        <site name="tip" pos="0.5 0 0"/>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    <motor joint="shoulder" ctrlrange="-100 100"/>
-    <motor joint="elbow" ctrlrange="-100 100"/>
-  </actuator>
-</mujoco>
-"""
+PLANAR_ARM = planar_arm("0 -9.81 0")
 
 
 def _wall_attack(error: ModelError, robust: bool, steps: int = 600) -> tuple[float, float]:
