@@ -321,18 +321,27 @@ def read_summary(run: Path) -> dict[str, Any] | None:
 def saved_models(run: Path) -> list[SavedModel]:
     """The models of a run folder, newest first: ``model.zip`` of a finished or
     interrupted run (its step count from ``summary.json``) and the checkpoints (a run
-    killed without saving)."""
+    killed without saving).
+
+    Newest means most learned from. A checkpoint is named by SB3's step counter, which
+    runs ahead of learning inside a rollout: ``ppo_128_steps.zip`` taken at the last step
+    of the second 64-step rollout holds the weights of the first, as does the
+    ``model.zip`` of a run stopped at that step (saved at 64 learned steps). They are
+    ranked by :func:`learned_steps`, ``model.zip`` first on a tie."""
     if not (run / "config.yaml").is_file():
         raise ConfigError(f"{run}: not a train.py run folder (no config.yaml)")
+    config = _run_config(run)
+    per_rollout = rollout_steps(config)
     summary = read_summary(run)
     candidates = []
     steps = summary.get("total_timesteps") if summary is not None else None
     if isinstance(steps, int) and (run / "model.zip").is_file():
-        candidates.append((steps, 1, run / "model.zip"))
+        candidates.append((steps, 1, steps, run / "model.zip"))
     for path in (run / "checkpoints").glob("ppo_*_steps.zip"):
         match = _CHECKPOINT.fullmatch(path.name)
         if match:
-            candidates.append((int(match.group(1)), 0, path))
+            counter = int(match.group(1))
+            candidates.append((learned_steps(counter, per_rollout), 0, counter, path))
     if not candidates:
         raise ConfigError(
             f"{run}: expected model.zip with summary.json, or checkpoints/ppo_<steps>_steps.zip"
@@ -340,7 +349,7 @@ def saved_models(run: Path) -> list[SavedModel]:
     interrupted = summary is not None and bool(summary.get("interrupted", False))
     return [
         SavedModel(path, steps, bool(is_model) and not interrupted, interrupted and bool(is_model))
-        for steps, is_model, path in sorted(candidates, reverse=True)
+        for _, is_model, steps, path in sorted(candidates, reverse=True)
     ]
 
 
@@ -386,6 +395,12 @@ def write_atomic(path: Path, text: str) -> None:
     temporary = path.with_name(f".{path.name}.tmp")
     temporary.write_text(text)
     os.replace(temporary, path)
+
+
+def rollout_steps(config: Mapping[str, Any]) -> int:
+    """The env steps of one PPO rollout of a run config: ``n_steps`` (SB3's default 2048)
+    in each of ``n_envs`` envs."""
+    return int(config["ppo"].get("n_steps", 2048)) * int(config["n_envs"])
 
 
 def learned_steps(num_timesteps: int, per_rollout: int) -> int:
@@ -478,7 +493,7 @@ def resume(
     if total_timesteps is not None:
         config["total_timesteps"] = check("total_timesteps", total_timesteps, PositiveInt)
     saved = _intact_model(run, config)
-    per_rollout = config["ppo"].get("n_steps", 2048) * config["n_envs"]
+    per_rollout = rollout_steps(config)
     # model.zip holds the learned step count; a checkpoint may be taken inside a rollout
     from_model = saved.path == run / "model.zip"
     start = saved.steps if from_model else learned_steps(saved.steps, per_rollout)

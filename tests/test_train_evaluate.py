@@ -519,6 +519,27 @@ def test_latest_model_of_a_killed_run_is_its_newest_checkpoint(tmp_path) -> None
     assert training.learned_steps(193, 64) == 192
 
 
+def test_a_run_stopped_at_a_checkpoint_step_evaluates_and_resumes_from_model_zip(tmp_path):
+    # Stopped at step 128 of 64-step rollouts: SB3 wrote ppo_128_steps.zip at that step
+    # (weights of rollout 1) and model.zip was saved at the 64 steps learned from.
+    (tmp_path / "config.yaml").write_text("n_envs: 1\nppo: {n_steps: 64}\n")
+    (tmp_path / "summary.json").write_text('{"total_timesteps": 64, "interrupted": true}')
+    (tmp_path / "model.zip").write_bytes(b"")
+    (tmp_path / "checkpoints").mkdir()
+    for steps in (64, 128):
+        (tmp_path / "checkpoints" / f"ppo_{steps}_steps.zip").write_bytes(b"")
+    saved = training.saved_models(tmp_path)
+    assert [(m.path.name, m.steps) for m in saved] == [
+        ("model.zip", 64),
+        ("ppo_128_steps.zip", 128),
+        ("ppo_64_steps.zip", 64),
+    ]
+    assert saved[0].interrupted and not saved[0].finished
+    # one rollout further, the checkpoint has learned more than model.zip
+    (tmp_path / "checkpoints" / "ppo_192_steps.zip").write_bytes(b"")
+    assert training.latest_model(tmp_path).path.name == "ppo_192_steps.zip"
+
+
 def test_evaluate_run_of_an_interrupted_or_checkpoint_only_run(interrupted_run, tmp_path, capsys):
     run = tmp_path / "tiny"
     shutil.copytree(interrupted_run[0], run)
@@ -793,7 +814,9 @@ def test_evaluate_bad_shield_options_of_a_run_give_one_line(tmp_path, capsys) ->
     (run / "config.yaml").write_text(yaml.safe_dump({"env": {}, "shield": {"solver": "nope"}}))
     assert evaluate.main(["--run", str(run), "--policy", "zero"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("evaluate.py: error: unknown solver 'nope'; available: active_set")
+    # the run's config.yaml is checked as --set checks it, and named
+    expected = f"evaluate.py: error: {run / 'config.yaml'}: shield: unknown solver 'nope'; "
+    assert err.startswith(f"{expected}available: active_set"), err
     assert "\n" not in err
 
 
