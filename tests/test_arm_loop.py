@@ -83,6 +83,9 @@ def _lockstep(make: Make, steps: int, seed: int, action: Callable) -> list[dict]
             )
         np.testing.assert_array_equal(compiled.last_step.tau, python.last_step.tau)
         infos.append(ours[4])
+    physics_steps = round(compiled.unwrapped.data.time / compiled.unwrapped.model.opt.timestep)
+    for env in (compiled, python):  # every physics step timed once, on either path
+        assert env.latency.samples == physics_steps
     return infos
 
 

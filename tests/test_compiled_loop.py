@@ -80,6 +80,12 @@ def _run(shield: Shield, controller: str, steps: int, seed: int, **options) -> l
             np.testing.assert_array_equal(ours.control.z_max, theirs.control.z_max)
             assert ours.feasible == theirs.feasible
         infos.append(compiled[4])
+    if shield is not None:  # every shielded physics step timed once, on either path
+        physics_steps = round(envs[0].unwrapped.time / envs[0].unwrapped.model.opt.timestep)
+        for env in envs:
+            latency = env.latency.summary()
+            assert latency["samples"] == physics_steps
+            assert 0.0 < latency["p50_us"] <= latency["p99_us"] <= latency["max_us"]
     return infos
 
 

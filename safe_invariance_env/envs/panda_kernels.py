@@ -47,6 +47,7 @@ from safe_invariance_env.wrappers.shield_loop_kernels import (
     clock,
     record_breaks_of_step,
     record_shield_step,
+    record_shield_time,
     run_shield,
     write_next_centers,
     write_shield_inputs,
@@ -247,9 +248,9 @@ def _shield(t, handles, mj, ints, reals, env, shield, tau_motor):
     if status != STATUS_NOMINAL and status != STATUS_SOLVED:
         return Y_FALLBACK
     shield_ints[SI.feasible] = 1
-    elapsed = clock(shield_ints[SI.clock], shield.timespec) - shield_reals[SR.step_start]
-    shield_reals[SR.solve_time] += elapsed
-    shield_reals[SR.last_time] = elapsed
+    record_shield_time(
+        shield, clock(shield_ints[SI.clock], shield.timespec) - shield_reals[SR.step_start]
+    )
     return _GO_ON
 
 

@@ -34,6 +34,7 @@ from safe_invariance_env.wrappers.shield_loop_kernels import (
     record_breaks_of_step,
     record_end_safety,
     record_shield_step,
+    record_shield_time,
     run_shield,
 )
 
@@ -101,9 +102,9 @@ def arm_substeps(handles, mj, ints, reals, arm, shield):
             if status != STATUS_NOMINAL and status != STATUS_SOLVED:
                 return Y_FALLBACK
             shield_ints[SI.feasible] = 1
-            elapsed = clock(shield_ints[SI.clock], shield.timespec) - shield_reals[SR.step_start]
-            shield_reals[SR.solve_time] += elapsed
-            shield_reals[SR.last_time] = elapsed
+            record_shield_time(
+                shield, clock(shield_ints[SI.clock], shield.timespec) - shield_reals[SR.step_start]
+            )
         mj.ctrl[:] = arm.ctrl
         # no sphere is monitored (``MujocoArm.compiled_step_for``): the human is not read
         record_shield_step(substep, t, dt, handles, mj, shield, arm.tau_external,

@@ -86,6 +86,9 @@ class CompiledShieldLoop:
             "reals": self.reals,
         }
         self._arrays.update(self._safety_arrays(wrapper))
+        self.latency = wrapper.telemetry.latency  # the kernels count into its arrays
+        self._arrays["latency"] = self.latency.counts
+        self._arrays["latency_max"] = self.latency.largest
         self._arrays["exact"] = np.array([compiled.checks_exact_chain], dtype=np.int64)
         self._arrays["human_next"] = np.zeros((3, human, 3))
         self.ran = False
@@ -197,6 +200,7 @@ class CompiledShieldLoop:
         elapsed = time.clock_gettime(time.CLOCK_MONOTONIC) - self.reals[SR.step_start]
         self.reals[SR.solve_time] += elapsed
         self.reals[SR.last_time] = elapsed
+        self.latency.record(elapsed)
         self._fallback = (substep, step)
         if step.python_reason is not None:
             self.wrapper.telemetry.note_python(step.python_reason)

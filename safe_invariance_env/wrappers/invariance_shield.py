@@ -43,7 +43,8 @@ constraints know them, ``docs/guarantee.md`` §5; MuJoCo forces it does not mode
 make the arm differ), ``preference_steps`` and ``preferences_relaxed`` (physics steps
 whose fallback relaxed preference rows to the guarantee behind them — feasible if that was
 all it gave up — and those rows' labels), ``solve_time_us`` (mean shield time per physics
-step), ``tau_nominal`` (the torque the shield was given, in place of an env's own) and
+step, with ``timing`` on; the run's p50 / p99 / max are :attr:`InvarianceShield.latency`),
+``tau_nominal`` (the torque the shield was given, in place of an env's own) and
 ``tau_applied`` (unless the env reports its own).
 
 Premises of the guarantee, checked at every physics step
@@ -81,6 +82,7 @@ from safe_invariance_env.shield.torque_shield import LyapunovRow, ShieldStep, To
 from safe_invariance_env.type_aliases import FloatArray
 from safe_invariance_env.wrappers.compiled_loop import CompiledShieldLoop
 from safe_invariance_env.wrappers.constraint_safety import ConstraintSafety
+from safe_invariance_env.wrappers.latency import LatencyHistogram
 from safe_invariance_env.wrappers.model_audit import friction_bound, refuse_unmodelled
 from safe_invariance_env.wrappers.premises import (
     KINEMATIC_MODEL_FIELDS,
@@ -420,6 +422,14 @@ class InvarianceShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         solver other than ``active_set``, ...) and those seen so far for single steps (an
         infeasible step's slack-QP fallback, ...), each warned about once."""
         return self.telemetry.python_reasons
+
+    @property
+    def latency(self) -> LatencyHistogram:
+        """The shield's time of every shielded physics step since the wrapper was made (or
+        last cleared), compiled and Python paths alike: ``latency.summary()`` gives p50 /
+        p99 / max in µs (:mod:`~safe_invariance_env.wrappers.latency`). Wall-clock, so it
+        differs between runs; ``info`` carries the mean only when ``timing`` is on."""
+        return self.telemetry.latency
 
     def _record_breaks_of_last_step(self, data: mujoco.MjData) -> None:
         """What only the state after a physics step tells of it: constraint forces during it

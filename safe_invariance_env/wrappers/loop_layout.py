@@ -35,6 +35,12 @@ over the shielded physics steps (s); step_start: clock at the latest shield step
 disturbance: δ (N·m); last_time: shield time of the latest physics step (s); force_bound:
 δ + ‖b‖₂ (N·m), what the force residual may reach (``PremiseMonitor.force_bound``)."""
 
+#: The shield-time histogram (``wrappers.latency``): bins per decade of seconds, the lower
+#: edge of the first bin (s) and the bin count (0.1 µs … 10 s).
+LATENCY_PER_DECADE = 50
+LATENCY_FLOOR = 1e-7
+LATENCY_BINS = 8 * LATENCY_PER_DECADE
+
 #: The arrays of the shield's part of a compiled env step (``CompiledShieldLoop.begin``):
 #: the shield's four workspace arrays; each sphere block's first sphere; the binding-row
 #: mask; the controlled dofs; the monitors' bounds (K, 4 + S), previous time (K,) and
@@ -47,7 +53,8 @@ disturbance: δ (N·m); last_time: shield time of the latest physics step (s); f
 #: the certified |τ_ext,j| T (n, or empty: not monitored; ``PremiseMonitor.external_budget``),
 #: and the prediction of the latest physics step, M̃ (n, n), M̃ q̇/Δt + τ + τ_ext − n (n,) and
 #: q (n,) at its start, with the joints' ``qpos`` addresses (``PremiseMonitor.friction``,
-#: ``.mass``, ``.momentum``, ``.position``, ``.qpos_index``).
+#: ``.mass``, ``.momentum``, ``.position``, ``.qpos_index``); the run's shield times per
+#: physics step, counts (LATENCY_BINS,) and maximum (1,) (``LatencyHistogram``).
 ShieldArrays = namedtuple(
     "ShieldArrays",
     "spec consts work iwork sphere_first binding dofs friction external_budget mass momentum "
@@ -55,7 +62,7 @@ ShieldArrays = namedtuple(
     "previous_time previous timespec "
     "jac jac_rotation ints reals scratch_handles scratch_qpos scratch_site_xpos "
     "scratch_xpos scratch_live_qpos exact human_next safety_room safety_keep_out "
-    "safety_spheres safety_ints safety_reals",
+    "safety_spheres safety_ints safety_reals latency latency_max",
 )
 """(continued) for an env that reports no safety of its own (``ConstraintSafety``), the
 rows' preference room, their keep-out and sphere masks (int 0/1) and the safety
@@ -138,6 +145,8 @@ def no_shield_arrays(dofs: int, spheres: int) -> ShieldArrays:
         reals=np.zeros(len(SR)),
         **no_scratch_arrays(spheres),
         **no_safety_arrays(),
+        latency=np.zeros(LATENCY_BINS, dtype=np.int64),
+        latency_max=np.zeros(1),
     )
 
 

@@ -43,6 +43,9 @@ from safe_invariance_env.wrappers.loop_layout import (
     BREAK_INFEASIBLE,
     BREAK_INTEGRATOR,
     BREAK_UNMODELLED_FORCE,
+    LATENCY_BINS,
+    LATENCY_FLOOR,
+    LATENCY_PER_DECADE,
     SAFETY_INTS,
     SAFETY_REALS,
     SI,
@@ -102,6 +105,22 @@ def clock(clock_id, timespec):
     """Seconds on clock ``clock_id`` (time.perf_counter's, CLOCK_MONOTONIC on Linux)."""
     _clock_gettime(clock_id, timespec.ctypes.data)
     return timespec[0] + 1e-9 * timespec[1]
+
+
+@kernel
+def record_shield_time(shield, elapsed):
+    """A shielded physics step took ``elapsed`` s: the env step's sum and latest time
+    (``SR.solve_time``, ``SR.last_time``) and the run's histogram and maximum
+    (``LatencyHistogram.record``; its bin, ``latency.bin_of``)."""
+    reals = shield.reals
+    reals[SR.solve_time] += elapsed
+    reals[SR.last_time] = elapsed
+    index = 0
+    if elapsed > LATENCY_FLOOR:
+        index = min(int(LATENCY_PER_DECADE * np.log10(elapsed / LATENCY_FLOOR)), LATENCY_BINS - 1)
+    shield.latency[index] += 1
+    if elapsed > shield.latency_max[0]:
+        shield.latency_max[0] = elapsed
 
 
 @kernel

@@ -25,6 +25,7 @@ from safe_invariance_env.constraints.base import (
 from safe_invariance_env.shield.step import ShieldStep
 from safe_invariance_env.type_aliases import FloatArray, IntArray
 from safe_invariance_env.wrappers.constraint_safety import ConstraintSafety
+from safe_invariance_env.wrappers.latency import LatencyHistogram
 from safe_invariance_env.wrappers.loop_layout import SI, SR
 
 #: ‖τ_c − τ_no‖ (N·m) above which a physics step counts as corrected.
@@ -57,6 +58,7 @@ class EnvStepTelemetry:
         self.safety = safety
         self.warn_python = warn_python
         self._python_told: set[str] = set()
+        self.latency = LatencyHistogram()  # over the env's life, not one env step
         self.begin()
 
     def begin(self) -> None:
@@ -96,6 +98,7 @@ class EnvStepTelemetry:
         if step.preferences_relaxed.size:
             self.record_preferences(step.preferences_relaxed)
         self.time += step.solve_time
+        self.latency.record(step.solve_time)
         if step.active_rows.size:
             self.binding.update(step.active_rows.tolist())
         self.tau_nominal, self.tau = step.tau_nominal, step.tau
