@@ -49,6 +49,7 @@ from safe_invariance_env.evaluation import (
     evaluate,
     markdown_table,
     separation_table,
+    shield_latency,
 )
 from safe_invariance_env.paper.experiment import run_paper_experiment
 
@@ -203,10 +204,23 @@ def _evaluate(args: argparse.Namespace) -> int:
     print(f"({seconds:.0f} s, seeds {args.seed}…{args.seed + args.episodes - 1})")
     if args.iso_15066:
         print(separation_table(rows))
+    latency = {
+        f"{policy} shield {'on' if shielded else 'off'}": summary
+        for (policy, shielded), episodes in grouped.items()
+        if (summary := shield_latency(episodes)) is not None
+    }
+    for name, summary in latency.items():
+        print(
+            f"shield time per physics step, {name}: p50 {summary['p50_us']:.1f} µs, "
+            f"p99 {summary['p99_us']:.1f} µs, max {summary['max_us']:.1f} µs "
+            f"({summary['samples']} steps)"
+        )
     if args.markdown:
         args.markdown.write_text(table + "\n")
     if args.json:
-        write_json(args.json, _payload(args, inputs, rows, seconds), default=_jsonable)
+        payload = _payload(args, inputs, rows, seconds)
+        payload["run_dependent"]["shield_latency"] = latency
+        write_json(args.json, payload, default=_jsonable)
     if args.plots:
         _write_plots(grouped, args.plots)
     if args.video:

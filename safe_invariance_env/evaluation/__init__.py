@@ -5,7 +5,8 @@
 (every column, :data:`COLUMNS`, or the default few, :data:`COMPACT_COLUMNS`);
 :mod:`~safe_invariance_env.evaluation.plots` and :mod:`~safe_invariance_env.evaluation.video`
 draw them; :mod:`~safe_invariance_env.evaluation.separation` reads the runs in ISO/TS
-15066's terms (:func:`separation_table`); :mod:`~safe_invariance_env.paper.experiment` is
+15066's terms (:func:`separation_table`); :func:`shield_latency` reads the shield's time
+per physics step of a run (p50 / p99 / max); :mod:`~safe_invariance_env.paper.experiment` is
 the paper's experiment (Sec. V).
 ``evaluate.py`` is the command line over this.
 """
@@ -22,6 +23,7 @@ from safe_invariance_env.evaluation.episodes import (
     evaluate,
     markdown_table,
     run_job,
+    shield_latency,
     summarize,
 )
 from safe_invariance_env.evaluation.separation import separation_table
@@ -39,5 +41,6 @@ __all__ = [
     "markdown_table",
     "run_job",
     "separation_table",
+    "shield_latency",
     "summarize",
 ]

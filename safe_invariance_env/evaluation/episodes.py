@@ -23,6 +23,7 @@ from safe_invariance_env.core.validation import InvalidInputError
 from safe_invariance_env.evaluation.separation import SeparationTally, separation_probe
 from safe_invariance_env.execution import Backend, run_jobs
 from safe_invariance_env.type_aliases import FloatArray
+from safe_invariance_env.wrappers.latency import LatencyHistogram, merged
 from safe_invariance_env.wrappers.safety_monitor import safety_rates
 
 #: PandaHuman's physics step (s).
@@ -63,6 +64,7 @@ class Episode:
     clearance: list[float] = field(default_factory=list)
     trace: dict[str, list[float]] = field(default_factory=dict)
     separation: SeparationTally | None = None  # the ISO/TS 15066 view, when probed
+    latency: LatencyHistogram | None = None  # the shield's time per physics step, if shielded
 
 
 @dataclass(frozen=True)
@@ -136,6 +138,8 @@ def run_job(job: Job) -> list[Episode]:
     for index, seed in enumerate(job.seeds):
         controller.reset(seed)
         obs, _ = env.reset(seed=seed)
+        if shield is not None:
+            shield.latency.clear()
         episode = Episode()
         tracing = job.trace and index == 0
         distances: list[float] = []
@@ -162,6 +166,7 @@ def run_job(job: Job) -> list[Episode]:
         episode.tracking_error = float(np.mean(distances))
         episode.success = bool(distances[-1] < base.config.goal_tolerance)
         episode.separation = None if probe is None else probe.tally
+        episode.latency = None if shield is None else shield.latency.copy()
         episodes.append(episode)
     env.close()
     return episodes
@@ -216,6 +221,14 @@ def _trace(
         ("force_toward", float(np.asarray(info["push_force"]) @ toward)),
     ):
         trace.setdefault(key, []).append(float(value))
+
+
+def shield_latency(episodes: Sequence[Episode]) -> dict[str, Any] | None:
+    """p50 / p99 / max of the shield's time per physics step over ``episodes``, µs
+    (:meth:`LatencyHistogram.summary`); None if none was shielded. Wall-clock: it differs
+    between runs, and is kept apart from the result rows."""
+    histograms = [e.latency for e in episodes if e.latency is not None]
+    return merged(histograms).summary() if histograms else None
 
 
 def summarize(policy: str, shielded: bool, frame_skip: int, episodes: Sequence[Episode]) -> dict:
