@@ -425,6 +425,51 @@ def training_env_options(config: Mapping[str, Any]) -> dict[str, Any]:
     return options
 
 
+def _shield_latency(vec_env: Any) -> dict[str, Any]:
+    """p50 / p99 / max of the shield's time per physics step in every training env since
+    this process started them (µs; ``LatencyHistogram.summary``)."""
+    from safe_invariance_env.wrappers.latency import merged
+
+    return merged(vec_env.get_attr("latency")).summary()
+
+
+#: The kernels a training env step runs, as (module, kernel) (``compiled_module``).
+_ENV_KERNELS = (
+    ("safe_invariance_env.envs.panda_kernels", "env_substeps"),
+    ("safe_invariance_env.shield.compiled.kernels", "shield_data"),
+)
+
+
+def _compile_before_workers(make_env: Callable[[], Any], n_envs: int) -> None:
+    """Compile the env step's kernels in this process, once, if numba has no cache of them:
+    the ``n_envs`` env processes then load the cache instead of each compiling them at
+    once (three compile lines, and a bar at 0 steps for a minute and a half)."""
+    from safe_invariance_env._jit import cache_index
+    from safe_invariance_env.shield.backends import compiled_module, use_compiled
+
+    if not use_compiled():
+        return
+    missing = []
+    for name, kernel in _ENV_KERNELS:
+        module = compiled_module(name, kernel)
+        index = None if module is None else cache_index(getattr(module, kernel))
+        if index is not None and not index.exists():
+            missing.append(kernel)
+    if not missing:
+        return
+    print(
+        f"train.py: compiling the env step and shield kernels once before the {n_envs} env "
+        "processes start (about a minute, once per machine; numba caches them)",
+        file=sys.stderr,
+        flush=True,
+    )
+    env = make_env()
+    try:
+        env.step(env.action_space.sample())
+    finally:
+        env.close()
+
+
 def _env_factory(config: Mapping[str, Any], rank: int, own_process: bool):
     def make() -> Any:
         from stable_baselines3.common.monitor import Monitor
@@ -561,6 +606,8 @@ def _setup(
     torch.set_num_threads(1)  # the env processes have the cores; the MLP is small
     n_envs = config["n_envs"]
     factories = [_env_factory(config, rank, n_envs > 1) for rank in range(n_envs)]
+    if n_envs > 1:
+        _compile_before_workers(factories[0], n_envs)
     vec_env = (
         SubprocVecEnv(factories, start_method="spawn") if n_envs > 1 else DummyVecEnv(factories)
     )
@@ -641,6 +688,7 @@ def _learn(
             monitor.drop_after(model.num_timesteps)
         save_model(model, run)
         training_safety = monitor.safety(running=not interrupted)
+        latency = _shield_latency(vec_env) if config["shield"].get("enabled", True) else None
         vec_env.close()
     tenth = max(len(monitor.records) // 10, 1)
     summary: dict[str, Any] = {
@@ -653,6 +701,8 @@ def _learn(
         "training_first_10pct": episode_means(monitor.records[:tenth]),
         "training_last_10pct": episode_means(monitor.records[-tenth:]),
     }
+    if latency is not None:
+        summary["shield_latency"] = latency
     if interrupted:
         summary["signal"] = signal.Signals(monitor.stop_signal).name
     write_atomic(run / "summary.json", json.dumps(summary, indent=2))

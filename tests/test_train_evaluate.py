@@ -112,6 +112,11 @@ def compared_run(tmp_path_factory) -> tuple[Path, dict]:
 def test_summary_has_the_evaluation_and_the_unshielded_twin(compared_run, capsys) -> None:
     run, summary = compared_run
     twin = summary["unshielded"]
+    # the shield timed every physics step of the 128 env steps of 20 ms (1 ms each)
+    latency = summary["shield_latency"]
+    assert latency["samples"] == 128 * 20
+    assert 0.0 < latency["p50_us"] <= latency["p99_us"] <= latency["max_us"]
+    assert "shield_latency" not in json.loads((run / "unshielded" / "summary.json").read_text())
     assert twin["run"] == str(run / "unshielded")
     assert json.loads((run / "unshielded" / "summary.json").read_text())["shielded"] is False
     for result in (summary, twin):
@@ -568,8 +573,12 @@ def test_evaluate_names_two_models_apart(interrupted_run, tmp_path, capsys) -> N
     out, plots = tmp_path / "result.json", tmp_path / "plots"
     options = ["--workers", "1", "--only", "shielded", "--json", str(out), "--plots", str(plots)]
     assert evaluate.main([*argv, *options]) == 0
-    labels = [row["policy"] for row in json.loads(out.read_text())["results"]]
+    payload = json.loads(out.read_text())
+    labels = [row["policy"] for row in payload["results"]]
     assert labels == [f"ppo:tiny/{checkpoint.stem}", "zero", "ppo:tiny"]
+    latency = payload["run_dependent"]["shield_latency"]  # one per shielded policy
+    assert list(latency) == [f"{label} shield on" for label in labels]
+    assert all(entry["samples"] > 0 for entry in latency.values())
     assert (plots / f"episode_ppo_tiny_{checkpoint.stem}.png").is_file()
     assert (plots / "episode_ppo_tiny.png").is_file()
     assert policy_labels(["a/model.zip", "zero"]) == {"a/model.zip": "ppo", "zero": "zero"}
@@ -859,3 +868,35 @@ def test_the_shield_section_chooses_the_chain() -> None:
         env = make_env({}, options)
         assert find_wrapper(env, InvarianceShield).shield.exact_chain is exact
         env.close()
+
+
+def test_kernels_compile_once_in_the_main_process_before_the_env_processes(
+    tmp_path, monkeypatch, capsys
+) -> None:
+    pytest.importorskip("numba")
+    import safe_invariance_env._jit as jit
+    from safe_invariance_env.shield.backends import use_compiled
+
+    if not use_compiled():
+        pytest.skip("the numpy backend is forced (SAFE_INVARIANCE_BACKEND=numpy)")
+    stepped: list[str] = []
+
+    class Env:
+        action_space = type("Space", (), {"sample": staticmethod(lambda: 0)})()
+
+        def step(self, action) -> None:
+            stepped.append("step")
+
+        def close(self) -> None:
+            stepped.append("close")
+
+    cached = tmp_path / "cached.nbi"
+    cached.write_bytes(b"")
+    monkeypatch.setattr(jit, "cache_index", lambda kernel: cached)
+    training._compile_before_workers(Env, 2)  # cached: the env processes load it
+    assert stepped == [] and capsys.readouterr().err == ""
+    monkeypatch.setattr(jit, "cache_index", lambda kernel: tmp_path / "absent.nbi")
+    training._compile_before_workers(Env, 2)
+    assert stepped == ["step", "close"]
+    err = capsys.readouterr().err
+    assert "compiling the env step and shield kernels once before the 2 env processes" in err
