@@ -11,7 +11,13 @@ Measures in one run, on this machine, and prints a table (see the README, "Bench
 4. PandaHuman-v1 env steps/s unshielded vs shielded per backend and solver, and with the
    exact chain (interleaved), SB3 PPO training frames/s with and without the shield, and
    Pusher-v5 env steps/s unshielded vs shielded (the compiled env step of any arm);
-5. scaling: shield time vs rows, and on a 2-DOF arm vs the 7-DOF Panda.
+5. scaling: shield time vs rows (with the log-log growth), on a 2-DOF arm vs the 7-DOF
+   Panda, and per physics step (p50 / p99 / max) with 1, 2, 4, 8 shielded envs in one
+   process; ``--plot PNG`` draws it.
+
+Every shield time is given with its tail: p50 / p99 / max per row count and backend, and
+inside the env step from the wrappers' own histograms (``InvarianceShield.latency``).
+``--from JSON`` prints (and plots) an earlier run's report without measuring.
 
 The full run takes ≈ 2 min on this 2-core machine (2026-12-19); ``--quick`` is a
 smoke test with tiny sample counts (its numbers mean nothing). Absolute times vary with the
@@ -39,15 +45,18 @@ from tqdm import tqdm
 
 from safe_invariance_env.bench import sections
 from safe_invariance_env.bench.setups import ROW_COUNTS
+from safe_invariance_env.bench.timing import row_growth
 from safe_invariance_env.core.solvers import available_solvers
 
 #: What the shield's cost is judged against (default backend, ``active_set``): (limit,
-#: whether larger is better, stretch goal or None).
+#: whether larger is better, stretch goal or None). The limits are what a release must
+#: keep; the stretch goals of the first, second and fourth are the performance issue's
+#: targets (shielded ≥ 0.8 × unshielded, ≤ 2 × ``mj_step``, 400-row p99 ≤ 150 µs).
 TARGETS = {
     "shielded_throughput_ratio": (0.5, True, 0.8),
-    "shielded_physics_step_over_mj_step": (8.0, False, 5.0),
+    "shielded_physics_step_over_mj_step": (8.0, False, 2.0),
     "compiled_call_over_model_10_rows": (2.0, False, None),
-    "compiled_call_400_rows_p99_us": (1000.0, False, None),
+    "compiled_call_400_rows_p99_us": (1000.0, False, 150.0),
     "ppo_fps_ratio": (0.7, True, None),
     "pusher_throughput_ratio": (0.5, True, None),
     "peer_speedup_min": (10.0, True, None),
@@ -70,6 +79,8 @@ class Budget:
     ppo_timesteps: int = 2048
     ppo_n_steps: int = 256
     dof_steps: int = 2000
+    env_counts: tuple[int, ...] = (1, 2, 4, 8)  # shielded envs in one process
+    count_env_steps: int = 100  # per env and count
 
 
 QUICK = Budget(
@@ -85,6 +96,8 @@ QUICK = Budget(
     ppo_timesteps=32,
     ppo_n_steps=32,
     dof_steps=60,
+    env_counts=(1, 2),
+    count_env_steps=2,
 )
 
 
@@ -137,6 +150,7 @@ def run(budget: Budget, solvers: tuple[str, ...], progress: bool = True) -> dict
                     for r in analytic
                 ],
                 "dof": sections.dof_scaling(budget.dof_steps, spheres=10),
+                "envs": sections.env_count_scaling(budget.env_counts, budget.count_env_steps),
             }
     report["targets"] = targets(report)
     report["meta"] = {
@@ -207,6 +221,12 @@ def _us(stats: dict[str, float]) -> str:
     return f"{stats['median_us']:8.1f} / {stats['p99_us']:8.1f}"
 
 
+def _tail(stats: dict[str, float]) -> str:
+    """p50 / p99 / max, µs (a bench file written before max was measured shows ``—``)."""
+    largest = f"{stats['max_us']:8.1f}" if "max_us" in stats else f"{'—':>8}"
+    return f"{stats['median_us']:7.1f} / {stats['p99_us']:7.1f} / {largest}"
+
+
 def print_report(report: dict[str, Any]) -> None:
     """The tables, in the order of the sections."""
     _print_header(report["meta"])
@@ -231,15 +251,15 @@ def _print_header(meta: dict[str, Any]) -> None:
 
 def _print_shield_calls(cells: list[dict[str, Any]]) -> None:
     """Section 1: each (rows, backend, solver) cell's model read, shield and total (µs)."""
-    print("\n1. Shield call on the Panda (µs, median / p99)")
+    print("\n1. Shield call on the Panda (µs; model, shield: p50 / p99; total: p50 / p99 / max)")
     print(
-        f"{'rows':>5} {'backend':<9} {'solver':<11} {'model':>19} {'shield':>19} {'total':>19} "
+        f"{'rows':>5} {'backend':<9} {'solver':<11} {'model':>19} {'shield':>19} {'total':>26} "
         f"{'corr.':>6}"
     )
     for r in cells:
         print(
             f"{r['rows']:>5} {r['backend']:<9} {r['solver']:<11} {_us(r['model'])} "
-            f"{_us(r['shield'])} {_us(r['total'])} {100 * r['corrected_fraction']:5.0f}%"
+            f"{_us(r['shield'])} {_tail(r['total'])} {100 * r['corrected_fraction']:5.0f}%"
         )
 
 
@@ -290,9 +310,18 @@ def _print_throughput(throughput: dict[str, Any], ppo: dict[str, Any]) -> None:
     for name, value in throughput.items():
         if isinstance(value, dict):
             print(
-                f"   {name:<20} {value['steps_per_s']:7.0f} env steps/s "
+                f"   {name:<26} {value['steps_per_s']:7.0f} env steps/s "
                 f"({value['us_per_physics_step']:6.1f} µs per physics step), "
                 f"ratio {value['ratio_to_unshielded']:.2f}"
+            )
+    tails = {name: v["shield_latency"] for name, v in throughput.items()
+             if isinstance(v, dict) and "shield_latency" in v}  # fmt: skip
+    if tails:
+        print("   the shield's time per physics step in those runs (µs, p50 / p99 / max):")
+        for name, latency in tails.items():
+            print(
+                f"   {name:<26} {latency['p50_us']:7.1f} / {latency['p99_us']:7.1f} / "
+                f"{latency['max_us']:8.1f}  ({latency['samples']} physics steps)"
             )
     print(
         f"   PPO ({ppo['timesteps']} steps): {ppo['unshielded']['fps']:.0f} fps unshielded, "
@@ -316,12 +345,22 @@ def _print_scaling(scaling: dict[str, Any]) -> None:
     print("\n5. Scaling (compiled, active_set; µs median)")
     for r in scaling["rows"]:
         print(f"   {r['rows']:>4} rows: shield {r['shield']['median_us']:7.1f}")
+    growth = row_growth(scaling["rows"])
+    if growth is not None:
+        print(f"   growth 10 → 400 rows: total time ∝ rows^{growth:.2f} (log-log slope)")
     for r in scaling["dof"]:
         print(
             f"   {r['robot']:<9} {r['dof']} DOF, {r['rows']} rows: model "
             f"{r['model']['median_us']:6.1f}, shield {r['shield']['median_us']:6.1f} "
             f"(corrected {100 * r['corrected_fraction']:.0f}%, "
             f"infeasible {100 * r['infeasible_fraction']:.1f}%)"
+        )
+    for r in scaling.get("envs", []):  # (absent from bench files written before it)
+        latency = r["shield_latency"]
+        print(
+            f"   {r['envs']} shielded env(s) in one process: {r['steps_per_s']:6.0f} env steps/s;"
+            f" shield per physics step p50 / p99 / max {latency['p50_us']:.1f} / "
+            f"{latency['p99_us']:.1f} / {latency['max_us']:.1f} µs"
         )
 
 
@@ -348,16 +387,38 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--json", type=Path, default=Path("bench.json"), metavar="PATH", help="output file"
     )
     parser.add_argument("--quick", action="store_true", help="tiny smoke run (seconds)")
+    parser.add_argument(
+        "--plot", type=Path, metavar="PNG", help="also draw the scaling figure (log-log) there"
+    )
+    parser.add_argument(
+        "--from",
+        dest="source",
+        type=Path,
+        metavar="JSON",
+        help="measure nothing: print (and --plot) the report of an earlier run",
+    )
     # the options of cli.common.add_json/add_progress (cli is a layer above bench)
     parser.add_argument(
         "--no-progress", "--quiet", dest="progress", action="store_false", help="no progress bar"
     )
     args = parser.parse_args(argv)
-    solvers = tuple(s for s in ("active_set", "daqp", "clarabel") if s in available_solvers())
-    report = run(QUICK if args.quick else Budget(), solvers, progress=args.progress)
-    print_report(report)
-    args.json.write_text(json.dumps(report, indent=1))
-    print(f"\nwrote {args.json}")
+    if args.source is not None:
+        try:
+            report = json.loads(args.source.read_text())
+        except (OSError, json.JSONDecodeError) as error:
+            parser.error(f"--from: cannot read {args.source}: {error}")
+        print_report(report)
+    else:
+        solvers = tuple(s for s in ("active_set", "daqp", "clarabel") if s in available_solvers())
+        report = run(QUICK if args.quick else Budget(), solvers, progress=args.progress)
+        print_report(report)
+        args.json.write_text(json.dumps(report, indent=1))
+        print(f"\nwrote {args.json}")
+    if args.plot is not None:
+        from safe_invariance_env.bench.plots import plot_scaling
+
+        plot_scaling(report, args.plot)
+        print(f"wrote {args.plot}")
     return 0
 
 

@@ -31,6 +31,7 @@ from safe_invariance_env.robots.panda import PANDA_XML
 from safe_invariance_env.shield.torque_shield import TorqueShield
 from safe_invariance_env.type_aliases import FloatArray
 from safe_invariance_env.wrappers.invariance_shield import InvarianceShield
+from safe_invariance_env.wrappers.latency import merged
 from safe_invariance_env.wrappers.stepping import JointMotors, TorqueFilter, physics_step
 
 ENV_ID = "SafeInvariance/PandaHuman-v1"
@@ -454,6 +455,8 @@ def env_throughput(
     rates: dict[str, list[float]] = {name: [] for name in variants}
     for env in variants.values():  # warm-up
         _run_env(env, 2, seed, per_physics=False)
+        if isinstance(env, InvarianceShield):
+            env.latency.clear()  # the tail of the timed rounds only
     for k in range(rounds):
         for name, env in variants.items():
             rates[name].append(_run_env(env, env_steps, seed + k, per_physics=False))
@@ -475,6 +478,9 @@ def env_throughput(
             "ratio_to_unshielded": median / raw,
             "all_rounds": values,
         }
+        env = variants[name]
+        if isinstance(env, InvarianceShield):  # the shield's time per physics step, its tail
+            result[name]["shield_latency"] = env.latency.summary()
     for env in variants.values():
         env.close()
     return result
@@ -574,4 +580,34 @@ def dof_scaling(physics_steps: int, spheres: int, seed: int = 0) -> list[dict[st
         results.append(
             recorder.result(robot=name, dof=arm.model.nv, rows=spheres, solver="active_set")
         )
+    return results
+
+
+def env_count_scaling(counts: Sequence[int], env_steps: int, seed: int = 0) -> list[dict[str, Any]]:
+    """Section 5c: N shielded PandaHuman-v1 envs in one process (compiled backend), stepped
+    round-robin for ``env_steps`` env steps each under random actions: the process's env
+    steps/s and the shield's time per physics step over all N (p50 / p99 / max, the
+    wrappers' :attr:`~InvarianceShield.latency`). Each env is its own MjData and workspace:
+    what grows with N is their share of the caches, not the work per step."""
+    results = []
+    for count in counts:
+        envs = [InvarianceShield(gym.make(ENV_ID), backend="compiled") for _ in range(count)]
+        rngs = [np.random.default_rng(seed + i) for i in range(count)]
+        for i, env in enumerate(envs):
+            env.reset(seed=seed + i)
+            env.step(rngs[i].uniform(-1.0, 1.0, 7))  # warm-up
+            env.latency.clear()
+        start = clock()
+        for _ in range(env_steps):
+            for env, rng in zip(envs, rngs, strict=True):
+                _, _, terminated, truncated, _ = env.step(rng.uniform(-1.0, 1.0, 7))
+                if terminated or truncated:
+                    env.reset()
+        seconds = clock() - start
+        latency = merged(env.latency for env in envs).summary()
+        results.append(
+            {"envs": count, "steps_per_s": count * env_steps / seconds, "shield_latency": latency}
+        )
+        for env in envs:
+            env.close()
     return results

@@ -35,7 +35,7 @@ import argparse
 import json
 import re
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -353,18 +353,49 @@ def paper_experiment_table(folder: Path = RESULTS) -> str:
 
 def bench_calls_table(folder: Path = RESULTS) -> str:
     """The shield's time per call (``TorqueShield.from_data``: MjData → τ_c), by row count,
-    backend and solver: median / p99 µs, and the model read within it."""
+    backend and solver: p50 / p99 / max µs, and the model read within it."""
     rows = []
     for row in _load(folder, "bench.json")["shield_call"]:
         total, model = row["total"], row["model"]
         rows.append((
             f"{row['rows']}", row["backend"], f"`{row['solver']}`",
-            f"{total['median_us']:.1f} / {total['p99_us']:.0f}",
+            f"{total['median_us']:.1f} / {total['p99_us']:.0f} / {total['max_us']:.0f}",
             f"{model['median_us']:.1f}", f"{row['corrected_fraction']:.2f}",
         ))  # fmt: skip
-    header = ("rows", "backend", "solver", "call µs, median / p99", "model read µs (median)",
-              "corrected")  # fmt: skip
+    header = ("rows", "backend", "solver", "call µs, p50 / p99 / max",
+              "model read µs (median)", "corrected")  # fmt: skip
     return _table(header, rows)
+
+
+def bench_latency_table(folder: Path = RESULTS) -> str:
+    """The shield's time per physics step inside PandaHuman-v1's env step, from the
+    wrappers' histograms: per variant of the throughput section and per count of
+    shielded envs in one process (p50 / p99 / max µs), and the row growth's exponent."""
+    from safe_invariance_env.bench.timing import row_growth
+
+    report = _load(folder, "bench.json")
+    rows = []
+    for name, variant in report["throughput"].items():
+        if isinstance(variant, dict) and "shield_latency" in variant:
+            rows.append((f"`{name}`", "1", _tail(variant["shield_latency"]),
+                         f"{variant['steps_per_s']:,.0f}"))  # fmt: skip
+    for entry in report["scaling"]["envs"]:
+        rows.append(("`compiled:active_set`", f"{entry['envs']}",
+                     _tail(entry["shield_latency"]), f"{entry['steps_per_s']:,.0f}"))  # fmt: skip
+    header = ("shield", "envs in the process", "per physics step µs, p50 / p99 / max",
+              "env steps/s (the process)")  # fmt: skip
+    growth = row_growth(report["scaling"]["rows"])
+    said = (
+        ""
+        if growth is None
+        else f"\n\nOne compiled call's median grows as rows^{growth:.2f} from 10 to 400 rows."
+    )
+    return _table(header, rows) + said
+
+
+def _tail(latency: Mapping[str, Any]) -> str:
+    """p50 / p99 / max of a ``LatencyHistogram.summary``, µs."""
+    return f"{latency['p50_us']:.1f} / {latency['p99_us']:.1f} / {latency['max_us']:.0f}"
 
 
 def bench_targets_table(folder: Path = RESULTS) -> str:
@@ -407,6 +438,7 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "paper_experiment": paper_experiment_table,
     "bench_calls": bench_calls_table,
     "bench_targets": bench_targets_table,
+    "bench_latency": bench_latency_table,
     "bench_conditions": bench_conditions,
 }
 
