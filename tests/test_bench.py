@@ -83,6 +83,7 @@ def test_quick_bench_writes_every_documented_key(tmp_path, capsys) -> None:
     assert set(report["pusher"]) >= {"unshielded", "compiled_loop", "python_loop"}
     assert {r["dof"] for r in report["scaling"]["dof"]} == {2, 7}
     assert [r["envs"] for r in report["scaling"]["envs"]] == [1, 2]
+    assert math.isfinite(report["scaling"]["row_growth"])  # rows^k from 10 to 400 rows
     for r in report["scaling"]["envs"]:  # 2 env steps of 20 physics steps per env
         assert r["shield_latency"]["samples"] == 2 * 20 * r["envs"]
     assert set(report["targets"]) == set(TARGETS)

@@ -152,6 +152,7 @@ def run(budget: Budget, solvers: tuple[str, ...], progress: bool = True) -> dict
                 "dof": sections.dof_scaling(budget.dof_steps, spheres=10),
                 "envs": sections.env_count_scaling(budget.env_counts, budget.count_env_steps),
             }
+            report[key]["row_growth"] = row_growth(report[key]["rows"])
     report["targets"] = targets(report)
     report["meta"] = {
         "date": datetime.date.today().isoformat(),
@@ -345,7 +346,7 @@ def _print_scaling(scaling: dict[str, Any]) -> None:
     print("\n5. Scaling (compiled, active_set; µs median)")
     for r in scaling["rows"]:
         print(f"   {r['rows']:>4} rows: shield {r['shield']['median_us']:7.1f}")
-    growth = row_growth(scaling["rows"])
+    growth = scaling.get("row_growth")
     if growth is not None:
         print(f"   growth 10 → 400 rows: total time ∝ rows^{growth:.2f} (log-log slope)")
     for r in scaling["dof"]:

@@ -371,8 +371,6 @@ def bench_latency_table(folder: Path = RESULTS) -> str:
     """The shield's time per physics step inside PandaHuman-v1's env step, from the
     wrappers' histograms: per variant of the throughput section and per count of
     shielded envs in one process (p50 / p99 / max µs), and the row growth's exponent."""
-    from safe_invariance_env.bench.timing import row_growth
-
     report = _load(folder, "bench.json")
     rows = []
     for name, variant in report["throughput"].items():
@@ -384,7 +382,7 @@ def bench_latency_table(folder: Path = RESULTS) -> str:
                      _tail(entry["shield_latency"]), f"{entry['steps_per_s']:,.0f}"))  # fmt: skip
     header = ("shield", "envs in the process", "per physics step µs, p50 / p99 / max",
               "env steps/s (the process)")  # fmt: skip
-    growth = row_growth(report["scaling"]["rows"])
+    growth = report["scaling"].get("row_growth")
     said = (
         ""
         if growth is None
