@@ -746,7 +746,7 @@ class PandaHumanEnv(MujocoEnv):
         centers, velocities, _ = self.human_state(float(data.time))
         force = self._push_force if self.config.pushes.measured else np.zeros(3)
         q, qdot = data.qpos, data.qvel
-        if self.config.state_error != StateError():
+        if not self.config.state_error.exact:
             q, qdot = self.config.state_error.observed(q, qdot, self._sensor_rng)
         parts = [q, qdot, ee, self.goal - ee]
         for center, velocity in zip(centers, velocities, strict=True):

@@ -146,6 +146,11 @@ class StateError:
         check.real("position", low=0.0, unit="rad")
         check.real("velocity", low=0.0, unit="rad/s")
 
+    @property
+    def exact(self) -> bool:
+        """Whether the observation reports the state as it is (no quantum, no noise)."""
+        return not self.position and not self.velocity
+
     def observed(
         self, q: FloatArray, qdot: FloatArray, rng: np.random.Generator | None
     ) -> tuple[FloatArray, FloatArray]:
