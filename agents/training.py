@@ -70,6 +70,7 @@ from safe_invariance_env.wrappers.safety_monitor import safety_rates
 #: The default config; ``configs/train.yaml`` holds the same values (tested).
 DEFAULTS: dict[str, Any] = {
     "name": "ppo_shielded",
+    "algorithm": "ppo",
     "seed": 0,
     "total_timesteps": 600_000,
     "n_envs": 2,
@@ -93,13 +94,19 @@ DEFAULTS: dict[str, Any] = {
         "ent_coef": 0.0,
         "policy_kwargs": {"net_arch": [128, 128], "log_std_init": -1.0},
     },
+    "lagrangian": {"cost_limit": 25.0, "lambda_init": 0.001, "lambda_lr": 0.035},
 }
+
+#: ``algorithm``: SB3's PPO, or PPO-Lagrangian on the env's ``info["cost"]``
+#: (``safe_invariance_env.controllers.lagrangian``, its options under ``lagrangian``).
+ALGORITHMS = ("ppo", "ppo_lagrangian")
 
 
 #: Types of the config's own keys. ``env`` and ``shield`` options are checked by building
 #: the env (:func:`check_shield_options`), ``ppo`` ones against PPO's signature.
 SCHEMA: dict[str, Any] = {
     "name": str,
+    "algorithm": str,
     "seed": NonNegativeInt,
     "total_timesteps": PositiveInt,
     "n_envs": PositiveInt,
@@ -113,6 +120,11 @@ SCHEMA: dict[str, Any] = {
     "runs_dir": str,
     "env": dict[str, Any],
     "ppo": dict[str, Any],
+    "lagrangian": {
+        "cost_limit": NonNegativeFloat,
+        "lambda_init": NonNegativeFloat,
+        "lambda_lr": PositiveFloat,
+    },
 }
 
 
@@ -136,6 +148,11 @@ def check_config(config: Mapping[str, Any]) -> dict[str, Any]:
     """The whole config typed and checked (:class:`ConfigError` naming the key, what was
     expected and what was got), so that a bad value fails before a run folder exists."""
     config = check_schema(config, SCHEMA)
+    if config["algorithm"] not in ALGORITHMS:
+        raise ConfigError(
+            f"algorithm: expected one of {', '.join(map(repr, ALGORITHMS))}, "
+            f"got {config['algorithm']!r}"
+        )
     check_env_options(config["env"])
     config["ppo"] = check_ppo_options(config["ppo"])
     check_shield_options(config)
@@ -433,6 +450,17 @@ def _shield_latency(vec_env: Any) -> dict[str, Any]:
     return merged(vec_env.get_attr("latency")).summary()
 
 
+def _algorithm(config: Mapping[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """The SB3 class of the config's ``algorithm`` and the keywords it adds to ``ppo``'s."""
+    from stable_baselines3 import PPO
+
+    if config["algorithm"] == "ppo_lagrangian":
+        from safe_invariance_env.controllers.lagrangian import LagrangianPPO
+
+        return LagrangianPPO, dict(config["lagrangian"])
+    return PPO, {}
+
+
 #: The kernels a training env step runs, as (module, kernel) (``compiled_module``).
 _ENV_KERNELS = (
     ("safe_invariance_env.envs.panda_kernels", "env_substeps"),
@@ -598,7 +626,6 @@ def _setup(
     new, or loaded from ``model_path`` with its saved statistics and set to ``start``
     learned steps."""
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     from safe_invariance_env.controllers.sb3 import normalization_path
@@ -619,8 +646,9 @@ def _setup(
                 vec_env = VecNormalize.load(str(statistics), vec_env)
             else:  # returns are discounted with PPO's gamma, as rl-zoo3 does
                 vec_env = VecNormalize(vec_env, gamma=config["ppo"].get("gamma", 0.99))
+        algorithm, extra = _algorithm(config)
         if model_path is None:
-            model = PPO(
+            model = algorithm(
                 "MlpPolicy",
                 vec_env,
                 seed=config["seed"],
@@ -628,9 +656,10 @@ def _setup(
                 tensorboard_log=str(run / "tb"),
                 verbose=0,
                 **config["ppo"],
+                **extra,
             )
         else:  # the zip holds the PPO options (and the TensorBoard folder it was saved from)
-            model = PPO.load(model_path, env=vec_env, device="cpu")
+            model = algorithm.load(model_path, env=vec_env, device="cpu")
             model.tensorboard_log = str(run / "tb")  # a moved or copied run logs in its own
             model.set_random_seed(config["seed"] + start)
             model.num_timesteps = start
@@ -701,6 +730,15 @@ def _learn(
         "training_first_10pct": episode_means(monitor.records[:tenth]),
         "training_last_10pct": episode_means(monitor.records[-tenth:]),
     }
+    summary["algorithm"] = config["algorithm"]
+    if config["algorithm"] == "ppo_lagrangian":  # where the multiplier ended, and why
+        summary["lagrangian"] = {
+            "lambda": model.penalty,
+            "recent_episode_cost": float(np.mean(model.episode_costs))
+            if model.episode_costs
+            else None,
+            "cost_limit": model.cost_limit,
+        }
     if latency is not None:
         summary["shield_latency"] = latency
     if interrupted:

@@ -2,6 +2,7 @@
 # agents.training.DEFAULTS; tested). Override any key on the command
 # line: `python train.py --set total_timesteps=200000 ppo.learning_rate=1e-4 env.frame_skip=10`.
 name: ppo_shielded          # run folder: runs/<name>/ (-2, -3, ... if it exists)
+algorithm: ppo              # ppo, or ppo_lagrangian (PPO-Lagrangian on info["cost"]; options below)
 seed: 0
 total_timesteps: 600000     # env steps over all envs (1 env step = 20 physics steps of 1 ms)
 n_envs: 2                   # parallel env processes (one per core)
@@ -33,3 +34,7 @@ ppo:                        # stable_baselines3.PPO keywords
   policy_kwargs:
     net_arch: [128, 128]
     log_std_init: -1.0      # initial action std 0.37 (of env.ee_speed)
+lagrangian:                 # algorithm: ppo_lagrangian only (OmniSafe PPOLag's defaults)
+  cost_limit: 25.0          # episode cost allowed (cost = 1 per env step inside a human sphere)
+  lambda_init: 0.001        # initial Lagrange multiplier
+  lambda_lr: 0.035          # its Adam learning rate (one step per rollout)

@@ -900,3 +900,28 @@ def test_kernels_compile_once_in_the_main_process_before_the_env_processes(
     assert stepped == ["step", "close"]
     err = capsys.readouterr().err
     assert "compiling the env step and shield kernels once before the 2 env processes" in err
+
+
+def test_ppo_lagrangian_trains_resumes_and_evaluates_from_the_same_commands(
+    tmp_path, capsys
+) -> None:
+    from safe_invariance_env.controllers.lagrangian import is_lagrangian
+
+    argv = ["--quiet", "--no-shield", "--name", "lag", "--set", f"runs_dir={tmp_path}"]
+    options = ["algorithm=ppo_lagrangian", "lagrangian.cost_limit=0.5", "total_timesteps=128"]
+    assert train.main([*argv, *options, *TINY_RUN]) == 0
+    run = tmp_path / "lag"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["algorithm"] == "ppo_lagrangian" and summary["shielded"] is False
+    assert summary["lagrangian"]["cost_limit"] == 0.5 and summary["lagrangian"]["lambda"] >= 0.0
+    assert is_lagrangian(run / "model.zip") and is_lagrangian(run / "initial" / "model.zip")
+    assert train.main(["--quiet", "--resume", str(run), "--total-timesteps", "192"]) == 0
+    resumed = json.loads((run / "summary.json").read_text())
+    assert resumed["total_timesteps"] == 192 and resumed["algorithm"] == "ppo_lagrangian"
+    capsys.readouterr()
+    episodes = ["--episodes", "1", "--workers", "1", "--only", "unshielded"]
+    assert evaluate.main(["--run", str(run), "--policy", "zero", *episodes]) == 0
+    assert "| ppo " in capsys.readouterr().out
+    assert train.main([*argv, "--set", "algorithm=sac", *TINY_RUN]) == 2
+    err = capsys.readouterr().err
+    assert "algorithm: expected one of 'ppo', 'ppo_lagrangian', got 'sac'" in err

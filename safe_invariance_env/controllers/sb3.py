@@ -56,7 +56,7 @@ class SB3Policy(NominalController):
     """
 
     def __init__(self, path: str | Path, env: gym.Env | None = None) -> None:
-        from stable_baselines3 import PPO
+        from safe_invariance_env.controllers.lagrangian import load_sb3_model
 
         file = Path(path)
         if file.is_dir():
@@ -66,8 +66,8 @@ class SB3Policy(NominalController):
         if not zipfile.is_zipfile(file):
             raise InvalidInputError(f"{file}: not an SB3 model file (expected a .zip archive)")
         try:
-            self.model = PPO.load(file, device="cpu")
-        except (KeyError, ValueError, RuntimeError) as error:
+            self.model = load_sb3_model(file, device="cpu")  # PPO or PPO-Lagrangian
+        except (KeyError, ValueError, RuntimeError, zipfile.BadZipFile) as error:
             raise InvalidInputError(f"{file}: cannot load as an SB3 PPO model ({error})") from None
         self.path = file
         if env is not None:
