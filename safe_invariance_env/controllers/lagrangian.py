@@ -2,7 +2,9 @@
 
 :class:`LagrangianPPO` is SB3's PPO with a cost critic and a Lagrange multiplier λ ≥ 0,
 following OmniSafe's ``PPOLag`` (``omnisafe/algorithms/on_policy/naive_lagrange/ppo_lag.py``
-and ``omnisafe/common/lagrange.py``; defaults from ``omnisafe/configs/on-policy/PPOLag.yaml``):
+and ``omnisafe/common/lagrange.py``; defaults from ``omnisafe/configs/on-policy/PPOLag.yaml``).
+OmniSafe itself is not used: its ``pyproject.toml`` pins ``pandas == 2.0.3`` and
+``scikit_learn == 1.3.2``, releases built for numpy 1, beside our numpy 2 and Gymnasium 1.x.
 
 * the cost of an env step is the env's ``info["cost"]`` (PandaHuman: 1 if a physics step of
   it ended inside a human sphere; the Safety-Gymnasium convention);
