@@ -414,6 +414,53 @@ def write_atomic(path: Path, text: str) -> None:
     os.replace(temporary, path)
 
 
+#: What ``train.py --seeds`` aggregates over its runs: (name, path into summary.json).
+SEED_METRICS = (
+    ("eval_success_rate", ("eval_success_rate",)),
+    ("eval_return", ("eval_return_trained",)),
+    ("eval_violations", ("eval_violations",)),
+    ("eval_violations_without_premise_break", ("eval_violations_without_premise_break",)),
+    ("train_violation_steps", ("training_safety", "violations")),
+    ("train_limit_violation_steps", ("training_safety", "limit_violations")),
+    ("train_episodes_violated_without_premise_break",
+     ("training_safety", "episodes_violated_without_premise_break")),
+    ("train_seconds", ("train_seconds",)),
+    ("total_timesteps", ("total_timesteps",)),
+)  # fmt: skip
+
+
+def mean_ci95(values: Sequence[float]) -> dict[str, Any]:
+    """Mean, the half-width of its 95 % confidence interval (Student's t with n − 1 degrees
+    of freedom; None for one value) and the values."""
+    from scipy import stats
+
+    data = np.asarray(values, dtype=float)
+    half = None
+    if data.size > 1:
+        half = float(stats.t.ppf(0.975, data.size - 1) * data.std(ddof=1) / np.sqrt(data.size))
+    return {"mean": float(data.mean()), "ci95": half, "values": data.tolist()}
+
+
+def seed_summary(summaries: Mapping[int, Mapping[str, Any]]) -> dict[str, Any]:
+    """The runs of ``train.py --seeds`` (summary.json by seed) in one document: every
+    :data:`SEED_METRICS` entry the summaries have, as :func:`mean_ci95` over the seeds."""
+    out: dict[str, Any] = {
+        "seeds": sorted(summaries),
+        "runs": [summaries[seed]["run"] for seed in sorted(summaries)],
+    }
+    for name, path in SEED_METRICS:
+        values = []
+        for seed in sorted(summaries):
+            node: Any = summaries[seed]
+            for key in path:
+                node = node.get(key) if isinstance(node, Mapping) else None
+            if node is not None:
+                values.append(float(node))
+        if len(values) == len(summaries):
+            out[name] = mean_ci95(values)
+    return out
+
+
 def rollout_steps(config: Mapping[str, Any]) -> int:
     """The env steps of one PPO rollout of a run config: ``n_steps`` (SB3's default 2048)
     in each of ``n_envs`` envs."""

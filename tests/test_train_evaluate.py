@@ -925,3 +925,36 @@ def test_ppo_lagrangian_trains_resumes_and_evaluates_from_the_same_commands(
     assert train.main([*argv, "--set", "algorithm=sac", *TINY_RUN]) == 2
     err = capsys.readouterr().err
     assert "algorithm: expected one of 'ppo', 'ppo_lagrangian', got 'sac'" in err
+
+
+def test_seeds_trains_one_run_per_seed_and_writes_their_mean_and_ci(tmp_path, capsys) -> None:
+    tiny = [item for item in TINY_RUN if not item.startswith("eval_episodes")]
+    argv = ["--quiet", "--name", "many", "--seeds", "3", "5", "--set", f"runs_dir={tmp_path}"]
+    assert train.main([*argv, "total_timesteps=64", "eval_episodes=1", *tiny]) == 0
+    out = capsys.readouterr().out
+    aggregate = json.loads((tmp_path / "many_seeds.json").read_text())
+    assert aggregate["seeds"] == [3, 5]
+    assert aggregate["runs"] == [str(tmp_path / "many_seed3"), str(tmp_path / "many_seed5")]
+    summaries = [json.loads((tmp_path / f"many_seed{s}" / "summary.json").read_text())
+                 for s in (3, 5)]  # fmt: skip
+    seeds = [yaml.safe_load((tmp_path / f"many_seed{s}" / "config.yaml").read_text())["seed"]
+             for s in (3, 5)]  # fmt: skip
+    assert seeds == [3, 5]
+    success = aggregate["eval_success_rate"]
+    assert success["values"] == [s["eval_success_rate"] for s in summaries]
+    assert success["mean"] == pytest.approx(np.mean(success["values"]))
+    # two seeds: t(0.975, 1) = 12.706 times the standard error
+    spread = np.std(success["values"], ddof=1) / np.sqrt(2)
+    assert success["ci95"] == pytest.approx(12.7062 * spread, rel=1e-4)
+    assert aggregate["total_timesteps"]["values"] == [64, 64]
+    assert "2 seeds (mean ± 95% CI): eval success" in out
+    assert out.count("seed 3: PPO 64 steps") == 1 and "seed 5: PPO 64 steps" in out
+    for flags, message in (
+        (["--seeds", "1", "--seed", "2"], "--seeds trains one run per seed; drop --seed"),
+        (["--seeds", "1", "1"], "--seeds: expected different seeds, got [1, 1]"),
+        (["--resume", "runs/x", "--seeds", "1"], "--resume takes the run's own config; drop "),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            train.parse_args(flags)
+        assert exit_info.value.code == 2
+        assert message in capsys.readouterr().err
