@@ -502,3 +502,22 @@ def test_v1_pushes_within_its_declared_budget_and_v0_keeps_its_range() -> None:
     with pytest.warns(DeprecationWarning, match="out of date"):
         v0 = gym.make("SafeInvariance/PandaHuman-v0").unwrapped
     assert v0.config.pushes.magnitude == (10.0, 40.0) and v0.external_torque_budget is None
+
+
+def test_the_episode_cost_is_the_sum_of_the_env_steps_costs() -> None:
+    from controllers import CONTROLLERS
+
+    from safe_invariance_env.wrappers.safety_monitor import SafetyMonitor
+
+    env = SafetyMonitor(gym.make("SafeInvariance/PandaHuman-v1", episode_seconds=2.0,
+                                 conflict_probability=1.0))  # fmt: skip
+    obs, _ = env.reset(seed=3)
+    rng, total, done = np.random.default_rng(3), 0.0, False
+    while not done:  # unshielded, at the human: some env steps cost
+        obs, _, terminated, truncated, info = env.step(
+            CONTROLLERS["adversarial"](env.unwrapped, obs, rng)
+        )
+        total += info["cost"]
+        done = terminated or truncated
+    assert total > 0
+    assert info["safety_episode"]["cost"] == total

@@ -44,6 +44,8 @@ class SafetyTotals:
         shield_active: mean fraction of physics steps the shield corrected (0 unshielded).
         infeasible_steps: physics steps whose torque problem had no solution.
         clipped_actions: env steps whose action the env clipped to its bounds.
+        cost: the episode's cost, the sum of the env's ``info["cost"]`` (PandaHuman: env
+            steps with a physics step inside a human sphere; what PPO-Lagrangian bounds).
         premise_broken: reasons of every premise break seen, sorted.
         first_premise_break_step: env step (0-based) of the first premise break, −1 if none.
         violations_before_premise_break: violating physics steps before the first premise
@@ -63,6 +65,7 @@ class SafetyTotals:
     shield_active: float = 0.0
     infeasible_steps: int = 0
     clipped_actions: int = 0
+    cost: float = 0.0
     premise_broken: list[str] = field(default_factory=list)
     first_premise_break_step: int = -1
     violations_before_premise_break: int = 0
@@ -100,6 +103,7 @@ class SafetyTotals:
         self.limit_violations += int(info["limit_violations"])
         self.infeasible_steps += int(info.get("infeasible_steps", 0))
         self.clipped_actions += bool(info.get("action_clipped", False))
+        self.cost += float(info.get("cost", 0.0))
         self.min_clearance = min(self.min_clearance, float(info["min_distance"]))
         self.h_max = max(self.h_max, float(info["h_max"]))
 
