@@ -12,7 +12,6 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from safe_invariance_env.controllers.lagrangian import (
-    COST_LIMIT,
     LagrangianPPO,
     is_lagrangian,
     load_sb3_model,
