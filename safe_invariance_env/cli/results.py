@@ -361,9 +361,10 @@ def bench_calls_table(folder: Path = RESULTS) -> str:
             f"{row['rows']}", row["backend"], f"`{row['solver']}`",
             f"{total['median_us']:.1f} / {total['p99_us']:.0f} / {total['max_us']:.0f}",
             f"{model['median_us']:.1f}", f"{row['corrected_fraction']:.2f}",
+            f"{row['infeasible_fraction']:.3f}",
         ))  # fmt: skip
     header = ("rows", "backend", "solver", "call µs, p50 / p99 / max",
-              "model read µs (median)", "corrected")  # fmt: skip
+              "model read µs (median)", "corrected", "infeasible")  # fmt: skip
     return _table(header, rows)
 
 
@@ -375,12 +376,12 @@ def bench_latency_table(folder: Path = RESULTS) -> str:
     rows = []
     for name, variant in report["throughput"].items():
         if isinstance(variant, dict) and "shield_latency" in variant:
-            rows.append((f"`{name}`", "1", _tail(variant["shield_latency"]),
+            rows.append(("throughput rounds", f"`{name}`", "1", _tail(variant["shield_latency"]),
                          f"{variant['steps_per_s']:,.0f}"))  # fmt: skip
     for entry in report["scaling"]["envs"]:
-        rows.append(("`compiled:active_set`", f"{entry['envs']}",
+        rows.append(("envs round-robin", "`compiled:active_set`", f"{entry['envs']}",
                      _tail(entry["shield_latency"]), f"{entry['steps_per_s']:,.0f}"))  # fmt: skip
-    header = ("shield", "envs in the process", "per physics step µs, p50 / p99 / max",
+    header = ("run", "shield", "envs in the process", "per physics step µs, p50 / p99 / max",
               "env steps/s (the process)")  # fmt: skip
     growth = report["scaling"].get("row_growth")
     said = (
