@@ -9,6 +9,7 @@ from collections import namedtuple
 import numpy as np
 import pytest
 
+from safe_invariance_env.errors import InvalidInputError
 from safe_invariance_env.wrappers import latency as lat
 from safe_invariance_env.wrappers.loop_layout import SR
 
@@ -44,7 +45,7 @@ def test_times_outside_the_bins_are_counted_at_the_ends() -> None:
     assert np.isnan(lat.LatencyHistogram().percentile(50.0))
     assert np.isnan(lat.LatencyHistogram().summary()["max_us"])
     for q in (0.0, -1.0, 101.0):
-        with pytest.raises(ValueError, match="expected 0 < q <= 100"):
+        with pytest.raises(InvalidInputError, match="expected 0 < q <= 100"):
             histogram.percentile(q)
 
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from safe_invariance_env.errors import InvalidInputError
 from safe_invariance_env.wrappers.loop_layout import (
     LATENCY_BINS,
     LATENCY_FLOOR,
@@ -82,7 +83,7 @@ class LatencyHistogram:
         """The q-th percentile (0 < q ≤ 100) of the times, s, by nearest rank, as the upper
         edge of its bin (no larger than the maximum); NaN when nothing was recorded."""
         if not 0.0 < q <= 100.0:
-            raise ValueError(f"percentile: expected 0 < q <= 100, got {q!r}")
+            raise InvalidInputError(f"percentile: expected 0 < q <= 100, got {q!r}")
         total = self.samples
         if total == 0:
             return float("nan")
