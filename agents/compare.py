@@ -122,23 +122,63 @@ def run_config(plan: Plan, row: Row, seed: int) -> dict[str, Any]:
     return check_config(config)
 
 
-def train_or_reuse(config: dict[str, Any]) -> dict[str, Any]:
-    """The summary of ``config``'s run folder: reused if it finished with this budget,
-    resumed if it was interrupted, trained if it does not exist (a picklable job)."""
+@dataclass(frozen=True)
+class TrainJob:
+    """One training run of the comparison (picklable: a process or Ray task runs it)."""
+
+    config: dict[str, Any]
+    progress: bool = False  # the run's own bar (runs in this process only)
+
+
+def train_or_reuse(job: TrainJob) -> dict[str, Any]:
+    """The summary of the job's run folder: reused if it finished with this budget,
+    resumed if it was interrupted, trained if it does not exist."""
+    config = job.config
     folder = Path(config["runs_dir"]) / config["name"]
     summary = read_summary(folder) if folder.is_dir() else None
+    if summary is not None:  # reuse only a run of this very config (its budget aside)
+        changed = config_changes(load_yaml(folder / "config.yaml"), config)
+        if changed:
+            raise ConfigError(
+                f"{folder}: trained with another config ({'; '.join(changed[:4])}); give the "
+                "comparison another --name, or remove the run"
+            )
     if summary is not None and not summary.get("interrupted", False):
         if summary["total_timesteps"] < config["total_timesteps"]:
-            return resume(folder, False, config["total_timesteps"])[1]
+            return resume(folder, job.progress, config["total_timesteps"])[1]
         return summary
     if folder.is_dir() and summary is not None:
-        return resume(folder, False, config["total_timesteps"])[1]
+        return resume(folder, job.progress, config["total_timesteps"])[1]
     if folder.exists():
         raise ConfigError(
             f"{folder}: a run folder without a finished or interrupted summary (a killed run: "
             "resume it with train.py --resume, or remove it)"
         )
-    return train(config, progress=False)[1]
+    return train(config, progress=job.progress)[1]
+
+
+#: Keys a reused run may differ in: its budget (a resume extends it) and where it lies.
+_FREE_KEYS = frozenset({"total_timesteps", "runs_dir", "name"})
+
+
+def config_changes(stored: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
+    """``"key: stored → wanted"`` for every (dotted) key whose value differs, but
+    :data:`_FREE_KEYS`."""
+
+    def flat(node: Any, prefix: str = "") -> dict[str, Any]:
+        if isinstance(node, Mapping):
+            out: dict[str, Any] = {}
+            for key, value in node.items():
+                out.update(flat(value, f"{prefix}{key}."))
+            return out
+        return {prefix[:-1]: node}
+
+    old, new = flat(json.loads(json.dumps(stored))), flat(json.loads(json.dumps(wanted)))
+    return [
+        f"{key}: {old.get(key)!r} → {new.get(key)!r}"
+        for key in sorted(old.keys() | new.keys())
+        if key.split(".")[0] not in _FREE_KEYS and old.get(key) != new.get(key)
+    ]
 
 
 def _evaluate(plan: Plan, row: Row, policy: str, options: Mapping[str, Any]) -> dict[str, Any]:
@@ -147,7 +187,7 @@ def _evaluate(plan: Plan, row: Row, policy: str, options: Mapping[str, Any]) -> 
 
     results, grouped = evaluate(
         [policy], options["env"], options["shield"], plan.episodes, EVAL_SEED,
-        (row.shielded_eval,), plan.backend.workers, trace=False, progress=False,
+        (row.shielded_eval,), plan.backend.workers, trace=False, progress=plan.progress,
         backend=plan.backend.name, address=plan.backend.address,
     )  # fmt: skip
     episodes = next(iter(grouped.values()))
@@ -191,12 +231,15 @@ def compare(plan: Plan) -> dict[str, Any]:
     """Train (or reuse) every row's runs, evaluate every policy, aggregate: the JSON document."""
     started = time.perf_counter()
     trained = [row for row in plan.rows if row.overrides is not None]
-    jobs = [run_config(plan, row, seed) for row in trained for seed in plan.seeds_of(row)]
+    # One run at a time here shows each run's own bar; parallel jobs show the job count.
+    here = plan.backend.name == "local" and plan.backend.workers <= 1
+    jobs = [TrainJob(run_config(plan, row, seed), plan.progress and here)
+            for row in trained for seed in plan.seeds_of(row)]  # fmt: skip
     summaries = run_jobs(
-        train_or_reuse, jobs, plan.backend, describe=lambda c: f"run {c['name']}",
-        progress=plan.progress, label="training runs",
+        train_or_reuse, jobs, plan.backend, describe=lambda j: f"run {j.config['name']}",
+        progress=plan.progress and not here, label="training runs",
     )  # fmt: skip
-    by_run = {job["name"]: summary for job, summary in zip(jobs, summaries, strict=True)}
+    by_run = {job.config["name"]: s for job, s in zip(jobs, summaries, strict=True)}
     rows = []
     for row in plan.rows:
         per_seed = []

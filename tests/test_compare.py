@@ -88,3 +88,15 @@ def test_the_deployed_row_needs_its_source_and_bad_overrides_fail_first(tmp_path
     assert compare.main(argv) == 2
     assert "ppo.batch_size: expected an integer >= 2, got 0" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+
+
+def test_a_run_of_another_config_is_refused_not_reused(compared, capsys) -> None:
+    _, argv, _ = compared
+    assert compare.main([*argv, "ppo.learning_rate=0.001"]) == 2
+    err = capsys.readouterr().err
+    assert (
+        "ppo_shielded_seed0: trained with another config (ppo.learning_rate: 0.0003 → 0.001)" in err
+    )
+    stored = {"seed": 0, "ppo": {"n_steps": 64}, "total_timesteps": 64, "runs_dir": "a"}
+    wanted = {"seed": 0, "ppo": {"n_steps": 32}, "total_timesteps": 128, "runs_dir": "b"}
+    assert compare.config_changes(stored, wanted) == ["ppo.n_steps: 64 → 32"]
