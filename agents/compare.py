@@ -319,7 +319,8 @@ def markdown(document: Mapping[str, Any]) -> str:
 
 def plot_curves(plan: Plan, path: Path, points: int = 40) -> None:
     """Training success against env steps per trained row: the mean over seeds of each
-    run's trailing mean (5 % of its episodes), with a 95 % band (Student's t)."""
+    run's trailing mean (10 % of its episodes), with a 95 % band (Student's t, clipped to
+    the rate's range [0, 1])."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -339,7 +340,7 @@ def plot_curves(plan: Plan, path: Path, points: int = 40) -> None:
                 continue
             steps = np.array([r["step"] for r in records], dtype=float)
             success = trailing_means([float(r.get("success", False)) for r in records],
-                                     max(len(records) // 20, 1))  # fmt: skip
+                                     max(len(records) // 10, 1))  # fmt: skip
             grid = np.linspace(steps[0], steps[-1], points) if grid is None else grid
             curves.append(np.interp(grid, steps, success))
         if not curves or grid is None:
@@ -350,7 +351,8 @@ def plot_curves(plan: Plan, path: Path, points: int = 40) -> None:
         if len(curves) > 1:
             half = stats.t.ppf(0.975, len(curves) - 1) * data.std(axis=0, ddof=1)
             half /= np.sqrt(len(curves))
-            ax.fill_between(grid, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+            low, high = np.clip(mean - half, 0.0, 1.0), np.clip(mean + half, 0.0, 1.0)
+            ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2)  # a rate
     ax.set(xlabel="env steps", ylabel="training success (trailing mean)", ylim=(-0.02, 1.02),
            title="Learning curves, mean and 95 % band over training seeds")  # fmt: skip
     ax.grid(alpha=0.3)
