@@ -756,6 +756,9 @@ def test_a_copied_shielded_env_steps_like_the_original(exact_chain: bool) -> Non
         np.testing.assert_array_equal(obs, twin_obs)
         assert info["correction_norm"] == twin_info["correction_norm"]
     assert info["shield_active"] > 0
+    # each counts its own shield times: 5 env steps before the copy, 20 after, 20 each
+    frames = env.unwrapped.frame_skip
+    assert env.latency.samples == twin.latency.samples == 25 * frames
 
 
 _WITHOUT_NUMBA = """

@@ -49,7 +49,7 @@ def test_times_outside_the_bins_are_counted_at_the_ends() -> None:
             histogram.percentile(q)
 
 
-def test_histograms_merge_as_their_samples_concatenate_and_pickle_sparsely() -> None:
+def test_histograms_merge_as_their_samples_concatenate_and_pickle() -> None:
     rng = np.random.default_rng(1)
     parts = [np.exp(rng.normal(np.log(1e-5), 1.0, size=n)) for n in (10, 300, 1)]
     total = lat.merged([_histogram(part) for part in parts] + [None])
@@ -59,7 +59,6 @@ def test_histograms_merge_as_their_samples_concatenate_and_pickle_sparsely() -> 
     copied = pickle.loads(pickle.dumps(whole))
     np.testing.assert_array_equal(copied.counts, whole.counts)
     assert copied.summary() == whole.summary()
-    assert len(pickle.dumps(whole)) < whole.counts.nbytes  # only the occupied bins travel
     twin = whole.copy()
     twin.clear()
     assert twin.samples == 0 and whole.samples == 311

@@ -4,8 +4,10 @@ A real-time user needs the tail, not the mean: :class:`LatencyHistogram` counts 
 shielded physics step's shield time (the compiled kernels and the Python paths write into
 the same arrays) in log-spaced bins and keeps the exact maximum, so that p50 / p99 / max
 can be read for a whole run, and the histograms of many envs, workers or episodes add up
-to the run's. A percentile is known to one bin: the true value lies in the bin whose
-upper edge is reported, at most :data:`RESOLUTION` (4.7 %) below it.
+to the run's. A deep copy of a shielded env (its compiled loop and this histogram) still
+shares one pair of arrays between them, so no custom pickling here. A percentile is known
+to one bin: the true value lies in the bin whose upper edge is reported, at most
+:data:`RESOLUTION` (4.7 %) below it.
 """
 
 from __future__ import annotations
@@ -100,15 +102,6 @@ class LatencyHistogram:
             "samples": self.samples,
             "resolution": RESOLUTION,
         }
-
-    def __getstate__(self) -> dict[str, Any]:  # the occupied bins only: workers send these
-        occupied = np.flatnonzero(self.counts)
-        return {"bins": occupied, "counts": self.counts[occupied], "largest": self.largest}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.counts = np.zeros(BINS, dtype=np.int64)
-        self.counts[state["bins"]] = state["counts"]
-        self.largest = np.array(state["largest"], dtype=float)
 
 
 def merged(histograms: Any) -> LatencyHistogram:
