@@ -29,7 +29,7 @@ import json
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -92,7 +92,6 @@ ROW_NAMES = tuple(row.name for row in ROWS)
 class Plan:
     """What one invocation runs: rows, seeds per row, budgets and where runs go."""
 
-    name: str
     rows: tuple[Row, ...]
     seeds: int
     other_seeds: int
@@ -102,7 +101,6 @@ class Plan:
     runs_dir: Path
     backend: Backend
     progress: bool
-    results: dict[str, Any] = field(default_factory=dict)
 
     def seeds_of(self, row: Row) -> list[int]:
         source = next((r for r in self.rows if r.name == row.source), None) or row
@@ -131,30 +129,25 @@ class TrainJob:
 
 
 def train_or_reuse(job: TrainJob) -> dict[str, Any]:
-    """The summary of the job's run folder: reused if it finished with this budget,
-    resumed if it was interrupted, trained if it does not exist."""
+    """The summary of the job's run folder: reused if it finished with this budget, else
+    resumed (interrupted, killed with checkpoints, or a larger budget), or trained anew."""
     config = job.config
     folder = Path(config["runs_dir"]) / config["name"]
-    summary = read_summary(folder) if folder.is_dir() else None
-    if summary is not None:  # reuse only a run of this very config (its budget aside)
-        changed = config_changes(load_yaml(folder / "config.yaml"), config)
-        if changed:
-            raise ConfigError(
-                f"{folder}: trained with another config ({'; '.join(changed[:4])}); give the "
-                "comparison another --name, or remove the run"
-            )
-    if summary is not None and not summary.get("interrupted", False):
-        if summary["total_timesteps"] < config["total_timesteps"]:
-            return resume(folder, job.progress, config["total_timesteps"])[1]
-        return summary
-    if folder.is_dir() and summary is not None:
-        return resume(folder, job.progress, config["total_timesteps"])[1]
-    if folder.exists():
+    if not folder.exists():
+        return train(config, progress=job.progress)[1]
+    if not (folder / "config.yaml").is_file():
+        raise ConfigError(f"{folder}: exists but is not a train.py run folder (no config.yaml)")
+    changed = config_changes(load_yaml(folder / "config.yaml"), config)
+    if changed:  # reuse only a run of this very config (its budget aside)
         raise ConfigError(
-            f"{folder}: a run folder without a finished or interrupted summary (a killed run: "
-            "resume it with train.py --resume, or remove it)"
+            f"{folder}: trained with another config ({'; '.join(changed[:4])}); give the "
+            "comparison another --name, or remove the run"
         )
-    return train(config, progress=job.progress)[1]
+    summary = read_summary(folder)
+    finished = summary is not None and not summary.get("interrupted", False)
+    if finished and summary["total_timesteps"] >= config["total_timesteps"]:
+        return summary
+    return resume(folder, job.progress, config["total_timesteps"])[1]
 
 
 #: Keys a reused run may differ in: its budget (a resume extends it) and where it lies.
@@ -391,7 +384,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 def _compare(args: argparse.Namespace) -> int:
     plan = Plan(
-        name=args.name, rows=tuple(r for r in ROWS if r.name in args.rows), seeds=args.seeds,
+        rows=tuple(r for r in ROWS if r.name in args.rows), seeds=args.seeds,
         other_seeds=args.other_seeds, episodes=args.episodes, overrides=list(args.set),
         torque_timesteps=args.torque_timesteps, runs_dir=args.runs_dir / args.name,
         backend=backend_of(args), progress=args.progress,

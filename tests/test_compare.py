@@ -100,3 +100,20 @@ def test_a_run_of_another_config_is_refused_not_reused(compared, capsys) -> None
     stored = {"seed": 0, "ppo": {"n_steps": 64}, "total_timesteps": 64, "runs_dir": "a"}
     wanted = {"seed": 0, "ppo": {"n_steps": 32}, "total_timesteps": 128, "runs_dir": "b"}
     assert compare.config_changes(stored, wanted) == ["ppo.n_steps: 64 → 32"]
+
+
+def test_a_killed_run_is_resumed_from_its_checkpoint(compared, capsys) -> None:
+    folder, argv, _ = compared
+    run = folder / "runs" / "rl_comparison" / "ppo_shielded_seed1"
+    (run / "summary.json").unlink()  # killed: config and checkpoints, no model.zip
+    (run / "model.zip").unlink()
+    assert list(run.glob("checkpoints/*.zip"))
+    assert compare.main(argv) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["interrupted"] is False and summary["total_timesteps"] == 64
+    stray = folder / "runs" / "rl_comparison" / "ppo_lagrangian_seed1"
+    (stray / "config.yaml").unlink()
+    assert compare.main(argv) == 2
+    assert (
+        "ppo_lagrangian_seed1: exists but is not a train.py run folder" in capsys.readouterr().err
+    )
