@@ -228,7 +228,7 @@ def seeds_line(aggregate: Mapping[str, Any]) -> str:
     parts = [
         said("eval_success_rate", "eval success", 2),
         said("eval_return", "eval return", 0),
-        said("train_violation_steps", "violating physics steps in training", 0),
+        said("train_human_violation_steps", "human-sphere violating physics steps in training", 0),
         said("train_seconds", "training s", 0),
     ]
     return f"{len(aggregate['seeds'])} seeds (mean ± 95% CI): " + ", ".join(

@@ -420,7 +420,7 @@ SEED_METRICS = (
     ("eval_return", ("eval_return_trained",)),
     ("eval_violations", ("eval_violations",)),
     ("eval_violations_without_premise_break", ("eval_violations_without_premise_break",)),
-    ("train_violation_steps", ("training_safety", "violations")),
+    ("train_human_violation_steps", ("training_safety", "violations")),
     ("train_limit_violation_steps", ("training_safety", "limit_violations")),
     ("train_episodes_violated_without_premise_break",
      ("training_safety", "episodes_violated_without_premise_break")),
